@@ -1,0 +1,187 @@
+"""The data model of bipeds and SimBiCon controllers: plain frozen dataclasses.
+
+Conventions (SimBiCon's, see shared/reference/simbicon/README.md §0): SI units, world y up,
+z forward, x lateral (+x is the character's left). Quaternions are (w, x, y, z), Hamilton
+product, mapping local to world. Every body frame sits at its centre of mass with axes along
+the principal axes of inertia; in the reference pose every orientation is the identity.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+Knot = tuple[float, float]          # (phase, value)
+
+JOINT_TYPES = ("ball", "hinge", "universal")
+SHAPE_KINDS = ("sphere", "capsule", "box")
+STANCES = ("left", "right")
+
+
+@dataclass(frozen=True)
+class Shape:
+    """A collision/display primitive in its body's frame.
+
+    sphere: centre (a) and radius; capsule: cap centres a, b and radius; box: opposite
+    corners a, b (radius unused, 0).
+    """
+    kind: str
+    a: Vec3
+    b: Vec3 = (0.0, 0.0, 0.0)
+    radius: float = 0.0
+
+
+@dataclass(frozen=True)
+class Body:
+    name: str
+    mass: float
+    inertia: Vec3                    # principal moments about the CoM (Ixx, Iyy, Izz)
+    shapes: tuple[Shape, ...] = ()
+    friction: float = 0.8
+    restitution: float = 0.35
+
+
+@dataclass(frozen=True)
+class Joint:
+    """A joint between parent and child body.
+
+    axes: ball -> (swing1, twist) as in `ballInSocketJoint`; hinge -> (axis,);
+    universal -> (a, b): a is attached to the child (foot), b to the parent (shank), so
+    q_rel = R_b(beta) * R_a(alpha) (ODE's attachment, SimBiCon README §8.2).
+    limits: ball -> (minSwing1, maxSwing1, minSwing2, maxSwing2, minTwist, maxTwist);
+    hinge -> (min, max); universal -> (minA, maxA, minB, maxB).
+    """
+    name: str
+    type: str
+    parent: str
+    child: str
+    parent_pos: Vec3                 # joint position in the parent's CoM frame
+    child_pos: Vec3                  # joint position in the child's CoM frame
+    axes: tuple[Vec3, ...]
+    limits: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class Biped:
+    """An articulated figure. `joints` is in breadth-first order from the root (the order of
+    `.rs` files); `bodies` lists the root first."""
+    name: str
+    root: str
+    root_position: Vec3
+    bodies: tuple[Body, ...]
+    joints: tuple[Joint, ...]
+
+    def body(self, name: str) -> Body:
+        for b in self.bodies:
+            if b.name == name:
+                return b
+        raise KeyError(f"biped {self.name!r} has no body {name!r}")
+
+    def joint(self, name: str) -> Joint:
+        for j in self.joints:
+            if j.name == name:
+                return j
+        raise KeyError(f"biped {self.name!r} has no joint {name!r}")
+
+    @property
+    def total_mass(self) -> float:
+        return sum(b.mass for b in self.bodies)
+
+
+@dataclass(frozen=True)
+class JointState:
+    quat: Quat                       # relative orientation q_parent* q_child
+    omega: Vec3                      # relative angular velocity, parent coordinates
+
+
+@dataclass(frozen=True)
+class GaitState:
+    """A `.rs` reduced state: root pose and velocities in world, joints by name."""
+    heading: float
+    root_pos: Vec3
+    root_quat: Quat                  # stored with zero heading (the heading is applied on load)
+    root_vel: Vec3
+    root_omega: Vec3                 # world frame
+    joints: tuple[tuple[str, JointState], ...]   # in the biped's joint order
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """Linear balance feedback: cd*clamp((d-d0).axis, dmin, dmax) + cv*clamp((v-v0).axis, vmin, vmax)."""
+    axis: Vec3
+    cd: float = 0.0
+    cv: float = 0.0
+    d_min: float = -1000.0
+    d_max: float = 1000.0
+    v_min: float = -1000.0
+    v_max: float = 1000.0
+
+
+@dataclass(frozen=True)
+class Component:
+    axis: Vec3
+    knots: tuple[Knot, ...] = ()     # sorted by phase; empty = angle 0
+    reverse_on: str | None = None    # 'left' | 'right': negate the spline angle in that stance
+    feedback: Feedback | None = None
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Target of one joint: 'root', 'SWING_<X>', 'STANCE_<X>' or an exact joint name."""
+    joint: str
+    components: tuple[Component, ...] = ()
+    character_frame: bool = False
+    strength: tuple[Knot, ...] = ()  # empty = strength 1
+
+
+@dataclass(frozen=True)
+class PDGain:
+    joint: str                       # a joint name or 'root'
+    kp: float
+    kd: float
+    max_torque: float = 10000.0
+    scale: Vec3 = (1.0, 1.0, 1.0)    # per axis, child body frame
+
+
+@dataclass(frozen=True)
+class ConState:
+    index: int
+    duration: float                  # T; phase = t / T
+    next_state: int = -1
+    transition: str = "footDown"     # 'footDown' | 'timeUp'
+    stance: str = "reverse"          # 'left' | 'right' | 'reverse' | 'same'
+    description: str = ""
+    d_traj_x: tuple[Knot, ...] = ()
+    d_traj_z: tuple[Knot, ...] = ()
+    v_traj_x: tuple[Knot, ...] = ()
+    v_traj_z: tuple[Knot, ...] = ()
+    trajectories: tuple[Trajectory, ...] = ()
+
+
+@dataclass(frozen=True)
+class Controller:
+    """A SimBiCon controller (`.sbc`)."""
+    name: str
+    pd: tuple[PDGain, ...]
+    states: tuple[ConState, ...]
+    stance_hip_damping: float = -1.0     # <= 0 means off
+    stance_hip_max_velocity: float = 4.0
+    root_predictive_torque_scale: float = 0.0
+    start_state: int = 0
+    starting_stance: str = "left"
+    start: GaitState | None = None       # the `loadCharacterState` state
+
+    def gain(self, joint: str) -> PDGain | None:
+        for g in self.pd:
+            if g.joint == joint:
+                return g
+        return None
+
+
+@dataclass(frozen=True)
+class Gait:
+    """A biped together with one of its controllers: what `simulate GAIT` runs."""
+    name: str
+    biped: Biped
+    controller: Controller
+    meta: dict = field(default_factory=dict, compare=False)

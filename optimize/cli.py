@@ -1,0 +1,58 @@
+"""`musclegait` subcommands: thin wrappers over library functions.
+
+Each subcommand lives in `optimize/commands/<module>.py` with `add_arguments(parser)` and
+`run(args) -> int`; heavy imports (cma, ray, pyvista) happen inside `run`, so `--help` is fast.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from gaits.errors import MusclegaitError
+
+# subcommand -> (module under optimize.commands, one-line help)
+COMMANDS = {
+    "simulate": ("simulate", "simulate one rollout of a gait and print its outcome"),
+    "optimize": ("optimize_cmd", "run an optimization experiment (CMA-ES or random search)"),
+    "resume": ("resume", "continue an optimization run from its checkpoint"),
+    "browse": ("browse", "summary and rollout table of a run file"),
+    "show": ("show", "details of one rollout"),
+    "plot": ("plot", "plots of a run or a rollout (PNG/SVG)"),
+    "export": ("export", "export a rollout to CSV or OpenSim .mot/.sto"),
+    "replay": ("replay", "3D replay of a rollout with PyVista"),
+    "import-simbicon": ("import_simbicon", "convert SimBiCon .rbs/.sbc/.rs files to our TOML"),
+    "bench": ("bench", "simulator speed, side by side with MuJoCo"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="musclegait", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, (module, help_) in COMMANDS.items():
+        try:
+            mod = importlib.import_module(f"optimize.commands.{module}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"optimize.commands.{module}":
+                raise
+            continue                                  # command not built yet
+        p = sub.add_parser(name, help=help_, description=help_)
+        mod.add_arguments(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except MusclegaitError as exc:
+        print(f"musclegait {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"musclegait {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
