@@ -1,0 +1,88 @@
+"""Forward kinematics, motion subspaces, body velocities and the centre of mass (world frame)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from simkit import spatial
+from simkit.types import Model
+
+
+@dataclass
+class Kinematics:
+    """Everything the dynamics and the controller read, for one batched state.
+
+    R (B,nb,3,3) body orientations; quat (B,nb,4); pos (B,nb,3) body CoMs; anchor (B,nj,3)
+    joint positions; S (B,nj,6,3) padded motion subspaces; S_root (B,6,6); s (B,nb,6) the
+    spatial velocity each joint adds; V (B,nb,6) body spatial velocities at the world origin;
+    omega (B,nb,3) and vel (B,nb,3) body angular and CoM velocities; qd_pad (B,nj,3);
+    joint_quat (B,nj,4) relative orientations q_parent* q_child.
+    """
+    R: np.ndarray
+    quat: np.ndarray
+    pos: np.ndarray
+    anchor: np.ndarray
+    S: np.ndarray
+    S_root: np.ndarray
+    s: np.ndarray
+    V: np.ndarray
+    omega: np.ndarray
+    vel: np.ndarray
+    qd_pad: np.ndarray
+    joint_quat: np.ndarray
+
+
+def joint_quaternions(model: Model, q: np.ndarray) -> np.ndarray:
+    """Relative orientations (B, nj, 4) of every joint from q (B, nq)."""
+    B = q.shape[0]
+    jq = np.zeros((B, model.nj, 4))
+    jq[..., 0] = 1.0
+    jq[:, model.ball_joint] = q[:, model.ball_q[:, None] + np.arange(4)]
+    sq = spatial.axis_angle_quat(model.scalar_axis, q[:, model.scalar_q])
+    jq[:, model.hinge_joint] = sq[:, model.hinge_scalar]
+    jq[:, model.univ_joint] = spatial.quat_mul(sq[:, model.univ_b], sq[:, model.univ_a])
+    return jq
+
+
+def forward_kinematics(model: Model, q: np.ndarray, qd: np.ndarray) -> Kinematics:
+    """Positions, orientations, motion subspaces and velocities for q (B,nq), qd (B,nv)."""
+    B, nb = q.shape[0], model.nb
+    jq = joint_quaternions(model, q)
+    quat = np.empty((B, nb, 4))
+    quat[:, 0] = q[:, 3:7]
+    for s, e in model.levels:
+        quat[:, s:e] = spatial.quat_mul(quat[:, model.body_parent[s:e]], jq[:, s - 1:e - 1])
+    R = spatial.quat_to_mat(quat)
+    pos = np.empty((B, nb, 3))
+    anchor = np.empty((B, model.nj, 3))
+    pos[:, 0] = q[:, :3]
+    for s, e in model.levels:
+        par = model.body_parent[s:e]
+        anchor[:, s - 1:e - 1] = pos[:, par] + (R[:, par] @ model.parent_pos[s - 1:e - 1, :, None])[..., 0]
+        pos[:, s:e] = anchor[:, s - 1:e - 1] - (R[:, s:e] @ model.child_pos[s - 1:e - 1, :, None])[..., 0]
+
+    # motion subspaces: rotation axes in world, through the joint anchors (physics notes §1.2)
+    ang = R[:, 1:] @ model.axes_child + R[:, model.joint_parent] @ model.axes_parent
+    S = np.concatenate((ang, np.cross(anchor[..., None], ang, axisa=-2, axisb=-2, axisc=-2)), axis=-2)
+    R0, p0 = R[:, 0], pos[:, 0]
+    S_root = np.zeros((B, 6, 6))
+    S_root[:, 3:, :3] = np.eye(3)
+    S_root[:, :3, 3:] = R0
+    S_root[:, 3:, 3:] = np.cross(p0[:, :, None], R0, axisa=1, axisb=1, axisc=1)
+
+    qd_pad = np.concatenate((qd, np.zeros((B, 1))), axis=1)[:, model.dof_index]
+    s_all = np.empty((B, nb, 6))
+    s_all[:, 0] = (S_root @ qd[:, :6, None])[..., 0]
+    s_all[:, 1:] = (S @ qd_pad[..., None])[..., 0]
+    V = model.ancestors @ s_all
+    omega = V[..., :3]
+    vel = V[..., 3:] + np.cross(omega, pos)          # v_CoM = v_O + omega x c
+    return Kinematics(R=R, quat=quat, pos=pos, anchor=anchor, S=S, S_root=S_root, s=s_all, V=V,
+                      omega=omega, vel=vel, qd_pad=qd_pad, joint_quat=jq)
+
+
+def center_of_mass(model: Model, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
+    """Whole-body CoM position and velocity, (B,3) each."""
+    w = model.body_mass / model.total_mass
+    return w @ kin.pos, w @ kin.vel

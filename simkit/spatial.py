@@ -1,0 +1,106 @@
+"""Batched rotation and spatial-vector math. Quaternions are (..., 4) arrays (w, x, y, z),
+Hamilton product, mapping local to world. Spatial motion vectors are [omega; v_O] and spatial
+forces [n_O; f], both taken at the world origin (physics notes §1.2)."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a ⊗ b, (..., 4)."""
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack((aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw), axis=-1)
+
+
+def quat_conj(q: np.ndarray) -> np.ndarray:
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def quat_to_mat(q: np.ndarray) -> np.ndarray:
+    """(..., 4) unit quaternions -> (..., 3, 3) rotation matrices."""
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    m = np.stack((1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
+                  2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
+                  2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)), axis=-1)
+    return m.reshape(q.shape[:-1] + (3, 3))
+
+
+def mat_to_quat(m: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices -> (..., 4) quaternions with w >= 0 (Shepperd's method)."""
+    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    tr = m00 + m11 + m22
+    cand = np.stack((
+        np.stack((1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]), -1),
+        np.stack((m[..., 2, 1] - m[..., 1, 2], 1 + m00 - m11 - m22, m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]), -1),
+        np.stack((m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0], 1 - m00 + m11 - m22, m[..., 1, 2] + m[..., 2, 1]), -1),
+        np.stack((m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1], 1 - m00 - m11 + m22), -1),
+    ), -2)
+    pick = np.argmax(np.stack((tr, m00, m11, m22), -1), axis=-1)
+    q = np.take_along_axis(cand, pick[..., None, None], axis=-2)[..., 0, :]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return q * np.where(q[..., :1] < 0, -1.0, 1.0)
+
+
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors v (..., 3) by quaternions q (..., 4)."""
+    w = q[..., :1]
+    u = q[..., 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def axis_angle_quat(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Quaternion of a rotation by `angle` (...,) about unit `axis` (..., 3)."""
+    half = 0.5 * np.asarray(angle)[..., None]
+    return np.concatenate((np.cos(half), np.sin(half) * axis), axis=-1)
+
+
+def quat_integrate(q: np.ndarray, omega_local: np.ndarray, h: float) -> np.ndarray:
+    """q ⊗ exp(h·omega/2), renormalised (MJX math.quat_integrate). q (..., 4), omega (..., 3)."""
+    angle = np.linalg.norm(omega_local, axis=-1)
+    safe = np.where(angle > 1e-12, angle, 1.0)
+    axis = omega_local / safe[..., None]
+    dq = axis_angle_quat(axis, angle * h)
+    out = quat_mul(q, dq)
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
+    """Rotation vector (axis·angle, shortest path) of quaternions (..., 4) -> (..., 3)."""
+    q = q * np.where(q[..., :1] < 0, -1.0, 1.0)
+    s = np.linalg.norm(q[..., 1:], axis=-1)
+    angle = 2.0 * np.arctan2(s, q[..., 0])
+    scale = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
+    return q[..., 1:] * scale[..., None]
+
+
+def heading_angle(q: np.ndarray) -> np.ndarray:
+    """Yaw about world +y of orientations q (..., 4): the twist part of a swing-twist split."""
+    return 2.0 * np.arctan2(q[..., 2], q[..., 0])
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3) -> (..., 3, 3) cross-product matrices [v]x."""
+    z = np.zeros_like(v[..., 0])
+    x, y, w = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack((z, -w, y, w, z, -x, -y, x, z), axis=-1).reshape(v.shape + (3,))
+
+
+def motion_cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Spatial motion cross product a ×m b for (..., 6) vectors."""
+    wa, va = a[..., :3], a[..., 3:]
+    wb, vb = b[..., :3], b[..., 3:]
+    return np.concatenate((np.cross(wa, wb), np.cross(wa, vb) + np.cross(va, wb)), axis=-1)
+
+
+def force_cross(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Spatial force cross product v ×* f for (..., 6) vectors."""
+    w, lin = v[..., :3], v[..., 3:]
+    n, force = f[..., :3], f[..., 3:]
+    return np.concatenate((np.cross(w, n) + np.cross(lin, force), np.cross(w, force)), axis=-1)

@@ -1,0 +1,111 @@
+"""Model (static structure, built once) and State (batched arrays with a leading axis B)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gaits.schema import Biped
+
+BALL, HINGE, UNIVERSAL = 0, 1, 2
+JOINT_CODES = {"ball": BALL, "hinge": HINGE, "universal": UNIVERSAL}
+NQ_OF = {BALL: 4, HINGE: 1, UNIVERSAL: 2}
+NV_OF = {BALL: 3, HINGE: 1, UNIVERSAL: 2}
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """Static arrays of one biped. Bodies are in breadth-first order, the root (free pelvis)
+    first; body i >= 1 is the child of joint i-1, so every tree level is a contiguous slice.
+
+    Coordinates: q = [root pos (3), root quat (4), per joint: ball quat (4) | hinge angle (1) |
+    universal angles (b, a) (2)]; qd = [root world linear velocity (3), root local angular
+    velocity (3), per joint: ball local angular velocity (3) | hinge rate | universal rates (b, a)].
+    Every non-root joint is padded to 3 DOF in the dynamics (`dof_index` = -1 marks padding).
+    """
+    biped: Biped
+    dt: float
+    body_names: tuple[str, ...]
+    joint_names: tuple[str, ...]
+    joint_type: np.ndarray        # (nj,) BALL | HINGE | UNIVERSAL
+    body_parent: np.ndarray       # (nb,) parent body, -1 for the root
+    joint_parent: np.ndarray      # (nj,) parent body of each joint
+    joint_child: np.ndarray       # (nj,) child body (= j + 1)
+    levels: tuple[tuple[int, int], ...]   # (start, stop) body slices of depth 1, 2, ...
+    ancestors: np.ndarray         # (nb, nb) 1 where column body is on the path root..row body
+    body_mass: np.ndarray         # (nb,)
+    body_inertia: np.ndarray      # (nb, 3) principal moments about the CoM
+    parent_pos: np.ndarray        # (nj, 3) joint position in the parent frame
+    child_pos: np.ndarray         # (nj, 3) joint position in the child frame
+    axes_child: np.ndarray        # (nj, 3, 3) DOF axes (columns) fixed in the child frame, else 0
+    axes_parent: np.ndarray       # (nj, 3, 3) DOF axes (columns) fixed in the parent frame, else 0
+    dof_index: np.ndarray         # (nj, 3) index into qd of each padded DOF, -1 = padding
+    q_index: tuple[slice, ...]    # per joint, its slice of q
+    ball_q: np.ndarray            # (n_ball,) start index in q of each ball quaternion
+    ball_v: np.ndarray            # (n_ball,) start index in qd of each ball velocity
+    scalar_q: np.ndarray          # (n_scalar,) q index of each hinge/universal angle
+    scalar_v: np.ndarray          # (n_scalar,) qd index of the same DOF
+    scalar_joint: np.ndarray      # (n_scalar,) joint of each scalar DOF
+    scalar_slot: np.ndarray       # (n_scalar,) padded slot (0..2) of each scalar DOF
+    scalar_axis: np.ndarray       # (n_scalar, 3) local axis of each scalar DOF
+    ball_joint: np.ndarray        # (n_ball,) joint index of each ball
+    hinge_joint: np.ndarray       # (n_hinge,) joint index of each hinge
+    hinge_scalar: np.ndarray      # (n_hinge,) its scalar DOF
+    univ_joint: np.ndarray        # (n_univ,) joint index of each universal joint
+    univ_b: np.ndarray            # (n_univ,) scalar DOF of its parent-fixed axis b
+    univ_a: np.ndarray            # (n_univ,) scalar DOF of its child-fixed axis a
+    armature: np.ndarray          # (nv,) rotor inertia added to the ABA diagonal
+    damping: np.ndarray           # (nv,) joint damping, implicit in the step
+    limit_lo: np.ndarray          # (nj, 3) soft limit per padded DOF (rad), -inf if none
+    limit_hi: np.ndarray          # (nj, 3)
+    limit_axes: np.ndarray        # (nj, 3, 3) local (child-frame) axes the ball limits act on
+    limit_stiffness: float
+    limit_damping: float
+    sphere_body: np.ndarray       # (ns,) body of each contact sphere
+    sphere_pos: np.ndarray        # (ns, 3) centre in the body frame
+    sphere_radius: np.ndarray     # (ns,)
+    sphere_foot: np.ndarray       # (ns,) 0 left, 1 right, -1 not a foot
+    foot_bodies: np.ndarray       # (2, 2) [left, right] x [foot, toes] body indices
+    sphere_to_body: np.ndarray    # (nb, ns) one-hot: sums sphere forces into their bodies
+    sphere_to_foot: np.ndarray    # (2, ns) one-hot: sums sphere forces into each foot
+    contact: dict = field(default_factory=dict)   # contact law constants (simkit.contact)
+    gravity: float = 9.8
+    q_ref: np.ndarray = None      # (nq,) reference pose (identity rotations)
+
+    @property
+    def nb(self) -> int:
+        return len(self.body_names)
+
+    @property
+    def nj(self) -> int:
+        return len(self.joint_names)
+
+    @property
+    def nq(self) -> int:
+        return self.q_ref.shape[0]
+
+    @property
+    def nv(self) -> int:
+        return self.armature.shape[0]
+
+    @property
+    def total_mass(self) -> float:
+        return float(self.body_mass.sum())
+
+    def body_index(self, name: str) -> int:
+        return self.body_names.index(name)
+
+    def joint_index(self, name: str) -> int:
+        return self.joint_names.index(name)
+
+
+@dataclass
+class State:
+    """Per-step batched arrays. q (B, nq), qd (B, nv), t scalar time."""
+    q: np.ndarray
+    qd: np.ndarray
+    t: float = 0.0
+
+    @property
+    def B(self) -> int:
+        return self.q.shape[0]

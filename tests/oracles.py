@@ -1,0 +1,63 @@
+"""Pinocchio built from a simkit Model (physics notes §5.1) and coordinate conversions."""
+from __future__ import annotations
+
+import numpy as np
+
+from simkit import spatial
+from simkit.types import BALL, HINGE
+
+
+def pinocchio_model(model):
+    import pinocchio as pin
+    pm = pin.Model()
+    pm.gravity = pin.Motion(np.array([0.0, -model.gravity, 0.0]), np.zeros(3))
+    jid_of_body = {}
+
+    def inertia(b, com):
+        return pin.Inertia(model.body_mass[b], np.asarray(com, float), np.diag(model.body_inertia[b]))
+
+    root = pm.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "root")
+    pm.appendBodyToJoint(root, inertia(0, np.zeros(3)), pin.SE3.Identity())
+    jid_of_body[0] = root
+    for j in range(model.nj):
+        parent, child = model.joint_parent[j], model.joint_child[j]
+        # joint frames sit at the joint anchors, aligned with the child body frame
+        origin_parent = np.zeros(3) if parent == 0 else -model.child_pos[parent - 1]
+        place = pin.SE3(np.eye(3), origin_parent + model.parent_pos[j])
+        t = model.joint_type[j]
+        if t == BALL:
+            jid = pm.addJoint(jid_of_body[parent], pin.JointModelSpherical(), place, model.joint_names[j])
+        elif t == HINGE:
+            axis = model.axes_child[j][:, 0]
+            jid = pm.addJoint(jid_of_body[parent], pin.JointModelRevoluteUnaligned(axis), place, model.joint_names[j])
+        else:
+            b, a = model.axes_parent[j][:, 0], model.axes_child[j][:, 1]
+            jb = pm.addJoint(jid_of_body[parent], pin.JointModelRevoluteUnaligned(b), place, model.joint_names[j] + "_b")
+            jid = pm.addJoint(jb, pin.JointModelRevoluteUnaligned(a), pin.SE3.Identity(), model.joint_names[j])
+        pm.appendBodyToJoint(jid, inertia(child, -model.child_pos[j]), pin.SE3.Identity())
+        jid_of_body[child] = jid
+    pm.armature = model.armature.copy()
+    return pm
+
+
+def to_pinocchio(model, q, qd, tau):
+    """One state (nq,), (nv,), (nv,) in simkit coordinates -> Pinocchio's."""
+    qp = q.copy()
+    R = spatial.quat_to_mat(q[3:7])
+    qp[3:7] = q[[4, 5, 6, 3]]
+    for s in model.ball_q:
+        qp[s:s + 4] = q[[s + 1, s + 2, s + 3, s]]
+    vp = qd.copy()
+    vp[:3] = R.T @ qd[:3]
+    tp = tau.copy()
+    tp[:3] = R.T @ tau[:3]
+    return qp, vp, tp
+
+
+def from_pinocchio_acc(model, q, qd, a_pin):
+    """Pinocchio's accelerations -> simkit's (root linear acceleration in world)."""
+    R = spatial.quat_to_mat(q[3:7])
+    v_loc = R.T @ qd[:3]
+    out = a_pin.copy()
+    out[:3] = R @ (a_pin[:3] + np.cross(qd[3:6], v_loc))
+    return out
