@@ -88,6 +88,28 @@ class Biped:
         return sum(b.mass for b in self.bodies)
 
 
+def breadth_first(root: str, joints) -> list:
+    """`joints` in breadth-first order from body `root`: each body's child joints keep their
+    given order (SimBiCon's `ArticulatedFigure::addJointsToList`, the order of `.rs` files).
+    Joints not reachable from `root` are left out."""
+    order, bodies = [], [root]
+    for body in bodies:                      # `bodies` grows as the tree is walked
+        for j in joints:
+            if j.parent == body and j.child not in bodies:
+                order.append(j)
+                bodies.append(j.child)
+    return order
+
+
+def resolve_joint(name: str, stance: str) -> str:
+    """The joint a trajectory name targets in `stance`: SWING_X -> rX in left stance, lX in right;
+    STANCE_X -> lX in left, rX in right; 'root' and exact joint names stay as they are."""
+    for prefix, side in (("SWING_", "rl"), ("STANCE_", "lr")):
+        if name.startswith(prefix):
+            return side[STANCES.index(stance)] + name[len(prefix):]
+    return name
+
+
 @dataclass(frozen=True)
 class JointState:
     quat: Quat                       # relative orientation q_parent* q_child
