@@ -1,0 +1,333 @@
+"""Our own TOML format for bipeds, start states, controllers and gaits.
+
+Each document names its kind in a `format` key (`FORMATS`); its other keys are the fields of
+the schema dataclass, nested tables for nested dataclasses, arrays for tuples (a knot is
+`[phase, value]`); a key left out takes the schema's default. Two tables may instead be a
+string naming another file: a gait's `biped` (a built-in biped name such as "bipV2", or a path
+ending in .toml, relative to the gait file) and a controller's `start` (a state TOML file).
+A start state's `joints` is a table keyed by joint name, in the biped's joint order.
+
+Reading checks unknown keys, types and values, and that a gait's controller names only joints
+its biped has; problems raise FormatError(path, None, key path, problem).
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import tomllib
+import types
+import typing
+from pathlib import Path
+
+import tomli_w
+
+from gaits.errors import FormatError, MusclegaitError
+from gaits.schema import (JOINT_TYPES, SHAPE_KINDS, STANCES, Biped, Body, Component, ConState,
+                          Controller, Gait, GaitState, Joint, Shape, Trajectory, breadth_first,
+                          resolve_joint)
+
+FORMATS = {Biped: "musclegait-biped/1", GaitState: "musclegait-state/1",
+           Controller: "musclegait-controller/1", Gait: "musclegait-gait/1"}
+AXIS_COUNT = {"ball": 2, "hinge": 1, "universal": 2}
+LIMIT_COUNT = {"ball": 6, "hinge": 2, "universal": 4}
+
+
+def read_biped(path) -> Biped:
+    return read(path, Biped)
+
+
+def read_state(path) -> GaitState:
+    return read(path, GaitState)
+
+
+def read_controller(path) -> Controller:
+    return read(path, Controller)
+
+
+def read_gait(path) -> Gait:
+    return read(path, Gait)
+
+
+def read(path, cls):
+    """The `cls` document (Biped, GaitState, Controller or Gait) in TOML file `path`."""
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            data = tomllib.load(f)
+    except OSError as exc:
+        raise FormatError(path, None, None, f"cannot read the file: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise FormatError(path, None, None, f"not valid TOML: {exc}") from None
+    kind = data.pop("format", None)
+    if kind != FORMATS[cls]:
+        raise FormatError(path, None, "format", f"expected {FORMATS[cls]!r}, got {kind!r}")
+    return _from_toml(cls, data, "", path)
+
+
+def dumps(obj, *, header: str = "", biped_ref: str | None = None) -> str:
+    """TOML text of a Biped, GaitState, Controller or Gait, after `header` as comment lines.
+    A gait's biped is written as the reference `biped_ref` if given, else inline."""
+    data = {"format": FORMATS[type(obj)], **_to_toml(type(obj), obj)}
+    if biped_ref is not None:
+        data["biped"] = biped_ref
+    comments = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines())
+    return comments + _compact(tomli_w.dumps(data))
+
+
+def write(obj, path, *, header: str = "", biped_ref: str | None = None) -> Path:
+    """Write `dumps(obj, ...)` to `path` atomically (a temporary file renamed over it)."""
+    path = Path(path)
+    text = dumps(obj, header=header, biped_ref=biped_ref)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with tmp.open("x", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+# ------------------------------------------------------------------ dataclass <-> TOML values
+
+def _to_toml(tp, value):
+    if dataclasses.is_dataclass(tp):
+        hints = typing.get_type_hints(tp)
+        return {f.name: _to_toml(hints[f.name], getattr(value, f.name))
+                for f in dataclasses.fields(tp) if not _is_default(f, getattr(value, f.name))}
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) is types.UnionType:            # X | None
+        return _to_toml(args[0], value)
+    if _named(tp):
+        return {name: _to_toml(_named(tp), item) for name, item in value}
+    if typing.get_origin(tp) is tuple:
+        return [_to_toml(t, v) for t, v in zip(_item_types(args, len(value)), value)]
+    return value
+
+
+def _is_default(f: dataclasses.Field, value) -> bool:
+    if f.default is not dataclasses.MISSING:
+        return value == f.default
+    return f.default_factory is not dataclasses.MISSING and value == f.default_factory()
+
+
+def _named(tp):
+    """For tuple[tuple[str, X], ...] (entries named by a string, written as a table): X."""
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) is tuple and args[1:] == (...,):
+        inner = typing.get_args(args[0])
+        if typing.get_origin(args[0]) is tuple and len(inner) == 2 and inner[0] is str:
+            return inner[1]
+    return None
+
+
+def _item_types(args, n):
+    return args[:1] * n if args[1:] == (...,) else args
+
+
+def _from_toml(tp, value, where: str, path: Path):
+    def fail(problem):
+        return FormatError(path, None, where or "(document)", problem)
+
+    if dataclasses.is_dataclass(tp):
+        if isinstance(value, str) and tp in FILE_REFERENCES:
+            return FILE_REFERENCES[tp](value, where, path)
+        if not isinstance(value, dict):
+            raise fail("expected a table")
+        return _dataclass(tp, value, where, path)
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) is types.UnionType:
+        return _from_toml(args[0], value, where, path)
+    if _named(tp):
+        if not isinstance(value, dict):
+            raise fail("expected a table of named entries")
+        return tuple((k, _from_toml(_named(tp), v, f"{where}.{k}", path)) for k, v in value.items())
+    if typing.get_origin(tp) is tuple:
+        if not isinstance(value, list):
+            raise fail("expected an array")
+        items = _item_types(args, len(value))
+        if len(items) != len(value):
+            raise fail(f"expected an array of {len(items)} items, got {len(value)}")
+        return tuple(_from_toml(t, v, f"{where}[{i}]", path)
+                     for i, (t, v) in enumerate(zip(items, value)))
+    if tp is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(value, tp) and not (tp is int and isinstance(value, bool)):
+        return value
+    raise fail(f"expected {_TYPE_NAMES[tp]}, got {value!r}")
+
+
+_TYPE_NAMES = {float: "a number", int: "an integer", str: "a string", bool: "true or false",
+               dict: "a table"}
+
+
+def _dataclass(cls, data: dict, where: str, path: Path):
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    hints = typing.get_type_hints(cls)
+    key = (lambda name: f"{where}.{name}" if where else name)
+    for name in data:
+        if name not in fields:
+            raise FormatError(path, None, key(name),
+                              f"unknown key (expected one of: {', '.join(fields)})")
+    for name, f in fields.items():
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        if required and name not in data:
+            raise FormatError(path, None, key(name), "missing")
+    obj = cls(**{name: _from_toml(hints[name], value, key(name), path)
+                 for name, value in data.items()})
+    problem = CHECKS[cls](obj) if cls in CHECKS else None
+    if problem:
+        raise FormatError(path, None, key(problem[0]), problem[1])
+    return obj
+
+
+def _biped_reference(ref: str, where: str, path: Path) -> Biped:
+    if ref.endswith(".toml"):
+        return read_biped(path.parent / ref)
+    from gaits.library import load_biped      # built-in names live there (it imports this module)
+    try:
+        return load_biped(ref)
+    except MusclegaitError as exc:
+        raise FormatError(path, None, where, str(exc)) from None
+
+
+def _state_reference(ref: str, where: str, path: Path) -> GaitState:
+    return read_state(path.parent / ref)
+
+
+FILE_REFERENCES = {Biped: _biped_reference, GaitState: _state_reference}
+
+
+# ------------------------------------------------------------------ value checks
+
+def _check_shape(s: Shape):
+    if s.kind not in SHAPE_KINDS:
+        return "kind", f"expected one of {', '.join(SHAPE_KINDS)}, got {s.kind!r}"
+    if s.kind != "box" and s.radius <= 0:
+        return "radius", "must be > 0"
+
+
+def _check_body(b: Body):
+    if b.mass <= 0:
+        return "mass", "must be > 0"
+    if min(b.inertia) <= 0:
+        return "inertia", "the principal moments must be > 0"
+    if b.friction < 0:
+        return "friction", "must be >= 0"
+    if not 0 <= b.restitution <= 1:
+        return "restitution", "must be in [0, 1]"
+
+
+def _check_joint(j: Joint):
+    if j.type not in JOINT_TYPES:
+        return "type", f"expected one of {', '.join(JOINT_TYPES)}, got {j.type!r}"
+    if len(j.axes) != AXIS_COUNT[j.type]:
+        return "axes", f"a {j.type} joint has {AXIS_COUNT[j.type]} axes"
+    if len(j.limits) not in (0, LIMIT_COUNT[j.type]):
+        return "limits", f"a {j.type} joint has {LIMIT_COUNT[j.type]} limits (or none)"
+
+
+def _check_biped(b: Biped):
+    names = [body.name for body in b.bodies]
+    if not names or names[0] != b.root:
+        return "bodies", f"the root {b.root!r} must be the first body"
+    if len(set(names)) < len(names):
+        return "bodies", "body names must be unique"
+    children = {}
+    for i, j in enumerate(b.joints):
+        for side in ("parent", "child"):
+            if getattr(j, side) not in names:
+                return f"joints[{i}].{side}", f"biped has no body {getattr(j, side)!r}"
+        if j.child == b.root:
+            return f"joints[{i}].child", f"the root {b.root!r} may not have a parent"
+        if j.child in children:
+            return f"joints[{i}].child", f"body {j.child!r} already has a parent ({children[j.child]})"
+        children[j.child] = j.name
+    order = [j.name for j in breadth_first(b.root, b.joints)]
+    if len(order) != len(names) - 1:
+        return "joints", f"every body must be connected to the root {b.root!r} by the joints"
+    if order != [j.name for j in b.joints]:
+        return "joints", f"must be in breadth-first order from the root: {', '.join(order)}"
+
+
+def _check_knots(knots):
+    return any(b[0] <= a[0] for a, b in zip(knots, knots[1:]))
+
+
+def _check_component(c: Component):
+    if _check_knots(c.knots):
+        return "knots", "phases must increase"
+    if c.reverse_on not in (None, *STANCES):
+        return "reverse_on", f"expected {' or '.join(STANCES)}, got {c.reverse_on!r}"
+
+
+def _check_trajectory(t: Trajectory):
+    if _check_knots(t.strength):
+        return "strength", "phases must increase"
+
+
+def _check_state(s: ConState):
+    if s.duration <= 0:
+        return "duration", "must be > 0"
+    if s.transition not in ("footDown", "timeUp"):
+        return "transition", f"expected footDown or timeUp, got {s.transition!r}"
+    if s.stance not in ("left", "right", "reverse", "same"):
+        return "stance", f"expected left, right, reverse or same, got {s.stance!r}"
+    for name in ("d_traj_x", "d_traj_z", "v_traj_x", "v_traj_z"):
+        if _check_knots(getattr(s, name)):
+            return name, "phases must increase"
+
+
+def _check_controller(c: Controller):
+    if [s.index for s in c.states] != list(range(len(c.states))):
+        return "states", "state indices must be 0, 1, 2, ... in order"
+    if not 0 <= c.start_state < len(c.states):
+        return "start_state", f"no state {c.start_state}"
+    if c.starting_stance not in STANCES:
+        return "starting_stance", f"expected left or right, got {c.starting_stance!r}"
+
+
+def _check_gait(g: Gait):
+    """The controller may name only the biped's joints (and 'root')."""
+    joints = [j.name for j in g.biped.joints]
+    for i, gain in enumerate(g.controller.pd):
+        if gain.joint != "root" and gain.joint not in joints:
+            return f"controller.pd[{i}].joint", f"biped {g.biped.name!r} has no joint {gain.joint!r}"
+    for i, state in enumerate(g.controller.states):
+        for k, t in enumerate(state.trajectories):
+            for stance in STANCES:
+                target = resolve_joint(t.joint, stance)
+                if t.joint != "root" and target not in joints:
+                    return (f"controller.states[{i}].trajectories[{k}].joint",
+                            f"{t.joint!r} names joint {target!r}, which biped {g.biped.name!r} lacks")
+    start = g.controller.start
+    if start and [name for name, _ in start.joints] != joints:
+        return "controller.start.joints", f"expected the joints of biped {g.biped.name!r} in " \
+                                          f"order: {', '.join(joints)}"
+
+
+CHECKS = {Shape: _check_shape, Body: _check_body, Joint: _check_joint, Biped: _check_biped,
+          Component: _check_component, Trajectory: _check_trajectory, ConState: _check_state,
+          Controller: _check_controller, Gait: _check_gait}
+
+
+# ------------------------------------------------------------------ layout
+
+# tomli_w puts every array item on its own line; join arrays of numbers, and arrays of such
+# arrays, onto one line when it stays within 100 characters. (tomli_w writes strings on one
+# line, so a line holding only a number and a comma is always an array item.)
+_NUMBERS = re.compile(r"\[\n(?: *[-+0-9.eEinfa]+,\n)+ *\]")
+_ROWS = re.compile(r"\[\n(?: *\[[^\n\"\[]*\],\n)+ *\]")
+
+
+def _compact(text: str) -> str:
+    for pattern in (_NUMBERS, _ROWS):
+        def join(m, text=text):
+            items = [item.strip().rstrip(",") for item in m.group(0)[2:].splitlines()[:-1]]
+            line = "[" + ", ".join(items) + "]"
+            column = m.start() - text.rfind("\n", 0, m.start()) - 1
+            return line if column + len(line) <= 100 else m.group(0)
+        text = pattern.sub(join, text)
+    return text

@@ -1,0 +1,60 @@
+"""`musclegait import-simbicon FILE [-o OUT.toml] [--biped BIPED]`: convert a SimBiCon file to our
+TOML: an .rbs figure to a biped, an .sbc controller (with its loadCharacterState start state)
+to a gait, an .rs state to a start state."""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from gaits.errors import MusclegaitError
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("file", type=Path, help="a SimBiCon .rbs, .sbc or .rs file")
+    parser.add_argument("-o", "--output", type=Path, metavar="OUT.toml",
+                        help="write the TOML here (atomically) instead of to stdout")
+    parser.add_argument("--biped", metavar="BIPED",
+                        help="for .sbc and .rs: the biped, a built-in name or a biped .toml file "
+                             "(default bipV2)")
+
+
+def run(args) -> int:
+    from gaits import library, simbicon, toml_io
+    from gaits.schema import Gait
+
+    kind, ref = args.file.suffix.lower(), None
+    if kind == ".rbs":
+        if args.biped:
+            raise MusclegaitError("--biped applies to .sbc and .rs files, not to .rbs")
+        obj = simbicon.read_rbs(args.file)
+    elif kind in (".sbc", ".rs"):
+        spec = args.biped or "bipV2"
+        biped = library.load_biped(spec)
+        if kind == ".rs":
+            obj = simbicon.read_rs(args.file, biped)
+        else:
+            obj = Gait(args.file.stem, biped, simbicon.read_sbc(args.file, biped))
+            ref = _biped_reference(spec, library.BIPEDS, args.output)
+    else:
+        raise MusclegaitError(f"{args.file}: expected a .rbs, .sbc or .rs file")
+    header = f"Converted from the SimBiCon file {args.file.name} by `musclegait import-simbicon`."
+    if args.output is None:
+        sys.stdout.write(toml_io.dumps(obj, header=header, biped_ref=ref))
+        return 0
+    try:
+        toml_io.write(obj, args.output, header=header, biped_ref=ref)
+    except OSError as exc:
+        raise MusclegaitError(f"cannot write {args.output}: {exc.strerror}") from None
+    print(f"wrote {args.output}", file=sys.stderr)
+    return 0
+
+
+def _biped_reference(spec: str, builtin, output) -> str:
+    """How the gait file names its biped: a built-in name as such, a path relative to the output
+    file's folder (absolute when writing to stdout)."""
+    for name in builtin:
+        if spec.lower() == name.lower():
+            return name
+    path = Path(spec).resolve()
+    return os.path.relpath(path, output.resolve().parent) if output else str(path)
