@@ -165,8 +165,27 @@ def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float = 0.005,
         armature=arm, damping=damp, limit_lo=limit_lo, limit_hi=limit_hi, limit_axes=limit_axes,
         limit_stiffness=limit_stiffness, limit_damping=limit_damping,
         contact={**contact_law.DEFAULTS, **(contact or {})},
-        q_ref=q_ref, **spheres,
+        q_ref=q_ref, **spheres, **_shape_probes(bodies),
     )
+
+
+def _shape_probes(bodies) -> dict:
+    """Points whose height tells whether a body touches the ground: sphere centres, capsule
+    end centres (with their radius) and box corners."""
+    pb, pp, pr = [], [], []
+    for i, body in enumerate(bodies):
+        for sh in body.shapes:
+            if sh.kind == "sphere":
+                pts, r = [sh.a], sh.radius
+            elif sh.kind == "capsule":
+                pts, r = [sh.a, sh.b], sh.radius
+            else:
+                pts = [(x, y, z) for x in (sh.a[0], sh.b[0]) for y in (sh.a[1], sh.b[1]) for z in (sh.a[2], sh.b[2])]
+                r = 0.0
+            for p in pts:
+                pb.append(i), pp.append(p), pr.append(r)
+    return dict(probe_body=np.array(pb, int), probe_pos=np.array(pp, float).reshape(-1, 3),
+                probe_radius=np.array(pr, float))
 
 
 def _contact_spheres(bodies, index, joints) -> dict:

@@ -16,7 +16,8 @@ DEFAULTS = {
     "mu_static": 0.8,
     "mu_dynamic": 0.8,
     "mu_viscous": 0.0,
-    "v_transition": 0.05,  # m/s: slip speed at which friction reaches mu_static
+    "v_transition": 0.1,   # m/s: slip speed at which friction reaches mu_static
+    "max_friction_damping": 3000.0,   # N s/m per sphere: keeps explicit Euler stable on light feet
 }
 
 
@@ -42,7 +43,10 @@ def contact_forces(model: Model, kin: Kinematics):
     v_t = vel.copy()
     v_t[..., 1] = 0.0
     v_s = np.sqrt((v_t * v_t).sum(-1) + 1e-12)
-    v_r = v_s / p["v_transition"]
+    # below the transition speed friction is viscous, mu f_n / v_trans; widen the transition
+    # where that damping would exceed what explicit Euler tolerates on a light foot
+    v_trans = np.maximum(p["v_transition"], p["mu_static"] * f_n / p["max_friction_damping"])
+    v_r = v_s / v_trans
     mu = np.minimum(v_r, 1.0) * (p["mu_dynamic"] + 2.0 * (p["mu_static"] - p["mu_dynamic"]) / (1.0 + v_r * v_r)) \
         + p["mu_viscous"] * v_s
     F = -(f_n * mu / v_s)[..., None] * v_t

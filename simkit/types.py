@@ -68,6 +68,9 @@ class Model:
     foot_bodies: np.ndarray       # (2, 2) [left, right] x [foot, toes] body indices
     sphere_to_body: np.ndarray    # (nb, ns) one-hot: sums sphere forces into their bodies
     sphere_to_foot: np.ndarray    # (2, ns) one-hot: sums sphere forces into each foot
+    probe_body: np.ndarray = None  # (np,) body of each shape probe point (ground-touch test)
+    probe_pos: np.ndarray = None   # (np, 3) probe point in the body frame
+    probe_radius: np.ndarray = None  # (np,) clearance of the probe (sphere/capsule radius)
     contact: dict = field(default_factory=dict)   # contact law constants (simkit.contact)
     gravity: float = 9.8
     q_ref: np.ndarray = None      # (nq,) reference pose (identity rotations)

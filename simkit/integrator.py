@@ -1,0 +1,21 @@
+"""Semi-implicit Euler: velocities first, then positions with the new velocities; the free
+root and ball quaternions are integrated on SO(3) (q ⊗ exp(h ω/2)), hinges additively."""
+from __future__ import annotations
+
+import numpy as np
+
+from simkit import spatial
+from simkit.types import Model
+
+
+def integrate(model: Model, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, h: float):
+    """Returns (q, qd) after one step of length h. q (B,nq), qd (B,nv), qdd (B,nv)."""
+    qd = qd + h * qdd
+    q = q.copy()
+    q[:, :3] += h * qd[:, :3]
+    q[:, 3:7] = spatial.quat_integrate(q[:, 3:7], qd[:, 3:6], h)
+    bq = model.ball_q[:, None] + np.arange(4)
+    bv = model.ball_v[:, None] + np.arange(3)
+    q[:, bq] = spatial.quat_integrate(q[:, bq], qd[:, bv], h)
+    q[:, model.scalar_q] += h * qd[:, model.scalar_v]
+    return q, qd
