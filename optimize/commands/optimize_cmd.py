@@ -1,0 +1,86 @@
+"""`musclegait optimize [EXPERIMENT.toml]`: run an optimization experiment into a run file.
+
+Progress goes to stderr, one line per generation; the outcome to stdout (text, or `--json`).
+Without a file it runs the embedded quickstart experiment. `--seed` and `--generations` become
+overrides stored with the experiment (they change the results); the evaluator options do not
+(every backend gives the same results).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+BACKENDS = ("serial", "process", "ray")
+
+
+def add_evaluator_arguments(p) -> None:
+    p.add_argument("--backend", choices=BACKENDS, help="where rollouts run (default: the experiment's)")
+    p.add_argument("--workers", type=int, help="worker processes / Ray CPUs (0 = every core)")
+    p.add_argument("--address", help="Ray cluster to join: auto or HOST:PORT")
+    out = p.add_mutually_exclusive_group()
+    out.add_argument("--quiet", action="store_true", help="no progress lines")
+    out.add_argument("--json", action="store_true", help="print the outcome as JSON")
+
+
+def add_arguments(p) -> None:
+    p.add_argument("experiment", nargs="?", help="experiment TOML file (default: the quickstart experiment)")
+    p.add_argument("--generations", type=int, help="stop after N generations")
+    p.add_argument("--seed", type=int, help="random seed of the driver")
+    p.add_argument("--out", help="run file to create (default: runs/<name>-<UTC time>.h5)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override an experiment value, e.g. driver.popsize=8 (TOML value)")
+    add_evaluator_arguments(p)
+
+
+def _duration(seconds: float) -> str:
+    m, s = divmod(int(round(seconds)), 60)
+    h, m = divmod(m, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
+
+
+def progress_line(r) -> str:
+    """One generation as a line: gen, evals, best, median, failures by reason, rollouts/s, ETA."""
+    total = f"/{r.generations}" if r.generations else ""
+    failed = sum(r.failures.values())
+    reasons = ", ".join(f"{k} {v}" for k, v in sorted(r.failures.items()))
+    line = (f"gen {r.generation + 1:>4}{total}  evals {r.evaluations:>6}  best {r.best:<11.6g} "
+            f"median {r.median:<11.6g} failed {failed}{f' ({reasons})' if reasons else ''}  "
+            f"{r.rollouts_per_s:.1f} rollouts/s")
+    return line + (f"  ETA {_duration(r.eta_s)}" if r.eta_s is not None else "")
+
+
+def print_progress(report) -> None:
+    print(progress_line(report), file=sys.stderr, flush=True)
+
+
+def print_summary(summary, as_json: bool) -> None:
+    if as_json:
+        best = summary.best_fitness if math.isfinite(summary.best_fitness) else None
+        print(json.dumps({**vars(summary), "best_fitness": best}, indent=2))
+        return
+    head = {"": "nothing to do", "interrupted": "interrupted"}.get(summary.stop, f"stopped: {summary.stop}")
+    print(f"{summary.path}: {head}; {summary.generations} generations, {summary.evaluations} rollouts, "
+          f"best fitness {summary.best_fitness:.6g} ({_duration(summary.wall_s)})")
+    if summary.failures:
+        print("failures: " + ", ".join(f"{k} {v}" for k, v in sorted(summary.failures.items())))
+    if summary.stop == "interrupted":
+        print(f"continue with: musclegait resume {summary.path}")
+    elif summary.generations:
+        print(f"best rollout: musclegait show {summary.path} --rollout best")
+
+
+def run(args) -> int:
+    from optimize.experiment import load_experiment
+    from optimize.run import optimize
+    overrides = list(args.set)
+    if args.seed is not None:
+        overrides.append(f"seed={args.seed}")
+    if args.generations is not None:
+        overrides.append(f"driver.stop.generations={args.generations}")
+    experiment = load_experiment(args.experiment, overrides)
+    summary = optimize(experiment, args.out, backend=args.backend, workers=args.workers,
+                       address=args.address, progress=None if args.quiet else print_progress)
+    print_summary(summary, args.json)
+    return 130 if summary.stop == "interrupted" else 0
+

@@ -1,0 +1,23 @@
+"""`musclegait resume RUN.h5`: continue an optimization run from its last committed generation.
+
+Without `--generations` it runs until the stored experiment's stop rules (after Ctrl-C or a
+killed optimizer); with `--generations N` exactly N more generations (to extend a finished run).
+The continuation is bit-identical to a run that was never interrupted.
+"""
+from __future__ import annotations
+
+from optimize.commands.optimize_cmd import add_evaluator_arguments, print_progress, print_summary
+
+
+def add_arguments(p) -> None:
+    p.add_argument("run_file", metavar="RUN.h5", help="run file written by musclegait optimize")
+    p.add_argument("--generations", type=int, help="run N more generations")
+    add_evaluator_arguments(p)
+
+
+def run(args) -> int:
+    from optimize.run import resume
+    summary = resume(args.run_file, args.generations, backend=args.backend, workers=args.workers,
+                     address=args.address, progress=None if args.quiet else print_progress)
+    print_summary(summary, args.json)
+    return 130 if summary.stop == "interrupted" else 0

@@ -1,0 +1,166 @@
+"""Evaluators: run a population's rollouts serially, on a local process pool, or on Ray.
+
+All share one interface:
+    evaluator.evaluate(X (lambda, D)) -> list of lambda results, in the order of X
+    evaluator.close()
+    evaluator.workers                      how many chunks a population is split into
+and take a picklable worker function `fn(spec, X_chunk (n, D)) -> list of n results`, called
+with each worker's share of the population as one batch (`optimize.worker.simulate_chunk` in
+production, a cheap function in tests). Rollouts must not depend on the chunking (the simulator
+guarantees it per row), so every backend and worker count gives the same results.
+
+A worker process that dies (SIGKILL, segfault, out of memory) costs only its chunk: the chunk is
+re-run, up to `max_attempts` times, then the run stops with an error.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import socket
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+
+import numpy as np
+
+from gaits.errors import MusclegaitError
+
+MAX_ATTEMPTS = 3
+# fork is unsafe in a process running threads (h5py, Ray); forkserver is where there is one.
+START_METHOD = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+
+
+def cores() -> int:
+    """CPU cores this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _chunks(n: int, workers: int) -> list[np.ndarray]:
+    """Row indices of each worker's share: at most `workers` contiguous, near-equal chunks."""
+    return [c for c in np.array_split(np.arange(n), min(workers, n)) if len(c)]
+
+
+def _too_many_attempts(what: str) -> MusclegaitError:
+    return MusclegaitError(f"{what} died {MAX_ATTEMPTS} times running the same rollouts; "
+                           "the run stops (resume it once the cause is fixed)")
+
+
+class SerialEvaluator:
+    """Everything in this process, the whole population as one batch."""
+    workers = 1
+
+    def __init__(self, fn, spec):
+        self.fn, self.spec = fn, spec
+
+    def evaluate(self, X) -> list:
+        return list(self.fn(self.spec, np.asarray(X, float)))
+
+    def close(self) -> None:
+        pass
+
+
+class ProcessEvaluator:
+    """A local `ProcessPoolExecutor` (explicit start method), one chunk per worker."""
+
+    def __init__(self, fn, spec, workers: int = 0):
+        self.fn, self.spec = fn, spec
+        self.workers = workers or cores()
+        self.pool = self._new_pool()
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context(START_METHOD))
+
+    def evaluate(self, X) -> list:
+        X = np.asarray(X, float)
+        chunks = _chunks(len(X), self.workers)
+        done: dict[int, list] = {}
+        for _ in range(MAX_ATTEMPTS):
+            futures = {self.pool.submit(self.fn, self.spec, X[chunks[c]]): c
+                       for c in range(len(chunks)) if c not in done}
+            broken = False
+            for future in as_completed(futures):
+                try:
+                    done[futures[future]] = future.result()
+                except BrokenProcessPool:                  # a worker died: this chunk re-runs
+                    broken = True
+            if not broken:
+                return [r for c in range(len(chunks)) for r in done[c]]
+            self.pool.shutdown(wait=True)
+            self.pool = self._new_pool()
+        raise _too_many_attempts("a worker process")
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class RayEvaluator:
+    """Ray tasks, one per chunk, collected with `ray.wait`; a task lost with its worker or node
+    is resubmitted. address: "auto" | "HOST:PORT" joins a cluster, None starts a local Ray with
+    `workers` CPUs (0 = all cores)."""
+
+    def __init__(self, fn, spec, workers: int = 0, address: str | None = None):
+        try:
+            import ray
+        except ImportError:
+            raise MusclegaitError("the ray backend needs the `ray` package (pip install ray)") from None
+        self.ray = ray
+        if address and address != "auto":
+            _check_reachable(address)
+        try:
+            if address:
+                ray.init(address=address, include_dashboard=False, log_to_driver=False)
+            else:
+                ray.init(address="local", num_cpus=workers or cores(), include_dashboard=False,
+                         log_to_driver=False)
+        except Exception as exc:           # ConnectionError, AuthenticationError, RuntimeError...
+            where = f"at {address!r}" if address else "locally"
+            raise MusclegaitError(f"cannot start or join Ray {where}: "
+                                  f"{str(exc).splitlines()[0]}") from None
+        self.workers = workers or int(ray.cluster_resources().get("CPU", 1))
+        self.task = ray.remote(fn)
+        self.spec_ref = ray.put(spec)
+
+    def evaluate(self, X) -> list:
+        ray = self.ray
+        lost = (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
+                ray.exceptions.ObjectLostError, ray.exceptions.LocalRayletDiedError)
+        X = np.asarray(X, float)
+        chunks = _chunks(len(X), self.workers)
+        attempts = [1] * len(chunks)
+        pending = {self.task.remote(self.spec_ref, X[c]): i for i, c in enumerate(chunks)}
+        done: dict[int, list] = {}
+        while pending:
+            (ref,), _ = ray.wait(list(pending), num_returns=1)
+            i = pending.pop(ref)
+            try:
+                done[i] = ray.get(ref)
+            except lost:
+                if attempts[i] == MAX_ATTEMPTS:
+                    raise _too_many_attempts("a Ray worker") from None
+                attempts[i] += 1
+                pending[self.task.remote(self.spec_ref, X[chunks[i]])] = i
+        return [r for i in range(len(chunks)) for r in done[i]]
+
+    def close(self) -> None:
+        self.ray.shutdown()
+
+
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """Fail fast, with one line, when nothing listens at a Ray "HOST:PORT" address."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        raise MusclegaitError(f"Ray address {address!r}: expected auto or HOST:PORT")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise MusclegaitError(f"no Ray cluster answers at {address!r} ({exc.strerror or exc})") from None
+
+
+def make_evaluator(backend: str, fn, spec, workers: int = 0, address: str | None = None):
+    """The evaluator for an experiment's `[evaluator]` settings (or the CLI's overrides)."""
+    if backend == "serial":
+        return SerialEvaluator(fn, spec)
+    if backend == "process":
+        return ProcessEvaluator(fn, spec, workers)
+    if backend == "ray":
+        return RayEvaluator(fn, spec, workers, address)
+    raise MusclegaitError(f"unknown backend {backend!r} (backends: serial, process, ray)")

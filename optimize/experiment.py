@@ -1,0 +1,365 @@
+"""The experiment file (TOML): what to optimize, how, and where to run it (SPEC §6).
+
+    name = "fwalk_pd_cma"           gait = "fWalk"        actuation = "torque"
+    duration = 10.0                 dt = 0.0005           seed = 0
+    [objective]   feedback_torque = 1.0  |  target_speed = { weight = 1.0, speed = 1.2 } ...
+    [failures]    penalty = 1e6, com_drop = { ratio = 0.9 }, self_collision = true ...
+    [[parameters]] select = "pd.*.kp", bounds = [0.25, 4.0], relative = "factor", precision = 1.0
+    [driver]      kind = "cma" | "random", popsize, sigma0, restarts, restart_strategy
+    [driver.stop] generations, evaluations, target, stagnation
+    [evaluator]   backend = "serial" | "process" | "ray", workers (0 = all cores), address
+    [logging]     groups = [...], rate_hz, subset = "all" | "best" | "none"
+
+`load_experiment(path, overrides)` parses, applies `--set key.path=value` overrides (values are
+TOML: `--set driver.popsize=8`, `--set 'logging.groups=["com"]'`, bare words are strings) and
+validates everything that needs no gait; `ParamSpace.build` then checks the parameter names
+against the gait. Every problem is one `MusclegaitError` line naming the key.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from gaits.errors import FormatError, MusclegaitError
+from optimize.failures import FAILURES, REQUIRED_FAILURES
+from optimize.objectives import OBJECTIVES
+from optimize.params import ParamSpec
+
+ACTUATIONS = ("torque",)            # "muscle" arrives with the muscle issue
+BACKENDS = ("serial", "process", "ray")
+SUBSETS = ("all", "best", "none")   # whose trajectories are kept: every rollout, each generation's best, none
+LOG_GROUPS = ("body_poses", "q_qd", "com", "feedback_torques", "controller", "contact")
+RESTART_STRATEGIES = ("ipop", "bipop")
+_REQUIRED = object()
+
+
+@dataclass(frozen=True)
+class StopRules:
+    """Stop when any limit is reached: generations, evaluations (rollouts), best fitness <= target,
+    or `stagnation` generations without a new best. None = no such limit."""
+    generations: int | None = None
+    evaluations: int | None = None
+    target: float | None = None
+    stagnation: int | None = None
+
+
+@dataclass(frozen=True)
+class DriverSettings:
+    kind: str                        # a key of optimize.drivers.DRIVERS
+    popsize: int
+    stop: StopRules
+    sigma0: float = 0.2              # cma: initial step, in units of each parameter's scale
+    restarts: int = 0                # cma: restarts after convergence (population grows)
+    restart_strategy: str = "ipop"   # cma: "ipop" | "bipop"
+
+
+@dataclass(frozen=True)
+class EvaluatorSettings:
+    backend: str = "process"
+    workers: int = 0                 # 0 = one per core (process) / every CPU of the cluster (ray)
+    address: str | None = None       # ray: "auto" | "HOST:PORT"; None starts a local Ray
+
+
+@dataclass(frozen=True)
+class LoggingSettings:
+    groups: tuple[str, ...] = ("body_poses", "com", "feedback_torques", "contact", "controller")
+    rate_hz: float = 50.0
+    subset: str = "all"
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A validated experiment. objective: term -> settings (with "weight"); failures: enabled
+    failure -> settings; text: the TOML to store in the run file (overrides applied)."""
+    name: str
+    gait: str
+    actuation: str
+    duration: float
+    dt: float
+    seed: int
+    objective: dict
+    failures: dict
+    penalty: float
+    parameters: tuple[ParamSpec, ...]
+    driver: DriverSettings
+    evaluator: EvaluatorSettings
+    logging: LoggingSettings
+    text: str
+    source: str
+
+
+class _Table:
+    """Typed reads from one TOML table; `finish()` rejects the keys nobody read."""
+
+    def __init__(self, data: dict, prefix: str, source: str):
+        self.data, self.prefix, self.source, self.read = data, prefix, source, set()
+
+    def error(self, key: str, problem: str) -> FormatError:
+        return FormatError(self.source, None, f"{self.prefix}{key}", problem)
+
+    def get(self, key: str, kind: type | tuple, default=_REQUIRED, check=None, why: str = ""):
+        self.read.add(key)
+        if key not in self.data:
+            if default is _REQUIRED:
+                raise self.error(key, "missing")
+            return default
+        value = self.data[key]
+        kinds = kind if isinstance(kind, tuple) else (kind,)
+        ok = any(isinstance(value, k) and not (isinstance(value, bool) and k is not bool) for k in kinds)
+        if float in kinds and isinstance(value, int) and not isinstance(value, bool):
+            value, ok = float(value), True
+        if not ok:
+            names = " or ".join(k.__name__ for k in kinds)
+            raise self.error(key, f"must be {names} (got {value!r})")
+        if check is not None and not check(value):
+            raise self.error(key, f"{why} (got {value!r})")
+        return value
+
+    def choice(self, key: str, options, default=_REQUIRED):
+        return self.get(key, str, default, lambda v: v in options, f"must be one of {', '.join(options)}")
+
+    def table(self, key: str) -> _Table:
+        return _Table(self.get(key, dict, {}), f"{self.prefix}{key}.", self.source)
+
+    def finish(self) -> None:
+        unknown = sorted(set(self.data) - self.read)
+        if unknown:
+            known = ", ".join(sorted(self.read))
+            raise self.error(unknown[0], f"unknown key (known here: {known})")
+
+
+def _positive(v) -> bool:
+    return v > 0 and math.isfinite(v)
+
+
+def _settings(t: _Table, defaults: dict) -> dict:
+    return {k: t.get(k, type(d), d) for k, d in defaults.items()}
+
+
+def _objective(t: _Table) -> dict:
+    terms = {}
+    for name in list(t.data):
+        if name not in OBJECTIVES:
+            raise t.error(name, f"unknown objective term (terms: {', '.join(OBJECTIVES)})")
+        if isinstance(t.data[name], dict):
+            sub = t.table(name)
+            settings = {"weight": sub.get("weight", float, 1.0), **_settings(sub, OBJECTIVES[name].settings)}
+            sub.finish()
+        else:
+            settings = {"weight": t.get(name, float), **OBJECTIVES[name].settings}
+        if settings["weight"] != 0:
+            terms[name] = settings
+    t.finish()
+    if not terms:
+        raise t.error("", "no objective term has a non-zero weight")
+    return terms
+
+
+def _failures(t: _Table) -> tuple[dict, float]:
+    penalty = t.get("penalty", float, 1e6, _positive, "must be positive")
+    enabled = {}
+    for name, cls in FAILURES.items():
+        value = t.data.get(name, cls.default_enabled)
+        if isinstance(value, dict):
+            sub = t.table(name)
+            enabled[name] = _settings(sub, cls.settings)
+            sub.finish()
+        elif t.get(name, bool, cls.default_enabled):
+            enabled[name] = dict(cls.settings)
+        elif name in REQUIRED_FAILURES:
+            raise t.error(name, "cannot be turned off")
+    t.finish()
+    return enabled, penalty
+
+
+def _parameters(entries, source: str) -> tuple[ParamSpec, ...]:
+    if not isinstance(entries, list) or not entries:
+        raise FormatError(source, None, "parameters", "give at least one [[parameters]] entry")
+    specs = []
+    for i, entry in enumerate(entries):
+        if not isinstance(entry, dict):
+            raise FormatError(source, None, f"parameters[{i}]", "must be a table")
+        t = _Table(entry, f"parameters[{i}].", source)
+        select = t.get("select", str)
+        bounds = t.get("bounds", list, check=lambda b: len(b) == 2 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in b), why="must be [lo, hi]")
+        if bounds[0] > bounds[1]:
+            raise t.error("bounds", f"lo > hi ({bounds[0]:g} > {bounds[1]:g})")
+        specs.append(ParamSpec(
+            select=select, bounds=(float(bounds[0]), float(bounds[1])),
+            relative=t.choice("relative", ("factor", "offset"), None),
+            start=t.get("start", float, None),
+            scale=t.get("scale", float, None, _positive, "must be positive"),
+            precision=t.get("precision", float, None, lambda v: v >= 0, "must be >= 0"),
+            where=f"parameters[{i}]"))
+        if specs[-1].start is not None and specs[-1].relative is None and \
+                not bounds[0] <= specs[-1].start <= bounds[1]:
+            raise t.error("start", f"{specs[-1].start:g} is outside bounds [{bounds[0]:g}, {bounds[1]:g}]")
+        t.finish()
+    return tuple(specs)
+
+
+def _driver(t: _Table) -> DriverSettings:
+    kind = t.choice("kind", ("cma", "random"))
+    s = t.table("stop")
+    count = (lambda v: v >= 1, "must be >= 1")
+    stop = StopRules(generations=s.get("generations", int, None, *count),
+                     evaluations=s.get("evaluations", int, None, *count),
+                     target=s.get("target", float, None),
+                     stagnation=s.get("stagnation", int, None, *count))
+    s.finish()
+    if stop.generations is None and stop.evaluations is None:
+        raise s.error("generations", "give generations or evaluations (a limit on the run)")
+    least = 2 if kind == "cma" else 1
+    settings = dict(kind=kind, stop=stop,
+                    popsize=t.get("popsize", int, 16, lambda v: v >= least, f"popsize must be >= {least}"))
+    if kind == "cma":
+        settings.update(sigma0=t.get("sigma0", float, 0.2, _positive, "must be positive"),
+                        restarts=t.get("restarts", int, 0, lambda v: v >= 0, "must be >= 0"),
+                        restart_strategy=t.choice("restart_strategy", RESTART_STRATEGIES, "ipop"))
+    t.finish()
+    return DriverSettings(**settings)
+
+
+def _evaluator(t: _Table) -> EvaluatorSettings:
+    e = EvaluatorSettings(backend=t.choice("backend", BACKENDS, "process"),
+                          workers=t.get("workers", int, 0, lambda v: v >= 0, "must be >= 0"),
+                          address=t.get("address", str, None))
+    t.finish()
+    if e.address is not None and e.backend != "ray":
+        raise t.error("address", f"only the ray backend takes an address (backend is {e.backend!r})")
+    return e
+
+
+def _logging(t: _Table) -> LoggingSettings:
+    groups = t.get("groups", list, list(LoggingSettings.groups))
+    for g in groups:
+        if g not in LOG_GROUPS:
+            raise t.error("groups", f"unknown channel group {g!r} (groups: {', '.join(LOG_GROUPS)})")
+    log = LoggingSettings(groups=tuple(groups),
+                          rate_hz=t.get("rate_hz", float, LoggingSettings.rate_hz, _positive, "must be positive"),
+                          subset=t.choice("subset", SUBSETS, "all"))
+    t.finish()
+    return log
+
+
+def apply_override(data: dict, assignment: str) -> None:
+    """Apply one `key.path=value` to the parsed TOML (in place); value is TOML, else a string."""
+    key, sep, raw = assignment.partition("=")
+    if not sep or not key.strip():
+        raise MusclegaitError(f"--set {assignment!r}: expected key.path=value")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    *parents, last = key.strip().split(".")
+    node = data
+    for part in parents:
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise MusclegaitError(f"--set {key}: no entry {part!r} in a list of {len(node)}")
+            node = node[int(part)]
+        else:
+            node = node.setdefault(part, {})
+        if not isinstance(node, (dict, list)):
+            raise MusclegaitError(f"--set {key}: {part!r} is not a table")
+    if isinstance(node, list):
+        if not last.isdigit() or int(last) >= len(node):
+            raise MusclegaitError(f"--set {key}: no entry {last!r} in a list of {len(node)}")
+        node[int(last)] = value
+    else:
+        node[last] = value
+
+
+def parse_experiment(text: str, source: str = "<experiment>", overrides=()) -> Experiment:
+    """Validate an experiment given as TOML text; `overrides` are `key.path=value` strings."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise FormatError(source, None, "", f"not valid TOML: {exc}") from None
+    for assignment in overrides:
+        apply_override(data, assignment)
+    if overrides:
+        import tomli_w
+        header = f"# {source} with --set " + " --set ".join(overrides) + "\n"
+        text = header + tomli_w.dumps(data)
+    t = _Table(data, "", source)
+    fields = dict(
+        name=t.get("name", str, Path(source).stem),
+        gait=t.get("gait", str),
+        actuation=t.choice("actuation", ACTUATIONS, "torque"),
+        duration=t.get("duration", float, 10.0, _positive, "must be positive"),
+        dt=t.get("dt", float, 0.0005, _positive, "must be positive"),
+        seed=t.get("seed", int, 0, lambda v: 0 <= v < 2**32, "must be in [0, 2**32)"),
+        objective=_objective(t.table("objective")),
+        parameters=_parameters(t.get("parameters", list, []), source),
+        driver=_driver(t.table("driver")),
+        evaluator=_evaluator(t.table("evaluator")),
+        logging=_logging(t.table("logging")))
+    fields["failures"], fields["penalty"] = _failures(t.table("failures"))
+    t.finish()
+    return Experiment(**fields, text=text, source=source)
+
+
+def load_experiment(path: str | Path | None, overrides=()) -> Experiment:
+    """Read and validate an experiment file; None gives the embedded default (`DEFAULT_EXPERIMENT`)."""
+    if path is None:
+        return parse_experiment(DEFAULT_EXPERIMENT, "<default experiment: quickstart>", overrides)
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise MusclegaitError(f"{path}: cannot read the experiment file ({exc.strerror})") from None
+    return parse_experiment(text, str(path), overrides)
+
+
+# The experiment `musclegait optimize` runs when given no file: experiments/quickstart.toml
+# (a test keeps the two identical).
+DEFAULT_EXPERIMENT = """\
+# Quickstart: CMA-ES on the PD gains of fWalk's legs, small enough for a laptop (a few minutes
+# on 2 cores). `musclegait optimize` without a file runs this experiment.
+name = "quickstart"
+gait = "fWalk"
+actuation = "torque"
+duration = 4.0
+seed = 0
+
+[objective]
+feedback_torque = 1.0        # the report's objective: mean over time of sum_j |tau_j|
+
+[failures]
+com_drop = { ratio = 0.9 }
+heading = { max_deviation_deg = 45.0 }
+leg_crossing = true
+
+[[parameters]]
+select = "pd.[lr]Hip.k?"
+bounds = [0.5, 2.0]
+relative = "factor"
+
+[[parameters]]
+select = "pd.[lr]Knee.k?"
+bounds = [0.5, 2.0]
+relative = "factor"
+
+[[parameters]]
+select = "pd.[lr]Ankle.k?"
+bounds = [0.5, 2.0]
+relative = "factor"
+
+[driver]
+kind = "cma"
+popsize = 8
+sigma0 = 0.2
+stop = { generations = 6 }
+
+[evaluator]
+backend = "process"
+
+[logging]
+groups = ["body_poses", "com", "feedback_torques", "contact"]
+rate_hz = 30.0
+subset = "all"
+"""

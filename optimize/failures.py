@@ -1,0 +1,181 @@
+"""Failure criteria of a rollout (SPEC §5) as monitors the simulator calls every control step.
+
+Monitor protocol (what `simkit.rollout(..., monitors=[...])` calls):
+    monitor = FAILURES[name](model, **settings)      # fresh for every rollout batch (may keep state)
+    monitor.name                                     # the failure reason recorded
+    monitor(model, obs) -> (B,) bool                 # True where the row fails at this step
+The simulator stops a row at its first failure and records (name, obs.t).
+
+FAILURES holds each criterion with its `settings` (defaults, the experiment's keys) and whether it
+is on by default; `diverged` is always on.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from gaits.errors import MusclegaitError
+
+
+def _wrap(angle):
+    """Angle difference wrapped to [-pi, pi)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def _foot_bodies(model) -> tuple[list[int], list[int]]:
+    """Body indices of the feet and toes: (left ones, right ones), from the body names."""
+    feet = [(i, n) for i, n in enumerate(model.body_names) if "foot" in n.lower() or "toe" in n.lower()]
+    left = [i for i, n in feet if n[0].lower() == "l"]
+    right = [i for i, n in feet if n[0].lower() == "r"]
+    if not left or not right:
+        raise MusclegaitError(f"biped {model.biped.name!r}: cannot tell left and right feet "
+                              f"from the body names {', '.join(model.body_names)}")
+    return left, right
+
+
+class ComDrop:
+    """The COM height falls below `ratio` x its height at the first control step."""
+    name = "com_drop"
+    settings = {"ratio": 0.9}
+    default_enabled = True
+
+    def __init__(self, model, ratio: float):
+        self.ratio, self.start_height = ratio, None
+
+    def __call__(self, model, obs):
+        height = obs.com[:, 1]
+        if self.start_height is None:
+            self.start_height = height.copy()
+        return height < self.ratio * self.start_height
+
+
+class Heading:
+    """The pelvis heading deviates more than `max_deviation_deg` from `target_deg` (SimBiCon's
+    desired heading, 0 = facing +z)."""
+    name = "heading"
+    settings = {"max_deviation_deg": 45.0, "target_deg": 0.0}
+    default_enabled = True
+
+    def __init__(self, model, max_deviation_deg: float, target_deg: float):
+        self.limit, self.target = np.radians(max_deviation_deg), np.radians(target_deg)
+
+    def __call__(self, model, obs):
+        return np.abs(_wrap(obs.heading - self.target)) > self.limit
+
+
+class LegCrossing:
+    """The feet swap sides: in the heading frame the left foot is right of the right foot
+    (lateral offset below `margin` metres)."""
+    name = "leg_crossing"
+    settings = {"margin": 0.0}
+    default_enabled = True
+
+    def __init__(self, model, margin: float):
+        (self.left, *_), (self.right, *_) = _foot_bodies(model)
+        self.margin = margin
+
+    def __call__(self, model, obs):
+        offset = obs.body_pos[:, self.left] - obs.body_pos[:, self.right]      # (B, 3)
+        # the heading frame's left axis: +x turned by the heading about +y
+        lateral = offset[:, 0] * np.cos(obs.heading) - offset[:, 2] * np.sin(obs.heading)
+        return lateral < self.margin
+
+
+class NonFootContact:
+    """A body other than the feet and toes touches the ground."""
+    name = "non_foot_contact"
+    settings = {}
+    default_enabled = False
+
+    def __init__(self, model):
+        left, right = _foot_bodies(model)
+        self.others = np.setdiff1d(np.arange(len(model.body_names)), left + right)
+
+    def __call__(self, model, obs):
+        return obs.body_contact[:, self.others].any(axis=1)
+
+
+def _rotate(quat, v):
+    """Rotate vectors v (..., 3) by unit quaternions quat (..., 4) (w, x, y, z)."""
+    w, u = quat[..., :1], quat[..., 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def _segment_distance(p1, q1, p2, q2):
+    """Distance between segments [p1, q1] and [p2, q2], all (..., 3) (Ericson, RTCD §5.1.9)."""
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a, e = (d1 * d1).sum(-1), (d2 * d2).sum(-1)
+    b, c, f = (d1 * d2).sum(-1), (d1 * r).sum(-1), (d2 * r).sum(-1)
+    denom = a * e - b * b
+    safe = np.where(denom > 1e-12 * a * e, denom, 1.0)
+    s = np.where(denom > 1e-12 * a * e, np.clip((b * f - c * e) / safe, 0.0, 1.0), 0.0)
+    t = (b * s + f) / e
+    s = np.where(t < 0, np.clip(-c / a, 0.0, 1.0), np.where(t > 1, np.clip((b - c) / a, 0.0, 1.0), s))
+    t = np.clip(t, 0.0, 1.0)
+    gap = (p1 + d1 * s[..., None]) - (p2 + d2 * t[..., None])
+    return np.sqrt((gap * gap).sum(-1))
+
+
+class SelfCollision:
+    """A capsule of one leg intersects a capsule of the other (legs = bodies from each foot up
+    to, not including, the root)."""
+    name = "self_collision"
+    settings = {}
+    default_enabled = False
+
+    def __init__(self, model):
+        biped = model.biped
+        parent_of = {j.child: j.parent for j in biped.joints}
+        legs = []
+        for side in _foot_bodies(model):
+            chain, body = [], model.body_names[side[0]]
+            while body != biped.root:
+                chain.append(body)
+                body = parent_of[body]
+            legs.append([(model.body_names.index(b), s) for b in chain
+                         for s in biped.body(b).shapes if s.kind == "capsule"])
+        pairs = [(i, si, j, sj) for i, si in legs[0] for j, sj in legs[1]]
+        if not pairs:
+            raise MusclegaitError(f"biped {biped.name!r}: self_collision needs capsules on both legs")
+        self.body_a = np.array([p[0] for p in pairs])
+        self.body_b = np.array([p[2] for p in pairs])
+        self.ends_a = np.array([(p[1].a, p[1].b) for p in pairs])          # (P, 2, 3) body frame
+        self.ends_b = np.array([(p[3].a, p[3].b) for p in pairs])
+        self.reach = np.array([p[1].radius + p[3].radius for p in pairs])   # (P,)
+
+    def _world(self, obs, bodies, ends):
+        pos, quat = obs.body_pos[:, bodies, None], obs.body_quat[:, bodies, None]   # (B, P, 1, .)
+        return pos + _rotate(quat, ends)                                      # (B, P, 2, 3)
+
+    def __call__(self, model, obs):
+        a, b = self._world(obs, self.body_a, self.ends_a), self._world(obs, self.body_b, self.ends_b)
+        dist = _segment_distance(a[:, :, 0], a[:, :, 1], b[:, :, 0], b[:, :, 1])   # (B, P)
+        return (dist < self.reach).any(axis=1)
+
+
+class Diverged:
+    """The state is not finite, or a body moves faster than `max_speed` m/s or spins faster than
+    `max_spin` rad/s."""
+    name = "diverged"
+    settings = {"max_speed": 50.0, "max_spin": 500.0}
+    default_enabled = True
+
+    def __init__(self, model, max_speed: float, max_spin: float):
+        self.max_speed, self.max_spin = max_speed, max_spin
+
+    def __call__(self, model, obs):
+        finite = np.isfinite(obs.q).all(1) & np.isfinite(obs.qd).all(1) & np.isfinite(obs.com).all(1)
+        with np.errstate(invalid="ignore"):
+            fast = (np.linalg.norm(obs.body_vel, axis=-1).max(1) > self.max_speed) | \
+                   (np.linalg.norm(obs.body_omega, axis=-1).max(1) > self.max_spin)
+        return ~finite | fast
+
+
+FAILURES = {cls.name: cls for cls in (ComDrop, Heading, LegCrossing, NonFootContact,
+                                      SelfCollision, Diverged)}
+REQUIRED_FAILURES = ("diverged",)
+
+
+def make_monitors(failures: dict, model) -> list:
+    """Fresh monitors for one rollout batch: failures is {name: settings} of the enabled ones."""
+    return [FAILURES[name](model, **settings) for name, settings in failures.items()]

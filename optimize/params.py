@@ -1,0 +1,265 @@
+"""Named optimization parameters of a SimBiCon controller, and the map x <-> Controller.
+
+Every parameter has a dotted name; a *group* (the part before the first dot) knows how to list,
+read and write its parameters on a `Controller`:
+
+    pd.<joint>.kp|kd                                PD gains (joint name or `root`)
+    knot.<trajectory>.<component>.<k>               value of knot k of a target spline
+    feedback.<trajectory>.<component>.cd|cv         balance feedback gains
+    init.heading, init.<root_pos|root_vel|root_omega>.<x|y|z>   the start state
+
+`<trajectory>` is the trajectory's name (`SWING_Hip`, `root`, `pelvis_torso`) in FSM state 0, or
+`<name>@<state>` in another state. `<component>` is the axis letter (x, y, z) when the component
+turns about a coordinate axis that no other component of the trajectory uses, else its index.
+Groups are a registry (`GROUPS`): a new group (muscles: `muscle.<name>.fmax|l_opt|l_slack`) is one
+class with `levels`, `index`, `apply`, and nothing else changes.
+"""
+from __future__ import annotations
+
+import dataclasses
+import fnmatch
+from collections import defaultdict
+from dataclasses import dataclass
+
+import numpy as np
+
+from gaits.errors import MusclegaitError
+from gaits.schema import Component, Controller, Feedback
+
+Address = tuple          # a group's private, picklable locator of one parameter
+
+
+class PDGroup:
+    """`pd.<joint>.kp|kd`: one gain of a `PDGain` line."""
+    levels = ("joint", "gain")
+
+    def index(self, con: Controller) -> dict[str, tuple[Address, float]]:
+        return {f"pd.{g.joint}.{field}": ((i, field), getattr(g, field))
+                for i, g in enumerate(con.pd) for field in ("kp", "kd")}
+
+    def apply(self, con: Controller, changes: list[tuple[Address, float]]) -> Controller:
+        pd = list(con.pd)
+        for (i, field), value in changes:
+            pd[i] = dataclasses.replace(pd[i], **{field: value})
+        return dataclasses.replace(con, pd=tuple(pd))
+
+
+def _trajectory_label(state: int, joint: str) -> str:
+    return joint if state == 0 else f"{joint}@{state}"
+
+
+def _component_labels(components: tuple[Component, ...]) -> list[str]:
+    """Axis letter for a component about a coordinate axis used once in its trajectory, else index."""
+    letters = []
+    for c in components:
+        a = np.abs(np.asarray(c.axis, float))
+        letters.append("xyz"[int(a.argmax())] if np.count_nonzero(a) == 1 else None)
+    return [ch if ch and letters.count(ch) == 1 else str(i) for i, ch in enumerate(letters)]
+
+
+def _components(con: Controller):
+    """Yield (state index, trajectory index, component index, label prefix, component)."""
+    for s, state in enumerate(con.states):
+        for t, traj in enumerate(state.trajectories):
+            for c, label in enumerate(_component_labels(traj.components)):
+                yield s, t, c, f"{_trajectory_label(s, traj.joint)}.{label}", traj.components[c]
+
+
+def _replace_components(con: Controller, new: dict[tuple[int, int, int], Component]) -> Controller:
+    """Controller with the components at (state, trajectory, component) replaced."""
+    states = list(con.states)
+    for (s, t, c), component in new.items():
+        trajs = list(states[s].trajectories)
+        comps = list(trajs[t].components)
+        comps[c] = component
+        trajs[t] = dataclasses.replace(trajs[t], components=tuple(comps))
+        states[s] = dataclasses.replace(states[s], trajectories=tuple(trajs))
+    return dataclasses.replace(con, states=tuple(states))
+
+
+class KnotGroup:
+    """`knot.<trajectory>.<component>.<k>`: the value (not the phase) of a spline knot."""
+    levels = ("trajectory", "component", "knot")
+
+    def index(self, con):
+        return {f"knot.{label}.{k}": ((s, t, c, k), value)
+                for s, t, c, label, comp in _components(con)
+                for k, (_, value) in enumerate(comp.knots)}
+
+    def apply(self, con, changes):
+        new: dict[tuple[int, int, int], Component] = {}
+        for (s, t, c, k), value in changes:
+            comp = new.get((s, t, c)) or con.states[s].trajectories[t].components[c]
+            knots = list(comp.knots)
+            knots[k] = (knots[k][0], value)
+            new[(s, t, c)] = dataclasses.replace(comp, knots=tuple(knots))
+        return _replace_components(con, new)
+
+
+class FeedbackGroup:
+    """`feedback.<trajectory>.<component>.cd|cv`: a linear balance feedback gain."""
+    levels = ("trajectory", "component", "gain")
+
+    def index(self, con):
+        return {f"feedback.{label}.{field}": ((s, t, c, field), getattr(comp.feedback, field))
+                for s, t, c, label, comp in _components(con) if comp.feedback is not None
+                for field in ("cd", "cv")}
+
+    def apply(self, con, changes):
+        new: dict[tuple[int, int, int], Component] = {}
+        for (s, t, c, field), value in changes:
+            comp = new.get((s, t, c)) or con.states[s].trajectories[t].components[c]
+            fb: Feedback = dataclasses.replace(comp.feedback, **{field: value})
+            new[(s, t, c)] = dataclasses.replace(comp, feedback=fb)
+        return _replace_components(con, new)
+
+
+class InitGroup:
+    """`init.heading`, `init.<root_pos|root_vel|root_omega>.<x|y|z>`: the controller's start state."""
+    levels = ("field", "axis")
+    vectors = ("root_pos", "root_vel", "root_omega")
+
+    def index(self, con):
+        if con.start is None:
+            return {}
+        names = {"init.heading": (("heading", None), con.start.heading)}
+        for field in self.vectors:
+            for i, axis in enumerate("xyz"):
+                names[f"init.{field}.{axis}"] = ((field, i), getattr(con.start, field)[i])
+        return names
+
+    def apply(self, con, changes):
+        fields = {}
+        for (field, i), value in changes:
+            if i is None:
+                fields[field] = value
+            else:
+                vec = list(fields.get(field, getattr(con.start, field)))
+                vec[i] = value
+                fields[field] = tuple(vec)
+        return dataclasses.replace(con, start=dataclasses.replace(con.start, **fields))
+
+
+GROUPS = {"pd": PDGroup(), "knot": KnotGroup(), "feedback": FeedbackGroup(), "init": InitGroup()}
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One `[[parameters]]` entry of an experiment: a name or glob pattern and its settings.
+
+    bounds: (lo, hi), read as absolute values, or, with relative = "factor" / "offset", as
+    factors of / offsets from the gait's own value. start, scale and precision are absolute;
+    None means: start = the gait's value, scale = hi - lo, precision = 0 (continuous).
+    """
+    select: str
+    bounds: tuple[float, float]
+    relative: str | None = None
+    start: float | None = None
+    scale: float | None = None
+    precision: float | None = None
+    where: str = "parameters"        # for error messages, e.g. "parameters[2]"
+
+
+@dataclass(frozen=True)
+class Param:
+    """One optimized parameter: bounds [lo, hi], start value, scale (CMA-ES std multiplier) and
+    random-search grid step `precision` (0 = continuous)."""
+    name: str
+    lo: float
+    hi: float
+    start: float
+    scale: float
+    precision: float
+    address: Address
+
+
+def _explain_no_match(con: Controller, pattern: str) -> str:
+    """Why `pattern` names no parameter: the first name level that matches nothing."""
+    group_name, _, rest = pattern.partition(".")
+    if group_name not in GROUPS:
+        return f"unknown parameter group {group_name!r} (groups: {', '.join(GROUPS)})"
+    group = GROUPS[group_name]
+    names = [n.split(".")[1:] for n in group.index(con)]
+    wanted = rest.split(".")
+    for level, label in enumerate(group.levels):
+        part = wanted[level] if level < len(wanted) else ""
+        options = sorted({n[level] for n in names if len(n) > level})
+        if not any(fnmatch.fnmatchcase(o, part) for o in options):
+            shown = ", ".join(options) if options else "none"
+            return f"no {label} {part!r} in {group_name} parameters of {con.name} (have: {shown})"
+        names = [n for n in names if fnmatch.fnmatchcase(n[level], part)]
+    return f"{pattern!r} matches no parameter of {con.name}"
+
+
+def _resolve(spec: ParamSpec, name: str, value: float, address: Address) -> Param:
+    lo, hi = spec.bounds
+    if spec.relative == "factor":
+        lo, hi = sorted((lo * value, hi * value))
+    elif spec.relative == "offset":
+        lo, hi = value + lo, value + hi
+    where = f"{spec.where} ({name})"
+    if not lo < hi:
+        raise MusclegaitError(f"{where}: empty range [{lo:g}, {hi:g}] around the gait's value {value:g}")
+    start = value if spec.start is None else spec.start
+    if not lo <= start <= hi:
+        origin = "the gait's value" if spec.start is None else "start"
+        raise MusclegaitError(f"{where}: {origin} {start:g} is outside the bounds [{lo:g}, {hi:g}]")
+    precision = spec.precision or 0.0
+    if precision and np.floor(hi / precision) < np.ceil(lo / precision):
+        raise MusclegaitError(f"{where}: no multiple of precision {precision:g} in [{lo:g}, {hi:g}]")
+    scale = hi - lo if spec.scale is None else spec.scale
+    return Param(name, float(lo), float(hi), float(start), float(scale), float(precision), address)
+
+
+class ParamSpace:
+    """The optimized parameters, in order; arrays are (D,).
+
+    `controller(base, x)` writes the vector x (D,) into a copy of `base`; `vector(con)` reads it
+    back. Both only touch the named fields, so x -> Controller -> x is the identity.
+    """
+
+    def __init__(self, params: list[Param]):
+        self.params = tuple(params)
+        self.names = [p.name for p in params]
+        self.lower = np.array([p.lo for p in params])
+        self.upper = np.array([p.hi for p in params])
+        self.x0 = np.array([p.start for p in params])
+        self.scale = np.array([p.scale for p in params])
+        self.precision = np.array([p.precision for p in params])
+
+    @property
+    def dim(self) -> int:
+        return len(self.params)
+
+    @classmethod
+    def build(cls, con: Controller, specs: list[ParamSpec]) -> ParamSpace:
+        """Resolve the specs against a controller; a later spec overrides an earlier one's names."""
+        available = {name: (group, addr, value) for group_name, group in GROUPS.items()
+                     for name, (addr, value) in group.index(con).items()}
+        chosen: dict[str, Param] = {}
+        for spec in specs:
+            names = [n for n in available if fnmatch.fnmatchcase(n, spec.select)]
+            if not names:
+                raise MusclegaitError(f"{spec.where}: select {spec.select!r}: "
+                                      f"{_explain_no_match(con, spec.select)}")
+            for name in names:
+                chosen[name] = _resolve(spec, name, available[name][2], available[name][1])
+        if not chosen:
+            raise MusclegaitError("parameters: the experiment optimizes no parameter")
+        return cls(list(chosen.values()))
+
+    def controller(self, base: Controller, x: np.ndarray) -> Controller:
+        """A copy of `base` with x (D,) written into the named parameters."""
+        by_group: dict[str, list] = defaultdict(list)
+        for p, value in zip(self.params, np.asarray(x, float)):
+            by_group[p.name.partition(".")[0]].append((p.address, float(value)))
+        for group_name, changes in by_group.items():
+            base = GROUPS[group_name].apply(base, changes)
+        return base
+
+    def vector(self, con: Controller) -> np.ndarray:
+        """The parameters' values in `con`: (D,)."""
+        values = {}
+        for group_name in {p.name.partition(".")[0] for p in self.params}:
+            values.update({n: v for n, (_, v) in GROUPS[group_name].index(con).items()})
+        return np.array([values[p.name] for p in self.params])

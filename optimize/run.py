@@ -1,0 +1,200 @@
+"""The optimization loop: ask -> evaluate -> tell -> log (with the checkpoint) -> progress.
+
+`optimize(experiment, out)` starts a run file, `resume(path)` continues one from its last
+committed generation. Each generation is committed to the run file together with the driver's
+state after `tell`, so a resumed run (after Ctrl-C, SIGKILL or a finished run given more
+generations) asks exactly what the uninterrupted run would have: bit-identical results.
+Ctrl-C stops at once and keeps every committed generation; a new run file in which no
+generation was committed is removed (nothing half-written is left).
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from gaits.errors import MusclegaitError
+from optimize import drivers
+from optimize.evaluators import make_evaluator
+from optimize.experiment import EvaluatorSettings, Experiment, StopRules, parse_experiment
+from optimize.params import ParamSpace
+from optimize.worker import RolloutSpec, simulate_chunk, spec_for
+
+
+@dataclass(frozen=True)
+class Setup:
+    """What an experiment resolves to before any rollout: all validation happens here."""
+    experiment: Experiment
+    gait: object
+    space: ParamSpace
+    spec: RolloutSpec
+    geometry: dict
+
+
+@dataclass
+class GenerationReport:
+    """One generation, for the progress line. best: best fitness so far; failures: reason ->
+    count in this generation; eta_s: None without a generation or evaluation limit."""
+    generation: int
+    generations: int | None
+    evaluations: int
+    best: float
+    gen_best: float
+    median: float
+    failures: Counter
+    rollouts_per_s: float
+    eta_s: float | None
+
+
+@dataclass
+class RunSummary:
+    path: str
+    stop: str                        # the stop reason, "interrupted", or "" (nothing to do)
+    generations: int                 # committed generations in the file
+    evaluations: int
+    best_fitness: float
+    best_params: dict                # parameter name -> value
+    failures: dict = field(default_factory=dict)    # reason -> count, this session
+    wall_s: float = 0.0
+
+
+def prepare(experiment: Experiment) -> Setup:
+    """Load the gait, resolve the parameters against it, derive the worker spec and geometry."""
+    from gaits.library import load_gait
+    from storage.geometry import from_biped
+    try:
+        gait = load_gait(experiment.gait)
+    except MusclegaitError as exc:
+        raise MusclegaitError(f"{experiment.source}: gait: {exc}") from None
+    space = ParamSpace.build(gait.controller, list(experiment.parameters))
+    body_order = [gait.biped.root] + [j.child for j in gait.biped.joints]   # simkit's body order
+    return Setup(experiment, gait, space, spec_for(experiment, space),
+                 from_biped(gait.biped, body_names=body_order))
+
+
+def evaluator_settings(base: EvaluatorSettings, backend=None, workers=None, address=None):
+    """The experiment's evaluator settings with command-line overrides (None = keep)."""
+    e = EvaluatorSettings(backend or base.backend, base.workers if workers is None else workers,
+                          address if address is not None else base.address)
+    if e.address is not None and e.backend != "ray":
+        raise MusclegaitError(f"--address is for the ray backend (backend is {e.backend!r})")
+    if e.workers < 0:
+        raise MusclegaitError(f"--workers must be >= 0 (got {e.workers})")
+    return e
+
+
+def optimize(experiment: Experiment, out=None, *, backend=None, workers=None, address=None,
+             fn=simulate_chunk, progress=None) -> RunSummary:
+    """Run an experiment into a new run file `out` (default: runs/<name>-<UTC time>.h5).
+    backend/workers/address override the
+    experiment's evaluator; fn is the worker function (see evaluators); progress(report) is
+    called after each generation."""
+    from storage.writer import RunWriter
+    setup = prepare(experiment)
+    settings = evaluator_settings(experiment.evaluator, backend, workers, address)
+    if out is None:
+        out = Path("runs") / f"{experiment.name}-{datetime.now(timezone.utc):%Y%m%d-%H%M%S}.h5"
+        out.parent.mkdir(exist_ok=True)
+    out = Path(out)
+    writer = RunWriter.create(
+        out, experiment_text=experiment.text, seed=experiment.seed, geometry=setup.geometry,
+        param_names=setup.space.names, term_names=list(experiment.objective),
+        groups=setup.spec.record[0] if setup.spec.record else [],
+        rate_hz=experiment.logging.rate_hz, meta={"source": experiment.source})
+    try:
+        driver = drivers.DRIVERS[experiment.driver.kind](setup.space, experiment.driver, experiment.seed)
+        return _run(setup, driver, writer, settings, fn, progress)
+    finally:
+        writer.close()
+        if writer.generations == 0:
+            out.unlink(missing_ok=True)
+
+
+def resume(path, generations: int | None = None, *, backend=None, workers=None, address=None,
+           fn=simulate_chunk, progress=None) -> RunSummary:
+    """Continue a run file from its last committed generation: until the experiment's stop
+    rules, or for exactly `generations` more generations (replacing the stored limits)."""
+    from storage.reader import Run
+    from storage.writer import RunWriter
+    run = Run(path)
+    meta = run.meta
+    if meta["committed_generations"] == 0:
+        raise MusclegaitError(f"{path}: no committed generation to resume from")
+    experiment = parse_experiment(meta["experiment_text"], f"{path} (stored experiment)")
+    setup = prepare(experiment)
+    settings = evaluator_settings(experiment.evaluator, backend, workers, address)
+    driver = drivers.loads(run.checkpoint(-1))
+    if generations is not None:
+        if generations < 1:
+            raise MusclegaitError(f"--generations must be >= 1 (got {generations})")
+        driver.stop_rules = StopRules(generations=driver.generation + generations)
+    if driver.stop():
+        return _summary(setup, driver, str(path), "", meta["committed_generations"], Counter(), 0.0)
+    with RunWriter.open_append(path) as writer:
+        return _run(setup, driver, writer, settings, fn, progress)
+
+
+def _run(setup: Setup, driver, writer, settings: EvaluatorSettings, fn, progress) -> RunSummary:
+    evaluator = make_evaluator(settings.backend, fn, setup.spec, settings.workers, settings.address)
+    start, failures, stop = time.perf_counter(), Counter(), ""
+    try:
+        while not (stop := driver.stop()):
+            report = _generation(setup, driver, evaluator, writer, start)
+            failures.update(report.failures)
+            if progress:
+                progress(report)
+    except KeyboardInterrupt:
+        stop = "interrupted"
+    finally:
+        evaluator.close()
+    return _summary(setup, driver, str(writer.path), stop, writer.generations, failures,
+                    time.perf_counter() - start)
+
+
+def _generation(setup: Setup, driver, evaluator, writer, run_start: float) -> GenerationReport:
+    from storage.schema import RolloutRecord
+    generation, first_id = driver.generation, driver.evaluations
+    t0 = time.perf_counter()
+    X = driver.ask()
+    outcomes = evaluator.evaluate(X)
+    F = np.array([o.fitness for o in outcomes])
+    driver.tell(X, F)
+    keep = _trajectory_kept(setup.experiment.logging.subset, F)
+    records = [RolloutRecord(first_id + i, generation, i, X[i], o.fitness,
+                             {k: o.terms.get(k, math.nan) for k in setup.experiment.objective},
+                             o.failure, o.failure_time, o.duration, o.wall_time,
+                             o.trajectory if keep[i] else None)
+               for i, o in enumerate(outcomes)]
+    writer.write_generation(generation, records, driver.dumps())
+    seconds = time.perf_counter() - t0
+    return GenerationReport(
+        generation=generation, generations=driver.stop_rules.generations,
+        evaluations=driver.evaluations, best=driver.best_f, gen_best=float(F.min()),
+        median=float(np.median(F)), failures=Counter(o.failure for o in outcomes if o.failure),
+        rollouts_per_s=len(F) / seconds, eta_s=_eta(driver, seconds, len(F)))
+
+
+def _trajectory_kept(subset: str, F: np.ndarray) -> np.ndarray:
+    """(lambda,) bool: whose trajectory is stored under the logging subset."""
+    if subset == "all":
+        return np.ones(len(F), bool)
+    return np.arange(len(F)) == np.argmin(F) if subset == "best" else np.zeros(len(F), bool)
+
+
+def _eta(driver, gen_seconds: float, popsize: int) -> float | None:
+    rules = driver.stop_rules
+    left = [g - driver.generation for g in [rules.generations] if g is not None]
+    left += [math.ceil((e - driver.evaluations) / popsize) for e in [rules.evaluations] if e is not None]
+    return max(0, min(left)) * gen_seconds if left else None
+
+
+def _summary(setup, driver, path, stop, generations, failures, wall) -> RunSummary:
+    best = {} if driver.best_x is None else dict(zip(setup.space.names, driver.best_x.tolist()))
+    return RunSummary(path, stop, generations, driver.evaluations, driver.best_f, best,
+                      dict(failures), wall)
+
