@@ -59,7 +59,7 @@ class _Lines:
             text = self.path.read_text(encoding="latin-1")
         except OSError as exc:
             raise FormatError(path, None, None, f"cannot read the file: {exc.strerror}") from None
-        self._lines = iter(text.split("\n"))
+        self._lines = iter(text.removesuffix("\n").split("\n"))
 
     def __iter__(self):
         return self
