@@ -1,0 +1,37 @@
+"""`musclegait browse RUN.h5 [RUN.h5 ...]`: summary and rollout table of one or more run files."""
+from __future__ import annotations
+
+import json
+
+SORTS = ("fitness", "id", "generation")
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("runs", nargs="+", metavar="RUN.h5", help="run file(s); several compare")
+    parser.add_argument("--sort", choices=SORTS, default="fitness",
+                        help="table order (fitness: best first)")
+    parser.add_argument("--limit", type=int, default=20, metavar="N",
+                        help="rows per table, 0 for all (default 20)")
+    parser.add_argument("--generation", type=int, help="only rollouts of this generation")
+    parser.add_argument("--failure", metavar="REASON",
+                        help="only rollouts that failed for REASON ('' for those that did not)")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+
+
+def run(args) -> int:
+    from storage import browse
+    from storage.reader import Run
+    runs = [Run(p) for p in args.runs]
+    out = [{"summary": browse.summary(r),
+            "rollouts": browse.table(r, args.sort, args.limit or None, args.generation,
+                                     args.failure)} for r in runs]
+    if args.json:
+        print(json.dumps(browse.jsonable({"runs": out}), indent=2))
+        return 0
+    for item in out:
+        print(browse.format_summary(item["summary"]))
+        print(browse.format_table(item["rollouts"]) if item["rollouts"] else "  (no rollouts)")
+        print()
+    if len(out) > 1:
+        print(browse.format_comparison([item["summary"] for item in out]))
+    return 0

@@ -1,0 +1,38 @@
+"""`musclegait plot RUN.h5 KIND`: convergence, joints, torques, muscles or grf, to PNG/SVG."""
+from __future__ import annotations
+
+from pathlib import Path
+
+KINDS = ("convergence", "joints", "torques", "muscles", "grf")
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("run", metavar="RUN.h5")
+    parser.add_argument("kind", choices=KINDS, metavar="KIND", help=", ".join(KINDS))
+    parser.add_argument("--rollout", default="best", metavar="best|ID",
+                        help="rollout for joints/torques/muscles/grf (default best)")
+    parser.add_argument("--out", metavar="FILE.png|.svg",
+                        help="output (default RUN-KIND.png in the current folder)")
+    parser.add_argument("--joints", nargs="+", metavar="JOINT", help="joints to plot (default all)")
+    parser.add_argument("--muscles", nargs="+", metavar="MUSCLE",
+                        help="muscles to plot (default all)")
+    parser.add_argument("--compare", nargs="+", default=[], metavar="RUN.h5",
+                        help="more runs drawn in the convergence plot")
+
+
+def run(args) -> int:
+    from storage import plots
+    from storage.browse import resolve_rollout
+    from storage.reader import Run
+    run_ = Run(args.run)
+    stem = Path(args.run).stem
+    if args.kind == "convergence":
+        out = plots.convergence([run_, *map(Run, args.compare)], args.out or f"{stem}-convergence.png")
+    else:
+        rollout = resolve_rollout(run_, args.rollout)
+        out = args.out or f"{stem}-rollout{rollout}-{args.kind}.png"
+        names = {"joints": args.joints, "torques": args.joints, "muscles": args.muscles}
+        extra = (names[args.kind],) if args.kind in names else ()
+        out = plots.KINDS[args.kind](run_, rollout, out, *extra)
+    print(f"wrote {out}")
+    return 0

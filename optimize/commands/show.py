@@ -1,0 +1,19 @@
+"""`musclegait show RUN.h5 --rollout best|ID`: params, objective terms, failure, channels."""
+from __future__ import annotations
+
+import json
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("run", metavar="RUN.h5")
+    parser.add_argument("--rollout", default="best", metavar="best|ID",
+                        help="rollout id, or best (default)")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+
+
+def run(args) -> int:
+    from storage import browse
+    from storage.reader import Run
+    d = browse.details(Run(args.run), args.rollout)
+    print(json.dumps(browse.jsonable(d), indent=2) if args.json else browse.format_details(d))
+    return 0

@@ -1,0 +1,103 @@
+"""Export one rollout: CSV of chosen channels, OpenSim `.mot` joint angles, `.sto` activations.
+
+Joint angles are rotation vectors of the joint orientations (child relative to parent, hence
+in the parent frame): for a hinge only the component along its axis moves, for a ball joint
+all three. `.mot` gives them in degrees as `<joint>_x/_y/_z`, after the root body's world
+translation `<root>_tx/ty/tz` (m) and rotation `<root>_rx/ry/rz` when body poses are logged.
+"""
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+
+from gaits.errors import MusclegaitError
+from storage.outputs import atomic_output
+from storage.reader import Run
+from storage.schema import CHANNELS, dim_labels
+
+FORMATS = ("csv", "mot", "sto")
+
+
+def rotation_vectors(quat: np.ndarray) -> np.ndarray:
+    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3) rotation vectors (rad), angle <= pi."""
+    q = np.where(quat[..., :1] < 0, -quat, quat).astype(float)
+    s = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
+    angle = 2 * np.arctan2(s, q[..., :1])
+    scale = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)   # small angle: 2 v
+    return q[..., 1:] * scale
+
+
+def csv_columns(traj: dict, geometry: dict, channels) -> tuple[list[str], np.ndarray]:
+    """Column names ("body_pos.pelvis.x", ...) and the (T, C) table, "time" first."""
+    names, cols = ["time"], [traj["time"][:, None]]
+    for c in channels:
+        if c == "time":
+            continue
+        labels = [dim_labels(d, geometry) for d in CHANNELS[c].shape]
+        names += [".".join([c, *parts]) for parts in itertools.product(*labels)]
+        cols.append(traj[c].reshape(len(traj["time"]), -1))
+    return names, np.hstack(cols)
+
+
+def write_csv(run: Run, rollout: int, out, channels=None) -> Path:
+    """CSV of `channels` (default: all logged) of one rollout; returns the path written."""
+    rec = _rollout(run, rollout, channels)
+    names, data = csv_columns(rec.trajectory, run.geometry(), rec.trajectory)
+    with atomic_output(out, (".csv",)) as tmp:
+        np.savetxt(tmp, data, delimiter=",", header=",".join(names), comments="", fmt="%.9g")
+    return Path(out)
+
+
+def write_mot(run: Run, rollout: int, out) -> Path:
+    """OpenSim motion file of the joint angles (degrees) of one rollout."""
+    logged = run.meta["channels"]
+    rec = _rollout(run, rollout, ["joint_quat"] + (["body_pos", "body_quat"]
+                                                   if "body_pos" in logged else []))
+    g, tr = run.geometry(), rec.trajectory
+    names, cols = [], []
+    if "body_pos" in tr:
+        root = g["body_names"][0]
+        names += [f"{root}_t{a}" for a in "xyz"] + [f"{root}_r{a}" for a in "xyz"]
+        cols += [tr["body_pos"][:, 0], np.degrees(rotation_vectors(tr["body_quat"][:, 0]))]
+    names += [f"{j}_{a}" for j in g["joint_names"] for a in "xyz"]
+    cols.append(np.degrees(rotation_vectors(tr["joint_quat"])).reshape(len(tr["time"]), -1))
+    _write_storage(out, ".mot", f"{Path(run.path).stem} rollout {rec.id}", names,
+                   np.hstack(cols), tr["time"], in_degrees=True)
+    return Path(out)
+
+
+def write_sto(run: Run, rollout: int, out) -> Path:
+    """OpenSim storage file of the muscle activations of one rollout (columns: muscle names)."""
+    rec = _rollout(run, rollout, ["activation"])
+    _write_storage(out, ".sto", f"{Path(run.path).stem} rollout {rec.id} activations",
+                   run.geometry()["muscle_names"], rec.trajectory["activation"],
+                   rec.trajectory["time"], in_degrees=False)
+    return Path(out)
+
+
+def read_storage(path) -> tuple[dict, list[str], np.ndarray]:
+    """Parse an OpenSim .mot/.sto file: (header {key: value}, column names, (nRows, nColumns))."""
+    lines = Path(path).read_text().splitlines()
+    end = lines.index("endheader")
+    header = dict(line.split("=", 1) for line in lines[:end] if "=" in line)
+    names = lines[end + 1].split("\t")
+    data = np.array([[float(x) for x in line.split("\t")] for line in lines[end + 2:] if line])
+    return header, names, data.reshape(-1, len(names))
+
+
+def _rollout(run: Run, rollout: int, channels):
+    rec = run.rollout(rollout, channels)
+    if rec.trajectory is None:
+        raise MusclegaitError(f"{run.path}: rollout {rec.id} has no logged trajectory")
+    return rec
+
+
+def _write_storage(out, suffix, name, names, data, time, in_degrees: bool) -> None:
+    """The OpenSim Storage text format: header, `endheader`, tab-separated labelled columns."""
+    head = [f"name={name}", "version=1", f"nRows={len(time)}", f"nColumns={len(names) + 1}",
+            f"inDegrees={'yes' if in_degrees else 'no'}", "endheader", "\t".join(["time", *names])]
+    with atomic_output(out, (suffix,)) as tmp:
+        np.savetxt(tmp, np.column_stack([time, data]), delimiter="\t", fmt="%.9g",
+                   header="\n".join(head), comments="")

@@ -1,0 +1,201 @@
+"""Run(path): a read-only, picklable handle on a run file.
+
+It stores only the path and opens the file (SWMR read) for each operation, so it can cross
+process and Ray boundaries and follows a file that is still being written: every call sees
+the generations committed so far and nothing of the one in flight.
+"""
+from __future__ import annotations
+
+import json
+import os
+from contextlib import contextmanager
+
+import h5py
+import numpy as np
+
+from gaits.errors import MusclegaitError
+from storage import geometry as geom
+from storage.schema import (CHANNELS, COMMITTED, GENERATIONS, GEOMETRY, ROLLOUTS, TRAJECTORY,
+                            RolloutRecord, check_format, committed_extents)
+
+JSON_ATTRS = ("software", "param_names", "term_names", "groups", "channels", "dims", "meta")
+SCALAR_COLUMNS = ("id", "generation", "index", "fitness", "failure_time", "duration", "wall_time",
+                  "traj_length")
+
+
+class Run:
+    """A run file. Tables are numpy structured arrays; rollouts come back as RolloutRecords."""
+
+    def __init__(self, path):
+        self.path = os.fspath(path)
+        with self._open():                            # fail early on a bad file
+            pass
+
+    def __repr__(self):
+        return f"Run({self.path!r})"
+
+    @property
+    def meta(self) -> dict:
+        """Self-description: format, version, created, software, platform, host, seed,
+        experiment_text, param_names, term_names, groups, channels, rate_hz, dims, meta;
+        plus committed_generations and n_rollouts so far."""
+        with self._open() as f:
+            return _meta(f)
+
+    def generations(self) -> np.ndarray:
+        """One row per committed generation: generation, n_rollouts, n_failed, best_fitness,
+        best_id, median_fitness, committed_at (unix s), checkpoint_bytes."""
+        with self._open() as f:
+            n = committed_extents(f)[GENERATIONS]
+            g = {k: f[GENERATIONS][k][:n] for k in ("generation", "first_rollout", "n_rollouts",
+                                                   "committed_at")}
+            sizes = [len(c) for c in f[GENERATIONS]["checkpoint"][:n]]
+            roll = _rollouts(f)
+        out = np.zeros(n, dtype=[("generation", "i8"), ("n_rollouts", "i8"), ("n_failed", "i8"),
+                                 ("best_fitness", "f8"), ("best_id", "i8"),
+                                 ("median_fitness", "f8"), ("committed_at", "f8"),
+                                 ("checkpoint_bytes", "i8")])
+        for i in range(n):
+            r = roll[g["first_rollout"][i]: g["first_rollout"][i] + g["n_rollouts"][i]]
+            fit = r["fitness"][np.isfinite(r["fitness"])]
+            best = best_index(r["fitness"])
+            out[i] = (g["generation"][i], len(r), int(np.sum(r["failure"] != "")),
+                      r["fitness"][best] if best is not None else np.nan,
+                      r["id"][best] if best is not None else -1,
+                      np.median(fit) if len(fit) else np.nan, g["committed_at"][i], sizes[i])
+        return out
+
+    def rollouts(self, generation: int | None = None, failure: str | None = None) -> np.ndarray:
+        """Committed rollouts in logging order, optionally of one generation and/or one failure
+        reason ("" = not failed). Fields: id, generation, index, fitness, failure (str),
+        failure_time, duration, wall_time, traj_length, params (D,), terms (K,)."""
+        with self._open() as f:
+            out = _rollouts(f)
+        keep = np.ones(len(out), dtype=bool)
+        if generation is not None:
+            keep &= out["generation"] == generation
+        if failure is not None:
+            keep &= out["failure"] == failure
+        return out[keep]
+
+    def rollout(self, id: int, channels=None) -> RolloutRecord:
+        """One rollout with its trajectory: `channels` (default: all logged) plus "time",
+        or trajectory None when it logged none."""
+        with self._open() as f:
+            meta = _meta(f)
+            logged = meta["channels"]
+            wanted = logged if channels is None else list(channels)
+            for c in wanted:
+                if c not in logged:
+                    what = "not logged in this run" if c in CHANNELS else "an unknown channel"
+                    raise MusclegaitError(f"{self.path}: {c!r} is {what} (logged: "
+                                          f"{', '.join(logged) or 'none'})")
+            n = meta["n_rollouts"]
+            row = np.flatnonzero(f[ROLLOUTS]["id"][:n] == int(id))
+            if len(row) == 0:
+                raise MusclegaitError(f"{self.path}: no rollout with id {id}")
+            t, i = f[ROLLOUTS], int(row[0])
+            start, length = int(t["traj_start"][i]), int(t["traj_length"][i])
+            traj = None
+            if length and wanted:
+                traj = {c: f[TRAJECTORY][c][start:start + length]
+                        for c in dict.fromkeys(["time", *wanted])}
+            return RolloutRecord(
+                id=int(t["id"][i]), generation=int(t["generation"][i]), index=int(t["index"][i]),
+                params=t["params"][i], fitness=float(t["fitness"][i]),
+                terms=dict(zip(meta["term_names"], t["terms"][i].tolist())), failure=_text(t["failure"][i]),
+                failure_time=float(t["failure_time"][i]), duration=float(t["duration"][i]),
+                wall_time=float(t["wall_time"][i]), trajectory=traj)
+
+    def best(self, channels=None) -> RolloutRecord:
+        """The rollout of lowest finite fitness (the first on ties), with its trajectory."""
+        return self.rollout(self.best_id(), channels)
+
+    def best_id(self) -> int:
+        r = self.rollouts()
+        best = best_index(r["fitness"])
+        if best is None:
+            raise MusclegaitError(f"{self.path}: no rollout with a finite fitness yet")
+        return int(r["id"][best])
+
+    def checkpoint(self, generation: int = -1) -> bytes:
+        """The optimizer state stored with a generation (by number; negative counts from the
+        last committed generation)."""
+        with self._open() as f:
+            n = committed_extents(f)[GENERATIONS]
+            gens = f[GENERATIONS]["generation"][:n]
+            rows = np.flatnonzero(gens == generation) if generation >= 0 else (
+                [n + generation] if n + generation >= 0 else [])
+            if len(rows) == 0:
+                raise MusclegaitError(f"{self.path}: no committed generation {generation}")
+            data = bytes(f[GENERATIONS]["checkpoint"][rows[0]])
+        if not data:
+            raise MusclegaitError(f"{self.path}: generation {int(gens[rows[0]])} has no checkpoint")
+        return data
+
+    def geometry(self) -> dict:
+        """The stored model geometry (see storage.geometry)."""
+        with self._open() as f:
+            return geom.read(f[GEOMETRY])
+
+    @contextmanager
+    def _open(self):
+        p = self.path
+        if not os.path.isfile(p):
+            raise MusclegaitError(f"{p}: no such run file")
+        try:
+            f = h5py.File(p, "r", swmr=True)
+        except OSError as exc:
+            f = _open_plain(p, exc)
+        try:
+            check_format(f.attrs, p)
+            if COMMITTED not in f:
+                raise MusclegaitError(f"{p}: damaged run file (no {COMMITTED})")
+            yield f
+        except KeyError as exc:
+            raise MusclegaitError(f"{p}: damaged run file ({exc})") from None
+        finally:
+            f.close()
+
+
+def _meta(f) -> dict:
+    m = {k: _text(v) for k, v in f.attrs.items()}
+    m.update({k: json.loads(m[k]) for k in JSON_ATTRS})
+    m["version"], m["seed"], m["rate_hz"] = int(m["version"]), int(m["seed"]), float(m["rate_hz"])
+    ext = committed_extents(f)
+    m["committed_generations"], m["n_rollouts"] = ext[GENERATIONS], ext[ROLLOUTS]
+    return m
+
+
+def _rollouts(f) -> np.ndarray:
+    n = committed_extents(f)[ROLLOUTS]
+    t = f[ROLLOUTS]
+    cols = {k: t[k][:n] for k in (*SCALAR_COLUMNS, "params", "terms")}
+    cols["failure"] = np.array([_text(s) for s in t["failure"][:n]], dtype=object)
+    dtype = [(k, cols[k].dtype) for k in SCALAR_COLUMNS] + [("failure", object)]
+    dtype += [("params", "f8", cols["params"].shape[1:]), ("terms", "f8", cols["terms"].shape[1:])]
+    out = np.zeros(n, dtype=dtype)
+    for k in cols:
+        out[k] = cols[k]
+    return out
+
+
+def _open_plain(path: str, exc: OSError) -> h5py.File:
+    """A file SWMR read refused: another tool's HDF5 file (older format), or not readable."""
+    if not h5py.is_hdf5(path):
+        raise MusclegaitError(f"{path}: not an HDF5 file (truncated or another format)") from None
+    try:
+        return h5py.File(path, "r")
+    except OSError:
+        reason = str(exc).split("(")[-1].rstrip(")") if "(" in str(exc) else str(exc)
+        raise MusclegaitError(f"{path}: damaged or truncated HDF5 file ({reason})") from None
+
+
+def best_index(fitness: np.ndarray) -> int | None:
+    """Index of the lowest finite fitness (the first on ties), None when there is none."""
+    finite = np.flatnonzero(np.isfinite(fitness))
+    return int(finite[np.argmin(fitness[finite])]) if len(finite) else None
+
+
+def _text(v):
+    return v.decode() if isinstance(v, bytes) else v

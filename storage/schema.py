@@ -1,0 +1,171 @@
+"""The `musclegait-run` HDF5 format: name, version, paths, the channel-group registry, records.
+
+One file per optimization run (written by `storage.writer.RunWriter`, read by `storage.reader.Run`):
+
+    /  attrs: format, version, created, software (JSON), platform, seed, experiment_text,
+              param_names, term_names, groups, channels, rate_hz, dims (JSON), meta (JSON)
+    /committed_generations   () int64: generations fully written; written last, readers trust it
+    /geometry/...            the model's display geometry (`storage.geometry`), no simulator needed
+    /generations/<column>    one row per generation (GENERATION_COLUMNS), checkpoint bytes included
+    /rollouts/<column>       one row per rollout (ROLLOUT_COLUMNS); traj_start/traj_length index
+    /trajectory/<channel>    (rows, *per-step shape): all rollouts' samples concatenated in time
+
+Per-step channel shapes use named dims: model dims (nb bodies, nj joints, nq/nv coordinates/
+velocities, nm muscles) resolved from the geometry, and fixed dims `xyz` 3, `wxyz` 4, `foot` 2.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gaits.errors import MusclegaitError
+
+FORMAT = "musclegait-run"
+VERSION = 1
+
+COMMITTED = "committed_generations"
+GEOMETRY = "geometry"
+GENERATIONS = "generations"
+ROLLOUTS = "rollouts"
+TRAJECTORY = "trajectory"
+
+MODEL_DIMS = ("nb", "nj", "nq", "nv", "nm")
+FIXED_DIMS = {"xyz": ("x", "y", "z"), "wxyz": ("w", "x", "y", "z"), "foot": ("left", "right")}
+
+# Trajectory chunks hold TRAJ_CHUNK_ROWS samples; each generation starts on a chunk boundary, so a
+# committed (compressed) chunk is never rewritten by a later generation (crash safety).
+TRAJ_CHUNK_ROWS = 512
+TABLE_CHUNK_ROWS = 256              # rollout/generation tables: uncompressed, rewritten in place
+COMPRESSION = {"compression": "lzf", "shuffle": True}   # chosen by `python -m storage.sizes`
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One logged quantity; `shape` is the per-step shape in named dims, e.g. ("nb", "xyz")."""
+    name: str
+    shape: tuple[str, ...]
+    dtype: str
+    unit: str
+    doc: str
+
+
+TIME = Channel("time", (), "f8", "s", "simulated time of the sample")
+
+GROUPS: dict[str, tuple[Channel, ...]] = {
+    "body_poses": (
+        Channel("body_pos", ("nb", "xyz"), "f4", "m", "body CoM positions, world"),
+        Channel("body_quat", ("nb", "wxyz"), "f4", "", "body orientations (local to world)")),
+    "q_qd": (
+        Channel("q", ("nq",), "f4", "", "generalized coordinates"),
+        Channel("qd", ("nv",), "f4", "", "generalized velocities")),
+    "com": (
+        Channel("com", ("xyz",), "f4", "m", "whole-body centre of mass, world"),
+        Channel("com_vel", ("xyz",), "f4", "m/s", "centre-of-mass velocity, world")),
+    "feedback_torques": (
+        Channel("torque", ("nj", "xyz"), "f4", "N m", "PD feedback torques, world frame"),),
+    "controller": (
+        Channel("phase", (), "f4", "", "FSM phase t/T"),
+        Channel("stance", (), "i1", "", "stance foot: 0 left, 1 right"),
+        Channel("joint_quat", ("nj", "wxyz"), "f4", "", "actual joint orientations (child to parent)"),
+        Channel("target_quat", ("nj", "wxyz"), "f4", "", "target joint orientations (to parent)")),
+    "contact": (
+        Channel("foot_force", ("foot", "xyz"), "f4", "N", "ground force on [left, right] foot+toes"),
+        Channel("foot_cop", ("foot", "xyz"), "f4", "m", "centre of pressure per foot, world")),
+    "excitations": (
+        Channel("excitation", ("nm",), "f4", "", "neural excitation u (delayed desired activation)"),),
+    "activations": (
+        Channel("activation", ("nm",), "f4", "", "muscle activation a"),
+        Channel("desired_activation", ("nm",), "f4", "", "desired activation from feedback torques")),
+    "muscle_forces": (
+        Channel("muscle_force", ("nm",), "f4", "N", "muscle-tendon force"),
+        Channel("muscle_length", ("nm",), "f4", "m", "muscle-tendon length")),
+}
+MUSCLE_GROUPS = ("excitations", "activations", "muscle_forces")
+CHANNELS: dict[str, Channel] = {c.name: c for cs in GROUPS.values() for c in cs}
+
+# Per-rollout table: column -> (dtype, per-row shape); "D" params, "K" objective terms.
+ROLLOUT_COLUMNS = {
+    "id": ("i8", ()), "generation": ("i8", ()), "index": ("i4", ()),
+    "params": ("f8", ("D",)), "fitness": ("f8", ()), "terms": ("f8", ("K",)),
+    "failure": ("str", ()), "failure_time": ("f8", ()), "duration": ("f8", ()),
+    "wall_time": ("f8", ()), "traj_start": ("i8", ()), "traj_length": ("i8", ()),
+}
+# Per-generation table; a generation's trajectory rows start on a chunk boundary.
+GENERATION_COLUMNS = {
+    "generation": ("i8", ()), "first_rollout": ("i8", ()), "n_rollouts": ("i8", ()),
+    "traj_start": ("i8", ()), "traj_rows": ("i8", ()), "committed_at": ("f8", ()),
+    "checkpoint": ("bytes", ()),
+}
+
+
+@dataclass
+class RolloutRecord:
+    """One rollout as logged: params (D,), terms {term name: float}, trajectory {channel: (T, ...)}
+    including "time" (T,), or None. failure is "" and failure_time nan when it did not fail;
+    duration is simulated seconds, wall_time the wall-clock seconds spent simulating it."""
+    id: int
+    generation: int
+    index: int
+    params: np.ndarray
+    fitness: float
+    terms: dict
+    failure: str = ""
+    failure_time: float = math.nan
+    duration: float = 0.0
+    wall_time: float = 0.0
+    trajectory: dict | None = None
+
+
+def channels_of(groups) -> tuple[Channel, ...]:
+    """The channels logged for `groups`, "time" first (none when no group is logged)."""
+    unknown = [g for g in groups if g not in GROUPS]
+    if unknown:
+        raise MusclegaitError(f"unknown channel group {unknown[0]!r} (known: {', '.join(GROUPS)})")
+    chans = [c for g in groups for c in GROUPS[g]]
+    return (TIME, *chans) if chans else ()
+
+
+def resolve_shape(shape: tuple[str, ...], dims: dict) -> tuple[int, ...]:
+    """Per-step shape in ints: model dims from `dims` ({"nb": 15, ...}), fixed dims by size."""
+    return tuple(len(FIXED_DIMS[d]) if d in FIXED_DIMS else int(dims[d]) for d in shape)
+
+
+def dim_labels(dim: str, geometry: dict) -> list[str]:
+    """Names of the entries along `dim` (for CSV headers): body/joint/muscle names, x/y/z, ..."""
+    if dim in FIXED_DIMS:
+        return list(FIXED_DIMS[dim])
+    names = {"nb": "body_names", "nj": "joint_names", "nm": "muscle_names"}.get(dim)
+    if names:
+        return list(geometry[names])
+    return [f"{dim[1]}{i}" for i in range(int(geometry[dim]))]    # nq -> q0.., nv -> v0..
+
+
+def committed_extents(f) -> dict:
+    """Committed rows per table group of an open run file: {GENERATIONS: n, ROLLOUTS: n,
+    TRAJECTORY: n}. Rows past these belong to a generation that was being written."""
+    n_gen = int(f[COMMITTED][()])
+    if n_gen == 0:
+        return {GENERATIONS: 0, ROLLOUTS: 0, TRAJECTORY: 0}
+    g = {k: int(f[GENERATIONS][k][n_gen - 1])
+         for k in ("first_rollout", "n_rollouts", "traj_start", "traj_rows")}
+    return {GENERATIONS: n_gen, ROLLOUTS: g["first_rollout"] + g["n_rollouts"],
+            TRAJECTORY: g["traj_start"] + g["traj_rows"]}
+
+
+def check_format(attrs, path) -> int:
+    """The file's format version; MusclegaitError when it is not ours or is newer than VERSION."""
+    fmt = attrs.get("format")
+    if isinstance(fmt, bytes):
+        fmt = fmt.decode()
+    if fmt != FORMAT:
+        raise MusclegaitError(f"{path}: not a musclegait run file (an HDF5 file without "
+                              f"format={FORMAT!r})")
+    version = int(attrs.get("version", 0))
+    if version < 1:
+        raise MusclegaitError(f"{path}: {FORMAT} file without a valid format version")
+    if version > VERSION:
+        raise MusclegaitError(f"{path}: written in {FORMAT} format version {version}, newer than "
+                              f"this musclegait reads ({VERSION}); upgrade musclegait")
+    return version
