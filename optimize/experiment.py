@@ -214,7 +214,7 @@ def _driver(t: _Table) -> DriverSettings:
         raise s.error("generations", "give generations or evaluations (a limit on the run)")
     least = 2 if kind == "cma" else 1
     settings = dict(kind=kind, stop=stop,
-                    popsize=t.get("popsize", int, 16, lambda v: v >= least, f"popsize must be >= {least}"))
+                    popsize=t.get("popsize", int, 16, lambda v: v >= least, f"must be >= {least}"))
     if kind == "cma":
         settings.update(sigma0=t.get("sigma0", float, 0.2, _positive, "must be positive"),
                         restarts=t.get("restarts", int, 0, lambda v: v >= 0, "must be >= 0"),

@@ -3,8 +3,9 @@
 Monitor protocol (what `simkit.rollout(..., monitors=[...])` calls):
     monitor = FAILURES[name](model, **settings)      # fresh for every rollout batch (may keep state)
     monitor.name                                     # the failure reason recorded
-    monitor(model, obs) -> (B,) bool                 # True where the row fails at this step
-The simulator stops a row at its first failure and records (name, obs.t).
+    monitor(model, obs) -> (n,) bool                 # True where a row fails at this observation
+`obs` holds the n rows still running (`obs.rows` (n,): their indices in the batch; the first
+observation holds every row). The simulator records (name, obs.t) and drops a failed row.
 
 FAILURES holds each criterion with its `settings` (defaults, the experiment's keys) and whether it
 is on by default; `diverged` is always on.
@@ -33,7 +34,7 @@ def _foot_bodies(model) -> tuple[list[int], list[int]]:
 
 
 class ComDrop:
-    """The COM height falls below `ratio` x its height at the first control step."""
+    """The COM height falls below `ratio` x its height at the first observation."""
     name = "com_drop"
     settings = {"ratio": 0.9}
     default_enabled = True
@@ -43,23 +44,23 @@ class ComDrop:
 
     def __call__(self, model, obs):
         height = obs.com[:, 1]
-        if self.start_height is None:
+        if self.start_height is None:                    # (B,): the first observation has every row
             self.start_height = height.copy()
-        return height < self.ratio * self.start_height
+        return height < self.ratio * self.start_height[obs.rows]
 
 
 class Heading:
-    """The pelvis heading deviates more than `max_deviation_deg` from `target_deg` (SimBiCon's
-    desired heading, 0 = facing +z)."""
+    """The pelvis heading deviates more than `max_deviation_deg` from the controller's desired
+    heading (`obs.desired_heading`, 0 = facing +z)."""
     name = "heading"
-    settings = {"max_deviation_deg": 45.0, "target_deg": 0.0}
+    settings = {"max_deviation_deg": 45.0}
     default_enabled = True
 
-    def __init__(self, model, max_deviation_deg: float, target_deg: float):
-        self.limit, self.target = np.radians(max_deviation_deg), np.radians(target_deg)
+    def __init__(self, model, max_deviation_deg: float):
+        self.limit = np.radians(max_deviation_deg)
 
     def __call__(self, model, obs):
-        return np.abs(_wrap(obs.heading - self.target)) > self.limit
+        return np.abs(_wrap(obs.heading - obs.desired_heading)) > self.limit
 
 
 class LegCrossing:
@@ -74,7 +75,7 @@ class LegCrossing:
         self.margin = margin
 
     def __call__(self, model, obs):
-        offset = obs.body_pos[:, self.left] - obs.body_pos[:, self.right]      # (B, 3)
+        offset = obs.body_pos[:, self.left] - obs.body_pos[:, self.right]      # (n, 3)
         # the heading frame's left axis: +x turned by the heading about +y
         lateral = offset[:, 0] * np.cos(obs.heading) - offset[:, 2] * np.sin(obs.heading)
         return lateral < self.margin
@@ -117,13 +118,14 @@ def _segment_distance(p1, q1, p2, q2):
 
 
 class SelfCollision:
-    """A capsule of one leg intersects a capsule of the other (legs = bodies from each foot up
-    to, not including, the root)."""
+    """A capsule of one leg sinks more than `depth` metres into a capsule of the other (legs =
+    bodies from each foot up to, not including, the root; the shanks of bipV2 brush past each
+    other by a few millimetres in fWalk's swing)."""
     name = "self_collision"
-    settings = {}
+    settings = {"depth": 0.02}
     default_enabled = False
 
-    def __init__(self, model):
+    def __init__(self, model, depth: float):
         biped = model.biped
         parent_of = {j.child: j.parent for j in biped.joints}
         legs = []
@@ -141,15 +143,15 @@ class SelfCollision:
         self.body_b = np.array([p[2] for p in pairs])
         self.ends_a = np.array([(p[1].a, p[1].b) for p in pairs])          # (P, 2, 3) body frame
         self.ends_b = np.array([(p[3].a, p[3].b) for p in pairs])
-        self.reach = np.array([p[1].radius + p[3].radius for p in pairs])   # (P,)
+        self.reach = np.array([p[1].radius + p[3].radius for p in pairs]) - depth   # (P,)
 
     def _world(self, obs, bodies, ends):
-        pos, quat = obs.body_pos[:, bodies, None], obs.body_quat[:, bodies, None]   # (B, P, 1, .)
-        return pos + _rotate(quat, ends)                                      # (B, P, 2, 3)
+        pos, quat = obs.body_pos[:, bodies, None], obs.body_quat[:, bodies, None]   # (n, P, 1, .)
+        return pos + _rotate(quat, ends)                                      # (n, P, 2, 3)
 
     def __call__(self, model, obs):
         a, b = self._world(obs, self.body_a, self.ends_a), self._world(obs, self.body_b, self.ends_b)
-        dist = _segment_distance(a[:, :, 0], a[:, :, 1], b[:, :, 0], b[:, :, 1])   # (B, P)
+        dist = _segment_distance(a[:, :, 0], a[:, :, 1], b[:, :, 0], b[:, :, 1])   # (n, P)
         return (dist < self.reach).any(axis=1)
 
 

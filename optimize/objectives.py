@@ -1,13 +1,15 @@
 """Objective terms of a rollout (SPEC §5), accumulated per control step, and the fitness.
 
-Accumulator protocol (what `simkit.rollout(..., accumulator=acc)` calls):
-    acc.update(model, obs) -> None            every control step, with the Observation the
-                                              monitors see; rows with obs.alive False are ignored
+Accumulator protocol (what `simkit.rollout(..., accumulators=[acc])` calls):
+    acc = Accumulator(objective, model, B)    one per rollout batch of B rows
+    acc.update(model, obs) -> None            at every observation, with the Observation the
+                                              monitors see: the n rows still running, obs.rows
+                                              (n,) their batch indices, arrays leading with n
     acc.result() -> dict[str, (B,) float64]   once at the end: each term's value per row
-The simulator stores row i's `{name: float(values[i])}` as `RolloutResult.terms`.
+The simulator stores row b's `{name: float(values[b])}` as `RolloutResult.terms`.
 
-A term averages a per-step quantity over the row's alive steps (`value`), then may transform the
-mean (`finish`). Fitness = sum of weight x term (lower is better); a failed rollout instead gets
+A term averages a per-observation quantity over the row's observations until it stops
+(`value`), then may transform the mean (`finish`). Fitness = sum of weight x term (lower is better); a failed rollout instead gets
 `penalty - survived time`, so longer survival ranks better and every fitness is finite.
 """
 from __future__ import annotations
@@ -20,7 +22,7 @@ def _wrap(angle):
 
 
 class Term:
-    """One objective term: `value(model, obs) -> (B,)` per step, averaged over alive steps, then
+    """One objective term: `value(model, obs) -> (n,)` per observation, averaged per row, then
     `finish(mean (B,)) -> (B,)`. `settings` are its experiment keys with their defaults."""
     name = ""
     settings: dict = {}
@@ -37,7 +39,7 @@ class FeedbackTorque(Term):
     name = "feedback_torque"
 
     def value(self, model, obs):
-        return np.linalg.norm(obs.torque, axis=-1).sum(-1)          # (B, nj, 3) -> (B,)
+        return np.linalg.norm(obs.torque, axis=-1).sum(-1)          # (n, nj, 3) -> (n,)
 
 
 class Effort(Term):
@@ -49,67 +51,59 @@ class Effort(Term):
 
 
 class PoseTracking(Term):
-    """Sum over joints of the angle between the actual and target joint orientations, rad
-    (needs obs.joint_quat, obs.target_quat (B, nj, 4), as the `controller` channel group)."""
+    """Sum over joints of the angle between the actual and target joint orientations
+    (obs.joint_quat, obs.targets (n, nj, 4), relative to the parent), rad."""
     name = "pose_tracking"
 
     def value(self, model, obs):
-        cos_half = np.abs((obs.joint_quat * obs.target_quat).sum(-1))
+        cos_half = np.abs((obs.joint_quat * obs.targets).sum(-1))
         return (2.0 * np.arccos(np.clip(cos_half, 0.0, 1.0))).sum(-1)
 
 
 class TargetSpeed(Term):
-    """(mean COM speed along `heading_deg` - `speed`)^2, (m/s)^2."""
+    """(mean COM speed along the desired heading - `speed`)^2, (m/s)^2."""
     name = "target_speed"
-    settings = {"speed": 1.0, "heading_deg": 0.0}
+    settings = {"speed": 1.0}
 
-    def __init__(self, model, speed: float, heading_deg: float):
-        h = np.radians(heading_deg)
-        self.speed, self.forward = speed, np.array([np.sin(h), 0.0, np.cos(h)])
+    def __init__(self, model, speed: float):
+        self.speed = speed
 
     def value(self, model, obs):
-        return obs.com_vel @ self.forward
+        h = obs.desired_heading                                      # 0 faces +z
+        return obs.com_vel[:, 0] * np.sin(h) + obs.com_vel[:, 2] * np.cos(h)
 
     def finish(self, mean):
         return np.square(mean - self.speed)
 
 
 class HeadingError(Term):
-    """Mean squared deviation of the pelvis heading from `target_deg`, rad^2."""
+    """Mean squared deviation of the pelvis heading from the desired heading, rad^2."""
     name = "heading"
-    settings = {"target_deg": 0.0}
-
-    def __init__(self, model, target_deg: float):
-        self.target = np.radians(target_deg)
 
     def value(self, model, obs):
-        return np.square(_wrap(obs.heading - self.target))
+        return np.square(_wrap(obs.heading - obs.desired_heading))
 
 
 OBJECTIVES = {cls.name: cls for cls in (FeedbackTorque, Effort, PoseTracking, TargetSpeed, HeadingError)}
 
 
 class Accumulator:
-    """Per-row running means of the experiment's objective terms over a rollout batch.
+    """Per-row running means of the experiment's objective terms over a batch of B rollouts.
 
-    terms: {name: settings incl. "weight"} (the experiment's `objective`); one per batch.
+    objective: {name: settings incl. "weight"} (the experiment's `objective`).
     """
 
-    def __init__(self, terms: dict, model):
+    def __init__(self, objective: dict, model, batch: int):
         self.terms = {name: OBJECTIVES[name](model, **{k: v for k, v in s.items() if k != "weight"})
-                      for name, s in terms.items()}
-        self.sums: dict[str, np.ndarray] = {}
-        self.count = None
+                      for name, s in objective.items()}
+        self.sums = {name: np.zeros(batch) for name in self.terms}
+        self.count = np.zeros(batch)
 
     def update(self, model, obs) -> None:
-        alive = np.asarray(obs.alive, bool)
-        if self.count is None:
-            self.count = np.zeros(alive.shape)
-            self.sums = {name: np.zeros(alive.shape) for name in self.terms}
-        self.count += alive
+        self.count[obs.rows] += 1
         for name, term in self.terms.items():
             with np.errstate(invalid="ignore", over="ignore"):
-                self.sums[name] += np.where(alive, term.value(model, obs), 0.0)
+                self.sums[name][obs.rows] += term.value(model, obs)
 
     def result(self) -> dict[str, np.ndarray]:
         with np.errstate(invalid="ignore", divide="ignore"):

@@ -83,7 +83,7 @@ def _rollout(spec: RolloutSpec, model, controllers: list) -> list:
     record = simkit.Record(groups=list(spec.record[0]), rate_hz=spec.record[1]) if spec.record else None
     return simkit.rollout(model, controllers, spec.duration, record=record,
                           monitors=make_monitors(spec.failures, model),
-                          accumulator=Accumulator(spec.objective, model))
+                          accumulators=[Accumulator(spec.objective, model, len(controllers))])
 
 
 def _rollouts_or_none(spec: RolloutSpec, model, controllers: list) -> list:

@@ -1,0 +1,170 @@
+"""Failure monitors and objective terms on hand-made Observations of bipV2; fitness; scoring."""
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from gaits.library import load_biped
+from optimize.failures import FAILURES, REQUIRED_FAILURES, _segment_distance, make_monitors
+from optimize.objectives import OBJECTIVES, Accumulator, fitness
+from optimize.worker import RolloutSpec, score
+
+
+@pytest.fixture(scope="module")
+def model():
+    biped = load_biped("bipV2")
+    return SimpleNamespace(biped=biped, body_names=(biped.root,) + tuple(j.child for j in biped.joints))
+
+
+def standing(model, n=3):
+    """n bipeds in bipV2's reference pose at rest (identity rotations), as an Observation."""
+    biped, names = model.biped, list(model.body_names)
+    pos = {biped.root: np.array(biped.root_position)}
+    for j in biped.joints:
+        pos[j.child] = pos[j.parent] + np.array(j.parent_pos) - np.array(j.child_pos)
+    nb, nj = len(names), len(biped.joints)
+    body_pos = np.array([pos[b] for b in names])
+    quat = np.tile([1.0, 0, 0, 0], (n, nj, 1))
+    return SimpleNamespace(
+        t=0.0, rows=np.arange(n), alive=np.ones(n, bool), com=np.tile([0.0, 1.11, 0.0], (n, 1)),
+        com_vel=np.tile([0.0, 0.0, 1.0], (n, 1)), body_pos=np.tile(body_pos, (n, 1, 1)),
+        body_quat=np.tile([1.0, 0, 0, 0], (n, nb, 1)), body_vel=np.zeros((n, nb, 3)),
+        body_omega=np.zeros((n, nb, 3)), heading=np.zeros(n), desired_heading=np.zeros(n),
+        q=np.zeros((n, 7 + 28)), qd=np.zeros((n, 34)), torque=np.ones((n, nj, 3)),
+        joint_quat=quat, targets=quat.copy(), body_contact=np.zeros((n, nb), bool))
+
+
+def test_every_failure_with_its_defaults_passes_a_standing_biped(model):
+    monitors = make_monitors({name: dict(cls.settings) for name, cls in FAILURES.items()}, model)
+    for monitor in monitors:
+        failed = monitor(model, standing(model))
+        assert failed.shape == (3,) and not failed.any(), monitor.name
+    assert set(REQUIRED_FAILURES) <= set(FAILURES)
+
+
+def test_com_drop_against_each_rows_start_height(model):
+    mon = FAILURES["com_drop"](model, ratio=0.9)
+    obs = standing(model)
+    obs.com[:, 1] = [1.0, 1.2, 1.1]
+    assert not mon(model, obs).any()
+    later = standing(model, 2)
+    later.rows, later.com[:, 1] = np.array([1, 2]), [1.0, 1.0]     # row 0 has stopped
+    assert mon(model, later).tolist() == [True, False]            # 1.0 < 0.9 * 1.2; not < 0.99
+
+
+def test_heading_deviation_wraps_around(model):
+    mon = FAILURES["heading"](model, max_deviation_deg=45.0)
+    obs = standing(model)
+    obs.heading[:] = [2 * np.pi - 0.1, np.radians(50), -np.radians(44)]
+    assert mon(model, obs).tolist() == [False, True, False]
+    obs.desired_heading[:] = np.radians(90)
+    obs.heading[:] = [np.radians(46), np.radians(134), np.radians(136)]
+    assert mon(model, obs).tolist() == [False, False, True]
+
+
+def test_leg_crossing_in_the_heading_frame(model):
+    mon = FAILURES["leg_crossing"](model, margin=0.0)
+    obs = standing(model)
+    assert not mon(model, obs).any()                                # left foot at +x
+    obs.heading[:] = [0.0, np.pi, np.pi / 2]     # turned around: +x is now the biped's right
+    assert mon(model, obs).tolist() == [False, True, False]        # facing +x: lateral is -z
+    left, right = model.body_names.index("lFoot"), model.body_names.index("rFoot")
+    obs.body_pos[2, left, 2], obs.body_pos[2, right, 2] = 0.2, 0.0   # left foot at +z: its right
+    assert mon(model, obs)[2]
+
+
+def test_non_foot_contact(model):
+    mon = FAILURES["non_foot_contact"](model)
+    obs = standing(model)
+    obs.body_contact[0, model.body_names.index("lToes")] = True
+    obs.body_contact[1, model.body_names.index("rFoot")] = True
+    obs.body_contact[2, model.body_names.index("torso")] = True
+    assert mon(model, obs).tolist() == [False, False, True]
+
+
+def test_segment_distance_against_brute_force():
+    rng = np.random.default_rng(3)
+    p1, q1, p2, q2 = rng.normal(size=(4, 100, 3))
+    q2[:10] = p2[:10] + 0.3 * (q1[:10] - p1[:10])                  # parallel pairs
+    s = np.linspace(0, 1, 101)
+    a = p1[:, None] + s[None, :, None] * (q1 - p1)[:, None]
+    b = p2[:, None] + s[None, :, None] * (q2 - p2)[:, None]
+    brute = np.linalg.norm(a[:, :, None] - b[:, None, :], axis=-1).min((1, 2))
+    exact = _segment_distance(p1, q1, p2, q2)
+    assert np.all(exact <= brute + 1e-12) and np.allclose(exact, brute, atol=0.03)
+
+
+def test_self_collision_when_a_shank_overlaps_the_other(model):
+    mon = FAILURES["self_collision"](model, depth=0.02)
+    obs = standing(model)
+    left, right = model.body_names.index("lLowerleg"), model.body_names.index("rLowerleg")
+    obs.body_pos[1, right] = obs.body_pos[1, left] + [-0.09, 0, 0]   # axes 9 cm apart: 1 cm deep
+    obs.body_pos[2, right] = obs.body_pos[2, left] + [-0.07, 0, 0]   # 3 cm deep
+    assert mon(model, obs).tolist() == [False, False, True]
+    half_turn = np.array([0.0, 0.0, 0.0, 1.0])                       # the capsule rotated about z
+    obs.body_quat[0, right] = half_turn
+    obs.body_pos[0, right] = obs.body_pos[0, left] + [-0.07, 0.08, 0]
+    assert mon(model, obs)[0]
+
+
+def test_diverged_on_nan_or_absurd_speed(model):
+    mon = FAILURES["diverged"](model, max_speed=50.0, max_spin=500.0)
+    obs = standing(model)
+    obs.q[0, 3] = np.nan
+    obs.body_vel[1, 4] = [0, 60.0, 0]
+    assert mon(model, obs).tolist() == [True, True, False]
+
+
+@pytest.mark.parametrize("name", OBJECTIVES)
+def test_every_objective_term_is_finite_per_row(model, name):
+    term = OBJECTIVES[name](model, **OBJECTIVES[name].settings)
+    value = term.value(model, standing(model))
+    assert value.shape == (3,) and np.isfinite(term.finish(value)).all()
+
+
+def test_term_values_on_known_input(model):
+    obs = standing(model)
+    nj = obs.torque.shape[1]
+    assert np.allclose(OBJECTIVES["feedback_torque"](model).value(model, obs), nj * np.sqrt(3))
+    assert np.allclose(OBJECTIVES["effort"](model).value(model, obs), nj * 3)
+    obs.targets[:, 0] = [np.cos(0.25), np.sin(0.25), 0, 0]          # one joint 0.5 rad off
+    assert np.allclose(OBJECTIVES["pose_tracking"](model).value(model, obs), 0.5)
+    speed = OBJECTIVES["target_speed"](model, speed=1.2)
+    assert np.allclose(speed.finish(speed.value(model, obs)), 0.04)
+
+
+def test_accumulator_averages_each_row_until_it_stops(model):
+    acc = Accumulator({"feedback_torque": {"weight": 2.0}, "effort": {"weight": 0.5}}, model, 3)
+    first = standing(model)
+    acc.update(model, first)
+    second = standing(model, 2)
+    second.rows, second.torque = np.array([0, 2]), 3 * second.torque    # row 1 has stopped
+    acc.update(model, second)
+    nj = first.torque.shape[1]
+    result = acc.result()
+    assert set(result) == {"feedback_torque", "effort"}
+    assert np.allclose(result["feedback_torque"], nj * np.sqrt(3) * np.array([2, 1, 2]))
+    assert np.allclose(result["effort"], nj * 3 * np.array([5, 1, 5]))
+
+
+def test_fitness_weights_terms_and_ranks_survival():
+    objective = {"feedback_torque": {"weight": 2.0}, "effort": {"weight": 0.5}}
+    assert fitness({"feedback_torque": 3.0, "effort": 4.0}, objective, "", np.nan, 1e6) == 8.0
+    early = fitness({}, objective, "com_drop", 1.0, 1e6)
+    late = fitness({}, objective, "heading", 7.5, 1e6)
+    assert late < early < 1e6 and np.isfinite(fitness({}, objective, "diverged", np.nan, 1e6))
+
+
+def spec(objective):
+    return RolloutSpec("fWalk", "torque", 0.0005, 10.0, None, objective, {}, 1e6, None)
+
+
+def test_a_nan_rollout_fails_as_diverged():
+    s = spec({"feedback_torque": {"weight": 1.0}})
+    nan = SimpleNamespace(terms={"feedback_torque": np.nan}, failure="", failure_time=np.nan,
+                          duration=3.5, trajectory=None)
+    out = score(nan, s, 0.1)
+    assert out.failure == "diverged" and out.failure_time == 3.5 and out.fitness == 1e6 - 3.5
+    fine = SimpleNamespace(terms={"feedback_torque": 12.5}, failure="", failure_time=np.nan,
+                           duration=10.0, trajectory=None)
+    assert score(fine, s, 0.1).fitness == 12.5 and score(fine, s, 0.1).failure == ""
