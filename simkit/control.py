@@ -1,0 +1,249 @@
+"""The SimBiCon controller, batched over B bipeds (shared/reference/simbicon/README.md §4).
+
+    spec, params = compile_controllers(model, controllers)    # once per batch
+    cstate = init_control(spec, params, B)
+    every step:
+        torque, targets = compute_torques(spec, params, cstate, kin)   # before the physics step
+        ... physics step ...
+        cstate, swapped = advance_control(spec, params, cstate, foot_force, dt)   # after it
+
+What `compute_torques` does, in SimBiCon's order (README §4.2–4.7):
+1. Character frame q_h = heading of the pelvis (swing–twist about +y); d = q_h*(x_com −
+   x_stanceFoot), v = q_h* v_com.
+2. Every spline of the current FSM state at min(φ, 1) (`control_splines`).
+3. Per trajectory, per component: θ = ±spline (reverseTargetAngleOnStance) + cd·clamp((d−d0)·a)
+   + cv·clamp((v−v0)·a) (d0, v0 with x negated in right stance); q = q_N ⋯ q_1.
+4. Targets resolved per stance (SWING_/STANCE_); character-frame trajectories, and always the
+   swing hip, target the child's world orientation q_h·q; the root trajectory targets the pelvis
+   world orientation rot(desiredHeading, y)·q (heading control) or q_h·q.
+5. PD on quaternions for every joint and the root in one batch of R = nj + 1 rows: with the
+   child's current and desired world orientations, q_err = q_child*·q_desired, τ = Kp·θ·axis·
+   sgn(q_err.w) − Kd·ω, ω the child's angular velocity relative to the frame (the parent, or
+   the world for character-frame rows), times the joint strength, scaled per axis and clamped
+   to ±scale·maxTorque in the child frame. This equals SimBiCon's computePDTorque computed in
+   parent coordinates (README §4.4), with the opposite sign (see below).
+6. Root make-up torque M = −τ_root − Σ τ_(children of the pelvis), split r·s_root·M on the stance
+   hip and (1−r)·s_root·M on the swing hip, r = stance-foot share of the vertical ground force;
+   stance-hip yaw damping; hips clamped in the thigh frame; everything times the height fade.
+
+Sign convention: the returned torque τ_j (world frame) acts ON THE CHILD body of joint j; the
+parent receives −τ_j. This is the negative of SimBiCon's stored torque (README §4.4).
+
+`compute_torques` also writes the persistent joint strengths into `cstate.strength` (README
+§8.6) — the only field it touches. `advance_control` returns a new ControlState.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from simkit.control_compile import (FADE_H_MAX, FADE_H_MIN, GRAVITY, LEFT, MIN_PHASE_FOOT_DOWN,
+                                    MIN_SWING_FOOT_FORCE, RIGHT, ZERO_TOL, ControlParams,
+                                    ControlSpec, ControlState, StateSpec, compile_controllers)
+from simkit.control_math import (aos, axis_angle, heading_quat, mat_t_vec, mat_vec, qconj_mul,
+                                 qmul, quat_to_mat, soa)
+from simkit.control_splines import catmull_rom, eval_splines
+
+__all__ = ["ControlSpec", "ControlParams", "ControlState", "compile_controllers", "init_control",
+           "compute_torques", "advance_control", "catmull_rom", "LEFT", "RIGHT"]
+
+_STANCE_LEFT, _STANCE_RIGHT, _STANCE_REVERSE, _STANCE_SAME = 0, 1, 2, 3
+
+
+def _state_stance(rule: np.ndarray, old: np.ndarray) -> np.ndarray:
+    """SimBiConState::getStateStance, vectorized: rule (B,) codes, old (B,) stance."""
+    return np.where(rule == _STANCE_REVERSE, 1 - old,
+                    np.where(rule == _STANCE_SAME, old, rule))
+
+
+def init_control(spec: ControlSpec, params: ControlParams, B: int | None = None) -> ControlState:
+    """The start state (README §8.5): stance left, then `startAtState` (FSM ← start state, its
+    stateStance applied to the stance, φ = 0), then `startingStance` if given."""
+    if B is None:
+        B = params.B
+    if B != params.B:
+        raise ValueError(f"init_control: B = {B} but params hold {params.B} bipeds")
+    state = np.full(B, spec.start_state, dtype=np.int64)
+    stance = _state_stance(spec.stance_rule[state], np.full(B, LEFT, dtype=np.int64))
+    if spec.starting_stance >= 0:
+        stance = np.full(B, spec.starting_stance, dtype=np.int64)
+    return ControlState(state=state, phase=np.zeros(B), stance=stance.astype(np.int64),
+                        time=np.zeros(B), strength=np.ones((B, spec.nj)))
+
+
+def advance_control(spec: ControlSpec, params: ControlParams, cstate: ControlState,
+                    foot_force: np.ndarray, dt: float) -> tuple[ControlState, np.ndarray]:
+    """After a physics step: φ += dt/T, then the transition test (README §4.1).
+
+    foot_force: (B, 2, 3) ground force on [left, right] foot+toes. footDown: (φ > 0.5 and
+    |F_swing·y| > 20 N) or φ >= 1; timeUp: φ >= 1. On a transition: FSM ← nextState, stance
+    from the new state's stateStance, φ = 0. Returns (new ControlState, swapped (B,) bool: the
+    stance changed this step — one walking step)."""
+    B = cstate.phase.shape[0]
+    rows = np.arange(B)
+    st = cstate.state
+    stance = cstate.stance
+    with np.errstate(divide="ignore"):
+        phase = cstate.phase + dt / params.duration[rows, st]
+    time = cstate.time + dt
+    f_swing = np.abs(foot_force[rows, 1 - stance, 1])
+    at_end = phase >= 1.0
+    foot_down = ((phase > MIN_PHASE_FOOT_DOWN) & (f_swing > MIN_SWING_FOOT_FORCE)) | at_end
+    trans = np.where(spec.foot_down[st], foot_down, at_end)
+    if not trans.any():
+        return ControlState(st, phase, stance, time, cstate.strength.copy()), np.zeros(B, dtype=bool)
+    new_st = np.where(trans, spec.next_state[st], st)
+    new_stance = np.where(trans, _state_stance(spec.stance_rule[new_st], stance), stance)
+    out = ControlState(new_st, np.where(trans, 0.0, phase), new_stance,
+                       np.where(trans, 0.0, time), cstate.strength.copy())
+    return out, new_stance != stance
+
+
+def _state_targets(st: StateSpec, params: ControlParams, spl: np.ndarray, stance: np.ndarray,
+                   dv: np.ndarray, rows: np.ndarray, nj: int):
+    """Targets of one FSM state for every biped (as if all were in it). spl (B, S) spline
+    values, dv (3, B, 2) [d, v] in the character frame.
+
+    Returns target (4, B, R) per row (relative for parent-relative rows, in the character or
+    root frame otherwise), char_frame (B, R), has_traj (B, nj), joint strength (B, nj), root
+    strength (B,)."""
+    B = spl.shape[0]
+    theta = spl[:, st.comp_slice] * st.comp_sign[stance]                  # (B, Nc)
+    if len(st.fb_comp):
+        sx = np.where(stance == RIGHT, -1.0, 1.0)
+        dx, dz, vx, vz = st.dv_cols
+        zero = np.zeros(B)
+        ref = np.stack((np.stack((spl[:, dx] * sx, spl[:, vx] * sx), -1),
+                        np.stack((zero, zero), -1),
+                        np.stack((spl[:, dz], spl[:, vz]), -1)))              # (3, B, 2) d0, v0
+        p = (dv - ref)[..., None] * st.fb_axis[:, None, None, :]
+        proj = p[0] + p[1] + p[2]                                             # (B, 2, Nf)
+        fs = st.fb_slice
+        # clamp as SimBiCon does: to the min first, then to the max
+        pd = np.minimum(np.maximum(proj[:, 0], params.fb_d_min[:, fs]), params.fb_d_max[:, fs])
+        pv = np.minimum(np.maximum(proj[:, 1], params.fb_v_min[:, fs]), params.fb_v_max[:, fs])
+        theta[:, st.fb_comp] += pd * params.fb_cd[:, fs] + pv * params.fb_cv[:, fs]
+    th = np.concatenate((theta, np.zeros((B, 1))), 1)[:, st.comp_pad]       # (B, T, Cmax)
+    qc = axis_angle(st.comp_axes[:, None], th)                              # (4, B, T, Cmax)
+    q = qc[..., 0]
+    for c in range(1, qc.shape[-1]):
+        q = qmul(qc[..., c], q)                                             # q_N ⋯ q_1
+    T1 = st.n_traj + 1
+    q = np.concatenate((q, np.broadcast_to(_IDENTITY4, (4, B, 1))), 2)     # (4, B, T+1)
+    idx = st.row_map[stance]                                                # (B, R)
+    flat = idx + rows[:, None] * T1
+    target = np.take(q.reshape(4, B * T1), flat, axis=1)                    # (4, B, R)
+    strength = np.concatenate((spl[:, st.strength_slice], np.ones((B, 1))), 1).reshape(-1)
+    return (target, st.char_frame[stance], st.has_traj[stance], np.take(strength, flat[:, :nj]),
+            np.take(strength, flat[:, nj]))
+
+
+_IDENTITY4 = np.array([1.0, 0.0, 0.0, 0.0])[:, None, None]
+
+
+def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlState, kin):
+    """SimBiCon torques for B bipeds.
+
+    kin (world frame, batched): body_quat (B, nb, 4), body_omega (B, nb, 3), body_pos (B, nb, 3)
+    body CoM positions, com (B, 3), com_vel (B, 3), foot_force (B, 2, 3) [left, right].
+    Returns torque (B, nj, 3): world-frame torque on each joint's child body (−torque on its
+    parent); targets (B, nj, 4): target relative orientations q_parent*·q_child_desired.
+    Updates cstate.strength (persistent strengths). Internally component-first (control_math)."""
+    nj, nb, R = spec.nj, spec.nb, spec.nj + 1
+    bq = soa(kin.body_quat)                                                 # (4, B, nb)
+    bw = soa(kin.body_omega)                                                # (3, B, nb)
+    stance = cstate.stance
+    B = stance.shape[0]
+    rows = np.arange(B)
+    phi = np.minimum(cstate.phase, 1.0)
+
+    # 1. character frame, d and v (README §4.2)
+    qh = heading_quat(bq[:, :, spec.root_body])                            # (4, B)
+    rh = quat_to_mat(qh)                                                    # (3, 3, B)
+    foot = kin.body_pos[rows, spec.feet[stance]]
+    dv = mat_t_vec(rh[..., None], soa(np.stack((kin.com - foot, kin.com_vel), 1)))   # (3, B, 2)
+
+    # 2-4. trajectories -> targets
+    spl = eval_splines(spec.splines, params.knot_t, params.knot_v, phi)
+    if spec.n_states == 1:
+        target, cf, has, jstr, sroot = _state_targets(spec.states[0], params, spl, stance, dv, rows, nj)
+    else:
+        target = cf = has = jstr = sroot = None
+        for s in spec.states:
+            out = _state_targets(s, params, spl, stance, dv, rows, nj)
+            if target is None:
+                target, cf, has, jstr, sroot = out
+                continue
+            m = cstate.state == s.index
+            target = np.where(m[:, None], out[0], target)
+            cf = np.where(m[:, None], out[1], cf)
+            has = np.where(m[:, None], out[2], has)
+            jstr = np.where(m[:, None], out[3], jstr)
+            sroot = np.where(m, out[4], sroot)
+    cstate.strength = np.where(has, jstr, cstate.strength)
+
+    # the frame of each row's target: parent body, heading (character frame) or root frame
+    half = 0.5 * params.desired_heading
+    zero = np.zeros(B)
+    q_des = np.stack((np.cos(half), zero, np.sin(half), zero))
+    root_frame = np.where(params.heading_control, q_des, qh)
+    qe = np.concatenate((bq, qh[:, :, None], root_frame[:, :, None]), 2).reshape(4, B * (nb + 2))
+    frame = np.take(qe, np.where(cf, nb, spec.row_frame) + rows[:, None] * (nb + 2), axis=1)
+    we = np.concatenate((bw, np.zeros((3, B, 1))), 2).reshape(3, B * (nb + 1))
+    w_frame = np.take(we, np.where(cf, nb, spec.row_frame_w) + rows[:, None] * (nb + 1), axis=1)
+
+    # 5. PD on quaternions, all R rows at once (README §4.4), in child coordinates
+    q_child = np.take(bq, spec.row_child, axis=2)                          # (4, B, R)
+    q_des_w = qmul(frame, target)               # desired world orientation of each child
+    q_err = qconj_mul(q_child, q_des_w)
+    r_child = quat_to_mat(q_child)                                          # (3, 3, B, R)
+    w_rel = mat_t_vec(r_child, np.take(bw, spec.row_child, axis=2) - w_frame)
+    v = q_err[1:]
+    sin_t = np.minimum(np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]), 1.0)
+    nz = sin_t >= ZERO_TOL                      # IS_ZERO(sinθ): no proportional term
+    ang = 2.0 * np.arcsin(sin_t)
+    fac = np.where(nz, (1.0 / np.where(nz, sin_t, 1.0)) * ang * params.kp
+                   * np.where(q_err[0] < 0, -1.0, 1.0), 0.0)
+    strength = np.concatenate((cstate.strength, np.ones((B, 1))), 1)
+    scale = soa(params.scale)                                               # (3, B, R)
+    tau = (v * fac - params.kd * w_rel) * (strength * scale)
+    lim = scale * params.max_torque
+    tau = np.minimum(np.maximum(tau, -lim), lim)
+    tau_w = mat_vec(r_child, tau)                                           # (3, B, R) world
+
+    # 6. root make-up torque through the hips (README §4.7)
+    make_up = -tau_w[:, :, nj]
+    for j in spec.root_children:
+        make_up = make_up - tau_w[:, :, j]
+    if np.any(params.root_predictive_torque_scale != 0.0):
+        pred = np.zeros((3, B))
+        pred[2] = params.root_predictive_torque_scale * GRAVITY * dv[0, :, 0]
+        make_up = make_up - mat_vec(rh, pred)
+    ff = kin.foot_force
+    f_st = ff[rows, stance, 1]
+    total = f_st + ff[rows, 1 - stance, 1]
+    none = np.abs(total) < ZERO_TOL
+    ratio = np.where(none, -1.0, f_st / np.where(none, 1.0, total))
+    s_root = np.where(ratio < 0, 0.0, np.minimum(np.maximum(sroot, 0.0), 1.0))
+    left = stance == LEFT
+    share = np.stack((np.where(left, ratio, 1.0 - ratio), np.where(left, 1.0 - ratio, ratio)), 1)
+    tau_h = tau_w[:, :, spec.hips] + make_up[:, :, None] * share * s_root[:, None]   # (3, B, 2)
+    damping = params.stance_hip_damping
+    if np.any(damping > 0):
+        wy = bw[1, :, spec.root_body] - bw[1, rows, spec.hip_child[stance]]
+        wmax = params.stance_hip_max_velocity
+        sg = np.where(wy < 0, -1.0, 1.0)
+        wy = np.where(np.abs(wy) > wmax, wmax * sg, wy)
+        tau_h[1, rows, stance] += np.where(damping > 0, damping * wy * wy * sg, 0.0)
+    r_hip = r_child[:, :, :, spec.hips]
+    lim_h = lim[:, :, spec.hips]
+    tau_h = mat_vec(r_hip, np.minimum(np.maximum(mat_t_vec(r_hip, tau_h), -lim_h), lim_h))
+    torque = tau_w[:, :, :nj]
+    torque[:, :, spec.hips] = tau_h
+    h = (np.minimum(np.maximum(kin.body_pos[:, spec.root_body, 1], FADE_H_MIN), FADE_H_MAX)
+         - FADE_H_MIN) / (FADE_H_MAX - FADE_H_MIN)
+    torque = torque * h[:, None]
+
+    # targets relative to the (current) parent, for recording
+    rel = qconj_mul(np.take(bq, spec.joint_parent, axis=2), q_des_w[:, :, :nj])
+    targets = np.where(cf[:, :nj], rel, target[:, :, :nj])
+    return aos(torque), aos(targets)

@@ -1,0 +1,125 @@
+"""SimBiCon's Catmull-Rom trajectories (README §4.3, `GenericTrajectory::evaluate_catmull_rom`).
+
+A trajectory is a list of knots (t_k, p_k) sorted by t. At φ <= t_0 it returns p_0, at
+φ >= t_last it returns p_last (values are held constant outside the knot range, README §8.8).
+Otherwise it finds the segment [t1, t2] that holds φ (t1 <= φ < t2), takes the neighbours p0,
+p3 (an end knot is its own neighbour), u = (φ - t1)/(t2 - t1), and the tangents
+m1 = (p2 - p0)/2, m2 = (p3 - p1)/2 — NOT scaled by the uneven knot spacing — and returns
+
+    p1 (2u³ - 3u² + 1) + m1 (u³ - 2u² + u) + p2 (-2u³ + 3u²) + m2 (u³ - u²).
+
+`catmull_rom` is the scalar reference; `eval_splines` evaluates S padded splines for B bipeds
+at once (each biped has its own φ, knot phases and knot values).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def catmull_rom(knots, phi: float) -> float:
+    """Scalar reference: knots = [(t, value), ...] sorted by t (at least one)."""
+    ts = [float(k[0]) for k in knots]
+    ps = [float(k[1]) for k in knots]
+    n = len(ts)
+    if n == 0:
+        raise ValueError("a trajectory needs at least one knot")
+    if phi <= ts[0]:
+        return ps[0]
+    if phi >= ts[-1]:
+        return ps[-1]
+    i = next(k for k in range(n) if phi < ts[k])      # first knot after phi
+    p0 = ps[i - 2] if i - 2 >= 0 else ps[i - 1]
+    p1, p2 = ps[i - 1], ps[i]
+    p3 = ps[i + 1] if i + 1 < n else ps[i]
+    u = (phi - ts[i - 1]) / (ts[i] - ts[i - 1])
+    m1 = 0.5 * (p2 - p0)
+    m2 = 0.5 * (p3 - p1)
+    u2 = u * u
+    u3 = u2 * u
+    return p1 * (2 * u3 - 3 * u2 + 1) + m1 * (u3 - 2 * u2 + u) + p2 * (-2 * u3 + 3 * u2) + m2 * (u3 - u2)
+
+
+_OFF = np.array([-2, -1, 0, 1])
+
+
+class SplineTable:
+    """Static layout of S splines padded to K knots: spline s uses columns 0..n[s]-1.
+
+    Padding (made by `pad_knots`): phases continue past the last knot (t_last + 1, + 2, ...)
+    and values repeat the last value, so gathers stay in range and no padded segment has zero
+    length. Splines with one knot are constants and are not evaluated at all."""
+
+    def __init__(self, n_knots: np.ndarray, k_max: int):
+        self.n = np.asarray(n_knots, dtype=np.int64)                 # (S,)
+        if np.any(self.n < 1):
+            raise ValueError("every spline needs at least one knot")
+        self.S = len(self.n)
+        self.K = int(k_max)
+        self.single = np.flatnonzero(self.n == 1)                    # constant splines
+        self.multi = np.flatnonzero(self.n > 1)                      # evaluated splines
+        nm = self.n[self.multi]
+        self.Km = int(nm.max()) if len(nm) else 1                    # knots used by multi splines
+        self.last = (nm - 1)[:, None]                                # (Sm, 1)
+        self.seg_hi = np.maximum(nm - 1, 1)                          # (Sm,)
+        self._base = {}
+
+    def base(self, B: int) -> np.ndarray:
+        """(B, Sm, 1) flat offsets of each (biped, multi spline) row in a (B, S, K) array."""
+        b = self._base.get(B)
+        if b is None:
+            b = ((np.arange(B)[:, None] * self.S + self.multi[None, :]) * self.K)[..., None]
+            self._base[B] = b
+        return b
+
+    def pad_knots(self, knots_per_spline) -> tuple[np.ndarray, np.ndarray]:
+        """[(t, v), ...] per spline -> padded (S, K) phase and value arrays."""
+        t = np.zeros((self.S, self.K))
+        v = np.zeros((self.S, self.K))
+        for s, knots in enumerate(knots_per_spline):
+            n = len(knots)
+            assert n == self.n[s]
+            t[s, :n] = [k[0] for k in knots]
+            v[s, :n] = [k[1] for k in knots]
+            t[s, n:] = t[s, n - 1] + np.arange(1, self.K - n + 1)
+            v[s, n:] = v[s, n - 1]
+        return t, v
+
+
+def eval_splines(table: SplineTable, t: np.ndarray, v: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """Evaluate all splines. t, v: (B, S, K) padded knots; phi: (B,) -> (B, S).
+
+    The segment search counts the knots at or before φ (padded knots may add to the count;
+    the clip and the end tests make that harmless). As in SimBiCon the end tests come first —
+    φ <= t_0 gives p_0, φ >= t_last gives p_last — which also settles duplicated end knots."""
+    B = t.shape[0]
+    out = np.empty((B, table.S))
+    if len(table.single):
+        out[:, table.single] = v[:, table.single, 0]
+    if not len(table.multi):
+        return out
+    km = table.Km
+    tm = t[:, table.multi, :km]                                      # (B, Sm, Km)
+    ph = phi[:, None]
+    c = (tm <= ph[..., None]).view(np.int8)
+    i = c[..., 0] + c[..., 1]
+    for k in range(2, km):
+        i = i + c[..., k]
+    ic = np.minimum(np.maximum(i, 1), table.seg_hi)                  # segment [ic-1, ic]
+    idx = np.minimum(np.maximum(ic[..., None] + _OFF, 0), table.last)   # (B, Sm, 4): p0..p3
+    flat = idx + table.base(B)
+    p = np.take(v, flat)
+    tt = np.take(t, flat[..., 1:3])
+    t1 = tt[..., 0]
+    den = tt[..., 1] - t1
+    den = np.where(den > 0.0, den, 1.0)
+    u = np.minimum(np.maximum((ph - t1) / den, 0.0), 1.0)
+    p0, p1, p2, p3 = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
+    m1 = 0.5 * (p2 - p0)
+    m2 = 0.5 * (p3 - p1)
+    u2 = u * u
+    u3 = u2 * u
+    val = p1 * (2 * u3 - 3 * u2 + 1) + m1 * (u3 - 2 * u2 + u) + p2 * (-2 * u3 + 3 * u2) + m2 * (u3 - u2)
+    lastf = table.base(B)[..., 0] + table.last[:, 0]
+    val = np.where(ph >= np.take(t, lastf), np.take(v, lastf), val)
+    out[:, table.multi] = np.where(ph <= tm[..., 0], v[:, table.multi, 0], val)
+    return out
