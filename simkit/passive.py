@@ -45,16 +45,20 @@ def damping_forces(model: Model, qd: np.ndarray) -> np.ndarray:
 
 
 def spring_forces(model: Model, q: np.ndarray, qd: np.ndarray, kin: Kinematics,
-                  stiffness: np.ndarray | float, damping: np.ndarray | float) -> np.ndarray:
-    """Passive spring-damper actuation toward the reference pose, per joint (nj,) or scalar:
-    hinge/universal -k theta - b theta_dot; ball -k rotvec(q_rel) - b omega (child frame)."""
+                  stiffness: np.ndarray | float, damping: np.ndarray | float,
+                  rest: np.ndarray | None = None) -> np.ndarray:
+    """Passive spring-damper actuation toward a rest pose (nq,) (default: the reference pose),
+    per joint (nj,) or scalar: hinge/universal -k (theta - theta0) - b theta_dot; ball
+    -k rotvec(q_rest* q_rel) - b omega (child frame)."""
     k = np.broadcast_to(np.asarray(stiffness, float), (model.nj,))
     b = np.broadcast_to(np.asarray(damping, float), (model.nj,))
     out = np.zeros_like(qd)
     sj = model.scalar_joint
-    out[:, model.scalar_v] = -k[sj] * q[:, model.scalar_q] - b[sj] * qd[:, model.scalar_v]
+    rest = model.q_ref if rest is None else rest
+    out[:, model.scalar_v] = -k[sj] * (q[:, model.scalar_q] - rest[model.scalar_q]) - b[sj] * qd[:, model.scalar_v]
     balls = model.ball_joint
     bv = model.ball_v[:, None] + np.arange(3)
-    rv = spatial.quat_to_rotvec(kin.joint_quat[:, balls])
+    q_rest = rest[model.ball_q[:, None] + np.arange(4)]
+    rv = spatial.quat_to_rotvec(spatial.quat_mul(spatial.quat_conj(q_rest), kin.joint_quat[:, balls]))
     out[:, bv] = -k[balls, None] * rv - b[balls, None] * qd[:, bv]
     return out

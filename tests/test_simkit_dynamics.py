@@ -1,0 +1,115 @@
+"""The simulator against independent facts: Pinocchio's ABA, energy conservation, momentum."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from gaits.library import load_biped, load_gait
+from simkit import dynamics, kinematics, pipeline
+from simkit.build import build
+from simkit.integrator import integrate
+from simkit.state import from_gait_state, reference_state
+
+pin = pytest.importorskip("pinocchio", reason="Pinocchio (pin) is the dynamics oracle")
+import oracles  # noqa: E402  (tests/oracles.py)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return build(load_biped("bipV2"))
+
+
+def random_state(model, rng):
+    q = model.q_ref.copy()
+    q[:3] += rng.normal(size=3) * 0.3
+    for s in np.r_[3, model.ball_q]:
+        v = rng.normal(size=4)
+        q[s:s + 4] = v / np.linalg.norm(v)
+    q[model.scalar_q] = rng.uniform(-1.5, 1.5, len(model.scalar_q))
+    return q, rng.normal(size=model.nv) * 2.0
+
+
+def test_aba_matches_pinocchio_on_random_states(model):
+    rng = np.random.default_rng(0)
+    pm = oracles.pinocchio_model(model)
+    pdata = pm.createData()
+    worst = 0.0
+    for _ in range(25):
+        q, qd = random_state(model, rng)
+        tau = rng.normal(size=model.nv) * 10.0
+        kin = kinematics.forward_kinematics(model, q[None], qd[None])
+        qdd = dynamics.aba(model, kin, tau[None], np.zeros((1, model.nb, 6)), model.armature)[0]
+        qp, vp, tp = oracles.to_pinocchio(model, q, qd, tau)
+        ref = oracles.from_pinocchio_acc(model, q, qd, pin.aba(pm, pdata, qp, vp, tp))
+        worst = max(worst, np.abs(qdd - ref).max())
+    assert worst <= 1e-8
+
+
+def test_batched_aba_rows_equal_single_calls(model):
+    rng = np.random.default_rng(1)
+    states = [random_state(model, rng) for _ in range(8)]
+    q = np.array([s[0] for s in states])
+    qd = np.array([s[1] for s in states])
+    tau = rng.normal(size=(8, model.nv))
+    batch = dynamics.aba(model, kinematics.forward_kinematics(model, q, qd), tau, np.zeros((8, model.nb, 6)), model.armature)
+    for i in range(8):
+        one = dynamics.aba(model, kinematics.forward_kinematics(model, q[i:i + 1], qd[i:i + 1]), tau[i:i + 1],
+                           np.zeros((1, model.nb, 6)), model.armature)
+        assert np.array_equal(batch[i], one[0])
+
+
+def kinetic_energy(model, state):
+    kin = kinematics.forward_kinematics(model, state.q, state.qd)
+    I = dynamics.spatial_inertias(model, kin)
+    V = kin.V
+    rotor = 0.5 * (model.armature * state.qd ** 2).sum(-1)
+    return 0.5 * np.einsum("bni,bnij,bnj->b", V, I, V) + rotor
+
+
+def test_energy_is_conserved_without_gravity_damping_or_contact():
+    """From fWalk's start state (joint rates up to 7.6 rad/s), lifted clear of the ground.
+    Semi-implicit Euler drifts O(h): with N(0,1) random rates on every DOF it reaches ~3e-3."""
+    gait = load_gait("fWalk")
+    model = dataclasses.replace(build(gait, limit_stiffness=0.0, limit_damping=0.0), gravity=0.0)
+    state = from_gait_state(model, gait.controller.start)
+    state.q[:, 1] += 2.0
+    e0 = kinetic_energy(model, state)[0]
+    worst = 0.0
+    for _ in range(int(1.0 / model.dt)):
+        kin = kinematics.forward_kinematics(model, state.q, state.qd)
+        state, _ = pipeline.step(model, state, kin)
+        worst = max(worst, abs(kinetic_energy(model, state)[0] - e0) / e0)
+    assert worst < 1e-3
+
+
+def test_external_force_changes_momentum_by_its_wrench(model):
+    """Newton–Euler: d/dt of the total spatial momentum at the origin equals [p x F; F]."""
+    model = dataclasses.replace(model, gravity=0.0)
+    state = reference_state(model)
+    state.q[:, 1] += 3.0
+
+    def momentum(q, qd):
+        kin = kinematics.forward_kinematics(model, q, qd)
+        return (dynamics.spatial_inertias(model, kin) @ kin.V[..., None])[..., 0].sum(1)[0]
+
+    kin = kinematics.forward_kinematics(model, state.q, state.qd)
+    foot = model.body_index("lFoot")
+    p = kin.pos[0, foot] + np.array([0.02, -0.03, -0.09])
+    F = np.array([30.0, 100.0, -20.0])
+    f = np.zeros((1, model.nb, 6))
+    f[0, foot] = np.r_[np.cross(p, F), F]
+    qdd = dynamics.aba(model, kin, np.zeros((1, model.nv)), f, model.armature)
+    h = 1e-6
+    q1, qd1 = integrate(model, state.q, state.qd, qdd, h)
+    rate = (momentum(q1, qd1) - momentum(state.q, state.qd)) / h
+    assert np.allclose(rate, np.r_[np.cross(p, F), F], atol=1e-5)
+
+
+def test_point_velocities_match_finite_differences(model):
+    rng = np.random.default_rng(3)
+    q, qd = random_state(model, rng)
+    h = 1e-7
+    k0 = kinematics.forward_kinematics(model, q[None], qd[None])
+    q1, _ = integrate(model, q[None], qd[None], np.zeros((1, model.nv)), h)
+    k1 = kinematics.forward_kinematics(model, q1, qd[None])
+    assert np.allclose((k1.pos - k0.pos) / h, k0.vel, atol=1e-4)
