@@ -52,7 +52,7 @@ def _bfs_joints(biped: Biped):
 
 def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float = 0.005,
           damping: float = 0.0, limit_stiffness: float = 1000.0, limit_damping: float = 10.0,
-          contact: dict | None = None) -> Model:
+          contact: dict | None = None, all_body_contact: bool = False) -> Model:
     """Build the static Model of a biped (or of a gait's biped).
 
     armature (kg m^2) and damping (N m s/rad) apply to every internal DOF; soft joint limits
@@ -139,7 +139,7 @@ def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float = 0.005,
     damp = np.full(nv, damping)
     damp[:6] = 0.0
 
-    spheres = _contact_spheres(bodies, index, joints)
+    spheres = _contact_spheres(bodies, index, joints, all_body_contact)
     scalar_joint_a = np.array(scalar_joint, int)
     univ = np.flatnonzero(jtype == UNIVERSAL)
     hinge = np.flatnonzero(jtype == HINGE)
@@ -188,7 +188,7 @@ def _shape_probes(bodies) -> dict:
                 probe_radius=np.array(pr, float))
 
 
-def _contact_spheres(bodies, index, joints) -> dict:
+def _contact_spheres(bodies, index, joints, all_bodies: bool) -> dict:
     """Spheres on the bottom corners of each foot box and each toe sphere; feet are the bodies
     with a box shape, toes their children; left/right by the side (+x is left)."""
     body_x = _reference_positions(bodies, index, joints)[:, 0]
@@ -212,6 +212,15 @@ def _contact_spheres(bodies, index, joints) -> dict:
             for shape in bodies[toe].shapes:
                 if shape.kind == "sphere":
                     sb.append(toe), sp.append(shape.a), sr.append(shape.radius), sf.append(side)
+    if all_bodies:
+        used = set(sb)
+        for i, body in enumerate(bodies):
+            if i in used:
+                continue
+            for shape in body.shapes:
+                ends = [shape.a] if shape.kind == "sphere" else [shape.a, shape.b] if shape.kind == "capsule" else []
+                for p in ends:
+                    sb.append(i), sp.append(p), sr.append(shape.radius), sf.append(-1)
     foot_bodies = np.array([[f, toe_of.get(f, f)] for f in (left, right)])
     sb, sf = np.array(sb), np.array(sf)
     return dict(sphere_body=sb, sphere_pos=np.array(sp, float), sphere_radius=np.array(sr, float),

@@ -1,0 +1,74 @@
+"""Ground contact and pushes: physical facts of standing, dropping and being pushed."""
+import numpy as np
+import pytest
+
+from gaits.library import load_biped
+from simkit import kinematics, passive, pipeline
+from simkit.build import build
+from simkit.state import reference_state
+
+LEAN = 0.04      # rad: lean forward at the ankles so the COM sits over the middle of the feet
+
+
+@pytest.fixture(scope="module")
+def model():
+    return build(load_biped("bipV2"), damping=20.0)     # implicit joint damping
+
+
+def standing_pose(model):
+    """Reference pose leaning LEAN forward at the ankles, feet flat, lowest sphere at y = 0."""
+    rest = model.q_ref.copy()
+    for k in model.univ_joint:                          # ankles: dorsiflex about their a axis
+        rest[model.scalar_q[model.univ_a[list(model.univ_joint).index(k)]]] = -LEAN
+    state = reference_state(model)
+    state.q[0] = rest
+    state.q[0, 3:7] = [np.cos(LEAN / 2), np.sin(LEAN / 2), 0, 0]
+    kin = kinematics.forward_kinematics(model, state.q, state.qd)
+    b = model.sphere_body
+    y = kin.pos[0, b, 1] + (kin.R[0, b, 1] * model.sphere_pos).sum(-1) - model.sphere_radius
+    state.q[0, 1] -= y.min()
+    return state, rest
+
+
+def run_springs(model, state, rest, seconds, pushes=(), stiffness=3000.0):
+    forces, pelvis = [], []
+    for _ in range(int(round(seconds / model.dt))):
+        kin = kinematics.forward_kinematics(model, state.q, state.qd)
+        qf = passive.spring_forces(model, state.q, state.qd, kin, stiffness, 0.0, rest)
+        state, info = pipeline.step(model, state, kin, qf, pipeline.push_forces(model, kin, pushes, state.t))
+        forces.append(info.foot_force[0].sum(0))
+        pelvis.append(state.q[0, :3].copy())
+    return state, np.array(forces), np.array(pelvis)
+
+
+def test_standing_contact_force_equals_weight_and_pelvis_stays(model):
+    state, rest = standing_pose(model)
+    _, forces, pelvis = run_springs(model, state, rest, 2.5)
+    last = slice(-1000, None)                            # the last 0.5 s, after settling
+    weight = model.total_mass * model.gravity
+    assert abs(forces[last, 1].mean() - weight) / weight < 0.01
+    drift = np.linalg.norm(pelvis[-1, [0, 2]] - pelvis[-1000, [0, 2]]) / 0.5
+    assert drift < 1e-3
+
+
+def test_drop_from_half_a_metre_settles():
+    """Dropped from 0.5 m, the spring-held biped lands, may topple, and comes to rest on the
+    ground: finite, slow, above the floor, contact holding its weight."""
+    model = build(load_biped("bipV2"), damping=20.0, all_body_contact=True)
+    state, rest = standing_pose(model)
+    state.q[0, 1] += 0.5
+    state, forces, pelvis = run_springs(model, state, rest, 4.0)
+    assert np.isfinite(state.q).all() and np.isfinite(state.qd).all()
+    assert forces[:, 1].max() > 2 * model.total_mass * model.gravity   # a real impact happened
+    assert np.abs(state.qd).max() < 0.5                  # came to rest
+    assert pelvis[-1, 1] > 0.05                          # not through the floor
+
+
+def test_sideways_push_moves_the_pelvis_sideways(model):
+    state, rest = standing_pose(model)
+    push = pipeline.Push("torso", (60.0, 0.0, 0.0), start=0.2, duration=0.1)   # toward +x (left)
+    _, _, still = run_springs(model, state, rest, 0.6)
+    _, _, pushed = run_springs(model, state, rest, 0.6, pushes=(push,))
+    assert np.allclose(still[400], pushed[400])          # identical before the push starts
+    assert pushed[-1, 0] - still[-1, 0] > 0.005          # moved toward +x
+    assert abs(pushed[-1, 2] - still[-1, 2]) < abs(pushed[-1, 0] - still[-1, 0])
