@@ -39,6 +39,11 @@ def _chunks(n: int, workers: int) -> list[np.ndarray]:
     return [c for c in np.array_split(np.arange(n), min(workers, n)) if len(c)]
 
 
+def _call(fn, spec, X):
+    """A Ray task: the worker function on one chunk (fn may be any picklable callable)."""
+    return fn(spec, X)
+
+
 def _too_many_attempts(what: str) -> MusclegaitError:
     return MusclegaitError(f"{what} died {MAX_ATTEMPTS} times running the same rollouts; "
                            "the run stops (resume it once the cause is fixed)")
@@ -116,8 +121,8 @@ class RayEvaluator:
             raise MusclegaitError(f"cannot start or join Ray {where}: "
                                   f"{str(exc).splitlines()[0]}") from None
         self.workers = workers or int(ray.cluster_resources().get("CPU", 1))
-        self.task = ray.remote(fn)
-        self.spec_ref = ray.put(spec)
+        self.task = ray.remote(max_retries=0)(_call)      # lost tasks: resubmitted below
+        self.fn_ref, self.spec_ref = ray.put(fn), ray.put(spec)
 
     def evaluate(self, X) -> list:
         ray = self.ray
@@ -126,7 +131,7 @@ class RayEvaluator:
         X = np.asarray(X, float)
         chunks = _chunks(len(X), self.workers)
         attempts = [1] * len(chunks)
-        pending = {self.task.remote(self.spec_ref, X[c]): i for i, c in enumerate(chunks)}
+        pending = {self.task.remote(self.fn_ref, self.spec_ref, X[c]): i for i, c in enumerate(chunks)}
         done: dict[int, list] = {}
         while pending:
             (ref,), _ = ray.wait(list(pending), num_returns=1)
@@ -137,7 +142,7 @@ class RayEvaluator:
                 if attempts[i] == MAX_ATTEMPTS:
                     raise _too_many_attempts("a Ray worker") from None
                 attempts[i] += 1
-                pending[self.task.remote(self.spec_ref, X[chunks[i]])] = i
+                pending[self.task.remote(self.fn_ref, self.spec_ref, X[chunks[i]])] = i
         return [r for i in range(len(chunks)) for r in done[i]]
 
     def close(self) -> None:

@@ -1,0 +1,130 @@
+"""Evaluators with cheap injected worker functions: same results on every backend and worker
+count, one batch per worker, a SIGKILLed worker's chunk re-run, clear errors."""
+import functools
+import os
+import signal
+import socket
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from gaits.errors import MusclegaitError
+from optimize.evaluators import ProcessEvaluator, RayEvaluator, SerialEvaluator, make_evaluator
+
+SPEC = {"center": np.array([0.5, -1.0, 2.0])}
+
+
+def cheap(spec, X):
+    """A stand-in rollout: one value per row, independent of the batch."""
+    return [float(np.sum(np.sin(3 * (x - spec["center"])) ** 2)) for x in X]
+
+
+def batch_size(spec, X):
+    return [len(X)] * len(X)
+
+
+def kill_first_call(marker, spec, X):
+    """SIGKILLs its own worker process the first time any worker runs it (marker file)."""
+    try:
+        os.close(os.open(marker, os.O_CREAT | os.O_EXCL))
+    except FileExistsError:
+        return cheap(spec, X)
+    time.sleep(0.2)                                   # let the other chunk run meanwhile
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def always_die(spec, X):
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def raise_value_error(spec, X):
+    raise ValueError("bad rollout function")
+
+
+X = np.random.default_rng(1).normal(size=(7, 3))
+
+
+def evaluate(evaluator, X=X):
+    try:
+        return evaluator.evaluate(X)
+    finally:
+        evaluator.close()
+
+
+def test_serial_equals_process_with_one_and_two_workers():
+    serial = evaluate(SerialEvaluator(cheap, SPEC))
+    assert serial == cheap(SPEC, X)
+    assert evaluate(ProcessEvaluator(cheap, SPEC, workers=1)) == serial
+    assert evaluate(ProcessEvaluator(cheap, SPEC, workers=2)) == serial
+
+
+def test_each_worker_gets_its_share_as_one_batch():
+    assert evaluate(SerialEvaluator(batch_size, None)) == [7] * 7
+    assert evaluate(ProcessEvaluator(batch_size, None, workers=2)) == [4] * 4 + [3] * 3
+    assert evaluate(ProcessEvaluator(batch_size, None, workers=9)) == [1] * 7
+
+
+def test_a_sigkilled_worker_s_rollouts_are_rerun(tmp_path):
+    fn = functools.partial(kill_first_call, str(tmp_path / "killed"))
+    evaluator = ProcessEvaluator(fn, SPEC, workers=2)
+    try:
+        assert evaluator.evaluate(X) == cheap(SPEC, X)
+        assert (tmp_path / "killed").exists()
+        assert evaluator.evaluate(X) == cheap(SPEC, X)          # the recreated pool goes on
+    finally:
+        evaluator.close()
+
+
+def test_a_worker_that_always_dies_stops_the_run_with_one_line():
+    with pytest.raises(MusclegaitError, match="died 3 times") as err:
+        evaluate(ProcessEvaluator(always_die, None, workers=2))
+    assert "\n" not in str(err.value)
+
+
+def test_exceptions_of_the_worker_function_propagate():
+    with pytest.raises(ValueError, match="bad rollout function"):
+        evaluate(ProcessEvaluator(raise_value_error, None, workers=1))
+
+
+def test_make_evaluator_backends():
+    assert isinstance(make_evaluator("serial", cheap, SPEC), SerialEvaluator)
+    e = make_evaluator("process", cheap, SPEC, workers=2)
+    assert isinstance(e, ProcessEvaluator) and e.workers == 2
+    e.close()
+    with pytest.raises(MusclegaitError, match="unknown backend"):
+        make_evaluator("mpi", cheap, SPEC)
+
+
+def ray_can_import_this_module():
+    """Ray workers do not see pytest's sys.path: send this module's functions by value."""
+    from ray import cloudpickle
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+
+def test_ray_equals_serial():
+    pytest.importorskip("ray")
+    ray_can_import_this_module()
+    assert evaluate(RayEvaluator(cheap, SPEC, workers=2)) == cheap(SPEC, X)
+
+
+def test_ray_resubmits_the_task_of_a_sigkilled_worker(tmp_path):
+    pytest.importorskip("ray")
+    ray_can_import_this_module()
+    fn = functools.partial(kill_first_call, str(tmp_path / "killed"))
+    assert evaluate(RayEvaluator(fn, SPEC, workers=2)) == cheap(SPEC, X)
+    assert (tmp_path / "killed").exists()
+
+
+@pytest.mark.parametrize("address", ["127.0.0.1:{port}", "nohost.invalid:6379", "not-an-address"])
+def test_a_ray_address_that_does_not_answer_is_one_clear_error(address):
+    pytest.importorskip("ray")
+    with socket.socket() as s:                      # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    start = time.monotonic()
+    with pytest.raises(MusclegaitError) as err:
+        RayEvaluator(cheap, SPEC, address=address.format(port=port))
+    assert "\n" not in str(err.value) and time.monotonic() - start < 10
+    assert "Ray" in str(err.value)
