@@ -1,0 +1,105 @@
+"""`musclegait bench`: biped-steps per second per core of the NumPy simulator, side by side
+with MuJoCo (single thread) on the same biped exported to MJCF.
+
+Rows: `passive` (the biped standing on its contact spheres, joints held by passive springs)
+and `fwalk` (torque-actuated SimBiCon fWalk, controller included). Medians of --repeat runs."""
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import time
+
+SPRING_K, SPRING_B = 3000.0, 20.0
+
+
+def add_arguments(p):
+    p.add_argument("--batch", default="1,16,64,256,1024", help="batch sizes (comma-separated)")
+    p.add_argument("--steps", type=int, default=0, help="steps per timing (default: ~1 s of work)")
+    p.add_argument("--repeat", type=int, default=3, help="timings per row; the median is reported")
+    p.add_argument("--kinds", default="passive,fwalk", help="rows to run: passive, fwalk")
+    p.add_argument("--json", action="store_true", help="one JSON object per row")
+
+
+def _steps_for(B: int, requested: int) -> int:
+    return requested or max(10, int(4000 / (1 + B / 8)))
+
+
+def bench_passive(B: int, steps: int, repeat: int) -> float:
+    import numpy as np
+    from gaits.library import load_biped
+    from simkit import build, kinematics, passive, pipeline
+    from simkit.state import reference_state
+    model = build(load_biped("bipV2"), damping=SPRING_B)
+    rates = []
+    for _ in range(repeat):
+        state = reference_state(model, B)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            kin = kinematics.forward_kinematics(model, state.q, state.qd)
+            qf = passive.spring_forces(model, state.q, state.qd, kin, SPRING_K, 0.0)
+            state, _ = pipeline.step(model, state, kin, qf)
+        rates.append(B * steps / (time.perf_counter() - t0))
+        assert np.isfinite(state.q).all()
+    return statistics.median(rates)
+
+
+def bench_fwalk(B: int, steps: int, repeat: int) -> float:
+    from gaits.library import load_gait
+    from simkit import build, rollout
+    gait = load_gait("fWalk")
+    model = build(gait)
+    rates = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        rollout(model, [gait.controller] * B, steps * model.dt)
+        rates.append(B * steps / (time.perf_counter() - t0))
+    return statistics.median(rates)
+
+
+def bench_mujoco(steps: int, repeat: int) -> float | None:
+    try:
+        import mujoco
+    except ImportError:
+        return None
+    from gaits.library import load_biped
+    from simkit import build
+    from simkit.mjcf import to_mjcf
+    model = build(load_biped("bipV2"))
+    mj = mujoco.MjModel.from_xml_string(to_mjcf(model, stiffness=SPRING_K, damping=SPRING_B))
+    rates = []
+    for _ in range(repeat):
+        data = mujoco.MjData(mj)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            mujoco.mj_step(mj, data)
+        rates.append(steps / (time.perf_counter() - t0))
+    return statistics.median(rates)
+
+
+def run(args) -> int:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")     # per core: one thread
+    from gaits.errors import MusclegaitError
+    try:
+        batches = [int(b) for b in args.batch.split(",")]
+    except ValueError:
+        raise MusclegaitError(f"--batch {args.batch!r}: expected integers like 1,16,64") from None
+    kinds = args.kinds.split(",")
+    for k in kinds:
+        if k not in ("passive", "fwalk"):
+            raise MusclegaitError(f"--kinds: unknown row {k!r} (passive, fwalk)")
+    mj = bench_mujoco(20000, args.repeat)
+    if not args.json:
+        print(f"{'kind':8} {'batch':>6} {'steps/s':>10} {'mujoco':>10} {'ratio':>7}")
+    for kind in kinds:
+        for B in batches:
+            steps = _steps_for(B, args.steps)
+            rate = (bench_passive if kind == "passive" else bench_fwalk)(B, steps, args.repeat)
+            row = {"kind": kind, "batch": B, "steps_per_s": rate, "mujoco_steps_per_s": mj,
+                   "ratio": rate / mj if mj else None}
+            if args.json:
+                print(json.dumps(row), flush=True)
+            else:
+                ratio = f"{row['ratio']:.3f}" if mj else "-"
+                print(f"{kind:8} {B:6d} {rate:10.0f} {mj or 0:10.0f} {ratio:>7}", flush=True)
+    return 0

@@ -1,0 +1,103 @@
+"""`musclegait simulate GAIT`: one torque-actuated rollout of a gait, its outcome printed."""
+from __future__ import annotations
+
+import json
+import math
+import time
+
+from gaits.errors import MusclegaitError
+
+SIMULATE_FAILURES = ("com_drop", "heading", "diverged")    # with their default thresholds
+
+
+def add_arguments(p):
+    p.add_argument("gait", help="a built-in gait (fWalk, iWalk, bWalk, fJog, fJollyJog, sadWalk, "
+                                "stylizedWalk) or a gait TOML file")
+    p.add_argument("--duration", type=float, default=10.0, help="seconds to simulate (default 10)")
+    p.add_argument("--heading", type=float, default=0.0, help="target heading, rad about +y (0 = +z)")
+    p.add_argument("--push", action="append", default=[], metavar="BODY,FX,FY,FZ,T0,DT",
+                   help="a push: force (N, world) on BODY from T0 for DT seconds; repeatable")
+    p.add_argument("--out", help="write the rollout to this run file (.h5) for browse/plot/replay")
+    p.add_argument("--rate", type=float, default=100.0, help="logging rate for --out (Hz)")
+    p.add_argument("--json", action="store_true", help="print the outcome as JSON")
+
+
+def parse_push(text: str):
+    from simkit import Push
+    parts = text.split(",")
+    if len(parts) != 6:
+        raise MusclegaitError(f"--push {text!r}: expected BODY,FX,FY,FZ,T0,DT")
+    try:
+        fx, fy, fz, t0, dt = map(float, parts[1:])
+    except ValueError:
+        raise MusclegaitError(f"--push {text!r}: FX,FY,FZ,T0,DT must be numbers") from None
+    return Push(parts[0], (fx, fy, fz), t0, dt)
+
+
+def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushes=(),
+             out: str | None = None, rate_hz: float = 100.0) -> dict:
+    """Run one rollout; returns the outcome dict printed by the command."""
+    import simkit
+    from gaits.library import load_gait
+    from optimize.failures import FAILURES, make_monitors
+
+    if not duration > 0:
+        raise MusclegaitError(f"--duration must be positive, got {duration}")
+    gait = load_gait(gait_name)
+    model = simkit.build(gait)
+    for p in pushes:
+        if p.body not in model.body_names:
+            raise MusclegaitError(f"--push: no body {p.body!r}; bodies: {', '.join(model.body_names)}")
+    record = simkit.Record(rate_hz=rate_hz) if out else None
+    writer = _open_writer(out, gait, model, record) if out else None
+    t0 = time.perf_counter()
+    result = simkit.rollout(model, [gait.controller], duration, monitors=make_monitors({n: FAILURES[n].settings for n in SIMULATE_FAILURES}, model),
+                            record=record, pushes=tuple(pushes), desired_heading=heading)[0]
+    wall = time.perf_counter() - t0
+    outcome = {
+        "gait": gait.name, "duration": duration, "simulated": result.duration,
+        "survived": not result.failure, "failure": result.failure or None,
+        "failure_time": None if math.isnan(result.failure_time) else result.failure_time,
+        "steps": result.steps, **result.stats, "wall_time": wall,
+        "realtime_factor": result.duration / wall if wall > 0 else None,
+    }
+    if writer is not None:
+        _write(writer, result, wall)
+        outcome["out"] = out
+    return outcome
+
+
+def _open_writer(out, gait, model, record):
+    from storage.geometry import from_biped
+    from storage.writer import RunWriter
+    return RunWriter.create(out, experiment_text=f"# musclegait simulate {gait.name}\n", seed=0,
+                            geometry=from_biped(gait.biped, body_names=model.body_names),
+                            param_names=[], term_names=[], groups=list(record.groups),
+                            rate_hz=record.rate_hz, meta={"command": "simulate", "gait": gait.name})
+
+
+def _write(writer, result, wall):
+    import numpy as np
+    from storage.schema import RolloutRecord
+    rec = RolloutRecord(id=0, generation=0, index=0, params=np.zeros(0), fitness=0.0, terms={},
+                        failure=result.failure, failure_time=result.failure_time,
+                        duration=result.duration, wall_time=wall, trajectory=result.trajectory)
+    with writer:
+        writer.write_generation(0, [rec])
+
+
+def run(args) -> int:
+    pushes = [parse_push(p) for p in args.push]
+    outcome = simulate(args.gait, args.duration, args.heading, pushes, args.out, args.rate)
+    if args.json:
+        print(json.dumps(outcome))
+        return 0
+    status = "survived" if outcome["survived"] else f"FAILED ({outcome['failure']} at {outcome['failure_time']:.2f} s)"
+    print(f"{outcome['gait']}: {status} over {outcome['simulated']:.2f} s of {outcome['duration']:.2f} s")
+    print(f"  distance {outcome['distance']:.2f} m, mean forward speed {outcome['mean_speed']:.2f} m/s, "
+          f"{outcome['steps']} steps")
+    print(f"  lowest COM {outcome['min_com_ratio']:.3f} x start, largest heading deviation "
+          f"{math.degrees(outcome['max_heading_deviation']):.1f} deg")
+    print(f"  {outcome['wall_time']:.1f} s wall ({outcome['realtime_factor']:.2f} x real time)"
+          + (f"; written to {outcome['out']}" if outcome.get("out") else ""))
+    return 0
