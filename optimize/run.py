@@ -38,13 +38,13 @@ class Setup:
 
 @dataclass
 class GenerationReport:
-    """One generation, for the progress line. best: best fitness so far; failures: reason ->
-    count in this generation; eta_s: None without a generation or evaluation limit."""
+    """One committed generation, for the progress line. best: best fitness so far; median and
+    failures (reason -> count): this generation's; eta_s: None without a generation or
+    evaluation limit."""
     generation: int
     generations: int | None
     evaluations: int
     best: float
-    gen_best: float
     median: float
     failures: Counter
     rollouts_per_s: float
@@ -91,9 +91,8 @@ def evaluator_settings(base: EvaluatorSettings, backend=None, workers=None, addr
 def optimize(experiment: Experiment, out=None, *, backend=None, workers=None, address=None,
              fn=simulate_chunk, progress=None) -> RunSummary:
     """Run an experiment into a new run file `out` (default: runs/<name>-<UTC time>.h5).
-    backend/workers/address override the
-    experiment's evaluator; fn is the worker function (see evaluators); progress(report) is
-    called after each generation."""
+    backend/workers/address override the experiment's evaluator; fn is the worker function
+    (see evaluators); progress(GenerationReport) is called after each committed generation."""
     from storage.writer import RunWriter
     setup = prepare(experiment)
     settings = evaluator_settings(experiment.evaluator, backend, workers, address)
@@ -144,7 +143,7 @@ def _run(setup: Setup, driver, writer, settings: EvaluatorSettings, fn, progress
     start, failures, stop = time.perf_counter(), Counter(), ""
     try:
         while not (stop := driver.stop()):
-            report = _generation(setup, driver, evaluator, writer, start)
+            report = _generation(setup, driver, evaluator, writer)
             failures.update(report.failures)
             if progress:
                 progress(report)
@@ -156,7 +155,7 @@ def _run(setup: Setup, driver, writer, settings: EvaluatorSettings, fn, progress
                     time.perf_counter() - start)
 
 
-def _generation(setup: Setup, driver, evaluator, writer, run_start: float) -> GenerationReport:
+def _generation(setup: Setup, driver, evaluator, writer) -> GenerationReport:
     from storage.schema import RolloutRecord
     generation, first_id = driver.generation, driver.evaluations
     t0 = time.perf_counter()
@@ -174,7 +173,7 @@ def _generation(setup: Setup, driver, evaluator, writer, run_start: float) -> Ge
     seconds = time.perf_counter() - t0
     return GenerationReport(
         generation=generation, generations=driver.stop_rules.generations,
-        evaluations=driver.evaluations, best=driver.best_f, gen_best=float(F.min()),
+        evaluations=driver.evaluations, best=driver.best_f,
         median=float(np.median(F)), failures=Counter(o.failure for o in outcomes if o.failure),
         rollouts_per_s=len(F) / seconds, eta_s=_eta(driver, seconds, len(F)))
 

@@ -6,7 +6,9 @@ import json
 import math
 import os
 import signal
+import subprocess
 import sys
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -147,6 +149,32 @@ def test_ctrl_c_keeps_committed_generations_and_resume_finishes_the_run(tmp_path
     assert again.stop == "" and again.generations == 4              # finished: nothing to do
 
 
+def slow_cheap_rollouts(spec, X):
+    time.sleep(0.3)
+    return cheap_rollouts(spec, X)
+
+
+def test_a_sigkilled_optimizer_resumes_bit_identically(tmp_path):
+    straight, killed = tmp_path / "straight.h5", tmp_path / "killed.h5"
+    optimize(experiment("driver.stop.generations=8"), straight, fn=cheap_rollouts)
+    script = (f"import sys; sys.path.insert(0, {os.path.dirname(__file__)!r}); "
+              "from test_optimize_run import experiment, optimize, slow_cheap_rollouts; "
+              f"optimize(experiment('driver.stop.generations=8'), {str(killed)!r}, fn=slow_cheap_rollouts)")
+    proc = subprocess.Popen([sys.executable, "-c", script])
+    deadline, committed = time.monotonic() + 120, 0
+    while committed < 2 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+        try:
+            committed = Run(killed).meta["committed_generations"]
+        except MusclegaitError:
+            pass                                       # not created yet
+    proc.kill()
+    proc.wait()
+    assert 2 <= Run(killed).meta["committed_generations"] < 8
+    assert resume(killed, fn=cheap_rollouts).generations == 8
+    assert same(rollouts(straight), rollouts(killed))
+
+
 def test_same_seed_same_rollouts_on_serial_and_process_pools(tmp_path):
     results = []
     for backend, workers in [("serial", 0), ("process", 1), ("process", 2)]:
@@ -229,13 +257,15 @@ def simulator():
 REAL = ["duration=0.25", "driver.popsize=4", "parameters.1.select=knot.SWING_Hip.x.1"]
 
 
-def test_real_rollouts_are_the_same_serially_and_on_two_workers(tmp_path):
+def test_real_rollouts_are_the_same_serially_on_two_workers_and_on_ray(tmp_path):
     simulator()
     exp = experiment(*REAL, "driver.stop.generations=1")
     optimize(exp, tmp_path / "serial.h5")
     optimize(exp, tmp_path / "process.h5", backend="process", workers=2)
-    a, b = rollouts(tmp_path / "serial.h5"), rollouts(tmp_path / "process.h5")
-    assert same(a, b) and np.isfinite(a[1]).all()
+    optimize(exp, tmp_path / "ray.h5", backend="ray", workers=2)
+    a = rollouts(tmp_path / "serial.h5")
+    assert same(a, rollouts(tmp_path / "process.h5")) and same(a, rollouts(tmp_path / "ray.h5"))
+    assert np.isfinite(a[1]).all()
 
 
 def test_real_resume_is_bit_identical(tmp_path):
