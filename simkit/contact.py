@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from simkit import spatial
+
 from simkit.kinematics import Kinematics
 from simkit.types import Model
 
@@ -35,7 +37,7 @@ def contact_forces(model: Model, kin: Kinematics):
     point = centre.copy()
     point[..., 1] -= r - 0.5 * depth                            # midway in the indentation
     V = kin.V[:, b]
-    vel = V[..., 3:] + np.cross(V[..., :3], point)
+    vel = V[..., 3:] + spatial.cross(V[..., :3], point)
     k = 0.5 * p["stiffness"] ** (2.0 / 3.0)
     f_hertz = (4.0 / 3.0) * k * np.sqrt(r * k) * depth ** 1.5
     v_n = -vel[..., 1]
@@ -51,7 +53,7 @@ def contact_forces(model: Model, kin: Kinematics):
         + p["mu_viscous"] * v_s
     F = -(f_n * mu / v_s)[..., None] * v_t
     F[..., 1] = f_n
-    f_sph = np.concatenate((np.cross(point, F), F), axis=-1)
+    f_sph = np.concatenate((spatial.cross(point, F), F), axis=-1)
     f_ext = model.sphere_to_body @ f_sph
     foot = model.sphere_to_foot
     foot_force = foot @ F

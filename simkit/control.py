@@ -107,46 +107,41 @@ def _state_targets(st: StateSpec, params: ControlParams, spl: np.ndarray, stance
     root frame otherwise), char_frame (B, R), has_traj (B, nj), joint strength (B, nj), root
     strength (B,)."""
     B = spl.shape[0]
-    theta = spl[:, st.comp_slice] * st.comp_sign[stance]                  # (B, Nc)
+    theta = spl.take(st.comp_cols, axis=1) * st.comp_sign[stance]         # (B, Nc+1), last = 0
     if len(st.fb_comp):
-        sx = np.where(stance == RIGHT, -1.0, 1.0)
         dx, dz, vx, vz = st.dv_cols
-        zero = np.zeros(B)
-        ref = np.stack((np.stack((spl[:, dx] * sx, spl[:, vx] * sx), -1),
-                        np.stack((zero, zero), -1),
-                        np.stack((spl[:, dz], spl[:, vz]), -1)))              # (3, B, 2) d0, v0
-        p = (dv - ref)[..., None] * st.fb_axis[:, None, None, :]
+        rel = dv.copy()                                                       # (3, B, 2) d, v
+        rel[0] -= spl[:, [dx, vx]] * np.where(stance == RIGHT, -1.0, 1.0)[:, None]   # x of d0, v0
+        rel[2] -= spl[:, [dz, vz]]                                            # negated in right stance
+        p = rel[..., None] * st.fb_axis[:, None, None, :]
         proj = p[0] + p[1] + p[2]                                             # (B, 2, Nf)
         fs = st.fb_slice
         # clamp as SimBiCon does: to the min first, then to the max
         pd = np.minimum(np.maximum(proj[:, 0], params.fb_d_min[:, fs]), params.fb_d_max[:, fs])
         pv = np.minimum(np.maximum(proj[:, 1], params.fb_v_min[:, fs]), params.fb_v_max[:, fs])
         theta[:, st.fb_comp] += pd * params.fb_cd[:, fs] + pv * params.fb_cv[:, fs]
-    th = np.concatenate((theta, np.zeros((B, 1))), 1)[:, st.comp_pad]       # (B, T, Cmax)
-    qc = axis_angle(st.comp_axes[:, None], th)                              # (4, B, T, Cmax)
+    qc = axis_angle(st.comp_axes[:, None], theta[:, st.comp_pad])           # (4, B, T+1, Cmax)
     q = qc[..., 0]
     for c in range(1, qc.shape[-1]):
         q = qmul(qc[..., c], q)                                             # q_N ⋯ q_1
-    T1 = st.n_traj + 1
-    q = np.concatenate((q, np.broadcast_to(_IDENTITY4, (4, B, 1))), 2)     # (4, B, T+1)
+    T1 = st.n_traj + 1                       # trajectory T is the identity (all padding)
     idx = st.row_map[stance]                                                # (B, R)
     flat = idx + rows[:, None] * T1
-    target = np.take(q.reshape(4, B * T1), flat, axis=1)                    # (4, B, R)
-    strength = np.concatenate((spl[:, st.strength_slice], np.ones((B, 1))), 1).reshape(-1)
-    return (target, st.char_frame[stance], st.has_traj[stance], np.take(strength, flat[:, :nj]),
-            np.take(strength, flat[:, nj]))
+    target = q.reshape(4, B * T1).take(flat, axis=1)                        # (4, B, R)
+    strength = spl.take(st.strength_cols, axis=1).reshape(-1)               # (B*(T+1),)
+    return (target, st.char_frame[stance], st.has_traj[stance], strength.take(flat[:, :nj]),
+            strength.take(flat[:, nj]))
 
 
-_IDENTITY4 = np.array([1.0, 0.0, 0.0, 0.0])[:, None, None]
-
-
-def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlState, kin):
+def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlState, kin,
+                    targets: bool = True):
     """SimBiCon torques for B bipeds.
 
     kin (world frame, batched): body_quat (B, nb, 4), body_omega (B, nb, 3), body_pos (B, nb, 3)
     body CoM positions, com (B, 3), com_vel (B, 3), foot_force (B, 2, 3) [left, right].
     Returns torque (B, nj, 3): world-frame torque on each joint's child body (−torque on its
-    parent); targets (B, nj, 4): target relative orientations q_parent*·q_child_desired.
+    parent); targets (B, nj, 4): target relative orientations q_parent*·q_child_desired (None
+    when targets=False: they are only for recording and cost ~10% of the step at B = 1).
     Updates cstate.strength (persistent strengths). Internally component-first (control_math)."""
     nj, nb, R = spec.nj, spec.nb, spec.nj + 1
     bq = soa(kin.body_quat)                                                 # (4, B, nb)
@@ -158,9 +153,14 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
 
     # 1. character frame, d and v (README §4.2)
     qh = heading_quat(bq[:, :, spec.root_body])                            # (4, B)
-    rh = quat_to_mat(qh)                                                    # (3, 3, B)
+    cos_h = (qh[0] * qh[0] - qh[2] * qh[2])[:, None]      # a pure yaw: R = [[c 0 s] [0 1 0] [-s 0 c]]
+    sin_h = (2.0 * qh[0] * qh[2])[:, None]
     foot = kin.body_pos[rows, spec.feet[stance]]
-    dv = mat_t_vec(rh[..., None], soa(np.stack((kin.com - foot, kin.com_vel), 1)))   # (3, B, 2)
+    world = soa(np.stack((kin.com - foot, kin.com_vel), 1))                # (3, B, 2) d, v in world
+    dv = np.empty((3, B, 2))
+    dv[0] = cos_h * world[0] - sin_h * world[2]
+    dv[1] = world[1]
+    dv[2] = sin_h * world[0] + cos_h * world[2]
 
     # 2-4. trajectories -> targets
     spl = eval_splines(spec.splines, params.knot_t, params.knot_v, phi)
@@ -187,16 +187,16 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     q_des = np.stack((np.cos(half), zero, np.sin(half), zero))
     root_frame = np.where(params.heading_control, q_des, qh)
     qe = np.concatenate((bq, qh[:, :, None], root_frame[:, :, None]), 2).reshape(4, B * (nb + 2))
-    frame = np.take(qe, np.where(cf, nb, spec.row_frame) + rows[:, None] * (nb + 2), axis=1)
+    frame = qe.take(np.where(cf, nb, spec.row_frame) + rows[:, None] * (nb + 2), axis=1)
     we = np.concatenate((bw, np.zeros((3, B, 1))), 2).reshape(3, B * (nb + 1))
-    w_frame = np.take(we, np.where(cf, nb, spec.row_frame_w) + rows[:, None] * (nb + 1), axis=1)
+    w_frame = we.take(np.where(cf, nb, spec.row_frame_w) + rows[:, None] * (nb + 1), axis=1)
 
     # 5. PD on quaternions, all R rows at once (README §4.4), in child coordinates
-    q_child = np.take(bq, spec.row_child, axis=2)                          # (4, B, R)
+    q_child = bq.take(spec.row_child, axis=2)                          # (4, B, R)
     q_des_w = qmul(frame, target)               # desired world orientation of each child
     q_err = qconj_mul(q_child, q_des_w)
     r_child = quat_to_mat(q_child)                                          # (3, 3, B, R)
-    w_rel = mat_t_vec(r_child, np.take(bw, spec.row_child, axis=2) - w_frame)
+    w_rel = mat_t_vec(r_child, bw.take(spec.row_child, axis=2) - w_frame)
     v = q_err[1:]
     sin_t = np.minimum(np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]), 1.0)
     nz = sin_t >= ZERO_TOL                      # IS_ZERO(sinθ): no proportional term
@@ -217,7 +217,7 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     if np.any(params.root_predictive_torque_scale != 0.0):
         pred = np.zeros((3, B))
         pred[2] = params.root_predictive_torque_scale * GRAVITY * dv[0, :, 0]
-        make_up = make_up - mat_vec(rh, pred)
+        make_up = make_up - mat_vec(quat_to_mat(qh), pred)
     ff = kin.foot_force
     f_st = ff[rows, stance, 1]
     total = f_st + ff[rows, 1 - stance, 1]
@@ -243,7 +243,8 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
          - FADE_H_MIN) / (FADE_H_MAX - FADE_H_MIN)
     torque = torque * h[:, None]
 
+    if not targets:
+        return aos(torque), None
     # targets relative to the (current) parent, for recording
-    rel = qconj_mul(np.take(bq, spec.joint_parent, axis=2), q_des_w[:, :, :nj])
-    targets = np.where(cf[:, :nj], rel, target[:, :, :nj])
-    return aos(torque), aos(targets)
+    rel = qconj_mul(bq.take(spec.joint_parent, axis=2), q_des_w[:, :, :nj])
+    return aos(torque), aos(np.where(cf[:, :nj], rel, target[:, :, :nj]))

@@ -48,11 +48,12 @@ class StateSpec:
     stance_rule: int              # STANCE_CODES
     traj_names: tuple[str, ...]
     n_traj: int
-    comp_slice: slice             # columns of the spline table: one spline per component
-    comp_sign: np.ndarray         # (2, Nc) ±1: reverseTargetAngleOnStance per stance
-    comp_pad: np.ndarray          # (T, Cmax) index into [components..., zero] (padding -> zero)
-    comp_axes: np.ndarray         # (3, T, Cmax) unit rotation axes, component-first (padding: x)
-    strength_slice: slice         # columns of the spline table: one strength spline per trajectory
+    comp_cols: np.ndarray         # (Nc+1,) spline columns of the components, then the constant 0
+    comp_sign: np.ndarray         # (2, Nc+1) ±1: reverseTargetAngleOnStance per stance
+    comp_pad: np.ndarray          # (T+1, Cmax) index into comp_cols (padding -> the 0); row T is
+                                  # an extra all-padding trajectory: the identity
+    comp_axes: np.ndarray         # (3, T+1, Cmax) unit rotation axes, component-first (padding: x)
+    strength_cols: np.ndarray     # (T+1,) spline columns of the strengths, then the constant 1
     fb_comp: np.ndarray           # (Nf,) component index carrying feedback
     fb_axis: np.ndarray           # (3, Nf) unit feedbackProjectionAxis, component-first
     fb_slice: slice               # columns of the ControlParams.fb_* arrays
@@ -321,9 +322,9 @@ def compile_controllers(model, controllers) -> tuple[ControlSpec, ControlParams]
         comps = [(ti, ci, co) for ti, tr in enumerate(trajs) for ci, co in enumerate(tr.components)]
         Nc = len(comps)
         cmax = max([len(tr.components) for tr in trajs] + [1])
-        comp_sign = np.ones((2, Nc))
-        comp_pad = np.full((T, cmax), Nc, dtype=np.int64)
-        comp_axes = np.zeros((T, cmax, 3))
+        comp_sign = np.ones((2, Nc + 1))
+        comp_pad = np.full((T + 1, cmax), Nc, dtype=np.int64)
+        comp_axes = np.zeros((T + 1, cmax, 3))
         comp_axes[..., 0] = 1.0
         fb_comp, fb_axis = [], []
         for k, (ti, ci, co) in enumerate(comps):
@@ -340,8 +341,8 @@ def compile_controllers(model, controllers) -> tuple[ControlSpec, ControlParams]
                 fb_comp.append(k)
                 fb_axis.append(_unit(co.feedback.axis, f"{what} feedback"))
         Nf = len(fb_comp)
-        comp_slice = slice(col, col + Nc)
-        strength_slice = slice(col + Nc, col + Nc + T)
+        comp_cols = np.arange(col, col + Nc + 1)          # the last is fixed up below (zero)
+        strength_cols = np.arange(col + Nc, col + Nc + T + 1)   # idem (one)
         dv_cols = tuple(range(col + Nc + T, col + Nc + T + 4))
         col += Nc + T + 4
         fb_slice = slice(fcol, fcol + Nf)
@@ -365,9 +366,9 @@ def compile_controllers(model, controllers) -> tuple[ControlSpec, ControlParams]
         state_specs.append(StateSpec(
             index=si, duration_col=si, next_state=nxt, foot_down=st.transition == "footDown",
             stance_rule=STANCE_CODES[st.stance], traj_names=tuple(tr.joint for tr in trajs),
-            n_traj=T, comp_slice=comp_slice, comp_sign=comp_sign, comp_pad=comp_pad,
+            n_traj=T, comp_cols=comp_cols, comp_sign=comp_sign, comp_pad=comp_pad,
             comp_axes=np.ascontiguousarray(np.moveaxis(comp_axes, -1, 0)),
-            strength_slice=strength_slice, fb_comp=np.array(fb_comp, dtype=np.int64),
+            strength_cols=strength_cols, fb_comp=np.array(fb_comp, dtype=np.int64),
             fb_axis=np.ascontiguousarray(np.array(fb_axis).reshape(Nf, 3).T),
             fb_slice=fb_slice, dv_cols=dv_cols, row_map=row_map, has_traj=has_traj,
             char_frame=char_frame))
@@ -386,6 +387,9 @@ def compile_controllers(model, controllers) -> tuple[ControlSpec, ControlParams]
     _, spline_labels, _, fb_labels = per[0]
     n_knots = np.array([len(k) for k in per[0][0]])
     table = SplineTable(n_knots, int(n_knots.max()))
+    for s in state_specs:                    # the constant columns appended by eval_splines
+        s.comp_cols[-1] = table.S
+        s.strength_cols[-1] = table.S + 1
     B = len(controllers)
     knot_t = np.empty((B, table.S, table.K))
     knot_v = np.empty((B, table.S, table.K))

@@ -86,13 +86,16 @@ class SplineTable:
 
 
 def eval_splines(table: SplineTable, t: np.ndarray, v: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    """Evaluate all splines. t, v: (B, S, K) padded knots; phi: (B,) -> (B, S).
+    """Evaluate all splines. t, v: (B, S, K) padded knots; phi: (B,) -> (B, S + 2), the two
+    extra columns being the constants 0 (column S) and 1 (column S + 1).
 
     The segment search counts the knots at or before φ (padded knots may add to the count;
     the clip and the end tests make that harmless). As in SimBiCon the end tests come first —
     φ <= t_0 gives p_0, φ >= t_last gives p_last — which also settles duplicated end knots."""
     B = t.shape[0]
-    out = np.empty((B, table.S))
+    out = np.empty((B, table.S + 2))
+    out[:, table.S] = 0.0
+    out[:, table.S + 1] = 1.0
     if len(table.single):
         out[:, table.single] = v[:, table.single, 0]
     if not len(table.multi):
@@ -100,15 +103,19 @@ def eval_splines(table: SplineTable, t: np.ndarray, v: np.ndarray, phi: np.ndarr
     km = table.Km
     tm = t[:, table.multi, :km]                                      # (B, Sm, Km)
     ph = phi[:, None]
-    c = (tm <= ph[..., None]).view(np.int8)
-    i = c[..., 0] + c[..., 1]
-    for k in range(2, km):
-        i = i + c[..., k]
+    c = tm <= ph[..., None]
+    if B * km <= 64:                          # few rows: one reduction is cheapest
+        i = c.sum(-1)
+    else:                                     # many rows: slice adds beat a short-axis reduce
+        c = c.view(np.int8)
+        i = c[..., 0] + c[..., 1]
+        for k in range(2, km):
+            i = i + c[..., k]
     ic = np.minimum(np.maximum(i, 1), table.seg_hi)                  # segment [ic-1, ic]
     idx = np.minimum(np.maximum(ic[..., None] + _OFF, 0), table.last)   # (B, Sm, 4): p0..p3
     flat = idx + table.base(B)
-    p = np.take(v, flat)
-    tt = np.take(t, flat[..., 1:3])
+    p = v.take(flat)
+    tt = t.take(flat[..., 1:3])
     t1 = tt[..., 0]
     den = tt[..., 1] - t1
     den = np.where(den > 0.0, den, 1.0)
@@ -120,6 +127,6 @@ def eval_splines(table: SplineTable, t: np.ndarray, v: np.ndarray, phi: np.ndarr
     u3 = u2 * u
     val = p1 * (2 * u3 - 3 * u2 + 1) + m1 * (u3 - 2 * u2 + u) + p2 * (-2 * u3 + 3 * u2) + m2 * (u3 - u2)
     lastf = table.base(B)[..., 0] + table.last[:, 0]
-    val = np.where(ph >= np.take(t, lastf), np.take(v, lastf), val)
+    val = np.where(ph >= t.take(lastf), v.take(lastf), val)
     out[:, table.multi] = np.where(ph <= tm[..., 0], v[:, table.multi, 0], val)
     return out

@@ -41,7 +41,7 @@ def bias_accelerations(model: Model, kin: Kinematics) -> np.ndarray:
         sa = kin.S[:, u][..., 1] * kin.qd_pad[:, u][..., 1:2]
         c[:, u + 1] += spatial.motion_cross(sb, sa)
     c[:, 0, :3] = 0.0
-    c[:, 0, 3:] = np.cross(kin.vel[:, 0], kin.omega[:, 0])
+    c[:, 0, 3:] = spatial.cross(kin.vel[:, 0], kin.omega[:, 0])
     return c
 
 

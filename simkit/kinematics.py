@@ -64,12 +64,12 @@ def forward_kinematics(model: Model, q: np.ndarray, qd: np.ndarray) -> Kinematic
 
     # motion subspaces: rotation axes in world, through the joint anchors (physics notes §1.2)
     ang = R[:, 1:] @ model.axes_child + R[:, model.joint_parent] @ model.axes_parent
-    S = np.concatenate((ang, np.cross(anchor[..., None], ang, axisa=-2, axisb=-2, axisc=-2)), axis=-2)
+    S = np.concatenate((ang, np.swapaxes(spatial.cross(anchor[..., None, :], np.swapaxes(ang, -1, -2)), -1, -2)), axis=-2)
     R0, p0 = R[:, 0], pos[:, 0]
     S_root = np.zeros((B, 6, 6))
     S_root[:, 3:, :3] = np.eye(3)
     S_root[:, :3, 3:] = R0
-    S_root[:, 3:, 3:] = np.cross(p0[:, :, None], R0, axisa=1, axisb=1, axisc=1)
+    S_root[:, 3:, 3:] = np.swapaxes(spatial.cross(p0[:, None, :], np.swapaxes(R0, -1, -2)), -1, -2)
 
     qd_pad = np.concatenate((qd, np.zeros((B, 1))), axis=1)[:, model.dof_index]
     s_all = np.empty((B, nb, 6))
@@ -77,7 +77,7 @@ def forward_kinematics(model: Model, q: np.ndarray, qd: np.ndarray) -> Kinematic
     s_all[:, 1:] = (S @ qd_pad[..., None])[..., 0]
     V = model.ancestors @ s_all
     omega = V[..., :3]
-    vel = V[..., 3:] + np.cross(omega, pos)          # v_CoM = v_O + omega x c
+    vel = V[..., 3:] + spatial.cross(omega, pos)          # v_CoM = v_O + omega x c
     return Kinematics(R=R, quat=quat, pos=pos, anchor=anchor, S=S, S_root=S_root, s=s_all, V=V,
                       omega=omega, vel=vel, qd_pad=qd_pad, joint_quat=jq)
 

@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from simkit import spatial
+
 from simkit import contact, dynamics, integrator, kinematics, passive
 from simkit.kinematics import Kinematics
 from simkit.types import Model, State
@@ -49,7 +51,7 @@ def push_forces(model: Model, kin: Kinematics, pushes, t: float) -> np.ndarray |
         b = model.body_index(p.body)
         F = np.asarray(p.force, float)
         f[:, b, 3:] += F
-        f[:, b, :3] += np.cross(kin.pos[:, b], F)
+        f[:, b, :3] += spatial.cross(kin.pos[:, b], F)
     return f
 
 

@@ -6,10 +6,17 @@ from __future__ import annotations
 import numpy as np
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b on the last axis, (..., 3); cheaper than np.cross on small batches."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+
+
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a ⊗ b, (..., 4)."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return np.stack((aw * bw - ax * bx - ay * by - az * bz,
                      aw * bx + ax * bw + ay * bz - az * by,
                      aw * by - ax * bz + ay * bw + az * bx,
@@ -22,7 +29,7 @@ def quat_conj(q: np.ndarray) -> np.ndarray:
 
 def quat_to_mat(q: np.ndarray) -> np.ndarray:
     """(..., 4) unit quaternions -> (..., 3, 3) rotation matrices."""
-    w, x, y, z = np.moveaxis(q, -1, 0)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
     m = np.stack((1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
@@ -51,8 +58,8 @@ def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate vectors v (..., 3) by quaternions q (..., 4)."""
     w = q[..., :1]
     u = q[..., 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    t = 2.0 * cross(u, v)
+    return v + w * t + cross(u, t)
 
 
 def axis_angle_quat(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -96,11 +103,11 @@ def motion_cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Spatial motion cross product a ×m b for (..., 6) vectors."""
     wa, va = a[..., :3], a[..., 3:]
     wb, vb = b[..., :3], b[..., 3:]
-    return np.concatenate((np.cross(wa, wb), np.cross(wa, vb) + np.cross(va, wb)), axis=-1)
+    return np.concatenate((cross(wa, wb), cross(wa, vb) + cross(va, wb)), axis=-1)
 
 
 def force_cross(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Spatial force cross product v ×* f for (..., 6) vectors."""
     w, lin = v[..., :3], v[..., 3:]
     n, force = f[..., :3], f[..., 3:]
-    return np.concatenate((np.cross(w, n) + np.cross(lin, force), np.cross(w, force)), axis=-1)
+    return np.concatenate((cross(w, n) + cross(lin, force), cross(w, force)), axis=-1)
