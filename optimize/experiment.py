@@ -1,7 +1,7 @@
 """The experiment file (TOML): what to optimize, how, and where to run it (SPEC §6).
 
     name = "fwalk_pd_cma"           gait = "fWalk"        actuation = "torque"
-    duration = 10.0                 dt = 0.0005           seed = 0
+    duration = 10.0                 dt = 0.0005           seed = 1
     [objective]   feedback_torque = 1.0  |  target_speed = { weight = 1.0, speed = 1.2 } ...
     [failures]    penalty = 1e6, com_drop = { ratio = 0.9 }, self_collision = true ...
     [[parameters]] select = "pd.*.kp", bounds = [0.25, 4.0], relative = "factor", precision = 1.0
@@ -292,7 +292,8 @@ def parse_experiment(text: str, source: str = "<experiment>", overrides=()) -> E
         actuation=t.choice("actuation", ACTUATIONS, "torque"),
         duration=t.get("duration", float, 10.0, _positive, "must be positive"),
         dt=t.get("dt", float, 0.0005, _positive, "must be positive"),
-        seed=t.get("seed", int, 0, lambda v: 0 <= v < 2**32, "must be in [0, 2**32)"),
+        seed=t.get("seed", int, 1, lambda v: 1 <= v < 2**32,
+                   "must be in [1, 2**32) (pycma takes 0 as 'seed from the clock')"),
         objective=_objective(t.table("objective")),
         parameters=_parameters(t.get("parameters", list, []), source),
         driver=_driver(t.table("driver")),
@@ -324,7 +325,7 @@ name = "quickstart"
 gait = "fWalk"
 actuation = "torque"
 duration = 4.0
-seed = 0
+seed = 1
 
 [objective]
 feedback_torque = 1.0        # the report's objective: mean over time of sum_j |tau_j|

@@ -1,7 +1,10 @@
 """Drivers: CMA-ES equals plain pycma, private RNGs, restarts, random search grid, stop rules,
 checkpoints that resume bit-identically (every driver of the registry)."""
 import math
+import os
 import pickle
+import subprocess
+import sys
 
 import cma
 import numpy as np
@@ -76,6 +79,20 @@ def test_same_seed_same_sequence_other_seed_other(kind):
     assert not np.array_equal(xa[0], xc[0])
 
 
+@pytest.mark.parametrize("kind", DRIVERS)
+def test_a_fresh_process_asks_the_same_with_the_smallest_seed(kind):
+    script = ("import sys; sys.path.insert(0, sys.argv[1]); import test_optimize_drivers as t; "
+              f"print(t.DRIVERS[{kind!r}](t.space(), t.settings({kind!r}), seed=1).ask().tobytes().hex())")
+    out = subprocess.run([sys.executable, "-c", script, os.path.dirname(__file__)],
+                         capture_output=True, text=True, check=True).stdout.strip()
+    assert out == DRIVERS[kind](space(), settings(kind), seed=1).ask().tobytes().hex()
+
+
+def test_cma_rejects_pycma_s_clock_seed():
+    with pytest.raises(ValueError, match="seeds start at 1"):
+        DRIVERS["cma"](space(), settings("cma"), seed=0)
+
+
 CHECKPOINT_CASES = [("cma", {}), ("random", {}), ("cma", {"restarts": 3, "strategy": "ipop"}),
                     ("cma", {"restarts": 3, "strategy": "bipop"})]
 
@@ -134,7 +151,7 @@ def test_stop_rules(rule, fitness, stops_after, reason):
 
 
 def test_tell_rejects_non_finite_fitness():
-    driver = DRIVERS["cma"](space(), settings("cma"), seed=0)
+    driver = DRIVERS["cma"](space(), settings("cma"), seed=1)
     with pytest.raises(ValueError, match="finite"):
         driver.tell(driver.ask(), [1.0, 2.0, np.nan, 1.0, 1.0, 1.0])
 

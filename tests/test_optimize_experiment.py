@@ -25,7 +25,7 @@ stop = { generations = 3 }
 def test_minimal_experiment_gets_documented_defaults():
     exp = parse_experiment(MINIMAL, "minimal.toml")
     assert exp.name == "minimal" and exp.actuation == "torque"
-    assert exp.duration == 10.0 and exp.dt == 0.0005 and exp.seed == 0
+    assert exp.duration == 10.0 and exp.dt == 0.0005 and exp.seed == 1
     assert exp.driver.popsize == 16 and exp.driver.sigma0 == 0.2 and exp.driver.restarts == 0
     assert exp.evaluator.backend == "process" and exp.evaluator.workers == 0
     assert set(exp.failures) == {"com_drop", "heading", "leg_crossing", "diverged"}
@@ -68,6 +68,7 @@ BAD = [
     ("popsize < 2", ["driver.popsize=1"], "driver.popsize: must be >= 2"),
     ("wrong type", ["duration=\"long\""], "duration: must be float"),
     ("bool is not an int", ["seed=true"], "seed: must be int"),
+    ("seed 0 is pycma's clock seed", ["seed=0"], "seed: must be in [1, 2**32)"),
     ("unknown driver", ["driver.kind=nelder"], "driver.kind: must be one of cma, random"),
     ("unknown backend", ["evaluator.backend=mpi"], "evaluator.backend: must be one of serial"),
     ("address without ray", ["evaluator.address=auto"], "only the ray backend takes an address"),

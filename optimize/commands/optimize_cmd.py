@@ -60,7 +60,7 @@ def print_summary(summary, as_json: bool) -> None:
         print(json.dumps({**vars(summary), "best_fitness": best}, indent=2))
         return
     head = {"": "nothing to do", "interrupted": "interrupted"}.get(summary.stop, f"stopped: {summary.stop}")
-    print(f"{summary.path}: {head}; {summary.generations} generations, {summary.evaluations} rollouts, "
+    print(f"{summary.path}: {head}; generations {summary.generations}, rollouts {summary.evaluations}, "
           f"best fitness {summary.best_fitness:.6g} ({_duration(summary.wall_s)})")
     if summary.failures:
         print("failures: " + ", ".join(f"{k} {v}" for k, v in sorted(summary.failures.items())))

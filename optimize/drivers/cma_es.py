@@ -23,6 +23,8 @@ from optimize.experiment import DriverSettings
 
 class CMAES(Driver):
     def __init__(self, space, settings: DriverSettings, seed: int):
+        if seed < 1:
+            raise ValueError("CMA-ES seeds start at 1 (pycma takes 0 as 'seed from the clock')")
         super().__init__(settings.stop)
         self.lower, self.upper, self.scale = space.lower, space.upper, space.scale
         self.sigma0 = settings.sigma0
