@@ -89,12 +89,13 @@ def advance_control(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     at_end = phase >= 1.0
     foot_down = ((phase > MIN_PHASE_FOOT_DOWN) & (f_swing > MIN_SWING_FOOT_FORCE)) | at_end
     trans = np.where(spec.foot_down[st], foot_down, at_end)
+    # strength is shared, not copied: compute_torques replaces the array, never writes into it
     if not trans.any():
-        return ControlState(st, phase, stance, time, cstate.strength.copy()), np.zeros(B, dtype=bool)
+        return ControlState(st, phase, stance, time, cstate.strength), np.zeros(B, dtype=bool)
     new_st = np.where(trans, spec.next_state[st], st)
     new_stance = np.where(trans, _state_stance(spec.stance_rule[new_st], stance), stance)
     out = ControlState(new_st, np.where(trans, 0.0, phase), new_stance,
-                       np.where(trans, 0.0, time), cstate.strength.copy())
+                       np.where(trans, 0.0, time), cstate.strength)
     return out, new_stance != stance
 
 
@@ -110,9 +111,9 @@ def _state_targets(st: StateSpec, params: ControlParams, spl: np.ndarray, stance
     theta = spl.take(st.comp_cols, axis=1) * st.comp_sign[stance]         # (B, Nc+1), last = 0
     if len(st.fb_comp):
         dx, dz, vx, vz = st.dv_cols
-        rel = dv.copy()                                                       # (3, B, 2) d, v
+        rel = dv.copy()                                # (3, B, 2): d - d0, v - v0 (x, y, z)
         rel[0] -= spl[:, [dx, vx]] * np.where(stance == RIGHT, -1.0, 1.0)[:, None]   # x of d0, v0
-        rel[2] -= spl[:, [dz, vz]]                                            # negated in right stance
+        rel[2] -= spl[:, [dz, vz]]                     # is negated in right stance (README §4.2)
         p = rel[..., None] * st.fb_axis[:, None, None, :]
         proj = p[0] + p[1] + p[2]                                             # (B, 2, Nf)
         fs = st.fb_slice

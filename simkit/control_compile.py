@@ -141,8 +141,9 @@ class ControlParams:
 @dataclass(eq=False)
 class ControlState:
     """Per-biped controller state. `strength` is SimBiCon's persistent joint strength: it is
-    rewritten by `compute_torques` for joints that have a trajectory in the current state and
-    kept otherwise (README §8.6)."""
+    recomputed by `compute_torques` for joints that have a trajectory in the current state and
+    kept otherwise (README §8.6). compute_torques assigns a new array to `strength`; successive
+    states may share arrays, so replace fields rather than writing into them."""
     state: np.ndarray             # (B,) int FSM state index
     phase: np.ndarray             # (B,) φ = time / T (may exceed 1 until the transition)
     stance: np.ndarray            # (B,) int 0 left, 1 right
