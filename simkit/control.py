@@ -219,22 +219,24 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
         pred = np.zeros((3, B))
         pred[2] = params.root_predictive_torque_scale * GRAVITY * dv[0, :, 0]
         make_up = make_up - mat_vec(quat_to_mat(qh), pred)
-    ff = kin.foot_force
-    f_st = ff[rows, stance, 1]
-    total = f_st + ff[rows, 1 - stance, 1]
-    none = np.abs(total) < ZERO_TOL
-    ratio = np.where(none, -1.0, f_st / np.where(none, 1.0, total))
-    s_root = np.where(ratio < 0, 0.0, np.minimum(np.maximum(sroot, 0.0), 1.0))
+    fy = kin.foot_force[:, :, 1]                   # vertical force on [left, right] foot + toes
     left = stance == LEFT
-    share = np.stack((np.where(left, ratio, 1.0 - ratio), np.where(left, 1.0 - ratio, ratio)), 1)
+    f_st = np.where(left, fy[:, 0], fy[:, 1])
+    total = fy[:, 0] + fy[:, 1]
+    none = np.abs(total) < ZERO_TOL
+    ratio = np.where(none, -1.0, f_st / np.where(none, 1.0, total))   # -1: no contact
+    s_root = np.where(ratio < 0, 0.0, np.minimum(np.maximum(sroot, 0.0), 1.0))
+    share = np.empty((B, 2))                                          # [lHip, rHip]
+    other = 1.0 - ratio
+    share[:, 0] = np.where(left, ratio, other)
+    share[:, 1] = np.where(left, other, ratio)
     tau_h = tau_w[:, :, spec.hips] + make_up[:, :, None] * share * s_root[:, None]   # (3, B, 2)
     damping = params.stance_hip_damping
     if np.any(damping > 0):
         wy = bw[1, :, spec.root_body] - bw[1, rows, spec.hip_child[stance]]
         wmax = params.stance_hip_max_velocity
-        sg = np.where(wy < 0, -1.0, 1.0)
-        wy = np.where(np.abs(wy) > wmax, wmax * sg, wy)
-        tau_h[1, rows, stance] += np.where(damping > 0, damping * wy * wy * sg, 0.0)
+        wy = np.minimum(np.maximum(wy, -wmax), wmax)                  # |w| <= maxVelocity
+        tau_h[1, rows, stance] += np.where(damping > 0, damping * wy * np.abs(wy), 0.0)
     r_hip = r_child[:, :, :, spec.hips]
     lim_h = lim[:, :, spec.hips]
     tau_h = mat_vec(r_hip, np.minimum(np.maximum(mat_t_vec(r_hip, tau_h), -lim_h), lim_h))
