@@ -10,7 +10,7 @@ production, a cheap function in tests). Rollouts must not depend on the chunking
 guarantees it per row), so every backend and worker count gives the same results.
 
 A worker process that dies (SIGKILL, segfault, out of memory) costs only its chunk: the chunk is
-re-run, up to `max_attempts` times, then the run stops with an error.
+re-run, up to MAX_ATTEMPTS times in all, then the run stops with an error.
 """
 from __future__ import annotations
 
@@ -112,10 +112,9 @@ class RayEvaluator:
             _check_reachable(address)
         try:
             if address:
-                ray.init(address=address, include_dashboard=False, log_to_driver=False)
+                ray.init(address=address, include_dashboard=False)
             else:
-                ray.init(address="local", num_cpus=workers or cores(), include_dashboard=False,
-                         log_to_driver=False)
+                ray.init(address="local", num_cpus=workers or cores(), include_dashboard=False)
         except Exception as exc:           # ConnectionError, AuthenticationError, RuntimeError...
             where = f"at {address!r}" if address else "locally"
             raise MusclegaitError(f"cannot start or join Ray {where}: "

@@ -26,11 +26,12 @@ from gaits.errors import FormatError, MusclegaitError
 from optimize.failures import FAILURES, REQUIRED_FAILURES
 from optimize.objectives import OBJECTIVES
 from optimize.params import ParamSpec
+from storage.schema import GROUPS, MUSCLE_GROUPS
 
 ACTUATIONS = ("torque",)            # "muscle" arrives with the muscle issue
 BACKENDS = ("serial", "process", "ray")
 SUBSETS = ("all", "best", "none")   # whose trajectories are kept: every rollout, each generation's best, none
-LOG_GROUPS = ("body_poses", "q_qd", "com", "feedback_torques", "controller", "contact")
+LOG_GROUPS = tuple(g for g in GROUPS if g not in MUSCLE_GROUPS)   # muscle groups come with muscles
 RESTART_STRATEGIES = ("ipop", "bipop")
 _REQUIRED = object()
 

@@ -98,8 +98,8 @@ def optimize(experiment: Experiment, out=None, *, backend=None, workers=None, ad
     settings = evaluator_settings(experiment.evaluator, backend, workers, address)
     if out is None:
         out = Path("runs") / f"{experiment.name}-{datetime.now(timezone.utc):%Y%m%d-%H%M%S}.h5"
-        out.parent.mkdir(exist_ok=True)
     out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
     writer = RunWriter.create(
         out, experiment_text=experiment.text, seed=experiment.seed, geometry=setup.geometry,
         param_names=setup.space.names, term_names=list(experiment.objective),

@@ -211,7 +211,7 @@ def test_no_run_file_is_left_when_the_first_generation_never_completes(tmp_path)
 
 
 def test_run_file_errors(tmp_path):
-    out = tmp_path / "run.h5"
+    out = tmp_path / "runs" / "run.h5"                   # its folder is created
     optimize(experiment("driver.stop.generations=1"), out, fn=cheap_rollouts)
     with pytest.raises(MusclegaitError, match="already exists"):
         optimize(experiment(), out, fn=cheap_rollouts)
