@@ -99,7 +99,7 @@ def grf(run: Run, rollout: int, out) -> Path:
     """Ground reaction force on each foot: lateral x, vertical y, forward z."""
     rec = run.rollout(rollout, ["foot_force"])
     t, f = rec.trajectory["time"], rec.trajectory["foot_force"]
-    fig, axes = _grid(3, 1, _title(run, rec, "ground reaction forces"))
+    fig, axes = _grid(3, 3, _title(run, rec, "ground reaction forces"))
     for ax, k, what in zip(axes, range(3), ("lateral x", "vertical y", "forward z")):
         for foot, side in enumerate(("left", "right")):
             ax.plot(t, f[:, foot, k], label=side)

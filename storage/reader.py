@@ -1,13 +1,14 @@
 """Run(path): a read-only, picklable handle on a run file.
 
-It stores only the path and opens the file (SWMR read) for each operation, so it can cross
-process and Ray boundaries and follows a file that is still being written: every call sees
-the generations committed so far and nothing of the one in flight.
+It stores only the path and opens the file for each operation (a SWMR read while a writer
+has it), so it can cross process and Ray boundaries and follows a file that is still being
+written: every call sees the generations committed so far and nothing of the one in flight.
 """
 from __future__ import annotations
 
 import json
 import os
+import time
 from contextlib import contextmanager
 
 import h5py
@@ -19,6 +20,8 @@ from storage.schema import (CHANNELS, COMMITTED, GENERATIONS, GEOMETRY, ROLLOUTS
                             RolloutRecord, check_format, committed_extents)
 
 JSON_ATTRS = ("software", "param_names", "term_names", "groups", "channels", "dims", "meta")
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+LOCK_RETRIES = 20
 SCALAR_COLUMNS = ("id", "generation", "index", "fitness", "failure_time", "duration", "wall_time",
                   "traj_length")
 
@@ -143,10 +146,7 @@ class Run:
         p = self.path
         if not os.path.isfile(p):
             raise MusclegaitError(f"{p}: no such run file")
-        try:
-            f = h5py.File(p, "r", swmr=True)
-        except OSError as exc:
-            f = _open_plain(p, exc)
+        f = _open_file(p)
         try:
             check_format(f.attrs, p)
             if COMMITTED not in f:
@@ -156,6 +156,32 @@ class Run:
             raise MusclegaitError(f"{p}: damaged run file ({exc})") from None
         finally:
             f.close()
+
+
+def _open_file(path: str) -> h5py.File:
+    """Open for reading: SWMR while a writer has the file (live or killed), else a plain read
+    (a SWMR read of a truncated file can hang, HDFGroup/hdf5#1707). Retries briefly while a
+    writer holds HDF5's lock (between its open and the start of SWMR mode)."""
+    for attempt in range(LOCK_RETRIES):
+        try:
+            return h5py.File(path, "r", swmr=_being_written(path))
+        except BlockingIOError:
+            time.sleep(0.05)
+        except OSError as exc:
+            if not h5py.is_hdf5(path):
+                raise MusclegaitError(f"{path}: not an HDF5 file (truncated or another "
+                                      "format)") from None
+            reason = str(exc).split("(", 1)[-1].rstrip(")")
+            raise MusclegaitError(f"{path}: damaged or truncated HDF5 file ({reason})") from None
+    raise MusclegaitError(f"{path}: locked by another process (HDF5 file locking)")
+
+
+def _being_written(path: str) -> bool:
+    """The superblock (v2/v3) has its write or SWMR-write flag set: a writer has the file open,
+    or was killed with it open."""
+    with open(path, "rb") as fh:
+        head = fh.read(12)
+    return head[:8] == HDF5_SIGNATURE and head[8] >= 2 and bool(head[11] & 0x05)
 
 
 def _meta(f) -> dict:
@@ -178,17 +204,6 @@ def _rollouts(f) -> np.ndarray:
     for k in cols:
         out[k] = cols[k]
     return out
-
-
-def _open_plain(path: str, exc: OSError) -> h5py.File:
-    """A file SWMR read refused: another tool's HDF5 file (older format), or not readable."""
-    if not h5py.is_hdf5(path):
-        raise MusclegaitError(f"{path}: not an HDF5 file (truncated or another format)") from None
-    try:
-        return h5py.File(path, "r")
-    except OSError:
-        reason = str(exc).split("(")[-1].rstrip(")") if "(" in str(exc) else str(exc)
-        raise MusclegaitError(f"{path}: damaged or truncated HDF5 file ({reason})") from None
 
 
 def best_index(fitness: np.ndarray) -> int | None:

@@ -20,7 +20,7 @@ from storage.reader import Run
 
 SUFFIXES = (".png", ".gif", ".mp4")
 NEWTONS_PER_M = 1000.0              # ground-force arrow length scale
-CAMERA_OFFSET = np.array([3.2, 0.5, 1.4])   # from the followed point: left side, a bit ahead
+CAMERA_OFFSET = np.array([4.4, 0.6, 2.0])   # from the followed point: left side, a bit ahead
 
 
 def frame_samples(time: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
@@ -98,11 +98,11 @@ class Scene:
         reach = np.ptp(self.com[:, [0, 2]], axis=0).max() + 20.0
         pl.add_mesh(pv.Plane(center=(mid[0], 0, mid[1]), direction=(0, 1, 0), i_size=reach,
                              j_size=reach, i_resolution=int(reach), j_resolution=int(reach)),
-                    color="#e8e8e8", show_edges=True, edge_color="#b0b0b0")
+                    color="#eeeeee", show_edges=True, edge_color="#bbbbbb", lighting=False)
         self.bodies = [pl.add_mesh(_body_mesh(pv, geometry, b), color="#d9b38c",
                                    smooth_shading=True)
                        for b in range(len(geometry["body_names"]))]
-        self.muscles = None
+        self.muscles = self.muscle_actor = None
         if len(geometry["muscle_names"]):
             starts, counts = geometry["muscle_via_start"], geometry["muscle_via_count"]
             lines = [[2, s + i, s + i + 1] for s, c in zip(starts, counts) for i in range(c - 1)]
@@ -111,16 +111,20 @@ class Scene:
                                        lines=np.array(lines, dtype=np.int64).ravel())
             if "activation" in traj:
                 self.muscles.cell_data["activation"] = np.zeros(len(lines))
-                pl.add_mesh(self.muscles, scalars="activation", cmap="coolwarm", clim=[0, 1],
-                            line_width=4, scalar_bar_args={"title": "activation"})
+                self.muscle_actor = pl.add_mesh(
+                    self.muscles, scalars="activation", cmap="coolwarm", clim=[0, 1],
+                    line_width=4, scalar_bar_args={"title": "activation", "vertical": True,
+                                                  "position_x": 0.9, "position_y": 0.3,
+                                                  "height": 0.5, "width": 0.05})
             else:
-                pl.add_mesh(self.muscles, color="#b22222", line_width=4)
+                self.muscle_actor = pl.add_mesh(self.muscles, color="#b22222", line_width=4)
         self.arrows = pv.Arrow()
         self.arrow_actor = pl.add_mesh(self.arrows, color="#2e8b57")
         self.arrow_actor.visibility = False
         self.com_marker = pl.add_mesh(pv.Sphere(radius=0.035), color="#1f3fbf")
-        self.text = pl.add_text("", position=(10, 10), font_size=12, color="black")
-        self.height = float(self.com[0, 1])
+        self.text = pl.add_text("", position=(10, pl.window_size[1] - 26), font_size=11,
+                                color="black")
+        self.height = 0.85 * float(self.com[0, 1])      # camera aim: a little below the COM
 
     def show(self, k: int, t: float | None = None) -> None:
         """Pose every actor for sample k; the label shows time t (default: the sample's)."""

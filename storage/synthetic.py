@@ -105,3 +105,23 @@ def _quat(rotvec: np.ndarray) -> np.ndarray:
     angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
     axis = rotvec / np.where(angle > 0, angle, 1.0)
     return np.concatenate([np.cos(angle / 2), np.sin(angle / 2) * axis], axis=-1)
+
+
+def write_run(path, *, generations: int = 2, per_generation: int = 3, groups=None,
+              rate_hz: float = 100.0, seconds: float = 1.0, geometry: dict | None = None,
+              term_names=("effort", "tracking")) -> list:
+    """A complete run file of synthetic rollouts (all channel groups by default); its records."""
+    from storage.schema import GROUPS
+    from storage.writer import RunWriter
+    geometry = geometry or fake_geometry()
+    groups = list(GROUPS) if groups is None else list(groups)
+    out = []
+    with RunWriter.create(path, experiment_text="[synthetic]\n", seed=7, geometry=geometry,
+                          param_names=["kp", "kd"], term_names=list(term_names), groups=groups,
+                          rate_hz=rate_hz, meta={"source": "storage.synthetic"}) as w:
+        for g in range(generations):
+            recs = records(g, per_generation, geometry, groups, rate_hz, n_params=2,
+                           term_names=term_names, first_id=g * per_generation, seconds=seconds)
+            w.write_generation(g, recs, checkpoint=f"state {g}".encode())
+            out += recs
+    return out

@@ -9,6 +9,8 @@ Crash safety (measured on h5py 3.16 / HDF5 2.0, see shared/reference/ecosystem-n
 - a SIGKILLed writer leaves the SWMR flag set (no read-write open possible); `open_append`
   then copies the committed part into a fresh file and atomically replaces the old one;
 - an OFD lock on the file (Linux; it does not block HDF5's own locks) keeps a second writer out.
+By default a generation is committed in a background thread (compression is the main cost), so
+logging overlaps the next generation's evaluation; `wait()` blocks until it is on disk.
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ import os
 import platform
 import struct
 import sys
+import threading
 import time
 from datetime import datetime, timezone
 from importlib import metadata
@@ -39,8 +42,10 @@ COPY_ROWS = 1 << 16                 # rows per block when rebuilding a file
 class RunWriter:
     """Appends generations of rollouts to a run file. Use `create` or `open_append`."""
 
-    def __init__(self, path: Path, f: h5py.File, lock_fd: int):
-        self.path, self._f, self._lock = path, f, lock_fd
+    def __init__(self, path: Path, f: h5py.File, lock_fd: int, background: bool):
+        self.path, self._f, self._lock, self.background = path, f, lock_fd, background
+        self._job: threading.Thread | None = None
+        self._error: BaseException | None = None
         a = f.attrs
         self.param_names = json.loads(a["param_names"])
         self.term_names = json.loads(a["term_names"])
@@ -62,9 +67,10 @@ class RunWriter:
     @classmethod
     def create(cls, path, *, experiment_text: str, seed: int, geometry: dict,
                param_names, term_names, groups, rate_hz: float, meta: dict | None = None,
-               overwrite: bool = False) -> "RunWriter":
+               overwrite: bool = False, background: bool = True) -> "RunWriter":
         """A new run file. geometry: `storage.geometry.from_biped(...)`; groups: channel groups
-        (keys of `storage.schema.GROUPS`) logged at rate_hz; meta: extra JSON-able info."""
+        (keys of `storage.schema.GROUPS`) logged at rate_hz; meta: extra JSON-able info;
+        background: commit generations in a writer thread (see write_generation)."""
         path = Path(path)
         if path.exists() and not overwrite:
             raise MusclegaitError(f"{path}: already exists (resume it, or choose another --out)")
@@ -116,13 +122,13 @@ class RunWriter:
         finally:
             tmp.unlink(missing_ok=True)
         try:
-            return cls(path, h5py.File(path, "a", libver="latest"), lock)
+            return cls(path, h5py.File(path, "a", libver="latest"), lock, background)
         except BaseException:
             os.close(lock)
             raise
 
     @classmethod
-    def open_append(cls, path) -> "RunWriter":
+    def open_append(cls, path, *, background: bool = True) -> "RunWriter":
         """Continue a run file after its last committed generation, also one left by a killed
         writer (whose uncommitted tail is dropped)."""
         from storage.reader import Run
@@ -135,24 +141,62 @@ class RunWriter:
         try:
             try:
                 f = h5py.File(path, "a", libver="latest")
+            except BlockingIOError:
+                raise MusclegaitError(f"{path}: open in another process (HDF5 file "
+                                      "locking); try again") from None
             except OSError:                           # SWMR flag left by a killed writer
                 lock = _rebuild(path, lock)
                 f = h5py.File(path, "a", libver="latest")
-            return cls(path, f, lock)
+            return cls(path, f, lock, background)
         except BaseException:
             os.close(lock)
             raise
 
     def write_generation(self, generation: int, records, checkpoint: bytes | None = None) -> None:
-        """Append one whole generation (its RolloutRecords) and the optimizer's checkpoint,
-        then commit it. Validates everything before writing anything."""
+        """Append one whole generation (its RolloutRecords) and the optimizer's checkpoint, then
+        commit it: rows, trajectories and checkpoint, a flush, then committed_generations, a
+        flush. Everything is validated and copied first; with `background` the writing runs in
+        a thread while the caller goes on (the next call, `wait()` or `close()` waits for it)."""
+        self.wait()
         if self._f is None:
             raise MusclegaitError(f"{self.path}: run writer is closed")
-        generation = int(generation)
+        batch = self._prepare(int(generation), list(records), checkpoint)
+        if self.background:
+            self._job = threading.Thread(target=self._commit_in_thread, args=(batch,),
+                                         name=f"RunWriter generation {batch['generation']}")
+            self._job.start()
+        else:
+            try:
+                self._commit(batch)
+            except BaseException:
+                self.close()
+                raise
+
+    def wait(self) -> None:
+        """Block until every generation given to write_generation is committed; re-raise (and
+        close the writer) if writing one failed."""
+        if self._job is not None:
+            self._job.join()
+            self._job = None
+        if self._error is not None:
+            error, self._error = self._error, None
+            self.close()
+            raise error
+
+    def close(self) -> None:
+        """Commit what is pending, then close the file (idempotent)."""
+        if self._job is not None:
+            self.wait()
+        if self._f is not None:
+            self._f.close()
+            os.close(self._lock)
+            self._f = None
+
+    def _prepare(self, generation: int, records: list, checkpoint) -> dict:
+        """Validate a generation and lay it out as the arrays to append."""
         if self.last_generation is not None and generation <= self.last_generation:
             raise MusclegaitError(f"generation {generation} after generation "
                                   f"{self.last_generation}: generations must increase")
-        records = list(records)
         ids = [int(r.id) for r in records]
         again = sorted(i for i in set(ids) if ids.count(i) > 1 or i in self._ids)
         if again:
@@ -161,53 +205,50 @@ class RunWriter:
         lengths = np.array([len(t["time"]) if t else 0 for t in trajs], dtype=np.int64)
         total = int(lengths.sum())
         start = -(-self._traj_end // TRAJ_CHUNK_ROWS) * TRAJ_CHUNK_ROWS if total else self._traj_end
-        starts = start + np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+        n = len(records)
         cols = {
-            "id": np.array(ids, dtype=np.int64),
-            "generation": np.full(len(records), generation, dtype=np.int64),
+            "id": np.array(ids, dtype=np.int64), "generation": np.full(n, generation, np.int64),
             "index": np.array([r.index for r in records], dtype=np.int32),
             "params": np.reshape([np.asarray(r.params, float) for r in records],
-                                 (len(records), len(self.param_names))),
+                                 (n, len(self.param_names))),
             "fitness": np.array([r.fitness for r in records], dtype=float),
             "terms": np.reshape([[r.terms[k] for k in self.term_names] for r in records],
-                                (len(records), len(self.term_names))),
+                                (n, len(self.term_names))),
             "failure": _objects(str(r.failure) for r in records),
             "failure_time": np.array([r.failure_time for r in records], dtype=float),
             "duration": np.array([r.duration for r in records], dtype=float),
             "wall_time": np.array([r.wall_time for r in records], dtype=float),
-            "traj_start": starts, "traj_length": lengths,
+            "traj_start": start + np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64),
+            "traj_length": lengths,
         }
-        gen_row = {"generation": generation, "first_rollout": self._rows,
-                   "n_rollouts": len(records), "traj_start": start, "traj_rows": total,
-                   "committed_at": time.time()}
-        gen_row = {k: np.array([v]) for k, v in gen_row.items()}
+        gen_row = {k: np.array([v]) for k, v in {
+            "generation": generation, "first_rollout": self._rows, "n_rollouts": n,
+            "traj_start": start, "traj_rows": total, "committed_at": time.time()}.items()}
         gen_row["checkpoint"] = _objects([np.frombuffer(bytes(checkpoint or b""), np.uint8)])
-        try:
-            f = self._f
-            _append(f[ROLLOUTS], self._rows, cols)
-            _append(f[GENERATIONS], self.generations, gen_row)
-            if total:
-                _append(f[TRAJECTORY], start, {
-                    c.name: np.concatenate([t[c.name] for t in trajs if t]).astype(c.dtype)
-                    for c in self.channels})
-            f.flush()
-            f[COMMITTED][()] = self.generations + 1
-            f.flush()
-        except BaseException:
-            self.close()
-            raise
-        self.generations += 1
-        self.last_generation = generation
-        self._rows += len(records)
-        self._traj_end = start + total
-        self._ids.update(ids)
+        traj = {c.name: np.concatenate([t[c.name] for t in trajs if t]).astype(c.dtype)
+                for c in self.channels} if total else {}
+        return {"generation": generation, "ids": ids, "cols": cols, "gen_row": gen_row,
+                "traj": traj, "start": start, "total": total}
 
-    def close(self) -> None:
-        """Close the file (idempotent); committed generations are already on disk."""
-        if self._f is not None:
-            self._f.close()
-            os.close(self._lock)
-            self._f = None
+    def _commit(self, b: dict) -> None:
+        f = self._f
+        _append(f[ROLLOUTS], self._rows, b["cols"])
+        _append(f[GENERATIONS], self.generations, b["gen_row"])
+        _append(f[TRAJECTORY], b["start"], b["traj"])
+        f.flush()
+        f[COMMITTED][()] = self.generations + 1
+        f.flush()
+        self.generations += 1
+        self.last_generation = b["generation"]
+        self._rows += len(b["ids"])
+        self._traj_end = b["start"] + b["total"]
+        self._ids.update(b["ids"])
+
+    def _commit_in_thread(self, b: dict) -> None:
+        try:
+            self._commit(b)
+        except BaseException as exc:                  # re-raised by wait() in the caller
+            self._error = exc
 
     def __enter__(self):
         return self
@@ -258,10 +299,12 @@ def _software() -> dict:
 
 
 def _table(group, name, dtype, rowshape, chunk_rows, **filters):
-    """An empty dataset extendable along axis 0: (0, *rowshape)."""
+    """An empty dataset extendable along axis 0: (0, *rowshape). (A zero-sized row dim is made
+    unlimited, since HDF5 chunks must be positive and within the maximum shape.)"""
     dt = {"str": h5py.string_dtype(), "bytes": h5py.vlen_dtype(np.uint8)}.get(dtype, dtype)
-    return group.create_dataset(name, shape=(0, *rowshape), maxshape=(None, *rowshape),
-                                dtype=dt, chunks=(chunk_rows, *rowshape), **filters)
+    return group.create_dataset(name, shape=(0, *rowshape),
+                                maxshape=(None, *(n or None for n in rowshape)), dtype=dt,
+                                chunks=(chunk_rows, *(max(n, 1) for n in rowshape)), **filters)
 
 
 def _append(group, at: int, columns: dict) -> None:

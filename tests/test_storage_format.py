@@ -1,0 +1,214 @@
+"""The musclegait-run format: round trips, self-description, geometry, and clear errors."""
+import pickle
+from collections import namedtuple
+
+import h5py
+import numpy as np
+import pytest
+
+from gaits.errors import MusclegaitError
+from gaits.schema import Biped, Body, Joint, Shape
+from storage import synthetic
+from storage.geometry import from_biped
+from storage.reader import Run
+from storage.schema import CHANNELS, FORMAT, GROUPS, VERSION, channels_of
+from storage.writer import RunWriter
+
+
+def same_record(got, want):
+    assert (got.id, got.generation, got.index) == (want.id, want.generation, want.index)
+    np.testing.assert_array_equal(got.params, want.params)
+    assert got.fitness == want.fitness and got.terms == want.terms
+    assert got.failure == want.failure and got.duration == want.duration
+    np.testing.assert_array_equal(got.failure_time, want.failure_time)
+
+
+@pytest.mark.parametrize("group", list(GROUPS))
+def test_every_channel_group_round_trips(tmp_path, group):
+    records = synthetic.write_run(tmp_path / "r.h5", groups=[group])
+    run = Run(tmp_path / "r.h5")
+    assert run.meta["channels"] == [c.name for c in channels_of([group])]
+    for want in records:
+        got = run.rollout(want.id)
+        same_record(got, want)
+        assert set(got.trajectory) == set(want.trajectory)
+        for name, values in want.trajectory.items():
+            dtype = CHANNELS[name].dtype if name in CHANNELS else "f8"
+            assert got.trajectory[name].dtype == np.dtype(dtype)
+            np.testing.assert_array_equal(got.trajectory[name], values.astype(dtype))
+
+
+def test_file_describes_itself(tmp_path):
+    synthetic.write_run(tmp_path / "r.h5", generations=3, per_generation=4)
+    run = pickle.loads(pickle.dumps(Run(tmp_path / "r.h5")))      # picklable handle
+    m = run.meta
+    assert (m["format"], m["version"], m["seed"], m["rate_hz"]) == (FORMAT, VERSION, 7, 100.0)
+    assert m["experiment_text"] == "[synthetic]\n" and m["param_names"] == ["kp", "kd"]
+    assert m["term_names"] == ["effort", "tracking"] and m["groups"] == list(GROUPS)
+    assert set(m["software"]) == {"musclegait", "numpy", "h5py", "hdf5", "python"}
+    assert m["created"] and m["platform"] and m["meta"] == {"source": "storage.synthetic"}
+    assert m["dims"] == {"nb": 4, "nj": 3, "nq": 14, "nv": 12, "nm": 3}
+    assert (m["committed_generations"], m["n_rollouts"]) == (3, 12)
+    gens = run.generations()
+    assert gens["generation"].tolist() == [0, 1, 2] and gens["n_rollouts"].tolist() == [4, 4, 4]
+    assert gens["n_failed"].tolist() == [1, 1, 1]
+    table = run.rollouts()
+    best = table[np.argmin(table["fitness"])]
+    assert run.best().id == best["id"] == run.best_id()
+    assert len(run.rollouts(generation=1)) == 4
+    assert set(run.rollouts(failure="com_drop")["index"]) == {2}
+    assert run.rollout(2).trajectory["time"].shape == (50,)     # failed half-way: shorter
+    assert run.checkpoint() == b"state 2" and run.checkpoint(0) == b"state 0"
+
+
+def test_geometry_of_a_hand_made_biped(tmp_path):
+    ball, cap = Shape("sphere", (0, 0, 0), radius=0.1), Shape("capsule", (0, 0.1, 0), (0, -0.1, 0), 0.05)
+    box = Shape("box", (-0.03, -0.02, -0.08), (0.03, 0.01, 0.06))
+    biped = Biped("tiny", "pelvis", (0, 1, 0), bodies=(
+        Body("pelvis", 10, (1, 1, 1), (ball,)), Body("lLeg", 3, (1, 1, 1), (cap,)),
+        Body("rLeg", 3, (1, 1, 1), (cap,)), Body("lFoot", 1, (1, 1, 1), (box,))), joints=(
+        Joint("lHip", "ball", "pelvis", "lLeg", (0.1, -0.1, 0), (0, 0.1, 0), ((1, 0, 0), (0, 1, 0))),
+        Joint("rHip", "hinge", "pelvis", "rLeg", (-0.1, -0.1, 0), (0, 0.1, 0), ((1, 0, 0),)),
+        Joint("lAnkle", "universal", "lLeg", "lFoot", (0, -0.1, 0), (0, 0.02, 0),
+              ((1, 0, 0), (0, 0, 1)))))
+    Muscle = namedtuple("Muscle", "name via")
+    muscles = [Muscle("glu", [("pelvis", (0, 0, -0.1)), ("lLeg", (0, 0.05, -0.05))]),
+               Muscle("gas", [("lLeg", (0, 0.1, -0.05)), ("lLeg", (0, -0.1, -0.05)),
+                              ("lFoot", (0, 0, -0.08))])]
+    g = from_biped(biped, muscles)
+    assert g["body_parent"].tolist() == [-1, 0, 0, 1]
+    assert (g["nq"], g["nv"]) == (7 + 4 + 1 + 2, 6 + 3 + 1 + 2)
+    assert g["joint_child"].tolist() == [1, 2, 3] and g["shape_kind"] == ["sphere", "capsule", "capsule", "box"]
+    assert g["muscle_via_start"].tolist() == [0, 2] and g["via_body"].tolist() == [0, 1, 1, 1, 3]
+    reordered = from_biped(biped, body_names=["pelvis", "rLeg", "lLeg", "lFoot"])
+    assert reordered["joint_child"].tolist() == [2, 1, 3]
+    synthetic.write_run(tmp_path / "r.h5", geometry=g, generations=1)
+    back = Run(tmp_path / "r.h5").geometry()
+    assert back.keys() == g.keys()
+    for k, v in g.items():
+        assert np.array_equal(back[k], v) if isinstance(v, np.ndarray) else back[k] == v, k
+    with pytest.raises(MusclegaitError, match="no body 'hand'"):
+        from_biped(biped, [Muscle("x", [("hand", (0, 0, 0))])])
+
+
+def test_append_after_a_clean_close(tmp_path):
+    p = tmp_path / "r.h5"
+    synthetic.write_run(p, generations=2)
+    geometry = synthetic.fake_geometry()
+    with RunWriter.open_append(p) as w:
+        assert (w.generations, w.last_generation) == (2, 1)
+        w.write_generation(5, synthetic.records(5, 2, geometry, list(GROUPS), 100.0, n_params=2,
+                                                term_names=["effort", "tracking"], first_id=100))
+    run = Run(p)
+    assert run.generations()["generation"].tolist() == [0, 1, 5]
+    assert run.rollout(101).trajectory["body_pos"].shape == (100, 4, 3)
+    with pytest.raises(MusclegaitError, match="generation 5 has no checkpoint"):
+        run.checkpoint()
+
+
+def test_writer_rejects_bad_records_before_writing(tmp_path):
+    p = tmp_path / "r.h5"
+    synthetic.write_run(p, generations=1)
+    geometry = synthetic.fake_geometry()
+
+    def recs(**change):
+        r = synthetic.records(1, 2, geometry, list(GROUPS), 100.0, n_params=2,
+                              term_names=["effort", "tracking"], first_id=10)
+        for k, v in change.items():
+            setattr(r[1], k, v)
+        return r
+
+    bad_traj = recs()[1].trajectory
+    bad_traj["torque"] = bad_traj["torque"][:, :2]
+    with RunWriter.open_append(p) as w:
+        cases = [(0, recs(), "generations must increase"),
+                 (1, recs(id=0), "rollout id 0 logged twice"),
+                 (1, recs(params=np.zeros(3)), "params have shape"),
+                 (1, recs(terms={"effort": 1.0}), "terms"),
+                 (1, recs(trajectory=bad_traj), "channel torque has shape"),
+                 (1, recs(generation=4), "generation 4 in generation 1")]
+        for gen, records, message in cases:
+            with pytest.raises(MusclegaitError, match=message):
+                w.write_generation(gen, records)
+    assert Run(p).meta["n_rollouts"] == 3
+
+
+def test_create_refuses_bad_setups(tmp_path):
+    p = tmp_path / "r.h5"
+    synthetic.write_run(p, generations=1)
+    kw = dict(experiment_text="", seed=0, geometry=synthetic.fake_geometry(),
+              param_names=["a"], term_names=["t"], groups=["com"], rate_hz=100.0)
+    with pytest.raises(MusclegaitError, match="already exists"):
+        RunWriter.create(p, **kw)
+    bad = [({"groups": ["nope"]}, "unknown channel group 'nope'"),
+           ({"groups": ["activations"], "geometry": synthetic.fake_geometry(n_muscles=0)},
+            "need muscles"),
+           ({"param_names": ["a", "a"]}, "duplicate parameter name 'a'"),
+           ({"rate_hz": 0}, "rate must be positive"),
+           ({"meta": {"x": object()}}, "not JSON-serializable")]
+    for change, message in bad:
+        with pytest.raises(MusclegaitError, match=message):
+            RunWriter.create(tmp_path / "new.h5", **{**kw, **change})
+        assert not (tmp_path / "new.h5").exists()
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["r.h5"]     # no temporary left
+
+
+def test_bad_files_give_one_clear_line(tmp_path):
+    good = tmp_path / "good.h5"
+    synthetic.write_run(good, generations=1, groups=["com"])
+    (tmp_path / "text.h5").write_text("hello\n")
+    (tmp_path / "cut.h5").write_bytes(good.read_bytes()[:3000])
+    with h5py.File(tmp_path / "foreign.h5", "w") as f:
+        f["x"] = np.arange(3)
+    newer = tmp_path / "newer.h5"
+    newer.write_bytes(good.read_bytes())
+    with h5py.File(newer, "a") as f:
+        f.attrs["version"] = VERSION + 1
+    cases = {"missing.h5": "no such run file", "text.h5": "not an HDF5 file",
+             "cut.h5": "damaged or truncated", "foreign.h5": "not a musclegait run file",
+             "newer.h5": f"format version {VERSION + 1}, newer"}
+    for name, message in cases.items():
+        with pytest.raises(MusclegaitError, match=message) as info:
+            Run(tmp_path / name)
+        assert "\n" not in str(info.value)
+    run = Run(good)
+    with pytest.raises(MusclegaitError, match="no rollout with id 99"):
+        run.rollout(99)
+    with pytest.raises(MusclegaitError, match="'activation' is not logged in this run"):
+        run.rollout(0, ["activation"])
+    with pytest.raises(MusclegaitError, match="'bogus' is an unknown channel"):
+        run.rollout(0, ["bogus"])
+    with pytest.raises(MusclegaitError, match="newer"):
+        RunWriter.open_append(newer)
+
+
+def test_a_failed_background_write_is_raised_and_loses_nothing_committed(tmp_path, monkeypatch):
+    import storage.writer as writer
+    p = tmp_path / "r.h5"
+    synthetic.write_run(p, generations=2)
+    geometry = synthetic.fake_geometry()
+    w = RunWriter.open_append(p)
+    assert w.background
+
+    def disk_full(group, at, columns):
+        raise OSError("No space left on device")
+
+    monkeypatch.setattr(writer, "_append", disk_full)
+    w.write_generation(2, synthetic.records(2, 2, geometry, list(GROUPS), 100.0, n_params=2,
+                                            term_names=["effort", "tracking"], first_id=50))
+    with pytest.raises(OSError, match="No space left"):
+        w.wait()
+    with pytest.raises(MusclegaitError, match="closed"):
+        w.write_generation(3, [])
+    assert Run(p).meta["committed_generations"] == 2
+
+
+def test_sizes_measure_every_group():
+    from storage.sizes import CODECS, measure
+    g = synthetic.fake_geometry()
+    trajs = [synthetic.trajectory(g, list(GROUPS), 2.0, 100.0, seed=i) for i in range(2)]
+    rows = measure(trajs, 100.0)
+    assert [r["group"] for r in rows] == ["time", *GROUPS]
+    for r in rows:
+        assert all(r[c] > 0 and r[c + " us"] > 0 for c in CODECS)
+    assert rows[0]["raw"] == 800                  # time: 8 bytes x 100 samples per second
