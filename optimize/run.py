@@ -38,7 +38,7 @@ class Setup:
 
 @dataclass
 class GenerationReport:
-    """One committed generation, for the progress line. best: best fitness so far; median and
+    """One generation, for the progress line. best: best fitness so far; median and
     failures (reason -> count): this generation's; eta_s: None without a generation or
     evaluation limit."""
     generation: int
@@ -54,8 +54,9 @@ class GenerationReport:
 @dataclass
 class RunSummary:
     path: str
-    stop: str                        # the stop reason, "interrupted", or "" (nothing to do)
+    stop: str                        # the stop reason, or "interrupted"
     generations: int                 # committed generations in the file
+    new_generations: int             # of which this session ran
     evaluations: int
     best_fitness: float
     best_params: dict                # parameter name -> value
@@ -92,7 +93,8 @@ def optimize(experiment: Experiment, out=None, *, backend=None, workers=None, ad
              fn=simulate_chunk, progress=None) -> RunSummary:
     """Run an experiment into a new run file `out` (default: runs/<name>-<UTC time>.h5).
     backend/workers/address override the experiment's evaluator; fn is the worker function
-    (see evaluators); progress(GenerationReport) is called after each committed generation."""
+    (see evaluators); progress(GenerationReport) is called after each generation (the writer
+    commits it in a background thread meanwhile)."""
     from storage.writer import RunWriter
     setup = prepare(experiment)
     settings = evaluator_settings(experiment.evaluator, backend, workers, address)
@@ -132,15 +134,15 @@ def resume(path, generations: int | None = None, *, backend=None, workers=None, 
         if generations < 1:
             raise MusclegaitError(f"--generations must be >= 1 (got {generations})")
         driver.stop_rules = StopRules(generations=driver.generation + generations)
-    if driver.stop():
-        return _summary(setup, driver, str(path), "", meta["committed_generations"], Counter(), 0.0)
+    if stop := driver.stop():
+        return _summary(setup, driver, str(path), stop, meta["committed_generations"], 0, Counter(), 0.0)
     with RunWriter.open_append(path) as writer:
         return _run(setup, driver, writer, settings, fn, progress)
 
 
 def _run(setup: Setup, driver, writer, settings: EvaluatorSettings, fn, progress) -> RunSummary:
     evaluator = make_evaluator(settings.backend, fn, setup.spec, settings.workers, settings.address)
-    start, failures, stop = time.perf_counter(), Counter(), ""
+    start, failures, stop, first = time.perf_counter(), Counter(), "", writer.generations
     try:
         while not (stop := driver.stop()):
             report = _generation(setup, driver, evaluator, writer)
@@ -151,8 +153,9 @@ def _run(setup: Setup, driver, writer, settings: EvaluatorSettings, fn, progress
         stop = "interrupted"
     finally:
         evaluator.close()
-    return _summary(setup, driver, str(writer.path), stop, writer.generations, failures,
-                    time.perf_counter() - start)
+    writer.wait()                        # the writer commits the last generation in a thread
+    return _summary(setup, driver, str(writer.path), stop, writer.generations,
+                    writer.generations - first, failures, time.perf_counter() - start)
 
 
 def _generation(setup: Setup, driver, evaluator, writer) -> GenerationReport:
@@ -192,8 +195,8 @@ def _eta(driver, gen_seconds: float, popsize: int) -> float | None:
     return max(0, min(left)) * gen_seconds if left else None
 
 
-def _summary(setup, driver, path, stop, generations, failures, wall) -> RunSummary:
+def _summary(setup, driver, path, stop, generations, new, failures, wall) -> RunSummary:
     best = {} if driver.best_x is None else dict(zip(setup.space.names, driver.best_x.tolist()))
-    return RunSummary(path, stop, generations, driver.evaluations, driver.best_f, best,
+    return RunSummary(path, stop, generations, new, driver.evaluations, driver.best_f, best,
                       dict(failures), wall)
 

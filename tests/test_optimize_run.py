@@ -146,7 +146,7 @@ def test_ctrl_c_keeps_committed_generations_and_resume_finishes_the_run(tmp_path
     assert resume(cut, fn=cheap_rollouts).generations == 4          # up to the stored stop rule
     assert same(rollouts(straight), rollouts(cut))
     again = resume(cut, fn=cheap_rollouts)
-    assert again.stop == "" and again.generations == 4              # finished: nothing to do
+    assert (again.stop, again.generations, again.new_generations) == ("generations", 4, 0)
 
 
 def slow_cheap_rollouts(spec, X):

@@ -59,7 +59,11 @@ def print_summary(summary, as_json: bool) -> None:
         best = summary.best_fitness if math.isfinite(summary.best_fitness) else None
         print(json.dumps({**vars(summary), "best_fitness": best}, indent=2))
         return
-    head = {"": "nothing to do", "interrupted": "interrupted"}.get(summary.stop, f"stopped: {summary.stop}")
+    if summary.new_generations == 0 and summary.stop != "interrupted":
+        print(f"{summary.path}: already stopped ({summary.stop}) after {summary.generations} "
+              "generations; `musclegait resume RUN.h5 --generations N` runs N more")
+        return
+    head = "interrupted" if summary.stop == "interrupted" else f"stopped: {summary.stop}"
     print(f"{summary.path}: {head}; generations {summary.generations}, rollouts {summary.evaluations}, "
           f"best fitness {summary.best_fitness:.6g} ({_duration(summary.wall_s)})")
     if summary.failures:
