@@ -98,10 +98,11 @@ def format_table(rows: list[dict]) -> str:
 
 
 def format_details(d: dict) -> str:
+    fail = f"{d['failure']} at {_num(d['failure_time'])} s" if d["failure"] else "none"
     lines = [f"rollout {d['id']}  (generation {d['generation']}, index {d['index']})",
              f"  fitness {d['fitness']:.6g}, duration {d['duration']:.3f} s, "
              f"wall {d['wall_time']:.3f} s",
-             f"  failure: {d['failure'] + ' at ' + _num(d['failure_time']) + ' s' if d['failure'] else 'none'}",
+             f"  failure: {fail}",
              "  params:", *(f"    {k} = {v:.6g}" for k, v in d["params"].items()),
              "  terms:", *(f"    {k} = {v:.6g}" for k, v in d["terms"].items()),
              "  channels:" + ("" if d["channels"] else " none")]

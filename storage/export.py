@@ -17,9 +17,6 @@ from storage.outputs import atomic_output
 from storage.reader import Run
 from storage.schema import CHANNELS, dim_labels
 
-FORMATS = ("csv", "mot", "sto")
-
-
 def rotation_vectors(quat: np.ndarray) -> np.ndarray:
     """(..., 4) unit quaternions (w, x, y, z) -> (..., 3) rotation vectors (rad), angle <= pi."""
     q = np.where(quat[..., :1] < 0, -quat, quat).astype(float)

@@ -9,7 +9,7 @@ from gaits.errors import MusclegaitError
 
 
 def check_output(path, suffixes) -> Path:
-    """`path` as a Path if its extension is one of `suffixes` (".png", ...) and its folder exists."""
+    """`path` as a Path, if its extension is one of `suffixes` and its folder exists."""
     path = Path(path)
     if path.suffix.lower() not in suffixes:
         raise MusclegaitError(f"{path}: unsupported output type {path.suffix or '(none)'!r} "

@@ -29,7 +29,8 @@ def convergence(runs: list[Run], out) -> Path:
     for run in runs:
         g = run.generations()
         label = Path(run.path).stem
-        line, = ax.plot(g["generation"], np.fmin.accumulate(g["best_fitness"]), label=f"{label} best")
+        line, = ax.plot(g["generation"], np.fmin.accumulate(g["best_fitness"]),
+                        label=f"{label} best")
         ax.plot(g["generation"], g["best_fitness"], ".", color=line.get_color())
         ax.plot(g["generation"], g["median_fitness"], "--", color=line.get_color(),
                 label=f"{label} median")

@@ -106,8 +106,9 @@ class Run:
             return RolloutRecord(
                 id=int(t["id"][i]), generation=int(t["generation"][i]), index=int(t["index"][i]),
                 params=t["params"][i], fitness=float(t["fitness"][i]),
-                terms=dict(zip(meta["term_names"], t["terms"][i].tolist())), failure=_text(t["failure"][i]),
-                failure_time=float(t["failure_time"][i]), duration=float(t["duration"][i]),
+                terms=dict(zip(meta["term_names"], t["terms"][i].tolist())),
+                failure=_text(t["failure"][i]), failure_time=float(t["failure_time"][i]),
+                duration=float(t["duration"][i]),
                 wall_time=float(t["wall_time"][i]), trajectory=traj)
 
     def best(self, channels=None) -> RolloutRecord:
@@ -162,7 +163,7 @@ def _open_file(path: str) -> h5py.File:
     """Open for reading: SWMR while a writer has the file (live or killed), else a plain read
     (a SWMR read of a truncated file can hang, HDFGroup/hdf5#1707). Retries briefly while a
     writer holds HDF5's lock (between its open and the start of SWMR mode)."""
-    for attempt in range(LOCK_RETRIES):
+    for _ in range(LOCK_RETRIES):
         try:
             return h5py.File(path, "r", swmr=_being_written(path))
         except BlockingIOError:

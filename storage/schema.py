@@ -68,16 +68,16 @@ GROUPS: dict[str, tuple[Channel, ...]] = {
     "controller": (
         Channel("phase", (), "f4", "", "FSM phase t/T"),
         Channel("stance", (), "i1", "", "stance foot: 0 left, 1 right"),
-        Channel("joint_quat", ("nj", "wxyz"), "f4", "", "actual joint orientations (child to parent)"),
+        Channel("joint_quat", ("nj", "wxyz"), "f4", "", "joint orientations (child to parent)"),
         Channel("target_quat", ("nj", "wxyz"), "f4", "", "target joint orientations (to parent)")),
     "contact": (
-        Channel("foot_force", ("foot", "xyz"), "f4", "N", "ground force on [left, right] foot+toes"),
+        Channel("foot_force", ("foot", "xyz"), "f4", "N", "ground force on foot+toes, world"),
         Channel("foot_cop", ("foot", "xyz"), "f4", "m", "centre of pressure per foot, world")),
     "excitations": (
-        Channel("excitation", ("nm",), "f4", "", "neural excitation u (delayed desired activation)"),),
+        Channel("excitation", ("nm",), "f4", "", "excitation u (delayed desired activation)"),),
     "activations": (
         Channel("activation", ("nm",), "f4", "", "muscle activation a"),
-        Channel("desired_activation", ("nm",), "f4", "", "desired activation from feedback torques")),
+        Channel("desired_activation", ("nm",), "f4", "", "desired activation (from torques)")),
     "muscle_forces": (
         Channel("muscle_force", ("nm",), "f4", "N", "muscle-tendon force"),
         Channel("muscle_length", ("nm",), "f4", "m", "muscle-tendon length")),

@@ -102,7 +102,7 @@ def main(argv=None) -> int:
                  for i in range(args.rollouts)]
         source = f"synthetic bipV2-sized data: {len(trajs)} x {args.seconds:g} s at {rate:g} Hz"
     print(f"bytes per rollout-second ({source})\n")
-    print("| group | raw | " + " | ".join(CODECS) + " | write µs/rollout-s (" + ", ".join(CODECS) + ") |")
+    print(f"| group | raw | {' | '.join(CODECS)} | write µs/rollout-s ({', '.join(CODECS)}) |")
     print("|---|---:|" + "---:|" * len(CODECS) + "---|")
     for r in measure(trajs, rate):
         print(f"| {r['group']} | {r['raw']:.0f} | " + " | ".join(f"{r[c]:.0f}" for c in CODECS)

@@ -1,7 +1,7 @@
 """Synthetic run data for tests and size measurements (no simulator needed).
 
-`fake_geometry()` is a small chain of bodies (the size of bipV2 when asked); `trajectory()` makes smooth,
-gait-like signals (sinusoids plus a random walk) for any channel groups and geometry.
+`fake_geometry()` is a small chain of bodies (bipV2-sized when asked); `trajectory()` makes
+smooth, gait-like signals (sinusoids plus a random walk) for any channel groups and geometry.
 """
 from __future__ import annotations
 
@@ -52,7 +52,8 @@ def trajectory(geometry: dict, groups, seconds: float, rate_hz: float, seed: int
         k = int(np.prod(shape))
         phase, amp = rng.uniform(0, 2 * np.pi, k), rng.uniform(0.2, 1.0, k)
         walk = np.cumsum(rng.normal(0, 0.01, (n, k)), axis=0)
-        return (scale * (amp * np.sin(2 * np.pi * 1.8 * t[:, None] + phase) + walk)).reshape(n, *shape)
+        wave = amp * np.sin(2 * np.pi * 1.8 * t[:, None] + phase)
+        return (scale * (wave + walk)).reshape(n, *shape)
 
     if rest is None:
         rest = np.c_[np.zeros(d["nb"]), 1.0 - 0.06 * np.arange(d["nb"]), np.zeros(d["nb"])]
@@ -72,7 +73,8 @@ def trajectory(geometry: dict, groups, seconds: float, rate_hz: float, seed: int
         "foot_cop": lambda: rest[-2:] * [1, 0, 1] + forward[:, None] + smooth(2, 3, scale=0.02),
         "excitation": lambda: act, "activation": lambda: act,
         "desired_activation": lambda: act,
-        "muscle_force": lambda: 1000.0 * act, "muscle_length": lambda: 0.3 + smooth(d["nm"], scale=0.02),
+        "muscle_force": lambda: 1000.0 * act,
+        "muscle_length": lambda: 0.3 + smooth(d["nm"], scale=0.02),
     }
     out = {}
     for c in channels_of(groups):

@@ -57,10 +57,10 @@ class RunWriter:
             for ds in f[group].values():
                 if ds.shape[0] > n:
                     ds.resize(n, axis=0)
-        self.generations, self._rows, self._traj_end = (
+        self._generations, self._rows, self._traj_end = (
             ext[GENERATIONS], ext[ROLLOUTS], ext[TRAJECTORY])
         gens = f[GENERATIONS]["generation"]
-        self.last_generation = int(gens[self.generations - 1]) if self.generations else None
+        self._last = int(gens[self._generations - 1]) if self._generations else None
         self._ids = set(f[ROLLOUTS]["id"][: self._rows].tolist())
         f.swmr_mode = True
 
@@ -99,6 +99,7 @@ class RunWriter:
             "groups": json.dumps(groups), "channels": json.dumps([c.name for c in channels]),
             "rate_hz": float(rate_hz), "dims": json.dumps(dims), "meta": meta_json,
         }
+        old = _lock(path) if path.exists() else None  # overwrite: not under a live writer
         tmp = _tmp_path(path)
         try:
             with h5py.File(tmp, "w", libver="latest") as f:
@@ -121,6 +122,8 @@ class RunWriter:
             os.replace(tmp, path)
         finally:
             tmp.unlink(missing_ok=True)
+            if old is not None:
+                os.close(old)
         try:
             return cls(path, h5py.File(path, "a", libver="latest"), lock, background)
         except BaseException:
@@ -151,6 +154,18 @@ class RunWriter:
         except BaseException:
             os.close(lock)
             raise
+
+    @property
+    def generations(self) -> int:
+        """Committed generations (after any pending commit)."""
+        self.wait()
+        return self._generations
+
+    @property
+    def last_generation(self) -> int | None:
+        """The number of the last committed generation, None before the first."""
+        self.wait()
+        return self._last
 
     def write_generation(self, generation: int, records, checkpoint: bytes | None = None) -> None:
         """Append one whole generation (its RolloutRecords) and the optimizer's checkpoint, then
@@ -194,9 +209,9 @@ class RunWriter:
 
     def _prepare(self, generation: int, records: list, checkpoint) -> dict:
         """Validate a generation and lay it out as the arrays to append."""
-        if self.last_generation is not None and generation <= self.last_generation:
+        if self._last is not None and generation <= self._last:
             raise MusclegaitError(f"generation {generation} after generation "
-                                  f"{self.last_generation}: generations must increase")
+                                  f"{self._last}: generations must increase")
         ids = [int(r.id) for r in records]
         again = sorted(i for i in set(ids) if ids.count(i) > 1 or i in self._ids)
         if again:
@@ -233,13 +248,13 @@ class RunWriter:
     def _commit(self, b: dict) -> None:
         f = self._f
         _append(f[ROLLOUTS], self._rows, b["cols"])
-        _append(f[GENERATIONS], self.generations, b["gen_row"])
+        _append(f[GENERATIONS], self._generations, b["gen_row"])
         _append(f[TRAJECTORY], b["start"], b["traj"])
         f.flush()
-        f[COMMITTED][()] = self.generations + 1
+        f[COMMITTED][()] = self._generations + 1
         f.flush()
-        self.generations += 1
-        self.last_generation = b["generation"]
+        self._generations += 1
+        self._last = b["generation"]
         self._rows += len(b["ids"])
         self._traj_end = b["start"] + b["total"]
         self._ids.update(b["ids"])
@@ -333,7 +348,8 @@ def _tmp_path(path: Path) -> Path:
 
 
 def _lock(path: Path) -> int:
-    """An exclusive OFD lock on `path` (released when the process dies); the fd holding it."""
+    """An exclusive OFD lock on `path`, the fd holding it. It is released when the fd closes or
+    the process dies (children forked while it is open share it; forkserver/spawn ones do not)."""
     try:
         fd = os.open(path, os.O_RDWR)
     except OSError as exc:

@@ -11,7 +11,8 @@ from gaits.schema import Biped, Body, Joint, Shape
 from storage import synthetic
 from storage.geometry import from_biped
 from storage.reader import Run
-from storage.schema import CHANNELS, FORMAT, GROUPS, VERSION, channels_of
+from storage.schema import (CHANNELS, FIXED_DIMS, FORMAT, GROUPS, MODEL_DIMS, VERSION,
+                            channels_of)
 from storage.writer import RunWriter
 
 
@@ -21,6 +22,16 @@ def same_record(got, want):
     assert got.fitness == want.fitness and got.terms == want.terms
     assert got.failure == want.failure and got.duration == want.duration
     np.testing.assert_array_equal(got.failure_time, want.failure_time)
+
+
+def test_channel_registry_matches_the_contract():
+    assert list(GROUPS) == ["body_poses", "q_qd", "com", "feedback_torques", "controller",
+                            "contact", "excitations", "activations", "muscle_forces"]
+    shapes = {"body_pos": ("nb", "xyz"), "torque": ("nj", "xyz"), "stance": (),
+              "foot_cop": ("foot", "xyz"), "activation": ("nm",), "q": ("nq",)}
+    assert {c: CHANNELS[c].shape for c in shapes} == shapes
+    for c in CHANNELS.values():
+        assert set(c.shape) <= set(MODEL_DIMS) | set(FIXED_DIMS), c.name
 
 
 @pytest.mark.parametrize("group", list(GROUPS))
@@ -62,12 +73,14 @@ def test_file_describes_itself(tmp_path):
 
 
 def test_geometry_of_a_hand_made_biped(tmp_path):
-    ball, cap = Shape("sphere", (0, 0, 0), radius=0.1), Shape("capsule", (0, 0.1, 0), (0, -0.1, 0), 0.05)
+    ball = Shape("sphere", (0, 0, 0), radius=0.1)
+    cap = Shape("capsule", (0, 0.1, 0), (0, -0.1, 0), 0.05)
     box = Shape("box", (-0.03, -0.02, -0.08), (0.03, 0.01, 0.06))
     biped = Biped("tiny", "pelvis", (0, 1, 0), bodies=(
         Body("pelvis", 10, (1, 1, 1), (ball,)), Body("lLeg", 3, (1, 1, 1), (cap,)),
         Body("rLeg", 3, (1, 1, 1), (cap,)), Body("lFoot", 1, (1, 1, 1), (box,))), joints=(
-        Joint("lHip", "ball", "pelvis", "lLeg", (0.1, -0.1, 0), (0, 0.1, 0), ((1, 0, 0), (0, 1, 0))),
+        Joint("lHip", "ball", "pelvis", "lLeg", (0.1, -0.1, 0), (0, 0.1, 0),
+              ((1, 0, 0), (0, 1, 0))),
         Joint("rHip", "hinge", "pelvis", "rLeg", (-0.1, -0.1, 0), (0, 0.1, 0), ((1, 0, 0),)),
         Joint("lAnkle", "universal", "lLeg", "lFoot", (0, -0.1, 0), (0, 0.02, 0),
               ((1, 0, 0), (0, 0, 1)))))
@@ -78,7 +91,8 @@ def test_geometry_of_a_hand_made_biped(tmp_path):
     g = from_biped(biped, muscles)
     assert g["body_parent"].tolist() == [-1, 0, 0, 1]
     assert (g["nq"], g["nv"]) == (7 + 4 + 1 + 2, 6 + 3 + 1 + 2)
-    assert g["joint_child"].tolist() == [1, 2, 3] and g["shape_kind"] == ["sphere", "capsule", "capsule", "box"]
+    assert g["joint_child"].tolist() == [1, 2, 3]
+    assert g["shape_kind"] == ["sphere", "capsule", "capsule", "box"]
     assert g["muscle_via_start"].tolist() == [0, 2] and g["via_body"].tolist() == [0, 1, 1, 1, 3]
     reordered = from_biped(biped, body_names=["pelvis", "rLeg", "lLeg", "lFoot"])
     assert reordered["joint_child"].tolist() == [2, 1, 3]

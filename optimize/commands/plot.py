@@ -27,7 +27,8 @@ def run(args) -> int:
     run_ = Run(args.run)
     stem = Path(args.run).stem
     if args.kind == "convergence":
-        out = plots.convergence([run_, *map(Run, args.compare)], args.out or f"{stem}-convergence.png")
+        out = plots.convergence([run_, *map(Run, args.compare)],
+                                args.out or f"{stem}-convergence.png")
     else:
         rollout = resolve_rollout(run_, args.rollout)
         out = args.out or f"{stem}-rollout{rollout}-{args.kind}.png"

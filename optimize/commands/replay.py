@@ -36,5 +36,5 @@ def _size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise MusclegaitError(f"--size must be WxH in pixels (e.g. 800x608), got {text!r}") from None
+        raise MusclegaitError(f"--size must be WxH pixels (e.g. 800x608), got {text!r}") from None
     return w, h
