@@ -132,3 +132,26 @@ def test_replay_png_shows_the_biped_and_gif_has_every_frame(run_file, tmp_path):
 def _out(capsys, *argv) -> str:
     assert cli(*argv) == 0
     return capsys.readouterr().out
+
+
+def test_interactive_replay_has_a_time_slider(run_file, monkeypatch):
+    import pyvista as pv
+    from storage import replay
+    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.setenv("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+    monkeypatch.setattr(pv, "OFF_SCREEN", True)    # no window here: show() renders offscreen
+    moved = []
+
+    def show(pl, *args, **kwargs):
+        actors = [a for a in pl.actors.values() if hasattr(a, "user_matrix")]
+        poses = lambda: [np.array(a.user_matrix) for a in actors]   # noqa: E731
+        before = poses()
+        slider = pl.widgets.slider_widgets[0]
+        slider.GetRepresentation().SetValue(0.9)
+        slider.InvokeEvent("InteractionEvent")
+        moved.append(sum(not np.allclose(a, b) for a, b in zip(before, poses())))
+        pl.close()
+
+    monkeypatch.setattr(pv.Plotter, "show", show)
+    replay.interactive(Run(run_file), 1, size=(320, 240))
+    assert moved and moved[0] >= 4                  # the four bodies follow the slider
