@@ -39,8 +39,8 @@ import numpy as np
 from simkit.control_compile import (FADE_H_MAX, FADE_H_MIN, GRAVITY, LEFT, MIN_PHASE_FOOT_DOWN,
                                     MIN_SWING_FOOT_FORCE, RIGHT, ZERO_TOL, ControlParams,
                                     ControlSpec, ControlState, StateSpec, compile_controllers)
-from simkit.control_math import (aos, axis_angle, heading_quat, mat_t_vec, mat_vec, qconj_mul,
-                                 qmul, quat_to_mat, soa)
+from simkit.control_math import (aos, heading_quat, mat_t_vec, mat_vec, qconj_mul, qmul,
+                                 quat_to_mat, soa)
 from simkit.control_splines import catmull_rom, eval_splines
 
 __all__ = ["ControlSpec", "ControlParams", "ControlState", "compile_controllers", "init_control",
@@ -121,7 +121,10 @@ def _state_targets(st: StateSpec, params: ControlParams, spl: np.ndarray, stance
         pd = np.minimum(np.maximum(proj[:, 0], params.fb_d_min[:, fs]), params.fb_d_max[:, fs])
         pv = np.minimum(np.maximum(proj[:, 1], params.fb_v_min[:, fs]), params.fb_v_max[:, fs])
         theta[:, st.fb_comp] += pd * params.fb_cd[:, fs] + pv * params.fb_cv[:, fs]
-    qc = axis_angle(st.comp_axes[:, None], theta[:, st.comp_pad])           # (4, B, T+1, Cmax)
+    half = 0.5 * theta                       # rot(θ, axis) = (cos θ/2, sin θ/2 · axis)
+    qc = np.empty((4, B) + st.comp_pad.shape)                              # (4, B, T+1, Cmax)
+    qc[0] = np.cos(half)[:, st.comp_pad]
+    np.multiply(np.sin(half)[:, st.comp_pad], st.comp_axes[:, None], out=qc[1:])
     q = qc[..., 0]
     for c in range(1, qc.shape[-1]):
         q = qmul(qc[..., c], q)                                             # q_N ⋯ q_1

@@ -16,7 +16,7 @@ Reference: shared/reference/simbicon/README.md §2.2, §4, §8.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -385,19 +385,26 @@ def compile_controllers(model, controllers) -> tuple[ControlSpec, ControlParams]
 
     # ---- per-biped values
     per = [_spline_lists(c) for c in controllers]
-    _, spline_labels, _, fb_labels = per[0]
-    n_knots = np.array([len(k) for k in per[0][0]])
-    table = SplineTable(n_knots, int(n_knots.max()))
-    for s in state_specs:                    # the constant columns appended by eval_splines
-        s.comp_cols[-1] = table.S
+    _, canon_labels, _, fb_labels = per[0]
+    n_canon = np.array([len(k) for k in per[0][0]])
+    order = SplineTable.order_multi_first(n_canon)        # table column c holds canonical order[c]
+    column = np.empty_like(order)
+    column[order] = np.arange(len(order))                 # canonical index -> table column
+    table = SplineTable(n_canon[order], int(n_canon.max()))
+    spline_labels = tuple(canon_labels[i] for i in order)
+    for i, s in enumerate(state_specs):
+        s.comp_cols[:-1] = column[s.comp_cols[:-1]]
+        s.comp_cols[-1] = table.S             # the constant columns appended by eval_splines
+        s.strength_cols[:-1] = column[s.strength_cols[:-1]]
         s.strength_cols[-1] = table.S + 1
+        state_specs[i] = replace(s, dv_cols=tuple(int(column[c]) for c in s.dv_cols))
     B = len(controllers)
     knot_t = np.empty((B, table.S, table.K))
     knot_v = np.empty((B, table.S, table.K))
     F = len(fb_labels)
     fbv = np.empty((6, B, F))
     for b, (spl, _, fbs, _) in enumerate(per):
-        knot_t[b], knot_v[b] = table.pad_knots(spl)
+        knot_t[b], knot_v[b] = table.pad_knots([spl[i] for i in order])
         for f, fb in enumerate(fbs):
             fbv[:, b, f] = (fb.cd, fb.cv, fb.d_min, fb.d_max, fb.v_min, fb.v_max)
 
@@ -430,7 +437,7 @@ def compile_controllers(model, controllers) -> tuple[ControlSpec, ControlParams]
         foot_down=np.array([s.foot_down for s in state_specs]),
         stance_rule=np.array([s.stance_rule for s in state_specs]),
         start_state=start_state, starting_stance=starting,
-        splines=table, spline_labels=tuple(spline_labels), fb_labels=tuple(fb_labels),
+        splines=table, spline_labels=spline_labels, fb_labels=tuple(fb_labels),
         row_labels=jnames + ("root",))
     params = ControlParams(
         kp=kp, kd=kd, max_torque=max_torque, scale=scale, knot_t=knot_t, knot_v=knot_v,

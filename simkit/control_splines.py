@@ -45,9 +45,10 @@ _OFF = np.array([-2, -1, 0, 1])
 class SplineTable:
     """Static layout of S splines padded to K knots: spline s uses columns 0..n[s]-1.
 
-    Padding (made by `pad_knots`): phases continue past the last knot (t_last + 1, + 2, ...)
-    and values repeat the last value, so gathers stay in range and no padded segment has zero
-    length. Splines with one knot are constants and are not evaluated at all."""
+    The splines with several knots come first (columns 0..Sm-1), the constants (one knot)
+    after them: `order_multi_first` gives that order. Padding (made by `pad_knots`): phases
+    continue past the last knot (t_last + 1, + 2, ...) and values repeat the last value, so
+    gathers stay in range and no padded segment has zero length."""
 
     def __init__(self, n_knots: np.ndarray, k_max: int):
         self.n = np.asarray(n_knots, dtype=np.int64)                 # (S,)
@@ -55,19 +56,26 @@ class SplineTable:
             raise ValueError("every spline needs at least one knot")
         self.S = len(self.n)
         self.K = int(k_max)
-        self.single = np.flatnonzero(self.n == 1)                    # constant splines
-        self.multi = np.flatnonzero(self.n > 1)                      # evaluated splines
-        nm = self.n[self.multi]
-        self.Km = int(nm.max()) if len(nm) else 1                    # knots used by multi splines
+        self.Sm = int(np.sum(self.n > 1))
+        if np.any(self.n[:self.Sm] < 2):
+            raise ValueError("splines with several knots must come first")
+        nm = self.n[:self.Sm]
+        self.Km = int(nm.max()) if self.Sm else 1                    # knots used by multi splines
         self.last = (nm - 1)[:, None]                                # (Sm, 1)
         self.seg_hi = np.maximum(nm - 1, 1)                          # (Sm,)
         self._base = {}
+
+    @staticmethod
+    def order_multi_first(n_knots) -> np.ndarray:
+        """A stable permutation putting the splines with several knots first."""
+        n = np.asarray(n_knots)
+        return np.concatenate([np.flatnonzero(n > 1), np.flatnonzero(n <= 1)])
 
     def base(self, B: int) -> np.ndarray:
         """(B, Sm, 1) flat offsets of each (biped, multi spline) row in a (B, S, K) array."""
         b = self._base.get(B)
         if b is None:
-            b = ((np.arange(B)[:, None] * self.S + self.multi[None, :]) * self.K)[..., None]
+            b = ((np.arange(B)[:, None] * self.S + np.arange(self.Sm)[None, :]) * self.K)[..., None]
             self._base[B] = b
         return b
 
@@ -93,15 +101,14 @@ def eval_splines(table: SplineTable, t: np.ndarray, v: np.ndarray, phi: np.ndarr
     the clip and the end tests make that harmless). As in SimBiCon the end tests come first —
     φ <= t_0 gives p_0, φ >= t_last gives p_last — which also settles duplicated end knots."""
     B = t.shape[0]
-    out = np.empty((B, table.S + 2))
-    out[:, table.S] = 0.0
-    out[:, table.S + 1] = 1.0
-    if len(table.single):
-        out[:, table.single] = v[:, table.single, 0]
-    if not len(table.multi):
+    S, Sm, km = table.S, table.Sm, table.Km
+    out = np.empty((B, S + 2))
+    out[:, S] = 0.0
+    out[:, S + 1] = 1.0
+    out[:, Sm:S] = v[:, Sm:, 0]                                      # the constants
+    if not Sm:
         return out
-    km = table.Km
-    tm = t[:, table.multi, :km]                                      # (B, Sm, Km)
+    tm = t[:, :Sm, :km]                                              # (B, Sm, Km) view
     ph = phi[:, None]
     c = tm <= ph[..., None]
     if B * km <= 64:                          # few rows: one reduction is cheapest
@@ -128,5 +135,5 @@ def eval_splines(table: SplineTable, t: np.ndarray, v: np.ndarray, phi: np.ndarr
     val = p1 * (2 * u3 - 3 * u2 + 1) + m1 * (u3 - 2 * u2 + u) + p2 * (-2 * u3 + 3 * u2) + m2 * (u3 - u2)
     lastf = table.base(B)[..., 0] + table.last[:, 0]
     val = np.where(ph >= t.take(lastf), v.take(lastf), val)
-    out[:, table.multi] = np.where(ph <= tm[..., 0], v[:, table.multi, 0], val)
+    out[:, :Sm] = np.where(ph <= tm[..., 0], v[:, :Sm, 0], val)
     return out

@@ -8,13 +8,18 @@ import pytest
 from simkit.control_splines import SplineTable, catmull_rom, eval_splines
 
 
-def _batched(splines, phis, t_jitter=None):
-    table = SplineTable([len(s) for s in splines], max(len(s) for s in splines))
-    t, v = table.pad_knots(splines)
+def _batched(splines, phis):
+    """Evaluate splines (any order) at phis; columns of the result follow `splines`."""
+    order = SplineTable.order_multi_first([len(s) for s in splines])
+    table = SplineTable([len(splines[i]) for i in order], max(len(s) for s in splines))
+    t, v = table.pad_knots([splines[i] for i in order])
     B = len(phis)
-    T = np.repeat(t[None], B, 0)
-    V = np.repeat(v[None], B, 0)
-    return table, eval_splines(table, T, V, np.asarray(phis, float))
+    out = eval_splines(table, np.repeat(t[None], B, 0), np.repeat(v[None], B, 0),
+                       np.asarray(phis, float))
+    res = np.empty((B, len(splines)))
+    res[:, order] = out[:, :len(splines)]
+    np.testing.assert_array_equal(out[:, -2:], [[0.0, 1.0]] * B)     # the constant columns
+    return table, res
 
 
 def test_hand_computed_uniform_segment():
@@ -69,6 +74,7 @@ def test_batched_matches_scalar_with_per_biped_knots():
     rng = np.random.default_rng(3)
     S, B = 9, 40
     counts = rng.integers(1, 8, S)
+    counts = counts[SplineTable.order_multi_first(counts)]
     K = int(counts.max())
     table = SplineTable(counts, K)
     T = np.empty((B, S, K))
@@ -93,7 +99,7 @@ def test_batched_matches_scalar_with_per_biped_knots():
 
 def test_batched_rows_are_bit_identical_to_single_rows():
     rng = np.random.default_rng(4)
-    counts = np.array([1, 3, 6, 2])
+    counts = np.array([3, 6, 2, 1])
     table = SplineTable(counts, 6)
     B = 8
     T = np.empty((B, 4, 6))
@@ -105,3 +111,9 @@ def test_batched_rows_are_bit_identical_to_single_rows():
     out = eval_splines(table, T, V, phis)
     for b in range(B):
         np.testing.assert_array_equal(out[b], eval_splines(table, T[b:b + 1], V[b:b + 1], phis[b:b + 1])[0])
+
+
+def test_table_requires_multi_knot_splines_first():
+    with pytest.raises(ValueError):
+        SplineTable([1, 3], 3)
+    np.testing.assert_array_equal(SplineTable.order_multi_first([1, 3, 1, 2]), [1, 3, 0, 2])
