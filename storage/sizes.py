@@ -6,7 +6,7 @@ With RUN.h5, its logged trajectories are re-encoded; without, synthetic bipV2-si
 (15 bodies, 14 joints, 56 muscles) is used. Each group is written as the writer writes it
 (chunks of TRAJ_CHUNK_ROWS, one generation) into an in-memory HDF5 file per codec; the table
 gives raw and stored bytes per rollout-second and the write time per rollout-second. Then a
-full RunWriter.write_generation of all groups to disk is timed (the call, and the commit).
+full RunWriter.write_generation of `--groups` to disk is timed (the call, and the commit).
 """
 from __future__ import annotations
 
@@ -51,18 +51,18 @@ def measure(trajectories: list[dict], rate_hz: float) -> list[dict]:
     return rows
 
 
-def logging_cost(rollouts: int, seconds: float, rate_hz: float) -> dict:
-    """Time one RunWriter.write_generation of `rollouts` synthetic bipV2-sized rollouts with
-    every channel group, to a file on disk: seconds per rollout-second and file bytes."""
+def logging_cost(rollouts: int, seconds: float, rate_hz: float, groups) -> dict:
+    """Time RunWriter.write_generation of `rollouts` synthetic bipV2-sized rollouts logging
+    `groups`, to a file on disk: the call and the commit (seconds), file bytes."""
     g = synthetic.fake_geometry(15, 56)
-    recs = synthetic.records(0, rollouts, g, list(GROUPS), rate_hz, n_params=100,
+    recs = synthetic.records(0, rollouts, g, groups, rate_hz, n_params=100,
                              term_names=["torque"], seconds=seconds)
     logged = sum(r.duration for r in recs)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "cost.h5"
         with RunWriter.create(path, experiment_text="", seed=0, geometry=g,
                               param_names=[f"p{i}" for i in range(100)], term_names=["torque"],
-                              groups=list(GROUPS), rate_hz=rate_hz) as w:
+                              groups=groups, rate_hz=rate_hz) as w:
             calls, commits = [], []
             for gen in range(3):
                 for i, r in enumerate(recs):
@@ -92,6 +92,8 @@ def main(argv=None) -> int:
     p.add_argument("--rollouts", type=int, default=16)
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--rate", type=float, default=100.0)
+    p.add_argument("--groups", nargs="+", default=list(GROUPS), choices=list(GROUPS),
+                   help="channel groups of the logging-cost measurement (default: all)")
     args = p.parse_args(argv)
     if args.run:
         trajs, rate = _load(args.run)
@@ -107,9 +109,10 @@ def main(argv=None) -> int:
     for r in measure(trajs, rate):
         print(f"| {r['group']} | {r['raw']:.0f} | " + " | ".join(f"{r[c]:.0f}" for c in CODECS)
               + " | " + ", ".join(f"{r[c + ' us']:.0f}" for c in CODECS) + " |")
-    c = logging_cost(args.rollouts, args.seconds, args.rate)
+    c = logging_cost(args.rollouts, args.seconds, args.rate, args.groups)
     per = 1e6 / c["rollout_seconds"]
-    print(f"\nRunWriter.write_generation, every group, {args.rollouts} rollouts x "
+    print(f"\nLogging cost, synthetic bipV2-sized rollouts, {', '.join(args.groups)}; "
+          f"{args.rollouts} rollouts x "
           f"{args.seconds:g} s at {args.rate:g} Hz: the call takes {c['call_s'] * 1e3:.1f} ms "
           f"({c['call_s'] * per:.0f} µs per rollout-second), committed in the background after "
           f"{c['commit_s'] * 1e3:.1f} ms ({c['commit_s'] * per:.0f} µs per rollout-second); "
