@@ -29,8 +29,10 @@ What `compute_torques` does, in SimBiCon's order (README §4.2–4.7):
 Sign convention: the returned torque τ_j (world frame) acts ON THE CHILD body of joint j; the
 parent receives −τ_j. This is the negative of SimBiCon's stored torque (README §4.4).
 
-`compute_torques` also writes the persistent joint strengths into `cstate.strength` (README
-§8.6) — the only field it touches. `advance_control` returns a new ControlState.
+`compute_torques` also replaces `cstate.strength` by the updated persistent joint strengths
+(README §8.6) — the only field it touches; `compute_torques(..., targets=False)` skips the
+recorded target quaternions (returns None for them). `advance_control` returns a new
+ControlState.
 """
 from __future__ import annotations
 
