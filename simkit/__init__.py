@@ -1,7 +1,11 @@
 """simkit: a batched reduced-coordinate simulator of SimBiCon bipeds, with the controller."""
-from simkit.build import build
-from simkit.pipeline import Push, Record
-from simkit.rollout import Observation, RolloutResult, rollout
-from simkit.types import Model, State
+from simkit.memory import keep_freed_memory
+
+keep_freed_memory()
+
+from simkit.build import build  # noqa: E402
+from simkit.pipeline import Push, Record  # noqa: E402
+from simkit.rollout import Observation, RolloutResult, rollout  # noqa: E402
+from simkit.types import Model, State  # noqa: E402
 
 __all__ = ["build", "rollout", "Push", "Record", "Observation", "RolloutResult", "Model", "State"]

@@ -16,12 +16,15 @@ def spatial_inertias(model: Model, kin: Kinematics) -> np.ndarray:
     """Body inertias at the world origin, (B, nb, 6, 6):
     I = [[Ic + m[c]x[c]x^T, m[c]x], [m[c]x^T, m 1]] with Ic = R diag(I) R^T."""
     R, c, m = kin.R, kin.pos, model.body_mass
-    Ic = (R * model.body_inertia[:, None, :]) @ np.swapaxes(R, -1, -2)
-    C = spatial.skew(c)
-    mC = m[:, None, None] * C
+    Rt = np.ascontiguousarray(np.swapaxes(R, -1, -2))   # matmul is slow on transposed views
+    Ic = (R * model.body_inertia[:, None, :]) @ Rt
+    mC = m[:, None, None] * spatial.skew(c)
     B, nb = c.shape[:2]
     I = np.empty((B, nb, 6, 6))
-    I[..., :3, :3] = Ic - mC @ C
+    # Ic - m [c]x[c]x = Ic + m (|c|^2 1 - c c^T)
+    mcc = m[:, None, None] * (c[..., :, None] * c[..., None, :])
+    I[..., :3, :3] = Ic - mcc
+    I[..., :3, :3] += (m * (c * c).sum(-1))[..., None, None] * np.eye(3)
     I[..., :3, 3:] = mC
     I[..., 3:, :3] = -mC
     I[..., 3:, 3:] = m[:, None, None] * np.eye(3)
@@ -81,7 +84,7 @@ def aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
         Dinv = _inv3(St @ U + arm_diag[jj])
         u = tau_pad[:, jj] - (St @ pA[:, s:e, :, None])[..., 0]
         UD = U @ Dinv
-        Ia = IA[:, s:e] - UD @ np.swapaxes(U, -1, -2)
+        Ia = IA[:, s:e] - UD @ np.ascontiguousarray(np.swapaxes(U, -1, -2))
         pa = pA[:, s:e] + (Ia @ c[:, s:e, :, None])[..., 0] + (UD @ u[..., None])[..., 0]
         par = model.body_parent[s:e]
         ps = par.min()

@@ -63,8 +63,16 @@ def forward_kinematics(model: Model, q: np.ndarray, qd: np.ndarray) -> Kinematic
         pos[:, s:e] = anchor[:, s - 1:e - 1] - (R[:, s:e] @ model.child_pos[s - 1:e - 1, :, None])[..., 0]
 
     # motion subspaces: rotation axes in world, through the joint anchors (physics notes §1.2)
-    ang = R[:, 1:] @ model.axes_child + R[:, model.joint_parent] @ model.axes_parent
-    S = np.concatenate((ang, np.swapaxes(spatial.cross(anchor[..., None, :], np.swapaxes(ang, -1, -2)), -1, -2)), axis=-2)
+    ang = R[:, 1:] @ model.axes_child
+    u = model.univ_joint                       # only universal joints have parent-fixed axes
+    ang[:, u] += R[:, model.joint_parent[u]] @ model.axes_parent[u]
+    S = np.empty(ang.shape[:2] + (6, 3))
+    S[..., :3, :] = ang
+    ax, ay, az = anchor[..., 0, None], anchor[..., 1, None], anchor[..., 2, None]
+    gx, gy, gz = ang[..., 0, :], ang[..., 1, :], ang[..., 2, :]
+    S[..., 3, :] = ay * gz - az * gy            # anchor x axis, per DOF column
+    S[..., 4, :] = az * gx - ax * gz
+    S[..., 5, :] = ax * gy - ay * gx
     R0, p0 = R[:, 0], pos[:, 0]
     S_root = np.zeros((B, 6, 6))
     S_root[:, 3:, :3] = np.eye(3)
