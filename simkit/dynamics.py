@@ -24,10 +24,12 @@ def spatial_inertias(model: Model, kin: Kinematics) -> np.ndarray:
     # Ic - m [c]x[c]x = Ic + m (|c|^2 1 - c c^T)
     mcc = m[:, None, None] * (c[..., :, None] * c[..., None, :])
     I[..., :3, :3] = Ic - mcc
-    I[..., :3, :3] += (m * (c * c).sum(-1))[..., None, None] * np.eye(3)
+    d = m * (c * c).sum(-1)
+    for k in range(3):
+        I[..., k, k] += d
     I[..., :3, 3:] = mC
     I[..., 3:, :3] = -mC
-    I[..., 3:, 3:] = m[:, None, None] * np.eye(3)
+    I[..., 3:, 3:] = model.body_mass_block
     return I
 
 

@@ -51,8 +51,9 @@ def forward_kinematics(model: Model, q: np.ndarray, qd: np.ndarray) -> Kinematic
     jq = joint_quaternions(model, q)
     quat = np.empty((B, nb, 4))
     quat[:, 0] = q[:, 3:7]
+    compose = spatial.quat_right_matrix(jq)                # q_child = q_parent ⊗ q_rel
     for s, e in model.levels:
-        quat[:, s:e] = spatial.quat_mul(quat[:, model.body_parent[s:e]], jq[:, s - 1:e - 1])
+        quat[:, s:e] = (compose[:, s - 1:e - 1] @ quat[:, model.body_parent[s:e], :, None])[..., 0]
     R = spatial.quat_to_mat(quat)
     pos = np.empty((B, nb, 3))
     anchor = np.empty((B, model.nj, 3))

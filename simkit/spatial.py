@@ -23,6 +23,12 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      aw * bz + ax * by - ay * bx + az * bw), axis=-1)
 
 
+def quat_right_matrix(b: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) M(b) with a ⊗ b = M(b) @ a, so one matmul composes many quaternions."""
+    w, x, y, z = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack((w, -x, -y, -z, x, w, z, -y, y, -z, w, x, z, y, -x, w), axis=-1).reshape(b.shape + (4,))
+
+
 def quat_conj(q: np.ndarray) -> np.ndarray:
     return q * np.array([1.0, -1.0, -1.0, -1.0])
 

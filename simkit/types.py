@@ -76,6 +76,11 @@ class Model:
     q_ref: np.ndarray = None      # (nq,) reference pose (identity rotations)
 
     @property
+    def body_mass_block(self) -> np.ndarray:
+        """(nb, 3, 3) m 1: the lower-right block of each spatial inertia."""
+        return self.body_mass[:, None, None] * np.eye(3)
+
+    @property
     def nb(self) -> int:
         return len(self.body_names)
 
