@@ -106,9 +106,9 @@ def rollout(model: Model, controllers: list[Controller], duration: float, *, mon
     for i in range(n_steps + 1):
         com, com_vel = kinematics.center_of_mass(model, kin)
         ckin = _ControlInputs(kin.quat, kin.omega, kin.pos, com, com_vel, foot_force)
-        torque, targets = control.compute_torques(spec, params, cstate, ckin)
         due_obs = i % observe_every == 0 or i == n_steps
         due_rec = every_rec and i % every_rec == 0
+        torque, targets = control.compute_torques(spec, params, cstate, ckin, targets=bool(due_obs or due_rec))
         if due_obs or due_rec:
             obs = _observe(model, state, kin, com, com_vel, torque, targets, foot_force, foot_cop,
                            cstate, rows, params.desired_heading, need_contact=due_obs and bool(monitors))
@@ -130,7 +130,7 @@ def rollout(model: Model, controllers: list[Controller], duration: float, *, mon
                         break
                     rows, state, params, cstate = rows[keep], _take(state, keep), params.subset(keep), cstate.subset(keep)
                     kin = kinematics.forward_kinematics(model, state.q, state.qd)
-                    torque, targets = torque[keep], targets[keep]
+                    torque = torque[keep]
                     foot_force = foot_force[keep]
         qfrc = control_forces(model, kin, torque)
         state, info = step(model, state, kin, qfrc, push_forces(model, kin, pushes, state.t))
