@@ -71,29 +71,29 @@ def aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
     B, nb = tau.shape[0], model.nb
     I = spatial_inertias(model, kin)
     c = bias_accelerations(model, kin)
-    IA = I.copy()
     pA = spatial.force_cross(kin.V, (I @ kin.V[..., None])[..., 0]) - f_ext
+    IA = I                                  # articulated inertias, accumulated in place
     tau_pad = np.concatenate((tau, np.zeros((B, 1))), axis=1)[:, model.dof_index]
     arm_pad = np.where(model.dof_index >= 0, np.append(armature, 1.0)[model.dof_index], 1.0)
     arm_diag = arm_pad[..., None] * np.eye(3)
+    St_all = np.ascontiguousarray(np.swapaxes(kin.S, -1, -2))    # (B, nj, 3, 6)
 
     saved = []
-    for s, e in reversed(model.levels):
+    for (s, e), onehot in zip(reversed(model.levels), reversed(model.level_parent_sum)):
         jj = slice(s - 1, e - 1)
-        S = kin.S[:, jj]
-        St = np.swapaxes(S, -1, -2)
+        S, St = kin.S[:, jj], St_all[:, jj]
         U = IA[:, s:e] @ S
-        Dinv = _inv3(St @ U + arm_diag[jj])
+        Ut = St @ IA[:, s:e]                # = U^T, as IA is symmetric
+        Dinv = _inv3(Ut @ S + arm_diag[jj])
         u = tau_pad[:, jj] - (St @ pA[:, s:e, :, None])[..., 0]
         UD = U @ Dinv
-        Ia = IA[:, s:e] - UD @ np.ascontiguousarray(np.swapaxes(U, -1, -2))
+        Ia = IA[:, s:e] - UD @ Ut
         pa = pA[:, s:e] + (Ia @ c[:, s:e, :, None])[..., 0] + (UD @ u[..., None])[..., 0]
         par = model.body_parent[s:e]
-        ps = par.min()
-        onehot = (par[None, :] == np.arange(ps, par.max() + 1)[:, None]).astype(float)
-        IA[:, ps:par.max() + 1] += (onehot @ Ia.reshape(B, e - s, 36)).reshape(B, -1, 6, 6)
-        pA[:, ps:par.max() + 1] += onehot @ pa
-        saved.append((s, e, S, U, Dinv, u))
+        ps, pe = par.min(), par.max() + 1
+        IA[:, ps:pe] += (onehot @ Ia.reshape(B, e - s, 36)).reshape(B, -1, 6, 6)
+        pA[:, ps:pe] += onehot @ pa
+        saved.append((s, e, S, Ut, Dinv, u))
 
     # root: one 6x6 solve; the base accelerates at -g (gravity as a fictitious acceleration)
     a_base = np.zeros(6)
@@ -107,10 +107,10 @@ def aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
     a[:, 0] = a_pre + (S0 @ qdd_root[..., None])[..., 0]
 
     qdd_pad = np.empty((B, model.nj, 3))
-    for s, e, S, U, Dinv, u in reversed(saved):
+    for s, e, S, Ut, Dinv, u in reversed(saved):
         jj = slice(s - 1, e - 1)
         a_l = a[:, model.body_parent[s:e]] + c[:, s:e]
-        qdd = (Dinv @ (u - (np.swapaxes(U, -1, -2) @ a_l[..., None])[..., 0])[..., None])[..., 0]
+        qdd = (Dinv @ (u - (Ut @ a_l[..., None])[..., 0])[..., None])[..., 0]
         a[:, s:e] = a_l + (S @ qdd[..., None])[..., 0]
         qdd_pad[:, jj] = qdd
     out = np.empty((B, model.nv))

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -75,7 +76,17 @@ class Model:
     gravity: float = 9.8
     q_ref: np.ndarray = None      # (nq,) reference pose (identity rotations)
 
-    @property
+    @cached_property
+    def level_parent_sum(self) -> tuple[np.ndarray, ...]:
+        """Per level, the (n_parents, n_level) one-hot that sums children into their parents
+        (the parents form a contiguous slice of the level above)."""
+        out = []
+        for s, e in self.levels:
+            par = self.body_parent[s:e]
+            out.append((par[None, :] == np.arange(par.min(), par.max() + 1)[:, None]).astype(float))
+        return tuple(out)
+
+    @cached_property
     def body_mass_block(self) -> np.ndarray:
         """(nb, 3, 3) m 1: the lower-right block of each spatial inertia."""
         return self.body_mass[:, None, None] * np.eye(3)
