@@ -69,6 +69,6 @@ def test_sideways_push_moves_the_pelvis_sideways(model):
     push = pipeline.Push("torso", (60.0, 0.0, 0.0), start=0.2, duration=0.1)   # toward +x (left)
     _, _, still = run_springs(model, state, rest, 0.6)
     _, _, pushed = run_springs(model, state, rest, 0.6, pushes=(push,))
-    assert np.allclose(still[400], pushed[400])          # identical before the push starts
+    assert np.array_equal(still[398], pushed[398])       # identical before the push starts
     assert pushed[-1, 0] - still[-1, 0] > 0.005          # moved toward +x
     assert abs(pushed[-1, 2] - still[-1, 2]) < abs(pushed[-1, 0] - still[-1, 0])
