@@ -1,0 +1,42 @@
+"""Share of an optimization's wall time not spent simulating (driver, transfer, logging).
+
+    python -m optimize.overhead RUN.h5 --workers 2
+
+Per generation after the first (which includes starting the workers): wall = time between
+generation commits; simulating = sum of the rollouts' own simulation wall times / workers.
+overhead = 1 - simulating / wall. Reports the median over generations."""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+
+import numpy as np
+
+
+def overhead(path, workers: int) -> dict:
+    from storage.reader import Run
+    run = Run(path)
+    with run._open() as f:
+        committed = np.asarray(f["generations/committed_at"][...])
+    rows = run.rollouts()
+    shares = []
+    for g in range(1, len(committed)):
+        wall = committed[g] - committed[g - 1]
+        busy = rows["wall_time"][rows["generation"] == g].sum() / workers
+        shares.append(1.0 - busy / wall)
+    return {"generations": len(committed), "median_overhead": statistics.median(shares) if shares else None,
+            "per_generation": shares}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("run")
+    p.add_argument("--workers", type=int, required=True)
+    args = p.parse_args(argv)
+    print(json.dumps(overhead(args.run, args.workers)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
