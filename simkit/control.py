@@ -149,7 +149,7 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     parent); targets (B, nj, 4): target relative orientations q_parent*·q_child_desired (None
     when targets=False: they are only for recording and cost ~10% of the step at B = 1).
     Updates cstate.strength (persistent strengths). Internally component-first (control_math)."""
-    nj, nb, R = spec.nj, spec.nb, spec.nj + 1
+    nj, nb = spec.nj, spec.nb
     bq = soa(kin.body_quat)                                                 # (4, B, nb)
     bw = soa(kin.body_omega)                                                # (3, B, nb)
     stance = cstate.stance

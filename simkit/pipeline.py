@@ -5,8 +5,7 @@ and the contact forces of the previous step; the physics advances; the controlle
 advances and it may switch stance on the new contact forces."""
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -499,7 +499,7 @@ def test_structure_mismatch_is_a_clear_error():
     moved = Trajectory(tr.joint, (Component(X, tuple((t * 0.9, v + 0.1) for t, v in tr.components[0].knots)),),
                        tr.character_frame, tr.strength)
     spec, params = compile_controllers(model, [ctrl, _replace_traj(ctrl, k, moved)])
-    col = spec.spline_labels.index(f"state0/SWING_Knee/component0")
+    col = spec.spline_labels.index("state0/SWING_Knee/component0")
     n = len(tr.components[0].knots)
     np.testing.assert_allclose(params.knot_t[1, col, :n], params.knot_t[0, col, :n] * 0.9)
     with pytest.raises(MusclegaitError):
