@@ -9,9 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simkit import spatial
-
-from simkit import contact, dynamics, integrator, kinematics, passive
+from simkit import contact, dynamics, integrator, kinematics, passive, spatial
 from simkit.kinematics import Kinematics
 from simkit.types import Model, State
 
@@ -52,6 +50,16 @@ def push_forces(model: Model, kin: Kinematics, pushes, t: float) -> np.ndarray |
         f[:, b, 3:] += F
         f[:, b, :3] += spatial.cross(kin.pos[:, b], F)
     return f
+
+
+def point_forces(model: Model, kin: Kinematics, body: np.ndarray, local: np.ndarray,
+                 force: np.ndarray) -> np.ndarray:
+    """Spatial forces (B, nb, 6) of world-frame point forces `force` (B, n, 3) applied at points
+    `local` (n, 3) fixed in bodies `body` (n,) (muscle via points, for instance)."""
+    point = kin.pos[:, body] + (kin.R[:, body] @ local[..., None])[..., 0]
+    wrench = np.concatenate((spatial.cross(point, force), force), axis=-1)
+    onehot = (body[None, :] == np.arange(model.nb)[:, None]).astype(float)
+    return onehot @ wrench
 
 
 def control_forces(model: Model, kin: Kinematics, torque: np.ndarray) -> np.ndarray:

@@ -94,10 +94,10 @@ def test_external_force_changes_momentum_by_its_wrench(model):
 
     kin = kinematics.forward_kinematics(model, state.q, state.qd)
     foot = model.body_index("lFoot")
-    p = kin.pos[0, foot] + np.array([0.02, -0.03, -0.09])
+    local = np.array([[0.02, -0.03, -0.09]])
+    p = kin.pos[0, foot] + local[0]                       # reference pose: body axes = world
     F = np.array([30.0, 100.0, -20.0])
-    f = np.zeros((1, model.nb, 6))
-    f[0, foot] = np.r_[np.cross(p, F), F]
+    f = pipeline.point_forces(model, kin, np.array([foot]), local, F[None, None])
     qdd = dynamics.aba(model, kin, np.zeros((1, model.nv)), f, model.armature)
     h = 1e-6
     q1, qd1 = integrate(model, state.q, state.qd, qdd, h)
