@@ -38,13 +38,16 @@ def bias_accelerations(model: Model, kin: Kinematics) -> np.ndarray:
 
     Ball and hinge: V_parent x s. Universal: its child-fixed axis a also turns with the
     parent-fixed axis b, adding (S_b qd_b) x (S_a qd_a). Free root: [0; pdot x omega]."""
-    c = np.empty_like(kin.s)
-    c[:, 1:] = spatial.motion_cross(kin.V[:, model.joint_parent], kin.s[:, 1:])
     u = model.univ_joint
-    if len(u):
-        sb = kin.S[:, u][..., 0] * kin.qd_pad[:, u][..., :1]
-        sa = kin.S[:, u][..., 1] * kin.qd_pad[:, u][..., 1:2]
-        c[:, u + 1] += spatial.motion_cross(sb, sa)
+    # one motion cross product for all joints, plus one row per universal joint: (s_b) x (s_a)
+    sb = kin.S[:, u][..., 0] * kin.qd_pad[:, u][..., :1]
+    sa = kin.S[:, u][..., 1] * kin.qd_pad[:, u][..., 1:2]
+    left = np.concatenate((kin.V[:, model.joint_parent], sb), axis=1)
+    right = np.concatenate((kin.s[:, 1:], sa), axis=1)
+    prod = spatial.motion_cross(left, right)
+    c = np.empty_like(kin.s)
+    c[:, 1:] = prod[:, :model.nj]
+    c[:, u + 1] += prod[:, model.nj:]
     c[:, 0, :3] = 0.0
     c[:, 0, 3:] = spatial.cross(kin.vel[:, 0], kin.omega[:, 0])
     return c
@@ -63,19 +66,22 @@ def _inv3(D: np.ndarray) -> np.ndarray:
 
 
 def aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
-        armature: np.ndarray) -> np.ndarray:
+        armature: np.ndarray | None = None) -> np.ndarray:
     """Joint accelerations qdd (B, nv).
 
     tau (B, nv) generalized forces; f_ext (B, nb, 6) external spatial forces at the world
-    origin; armature (nv,) added to the joint-space inertia diagonal (implicit damping too)."""
+    origin; armature (nv,) added to the joint-space inertia diagonal (default: the model's
+    armature plus h x damping, which makes joint damping implicit)."""
     B, nb = tau.shape[0], model.nb
     I = spatial_inertias(model, kin)
     c = bias_accelerations(model, kin)
     pA = spatial.force_cross(kin.V, (I @ kin.V[..., None])[..., 0]) - f_ext
     IA = I                                  # articulated inertias, accumulated in place
     tau_pad = np.concatenate((tau, np.zeros((B, 1))), axis=1)[:, model.dof_index]
-    arm_pad = np.where(model.dof_index >= 0, np.append(armature, 1.0)[model.dof_index], 1.0)
-    arm_diag = arm_pad[..., None] * np.eye(3)
+    if armature is None:
+        arm_diag = model.implicit_armature
+    else:
+        arm_diag = np.where(model.dof_index >= 0, np.append(armature, 1.0)[model.dof_index], 1.0)[..., None] * np.eye(3)
     St_all = np.ascontiguousarray(np.swapaxes(kin.S, -1, -2))    # (B, nj, 3, 6)
 
     saved = []

@@ -14,8 +14,7 @@ def integrate(model: Model, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, h: f
     q = q.copy()
     q[:, :3] += h * qd[:, :3]
     q[:, 3:7] = spatial.quat_integrate(q[:, 3:7], qd[:, 3:6], h)
-    bq = model.ball_q[:, None] + np.arange(4)
-    bv = model.ball_v[:, None] + np.arange(3)
+    bq, bv = model.ball_q4, model.ball_v3
     q[:, bq] = spatial.quat_integrate(q[:, bq], qd[:, bv], h)
     q[:, model.scalar_q] += h * qd[:, model.scalar_v]
     return q, qd

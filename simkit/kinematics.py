@@ -38,10 +38,10 @@ def joint_quaternions(model: Model, q: np.ndarray) -> np.ndarray:
     B = q.shape[0]
     jq = np.zeros((B, model.nj, 4))
     jq[..., 0] = 1.0
-    jq[:, model.ball_joint] = q[:, model.ball_q[:, None] + np.arange(4)]
+    jq[:, model.ball_joint] = q[:, model.ball_q4]
     sq = spatial.axis_angle_quat(model.scalar_axis, q[:, model.scalar_q])
     jq[:, model.hinge_joint] = sq[:, model.hinge_scalar]
-    jq[:, model.univ_joint] = spatial.quat_mul(sq[:, model.univ_b], sq[:, model.univ_a])
+    jq[:, model.univ_joint] = (spatial.quat_right_matrix(sq[:, model.univ_a]) @ sq[:, model.univ_b, :, None])[..., 0]
     return jq
 
 

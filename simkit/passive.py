@@ -24,11 +24,11 @@ def joint_limit_forces(model: Model, q: np.ndarray, qd: np.ndarray, kin: Kinemat
     balls = model.ball_joint
     axes = model.limit_axes[balls]                                   # (n_ball, 3, 3) columns
     rv = spatial.quat_to_rotvec(kin.joint_quat[:, balls])            # (B, n_ball, 3)
-    w = qd[:, model.ball_v[:, None] + np.arange(3)]                  # child-frame rates
+    w = qd[:, model.ball_v3]                  # child-frame rates
     ang = (rv[..., None, :] @ axes)[..., 0, :]
     ang_dot = (w[..., None, :] @ axes)[..., 0, :]
     tau_axes = _push_back(ang, ang_dot, model.limit_lo[balls], model.limit_hi[balls], k, b)
-    out[:, model.ball_v[:, None] + np.arange(3)] = (axes @ tau_axes[..., None])[..., 0]
+    out[:, model.ball_v3] = (axes @ tau_axes[..., None])[..., 0]
     return out
 
 
@@ -57,8 +57,8 @@ def spring_forces(model: Model, q: np.ndarray, qd: np.ndarray, kin: Kinematics,
     rest = model.q_ref if rest is None else rest
     out[:, model.scalar_v] = -k[sj] * (q[:, model.scalar_q] - rest[model.scalar_q]) - b[sj] * qd[:, model.scalar_v]
     balls = model.ball_joint
-    bv = model.ball_v[:, None] + np.arange(3)
-    q_rest = rest[model.ball_q[:, None] + np.arange(4)]
+    bv = model.ball_v3
+    q_rest = rest[model.ball_q4]
     rv = spatial.quat_to_rotvec(spatial.quat_mul(spatial.quat_conj(q_rest), kin.joint_quat[:, balls]))
     out[:, bv] = -k[balls, None] * rv - b[balls, None] * qd[:, bv]
     return out

@@ -79,7 +79,7 @@ def step(model: Model, state: State, kin: Kinematics, qfrc_control: np.ndarray |
     qfrc_passive = passive.joint_limit_forces(model, state.q, state.qd, kin) + passive.damping_forces(model, state.qd)
     qfrc = qfrc_passive if qfrc_control is None else qfrc_passive + qfrc_control
     f_ext = f_contact if f_applied is None else f_contact + f_applied
-    qdd = dynamics.aba(model, kin, qfrc, f_ext, model.armature + model.dt * model.damping)
+    qdd = dynamics.aba(model, kin, qfrc, f_ext)
     q, qd = integrator.integrate(model, state.q, state.qd, qdd, model.dt)
     return State(q=q, qd=qd, t=state.t + model.dt), StepInfo(kin, foot_force, foot_cop)
 

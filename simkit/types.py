@@ -87,6 +87,23 @@ class Model:
         return tuple(out)
 
     @cached_property
+    def ball_q4(self) -> np.ndarray:
+        """(n_ball, 4) q indices of each ball joint's quaternion."""
+        return self.ball_q[:, None] + np.arange(4)
+
+    @cached_property
+    def ball_v3(self) -> np.ndarray:
+        """(n_ball, 3) qd indices of each ball joint's angular velocity."""
+        return self.ball_v[:, None] + np.arange(3)
+
+    @cached_property
+    def implicit_armature(self) -> np.ndarray:
+        """(nj, 3, 3) diagonal added to each joint's D in the ABA: armature + h damping (implicit
+        damping), 1 on padded DOFs."""
+        arm = np.append(self.armature + self.dt * self.damping, 1.0)[self.dof_index]
+        return np.where(self.dof_index >= 0, arm, 1.0)[..., None] * np.eye(3)
+
+    @cached_property
     def body_mass_block(self) -> np.ndarray:
         """(nb, 3, 3) m 1: the lower-right block of each spatial inertia."""
         return self.body_mass[:, None, None] * np.eye(3)
