@@ -10,17 +10,23 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b on the last axis, (..., 3); cheaper than np.cross on small batches."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))   # (np.stack costs more than the math)
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
 
 
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a ⊗ b, (..., 4)."""
     aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack((aw * bw - ax * bx - ay * by - az * bz,
-                     aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw), axis=-1)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
+    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
 
 
 def quat_right_matrix(b: np.ndarray) -> np.ndarray:
@@ -38,10 +44,17 @@ def quat_to_mat(q: np.ndarray) -> np.ndarray:
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
-    m = np.stack((1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
-                  2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
-                  2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)), axis=-1)
-    return m.reshape(q.shape[:-1] + (3, 3))
+    m = np.empty(q.shape[:-1] + (3, 3))
+    m[..., 0, 0] = 1 - 2 * (yy + zz)
+    m[..., 0, 1] = 2 * (xy - wz)
+    m[..., 0, 2] = 2 * (xz + wy)
+    m[..., 1, 0] = 2 * (xy + wz)
+    m[..., 1, 1] = 1 - 2 * (xx + zz)
+    m[..., 1, 2] = 2 * (yz - wx)
+    m[..., 2, 0] = 2 * (xz - wy)
+    m[..., 2, 1] = 2 * (yz + wx)
+    m[..., 2, 2] = 1 - 2 * (xx + yy)
+    return m
 
 
 def mat_to_quat(m: np.ndarray) -> np.ndarray:
@@ -76,12 +89,14 @@ def axis_angle_quat(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
 
 def quat_integrate(q: np.ndarray, omega_local: np.ndarray, h: float) -> np.ndarray:
     """q ⊗ exp(h·omega/2), renormalised (MJX math.quat_integrate). q (..., 4), omega (..., 3)."""
-    angle = np.linalg.norm(omega_local, axis=-1)
+    w = omega_local
+    angle = np.sqrt(w[..., 0] ** 2 + w[..., 1] ** 2 + w[..., 2] ** 2)
     safe = np.where(angle > 1e-12, angle, 1.0)
     axis = omega_local / safe[..., None]
     dq = axis_angle_quat(axis, angle * h)
     out = quat_mul(q, dq)
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+    norm = np.sqrt(out[..., 0] ** 2 + out[..., 1] ** 2 + out[..., 2] ** 2 + out[..., 3] ** 2)
+    return out / norm[..., None]
 
 
 def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
