@@ -63,3 +63,12 @@ def test_bench_json_rows(capsys):
     for r in rows:
         assert r["steps_per_s"] > 0 and r["mujoco_steps_per_s"] > 0
         assert np.isclose(r["ratio"], r["steps_per_s"] / r["mujoco_steps_per_s"])
+
+
+def test_bench_stages_lists_every_stage(capsys):
+    from optimize.cli import main
+    assert main(["bench", "--stages", "--batch", "2", "--repeat", "1", "--json"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["batch"] == 2
+    for stage in ("kinematics", "contact", "limits", "aba", "integrate", "controller"):
+        assert row[stage] > 0

@@ -6,6 +6,7 @@ and `fwalk` (torque-actuated SimBiCon fWalk, controller included). Medians of --
 from __future__ import annotations
 
 import json
+import math
 import os
 import statistics
 import time
@@ -18,6 +19,8 @@ def add_arguments(p):
     p.add_argument("--steps", type=int, default=0, help="steps per timing (default: ~1 s of work)")
     p.add_argument("--repeat", type=int, default=3, help="timings per row; the median is reported")
     p.add_argument("--kinds", default="passive,fwalk", help="rows to run: passive, fwalk")
+    p.add_argument("--stages", action="store_true",
+                   help="instead: microseconds per step of each stage (fWalk state), per batch size")
     p.add_argument("--json", action="store_true", help="one JSON object per row")
 
 
@@ -77,6 +80,46 @@ def bench_mujoco(steps: int, repeat: int) -> float | None:
     return statistics.median(rates)
 
 
+def bench_stages(B: int, repeat: int) -> dict:
+    """Best-of-`repeat` µs per call of each stage of a step, on fWalk's start state."""
+    import numpy as np
+    from gaits.library import load_gait
+    from simkit import build, contact, control, dynamics, integrator, kinematics, passive
+    from simkit.rollout import _ControlInputs
+    from simkit.state import from_gait_state
+    gait = load_gait("fWalk")
+    model = build(gait)
+    s = from_gait_state(model, gait.controller.start, B)
+    spec, params = control.compile_controllers(model, [gait.controller] * B)
+    cstate = control.init_control(spec, params, B)
+    kin = kinematics.forward_kinematics(model, s.q, s.qd)
+    com, com_vel = kinematics.center_of_mass(model, kin)
+    foot = np.zeros((B, 2, 3))
+    cin = _ControlInputs(kin.quat, kin.omega, kin.pos, com, com_vel, foot)
+    tau, f = np.zeros((B, model.nv)), np.zeros((B, model.nb, 6))
+    stages = {
+        "kinematics": lambda: kinematics.forward_kinematics(model, s.q, s.qd),
+        "contact": lambda: contact.contact_forces(model, kin),
+        "limits": lambda: passive.joint_limit_forces(model, s.q, s.qd, kin),
+        "aba": lambda: dynamics.aba(model, kin, tau, f),
+        "integrate": lambda: integrator.integrate(model, s.q, s.qd, tau, model.dt),
+        "controller": lambda: (control.compute_torques(spec, params, cstate, cin, targets=False),
+                               control.advance_control(spec, params, cstate, foot, model.dt)),
+    }
+    n = max(5, int(300 / (1 + B / 16)))
+    out = {"batch": B}
+    for name, fn in stages.items():
+        fn()
+        best = math.inf
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            for _ in range(n):
+                fn()
+            best = min(best, (time.perf_counter() - t0) / n * 1e6)
+        out[name] = best
+    return out
+
+
 def run(args) -> int:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")     # per core: one thread
     from gaits.errors import MusclegaitError
@@ -88,6 +131,12 @@ def run(args) -> int:
     for k in kinds:
         if k not in ("passive", "fwalk"):
             raise MusclegaitError(f"--kinds: unknown row {k!r} (passive, fwalk)")
+    if args.stages:
+        for B in batches:
+            row = bench_stages(B, args.repeat)
+            print(json.dumps(row) if args.json else
+                  "  ".join(f"{k} {v:.0f}" if k != "batch" else f"B={v}" for k, v in row.items()) + "  (µs)")
+        return 0
     mj = bench_mujoco(20000, args.repeat)
     if not args.json:
         print(f"{'kind':8} {'batch':>6} {'steps/s':>10} {'mujoco':>10} {'ratio':>7}")
