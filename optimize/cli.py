@@ -49,6 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     except MusclegaitError as exc:
         print(f"musclegait {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:                      # e.g. `musclegait show ... | head`
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print(f"musclegait {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -13,9 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from gaits.errors import MusclegaitError
+from simkit import spatial
 from storage.outputs import atomic_output
 from storage.reader import Run
 from storage.schema import CHANNELS, dim_labels
+
 
 def rotation_vectors(quat: np.ndarray) -> np.ndarray:
     """(..., 4) unit quaternions (w, x, y, z) -> (..., 3) rotation vectors (rad), angle <= pi."""
@@ -47,12 +49,23 @@ def write_csv(run: Run, rollout: int, out, channels=None) -> Path:
     return Path(out)
 
 
+def joint_quaternions(body_quat: np.ndarray, geometry: dict) -> np.ndarray:
+    """Joint orientations q_parent* q_child (T, nj, 4) from body orientations (T, nb, 4)."""
+    parent = body_quat[:, np.asarray(geometry["joint_parent"])]
+    child = body_quat[:, np.asarray(geometry["joint_child"])]
+    return spatial.quat_mul(spatial.quat_conj(parent), child)
+
+
 def write_mot(run: Run, rollout: int, out) -> Path:
-    """OpenSim motion file of the joint angles (degrees) of one rollout."""
+    """OpenSim motion file of the joint angles (degrees) of one rollout: from the logged joint
+    orientations (controller group), or else from the body poses."""
     logged = run.meta["channels"]
-    rec = _rollout(run, rollout, ["joint_quat"] + (["body_pos", "body_quat"]
-                                                   if "body_pos" in logged else []))
+    poses = ["body_pos", "body_quat"] if "body_pos" in logged else []
+    joints = ["joint_quat"] if "joint_quat" in logged or not poses else []
+    rec = _rollout(run, rollout, joints + poses)
     g, tr = run.geometry(), rec.trajectory
+    if "joint_quat" not in tr:
+        tr["joint_quat"] = joint_quaternions(tr["body_quat"].astype(float), g)
     names, cols = [], []
     if "body_pos" in tr:
         root = g["body_names"][0]
