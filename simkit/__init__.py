@@ -5,7 +5,12 @@ keep_freed_memory()
 
 from simkit.build import build  # noqa: E402
 from simkit.pipeline import Push, Record  # noqa: E402
-from simkit.rollout import Observation, RolloutResult, rollout  # noqa: E402
+from simkit.rollout import CHANNELS, Observation, RolloutResult, rollout  # noqa: E402
+
+
+def rollout_channel_groups() -> tuple[str, ...]:
+    """The trajectory channel groups a rollout can record (muscle groups come with muscles)."""
+    return tuple(CHANNELS)
 from simkit.types import Model, State  # noqa: E402
 
-__all__ = ["build", "rollout", "Push", "Record", "Observation", "RolloutResult", "Model", "State"]
+__all__ = ["build", "rollout", "rollout_channel_groups", "Push", "Record", "Observation", "RolloutResult", "Model", "State"]

@@ -30,11 +30,19 @@ def test_simulate_out_writes_a_run_file_the_browser_reads(tmp_path, capsys):
     assert main(["browse", str(path), "--json"]) == 0
 
 
+def test_simulate_out_logs_the_chosen_groups(tmp_path):
+    path = tmp_path / "q.h5"
+    assert main(["simulate", "fWalk", "--duration", "0.1", "--out", str(path), "--groups", "q_qd"]) == 0
+    traj = Run(path).rollout(0).trajectory
+    assert set(traj) == {"time", "q", "qd"} and traj["q"].shape[1] == 41
+
+
 @pytest.mark.parametrize("args, message", [
     (["simulate", "noSuchGait"], "noSuchGait"),
     (["simulate", "fWalk", "--push", "torso,1,2"], "BODY,FX,FY,FZ,T0,DT"),
     (["simulate", "fWalk", "--push", "tail,1,0,0,0,0.1"], "no body 'tail'"),
     (["simulate", "fWalk", "--duration", "-1"], "--duration"),
+    (["simulate", "fWalk", "--out", "{tmp}/x.h5", "--groups", "com,muscles"], "muscles"),
     (["simulate", "fWalk", "--duration", "0.1", "--out", "{tmp}/missing/dir/run.h5"], "no such directory"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, message):

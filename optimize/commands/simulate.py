@@ -19,6 +19,8 @@ def add_arguments(p):
                    help="a push: force (N, world) on BODY from T0 for DT seconds; repeatable")
     p.add_argument("--out", help="write the rollout to this run file (.h5) for browse/plot/replay")
     p.add_argument("--rate", type=float, default=100.0, help="logging rate for --out (Hz)")
+    p.add_argument("--groups", help="channel groups to log with --out, comma-separated (default: "
+                                    "body_poses,com,feedback_torques,controller,contact; also q_qd)")
     p.add_argument("--json", action="store_true", help="print the outcome as JSON")
 
 
@@ -35,7 +37,7 @@ def parse_push(text: str):
 
 
 def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushes=(),
-             out: str | None = None, rate_hz: float = 100.0) -> dict:
+             out: str | None = None, rate_hz: float = 100.0, groups=None) -> dict:
     """Run one rollout; returns the outcome dict printed by the command."""
     import simkit
     from gaits.library import load_gait
@@ -48,7 +50,13 @@ def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushe
     for p in pushes:
         if p.body not in model.body_names:
             raise MusclegaitError(f"--push: no body {p.body!r}; bodies: {', '.join(model.body_names)}")
-    record = simkit.Record(rate_hz=rate_hz) if out else None
+    record = None
+    if out:
+        record = simkit.Record(rate_hz=rate_hz) if groups is None else simkit.Record(tuple(groups), rate_hz)
+        unknown = set(record.groups) - set(simkit.rollout_channel_groups())
+        if unknown:
+            raise MusclegaitError(f"--groups: unknown or not simulated: {', '.join(sorted(unknown))} "
+                                  f"(available: {', '.join(simkit.rollout_channel_groups())})")
     writer = _open_writer(out, gait, model, record) if out else None
     t0 = time.perf_counter()
     result = simkit.rollout(model, [gait.controller], duration, monitors=make_monitors({n: FAILURES[n].settings for n in SIMULATE_FAILURES}, model),
@@ -88,7 +96,8 @@ def _write(writer, result, wall):
 
 def run(args) -> int:
     pushes = [parse_push(p) for p in args.push]
-    outcome = simulate(args.gait, args.duration, args.heading, pushes, args.out, args.rate)
+    groups = None if args.groups is None else [g.strip() for g in args.groups.split(",") if g.strip()]
+    outcome = simulate(args.gait, args.duration, args.heading, pushes, args.out, args.rate, groups)
     if args.json:
         print(json.dumps(outcome))
         return 0
