@@ -14,21 +14,26 @@ from simkit.types import Model
 
 def spatial_inertias(model: Model, kin: Kinematics) -> np.ndarray:
     """Body inertias at the world origin, (B, nb, 6, 6):
-    I = [[Ic + m[c]x[c]x^T, m[c]x], [m[c]x^T, m 1]] with Ic = R diag(I) R^T."""
+    I = [[Ic + m[c]x[c]x^T, m[c]x], [m[c]x^T, m 1]] with Ic = R diag(I) R^T, and
+    Ic + m[c]x[c]x^T = Ic + m (|c|^2 1 - c c^T)."""
     R, c, m = kin.R, kin.pos, model.body_mass
-    Rt = np.ascontiguousarray(np.swapaxes(R, -1, -2))   # matmul is slow on transposed views
-    Ic = (R * model.body_inertia[:, None, :]) @ Rt
-    mC = m[:, None, None] * spatial.skew(c)
     B, nb = c.shape[:2]
     I = np.empty((B, nb, 6, 6))
-    # Ic - m [c]x[c]x = Ic + m (|c|^2 1 - c c^T)
-    mcc = m[:, None, None] * (c[..., :, None] * c[..., None, :])
-    I[..., :3, :3] = Ic - mcc
-    d = m * (c * c).sum(-1)
+    Rt = np.ascontiguousarray(np.swapaxes(R, -1, -2))   # matmul is slow on transposed views
+    top = (R * model.body_inertia[:, None, :]) @ Rt
+    mc = m[:, None] * c
+    top -= mc[..., :, None] * c[..., None, :]
+    d = mc[..., 0] * c[..., 0] + mc[..., 1] * c[..., 1] + mc[..., 2] * c[..., 2]
     for k in range(3):
-        I[..., k, k] += d
-    I[..., :3, 3:] = mC
-    I[..., 3:, :3] = -mC
+        top[..., k, k] += d
+    I[..., :3, :3] = top
+    x, y, z = mc[..., 0], mc[..., 1], mc[..., 2]
+    off = I[..., :3, 3:]                                # m [c]x, written in place
+    off[..., 0, 0] = off[..., 1, 1] = off[..., 2, 2] = 0.0
+    off[..., 0, 1], off[..., 0, 2] = -z, y
+    off[..., 1, 0], off[..., 1, 2] = z, -x
+    off[..., 2, 0], off[..., 2, 1] = -y, x
+    np.negative(off, out=I[..., 3:, :3])
     I[..., 3:, 3:] = model.body_mass_block
     return I
 

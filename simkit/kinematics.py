@@ -36,8 +36,7 @@ class Kinematics:
 def joint_quaternions(model: Model, q: np.ndarray) -> np.ndarray:
     """Relative orientations (B, nj, 4) of every joint from q (B, nq)."""
     B = q.shape[0]
-    jq = np.zeros((B, model.nj, 4))
-    jq[..., 0] = 1.0
+    jq = np.empty((B, model.nj, 4))                  # every joint is ball, hinge or universal
     jq[:, model.ball_joint] = q[:, model.ball_q4]
     sq = spatial.axis_angle_quat(model.scalar_axis, q[:, model.scalar_q])
     jq[:, model.hinge_joint] = sq[:, model.hinge_scalar]
