@@ -15,11 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from gaits.errors import MusclegaitError
-
-
-def _wrap(angle):
-    """Angle difference wrapped to [-pi, pi)."""
-    return (angle + np.pi) % (2 * np.pi) - np.pi
+from simkit.spatial import quat_rotate, wrap_angle
 
 
 def _foot_bodies(model) -> tuple[list[int], list[int]]:
@@ -60,7 +56,7 @@ class Heading:
         self.limit = np.radians(max_deviation_deg)
 
     def __call__(self, model, obs):
-        return np.abs(_wrap(obs.heading - obs.desired_heading)) > self.limit
+        return np.abs(wrap_angle(obs.heading - obs.desired_heading)) > self.limit
 
 
 class LegCrossing:
@@ -93,13 +89,6 @@ class NonFootContact:
 
     def __call__(self, model, obs):
         return obs.body_contact[:, self.others].any(axis=1)
-
-
-def _rotate(quat, v):
-    """Rotate vectors v (..., 3) by unit quaternions quat (..., 4) (w, x, y, z)."""
-    w, u = quat[..., :1], quat[..., 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
 
 
 def _segment_distance(p1, q1, p2, q2):
@@ -147,7 +136,7 @@ class SelfCollision:
 
     def _world(self, obs, bodies, ends):
         pos, quat = obs.body_pos[:, bodies, None], obs.body_quat[:, bodies, None]   # (n, P, 1, .)
-        return pos + _rotate(quat, ends)                                      # (n, P, 2, 3)
+        return pos + quat_rotate(quat, ends)                                      # (n, P, 2, 3)
 
     def __call__(self, model, obs):
         a, b = self._world(obs, self.body_a, self.ends_a), self._world(obs, self.body_b, self.ends_b)

@@ -16,9 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def _wrap(angle):
-    return (angle + np.pi) % (2 * np.pi) - np.pi
+from simkit.spatial import wrap_angle
 
 
 class Term:
@@ -81,7 +79,7 @@ class HeadingError(Term):
     name = "heading"
 
     def value(self, model, obs):
-        return np.square(_wrap(obs.heading - obs.desired_heading))
+        return np.square(wrap_angle(obs.heading - obs.desired_heading))
 
 
 OBJECTIVES = {cls.name: cls for cls in (FeedbackTorque, Effort, PoseTracking, TargetSpeed, HeadingError)}

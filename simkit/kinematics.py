@@ -100,6 +100,4 @@ def ground_touch(model: Model, kin: Kinematics) -> np.ndarray:
     """(B, nb) bool: some collision shape of the body reaches below the ground plane."""
     b = model.probe_body
     y = kin.pos[:, b, 1] + (kin.R[:, b, 1, :] * model.probe_pos).sum(-1) - model.probe_radius
-    touch = np.zeros(kin.pos.shape[:2], dtype=bool)
-    np.logical_or.at(touch, (slice(None), b), y < 0.0)
-    return touch
+    return (y < 0.0).astype(float) @ model.probe_to_body > 0.0

@@ -12,7 +12,7 @@ from gaits.schema import Controller
 from simkit import control, kinematics
 from simkit.pipeline import Push, Record, control_forces, push_forces, step
 from simkit.contact import contact_forces
-from simkit.spatial import heading_angle
+from simkit.spatial import heading_angle, wrap_angle
 from simkit.state import from_gait_state, reference_state
 from simkit.types import Model, State
 
@@ -230,7 +230,7 @@ class _Stats:
         r = obs.rows
         self.min_com[r] = np.minimum(self.min_com[r], obs.com[:, 1])
         self.last_com[r] = obs.com
-        dev = np.abs(np.angle(np.exp(1j * (obs.heading - self.desired[r]))))
+        dev = np.abs(wrap_angle(obs.heading - self.desired[r]))
         self.max_dev[r] = np.maximum(self.max_dev[r], dev)
 
     def result(self, b, duration) -> dict:

@@ -108,6 +108,11 @@ def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
     return q[..., 1:] * scale[..., None]
 
 
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Angles (differences) wrapped to [-pi, pi)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
 def heading_angle(q: np.ndarray) -> np.ndarray:
     """Yaw about world +y of orientations q (..., 4): the twist part of a swing-twist split."""
     return 2.0 * np.arctan2(q[..., 2], q[..., 0])

@@ -104,6 +104,11 @@ class Model:
         return np.where(self.dof_index >= 0, arm, 1.0)[..., None] * np.eye(3)
 
     @cached_property
+    def probe_to_body(self) -> np.ndarray:
+        """(np, nb) one-hot: which body each shape probe belongs to."""
+        return (self.probe_body[:, None] == np.arange(self.nb)[None, :]).astype(float)
+
+    @cached_property
     def body_mass_block(self) -> np.ndarray:
         """(nb, 3, 3) m 1: the lower-right block of each spatial inertia."""
         return self.body_mass[:, None, None] * np.eye(3)

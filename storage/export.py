@@ -21,11 +21,7 @@ from storage.schema import CHANNELS, dim_labels
 
 def rotation_vectors(quat: np.ndarray) -> np.ndarray:
     """(..., 4) unit quaternions (w, x, y, z) -> (..., 3) rotation vectors (rad), angle <= pi."""
-    q = np.where(quat[..., :1] < 0, -quat, quat).astype(float)
-    s = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
-    angle = 2 * np.arctan2(s, q[..., :1])
-    scale = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)   # small angle: 2 v
-    return q[..., 1:] * scale
+    return spatial.quat_to_rotvec(np.asarray(quat, float))
 
 
 def csv_columns(traj: dict, geometry: dict, channels) -> tuple[list[str], np.ndarray]:
