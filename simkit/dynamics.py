@@ -5,69 +5,101 @@ Every non-root joint is padded to 3 DOF: padded columns of S are zero and their 
 is 1, so one closed-form 3x3 inverse serves ball, universal and hinge joints alike."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from simkit import spatial
+from simkit.cache import per_model
 from simkit.kinematics import Kinematics
 from simkit.types import Model
 
 
-def spatial_inertias(model: Model, kin: Kinematics) -> np.ndarray:
-    """Body inertias at the world origin, (B, nb, 6, 6):
-    I = [[Ic + m[c]x[c]x^T, m[c]x], [m[c]x^T, m 1]] with Ic = R diag(I) R^T, and
-    Ic + m[c]x[c]x^T = Ic + m (|c|^2 1 - c c^T)."""
-    R, c, m = kin.R, kin.pos, model.body_mass
-    B, nb = c.shape[:2]
-    I = np.empty((B, nb, 6, 6))
+@per_model
+def _tables(model: Model) -> SimpleNamespace:
+    """Constants of `aba`: per level the one-hot that sums children into their parents, which
+    padded DOF is real, the body constants broadcast to the shapes they multiply (NumPy's inner
+    loops then run over whole arrays, not 3-element rows)."""
+    valid = model.dof_index >= 0
+    nb = model.nb
+    return SimpleNamespace(
+        sums=tuple(m.copy() for m in model.level_parent_sum), valid=valid,
+        dof=model.dof_index[valid], univ=model.univ_joint,
+        inertia=np.ascontiguousarray(np.broadcast_to(model.body_inertia[:, None, :], (nb, 3, 3))),
+        mass=np.ascontiguousarray(np.broadcast_to(model.body_mass[:, None, None], (nb, 3, 3))),
+        mass_block=model.body_mass_block, base=np.r_[0.0, 0.0, 0.0, 0.0, model.gravity, 0.0][:, None])
+
+
+def spatial_inertias(model: Model, kin: Kinematics, out: np.ndarray | None = None) -> np.ndarray:
+    """Body inertias at the world origin, (B, nb, 6, 6) (written into out[..., :6] when given):
+    I = [[Ic - m[c]x[c]x, m[c]x], [-m[c]x, m 1]] with Ic = R diag(I) R^T."""
+    t = _tables(model)
+    R = kin.R
+    B, nb = R.shape[:2]
+    if out is None:
+        out = np.empty((B, nb, 6, 6))
     Rt = np.ascontiguousarray(np.swapaxes(R, -1, -2))   # matmul is slow on transposed views
-    top = (R * model.body_inertia[:, None, :]) @ Rt
-    mc = m[:, None] * c
-    top -= mc[..., :, None] * c[..., None, :]
-    d = mc[..., 0] * c[..., 0] + mc[..., 1] * c[..., 1] + mc[..., 2] * c[..., 2]
-    for k in range(3):
-        top[..., k, k] += d
-    I[..., :3, :3] = top
-    x, y, z = mc[..., 0], mc[..., 1], mc[..., 2]
-    off = I[..., :3, 3:]                                # m [c]x, written in place
-    off[..., 0, 0] = off[..., 1, 1] = off[..., 2, 2] = 0.0
-    off[..., 0, 1], off[..., 0, 2] = -z, y
-    off[..., 1, 0], off[..., 1, 2] = z, -x
-    off[..., 2, 0], off[..., 2, 1] = -y, x
-    np.negative(off, out=I[..., 3:, :3])
-    I[..., 3:, 3:] = model.body_mass_block
-    return I
+    skew = kin.skew[:, :nb]
+    m_skew = t.mass * skew
+    out[..., :3, :3] = (R * t.inertia) @ Rt - m_skew @ skew
+    out[..., :3, 3:6] = m_skew
+    np.negative(m_skew, out=out[..., 3:, :3])
+    out[..., 3:, 3:6] = t.mass_block
+    return out
 
 
 def bias_accelerations(model: Model, kin: Kinematics) -> np.ndarray:
     """Velocity-product accelerations c = Sdot qd per body, (B, nb, 6).
 
-    Ball and hinge: V_parent x s. Universal: its child-fixed axis a also turns with the
-    parent-fixed axis b, adding (S_b qd_b) x (S_a qd_a). Free root: [0; pdot x omega]."""
-    u = model.univ_joint
-    # one motion cross product for all joints, plus one row per universal joint: (s_b) x (s_a)
-    sb = kin.S[:, u][..., 0] * kin.qd_pad[:, u][..., :1]
-    sa = kin.S[:, u][..., 1] * kin.qd_pad[:, u][..., 1:2]
-    left = np.concatenate((kin.V[:, model.joint_parent], sb), axis=1)
-    right = np.concatenate((kin.s[:, 1:], sa), axis=1)
-    prod = spatial.motion_cross(left, right)
+    A child-fixed axis turns with the child, a parent-fixed one with the parent, so for joint
+    j: c = (V_parent + s_pf) x_m s, s = S qd and s_pf the part of s along parent-fixed axes
+    (only a universal joint's axis b; s_pf x s_pf = 0). Free root: [0; pdot x omega]."""
+    t = _tables(model)
+    B = kin.s.shape[0]
+    left = np.take(kin.V, model.joint_parent, axis=1)
+    u = t.univ
+    left[:, u] += kin.S[:, u][..., 0] * kin.qd_pad[:, u, :1]
+    crm = (left @ spatial.MOTION_CROSS).reshape(B, model.nj, 6, 6)
     c = np.empty_like(kin.s)
-    c[:, 1:] = prod[:, :model.nj]
-    c[:, u + 1] += prod[:, model.nj:]
+    c[:, 1:] = (crm @ kin.s[:, 1:, :, None])[..., 0]
     c[:, 0, :3] = 0.0
     c[:, 0, 3:] = spatial.cross(kin.vel[:, 0], kin.omega[:, 0])
     return c
 
 
+def _minor_index() -> np.ndarray:
+    """(4, 9) entries of D whose products give the adjugate: adj[3i + j] = D[g0] D[g1] -
+    D[g2] D[g3] = the (j, i) cofactor."""
+    idx = np.zeros((4, 9), int)
+    for i in range(3):
+        for j in range(3):
+            i1, i2, j1, j2 = (i + 1) % 3, (i + 2) % 3, (j + 1) % 3, (j + 2) % 3
+            idx[:, 3 * i + j] = 3 * j1 + i1, 3 * j2 + i2, 3 * j1 + i2, 3 * j2 + i1
+    return idx
+
+
+_MINORS = _minor_index()
+_MANY = 200          # matrices from which the component-first layout is faster
+
+
 def _inv3(D: np.ndarray) -> np.ndarray:
-    """Closed-form inverse of (..., 3, 3) symmetric matrices (adjugate / determinant)."""
-    a, b, c = D[..., 0, 0], D[..., 0, 1], D[..., 0, 2]
-    d, e, f = D[..., 1, 1], D[..., 1, 2], D[..., 2, 2]
-    A = d * f - e * e
-    Bc = c * e - b * f
-    C = b * e - c * d
-    det = a * A + b * Bc + c * C
-    inv = np.stack((A, Bc, C, Bc, a * f - c * c, b * c - a * e, C, b * c - a * e, a * d - b * b), axis=-1)
-    return inv.reshape(D.shape) / det[..., None, None]
+    """Inverses of (..., 3, 3) matrices: adjugate / determinant. The same arithmetic in two
+    layouts (the bits do not depend on which runs): few matrices gather their entries per
+    matrix, many gather whole component rows."""
+    n = D.size // 9
+    if n < _MANY:
+        g = np.take(D.reshape(n, 9), _MINORS, axis=1)            # (n, 4, 9)
+        F, adj = D.reshape(n, 9).T, g[:, 0] * g[:, 1]
+        adj -= g[:, 2] * g[:, 3]
+        det = F[0] * adj[:, 0] + F[1] * adj[:, 3] + F[2] * adj[:, 6]
+        return (adj / det[:, None]).reshape(D.shape)
+    F = np.ascontiguousarray(D.reshape(n, 9).T)                   # (9, n)
+    g = F[_MINORS]                                                # (4, 9, n)
+    adj = g[0] * g[1]
+    adj -= g[2] * g[3]
+    det = F[0] * adj[0] + F[1] * adj[3] + F[2] * adj[6]
+    # C order again: matmul takes another code path (other bits) on a transposed layout
+    return np.ascontiguousarray((adj / det).T).reshape(D.shape)
 
 
 def aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
@@ -76,58 +108,70 @@ def aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
 
     tau (B, nv) generalized forces; f_ext (B, nb, 6) external spatial forces at the world
     origin; armature (nv,) added to the joint-space inertia diagonal (default: the model's
-    armature plus h x damping, which makes joint damping implicit)."""
-    B, nb = tau.shape[0], model.nb
-    I = spatial_inertias(model, kin)
-    c = bias_accelerations(model, kin)
-    pA = spatial.force_cross(kin.V, (I @ kin.V[..., None])[..., 0]) - f_ext
-    IA = I                                  # articulated inertias, accumulated in place
-    tau_pad = np.concatenate((tau, np.zeros((B, 1))), axis=1)[:, model.dof_index]
+    armature plus h x damping, which makes joint damping implicit).
+
+    Each body carries X = [IA | p] (6 x 7), its articulated inertia and bias force, so that
+    one product per level eliminates a joint from both (Featherstone 2008, table 7.1):
+    with SX = S^T X = [U^T | S^T p] and its last column turned into -u = S^T p - tau,
+    Z = D^-1 SX = [K | -k], X - K^T SX = [IA - U D^-1 U^T | p + U D^-1 u], and the parent
+    receives that times [c; 1]; on the way down qdd = k - K a_parent' (a' = a_parent + c)."""
+    t = _tables(model)
+    B, nb, nj = tau.shape[0], model.nb, model.nj
+    X = np.empty((B, nb, 6, 7))
+    I = spatial_inertias(model, kin, out=X)[..., :6]
+    crf = (kin.V @ spatial.FORCE_CROSS).reshape(B, nb, 6, 6)
+    np.subtract((crf @ (I @ kin.V[..., None]))[..., 0], f_ext, out=X[..., 6])   # v x* I v - f
+    c7 = np.empty((B, nb, 7, 1))                        # [c; 1]
+    c7[:, :, :6, 0] = bias_accelerations(model, kin)
+    c7[:, :, 6] = 1.0
+    tau_pad = np.take(np.concatenate((tau, np.zeros((B, 1))), axis=1), model.dof_index, axis=1)[..., None]
     if armature is None:
         arm_diag = model.implicit_armature
     else:
-        arm_diag = np.where(model.dof_index >= 0, np.append(armature, 1.0)[model.dof_index], 1.0)[..., None] * np.eye(3)
+        arm_diag = np.where(t.valid, np.append(armature, 1.0)[model.dof_index], 1.0)[..., None] * np.eye(3)
     St_all = np.ascontiguousarray(np.swapaxes(kin.S, -1, -2))    # (B, nj, 3, 6)
 
     saved = []
-    for (s, e), onehot in zip(reversed(model.levels), reversed(model.level_parent_sum)):
+    for (s, e), onehot in zip(reversed(model.levels), reversed(t.sums)):
         jj = slice(s - 1, e - 1)
-        S, St = kin.S[:, jj], St_all[:, jj]
-        U = IA[:, s:e] @ S
-        Ut = St @ IA[:, s:e]                # = U^T, as IA is symmetric
-        Dinv = _inv3(Ut @ S + arm_diag[jj])
-        u = tau_pad[:, jj] - (St @ pA[:, s:e, :, None])[..., 0]
-        UD = U @ Dinv
-        Ia = IA[:, s:e] - UD @ Ut
-        pa = pA[:, s:e] + (Ia @ c[:, s:e, :, None])[..., 0] + (UD @ u[..., None])[..., 0]
+        S = kin.S[:, jj]
+        SX = St_all[:, jj] @ X[:, s:e]
+        Dinv = _inv3(SX[..., :6] @ S + arm_diag[jj])
+        SX[..., 6:] -= tau_pad[:, jj]
+        Z = Dinv @ SX
+        K = Z[..., :6]
+        Xp = X[:, s:e] - np.swapaxes(K, -1, -2) @ SX
+        Xp[..., 6:] = Xp @ c7[:, s:e]
         par = model.body_parent[s:e]
         ps, pe = par.min(), par.max() + 1
-        IA[:, ps:pe] += (onehot @ Ia.reshape(B, e - s, 36)).reshape(B, -1, 6, 6)
-        pA[:, ps:pe] += onehot @ pa
-        saved.append((s, e, S, Ut, Dinv, u))
+        X[:, ps:pe] += (onehot @ Xp.reshape(B, e - s, 42)).reshape(B, pe - ps, 6, 7)
+        saved.append((s, e, S, K, Z[..., 6:]))
 
-    # root: one 6x6 solve; the base accelerates at -g (gravity as a fictitious acceleration)
-    a_base = np.zeros(6)
-    a_base[4] = model.gravity
-    S0 = kin.S_root
-    U0 = IA[:, 0] @ S0
-    a_pre = a_base + c[:, 0]
-    rhs = tau[:, :6] - (np.swapaxes(S0, -1, -2) @ (pA[:, 0] + (IA[:, 0] @ a_pre[..., None])[..., 0])[..., None])[..., 0]
-    qdd_root = np.linalg.solve(np.swapaxes(S0, -1, -2) @ U0, rhs[..., None])[..., 0]
-    a = np.empty((B, nb, 6))
-    a[:, 0] = a_pre + (S0 @ qdd_root[..., None])[..., 0]
-
-    qdd_pad = np.empty((B, model.nj, 3))
-    for s, e, S, Ut, Dinv, u in reversed(saved):
-        jj = slice(s - 1, e - 1)
-        a_l = a[:, model.body_parent[s:e]] + c[:, s:e]
-        qdd = (Dinv @ (u - (Ut @ a_l[..., None])[..., 0])[..., None])[..., 0]
-        a[:, s:e] = a_l + (S @ qdd[..., None])[..., 0]
-        qdd_pad[:, jj] = qdd
+    # root: a free joint, S0 invertible, so its acceleration is IA0^-1 (f0 - p0) (gravity as a
+    # fictitious base acceleration); f0 = S0^-T tau0 = [R0 tau_ang + p0 x tau_lin; tau_lin]
+    R0, skew0 = kin.R[:, 0], kin.skew[:, 0]
+    X0 = X[:, 0]
+    r = -X0[..., 6:]
+    r[:, :3] += R0 @ tau[:, 3:6, None] + skew0 @ tau[:, :3, None]
+    r[:, 3:] += tau[:, :3, None]
+    Cinv = _inv3(np.ascontiguousarray(X0[..., 3:, 3:6]))
+    BC = X0[..., :3, 3:6] @ Cinv
+    Schur_inv = _inv3(X0[..., :3, :3] - BC @ X0[..., 3:, :3])
+    a = np.empty((B, nb, 6, 1))
+    a[:, 0, :3] = Schur_inv @ (r[:, :3] - BC @ r[:, 3:])
+    a[:, 0, 3:] = Cinv @ (r[:, 3:] - X0[..., 3:, :3] @ a[:, 0, :3])
+    d = a[:, 0] - (t.base + c7[:, 0, :6])               # S0 qdd0 = a0 - a_base - c0
     out = np.empty((B, model.nv))
-    out[:, :6] = qdd_root
-    valid = model.dof_index >= 0
-    out[:, model.dof_index[valid]] = qdd_pad[:, valid]
+    out[:, 3:6] = (np.swapaxes(R0, -1, -2) @ d[:, :3])[..., 0]
+    out[:, :3] = (d[:, 3:] - skew0 @ d[:, :3])[..., 0]
+
+    qdd_pad = np.empty((B, nj, 3, 1))
+    for s, e, S, K, minus_k in reversed(saved):
+        a_l = np.take(a, model.body_parent[s:e], axis=1) + c7[:, s:e, :6]
+        qdd = -(minus_k + K @ a_l)
+        a[:, s:e] = a_l + S @ qdd
+        qdd_pad[:, s - 1:e - 1] = qdd
+    out[:, t.dof] = qdd_pad[:, t.valid, 0]
     return out
 
 

@@ -2,10 +2,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
 from simkit import batch, spatial
+from simkit.cache import per_model
 from simkit.types import Model
 
 
@@ -17,7 +19,8 @@ class Kinematics:
     joint positions; S (B,nj,6,3) padded motion subspaces; S_root (B,6,6); s (B,nb,6) the
     spatial velocity each joint adds; V (B,nb,6) body spatial velocities at the world origin;
     omega (B,nb,3) and vel (B,nb,3) body angular and CoM velocities; qd_pad (B,nj,3);
-    joint_quat (B,nj,4) relative orientations q_parent* q_child.
+    joint_quat (B,nj,4) relative orientations q_parent* q_child; skew (B,nb+nj,3,3) the
+    cross-product matrices [p]x of the body CoMs, then of the joint anchors.
     """
     R: np.ndarray
     quat: np.ndarray
@@ -31,66 +34,96 @@ class Kinematics:
     vel: np.ndarray
     qd_pad: np.ndarray
     joint_quat: np.ndarray
+    skew: np.ndarray
 
     def take(self, rows) -> "Kinematics":
         return batch.take(self, rows)
 
 
+@per_model
+def _tables(model: Model) -> SimpleNamespace:
+    """Constants of `forward_kinematics`: every joint's rotation as a linear map of 4 features
+    of q, the ancestor joints of every body, the DOF axes per joint."""
+    nq, ns, nu = model.nq, len(model.scalar_q), len(model.univ_joint)
+    E = spatial.QUAT_RIGHT_BASIS                         # M(e_i) flattened, i = w, x, y, z
+    # features: X = [q, cos(θ/2) (ns), sin(θ/2) (ns), universal products (4, nu)]; padding
+    # points at the root's w (finite, times a zero weight)
+    feat = np.full((model.nj, 4), 3)
+    weight = np.zeros((model.nj, 4, 16))                # feature -> M(joint quaternion)
+    for k, qi in zip(model.ball_joint, model.ball_q):
+        feat[k], weight[k] = np.arange(qi, qi + 4), E
+    for k, s in zip(model.hinge_joint, model.hinge_scalar):       # (cos, sin·a)
+        feat[k, :2] = nq + s, nq + ns + s
+        weight[k, 0], weight[k, 1] = E[0], model.scalar_axis[s] @ E[1:]
+    for u, (k, sb, sa) in enumerate(zip(model.univ_joint, model.univ_b, model.univ_a)):
+        a, b = model.scalar_axis[sa], model.scalar_axis[sb]      # q_b ⊗ q_a, README §8.2
+        feat[k] = nq + 2 * ns + np.arange(4) * nu + u          # cb ca, cb sa, sb ca, sb sa
+        weight[k] = E[0], a @ E[1:], b @ E[1:], np.r_[-(b @ a), np.cross(b, a)] @ E
+    return SimpleNamespace(
+        feat=feat, weight=weight, u_b=model.univ_b, u_a=model.univ_a,
+        joint_ancestors=model.ancestors[:, 1:].copy(),   # (nb, nj): joint k on body i's path
+        axes=np.concatenate((model.axes_parent, model.axes_child), axis=1),   # (nj, 6, 3)
+        parent_pos=model.parent_pos[..., None], child_pos=model.child_pos[..., None])
+
+
 def joint_quaternions(model: Model, q: np.ndarray) -> np.ndarray:
     """Relative orientations (B, nj, 4) of every joint from q (B, nq)."""
+    return _joint_right_matrices(model, q)[..., 0]
+
+
+def _joint_right_matrices(model: Model, q: np.ndarray) -> np.ndarray:
+    """(B, nj, 4, 4) M(q_rel) of every joint (a ⊗ q_rel = M a; column 0 is q_rel itself)."""
+    t = _tables(model)
     B = q.shape[0]
-    jq = np.empty((B, model.nj, 4))                  # every joint is ball, hinge or universal
-    jq[:, model.ball_joint] = q[:, model.ball_q4]
-    sq = spatial.axis_angle_quat(model.scalar_axis, q[:, model.scalar_q])
-    jq[:, model.hinge_joint] = sq[:, model.hinge_scalar]
-    jq[:, model.univ_joint] = (spatial.quat_right_matrix(sq[:, model.univ_a]) @ sq[:, model.univ_b, :, None])[..., 0]
-    return jq
+    half = 0.5 * q[:, model.scalar_q]
+    cs = np.empty((B, 2, half.shape[1]))
+    np.cos(half, out=cs[:, 0])
+    np.sin(half, out=cs[:, 1])
+    prod = cs[:, :, None, t.u_b] * cs[:, None, :, t.u_a]          # (B, 2, 2, nu)
+    X = np.concatenate((q, cs.reshape(B, -1), prod.reshape(B, -1)), axis=1)
+    F = np.take(X, t.feat, axis=1)                                 # (B, nj, 4)
+    return (F[:, :, None, :] @ t.weight).reshape(B, model.nj, 4, 4)
 
 
 def forward_kinematics(model: Model, q: np.ndarray, qd: np.ndarray) -> Kinematics:
     """Positions, orientations, motion subspaces and velocities for q (B,nq), qd (B,nv)."""
-    B, nb = q.shape[0], model.nb
-    jq = joint_quaternions(model, q)
+    t = _tables(model)
+    B, nb, nj = q.shape[0], model.nb, model.nj
+    compose = _joint_right_matrices(model, q)             # q_child = q_parent ⊗ q_rel
     quat = np.empty((B, nb, 4))
     quat[:, 0] = q[:, 3:7]
-    compose = spatial.quat_right_matrix(jq)                # q_child = q_parent ⊗ q_rel
     for s, e in model.levels:
-        quat[:, s:e] = (compose[:, s - 1:e - 1] @ quat[:, model.body_parent[s:e], :, None])[..., 0]
-    R = spatial.quat_to_mat(quat)
-    pos = np.empty((B, nb, 3))
-    anchor = np.empty((B, model.nj, 3))
-    pos[:, 0] = q[:, :3]
-    for s, e in model.levels:
-        par = model.body_parent[s:e]
-        anchor[:, s - 1:e - 1] = pos[:, par] + (R[:, par] @ model.parent_pos[s - 1:e - 1, :, None])[..., 0]
-        pos[:, s:e] = anchor[:, s - 1:e - 1] - (R[:, s:e] @ model.child_pos[s - 1:e - 1, :, None])[..., 0]
+        quat[:, s:e] = (compose[:, s - 1:e - 1] @ np.take(quat, model.body_parent[s:e], axis=1)[..., None])[..., 0]
+    R = spatial.mats_of_quats(quat)
 
-    # motion subspaces: rotation axes in world, through the joint anchors (physics notes §1.2)
-    ang = R[:, 1:] @ model.axes_child
-    u = model.univ_joint                       # only universal joints have parent-fixed axes
-    ang[:, u] += R[:, model.joint_parent[u]] @ model.axes_parent[u]
-    S = np.empty(ang.shape[:2] + (6, 3))
-    S[..., :3, :] = ang
-    ax, ay, az = anchor[..., 0, None], anchor[..., 1, None], anchor[..., 2, None]
-    gx, gy, gz = ang[..., 0, :], ang[..., 1, :], ang[..., 2, :]
-    S[..., 3, :] = ay * gz - az * gy            # anchor x axis, per DOF column
-    S[..., 4, :] = az * gx - ax * gz
-    S[..., 5, :] = ax * gy - ay * gx
-    R0, p0 = R[:, 0], pos[:, 0]
+    # joint j: anchor = p_parent + R_parent p_j; body = anchor - R_child c_j; summed down the tree
+    Rp = np.take(R, model.joint_parent, axis=1)
+    off_parent = (Rp @ t.parent_pos)[..., 0]
+    step = off_parent - (R[:, 1:] @ t.child_pos)[..., 0]
+    points = np.empty((B, nb + nj, 3))                    # body CoMs, then joint anchors
+    pos, anchor = points[:, :nb], points[:, nb:]
+    np.add(q[:, None, :3], t.joint_ancestors @ step, out=pos)
+    np.add(np.take(pos, model.joint_parent, axis=1), off_parent, out=anchor)
+    skew = spatial.skew_of(points)                        # [p]x of every body and anchor
+
+    # motion subspaces: rotation axes in world (parent- or child-fixed), through the anchors
+    ang = np.concatenate((Rp, R[:, 1:]), axis=-1) @ t.axes          # (B, nj, 3, 3)
+    S = np.concatenate((ang, skew[:, nb:] @ ang), axis=-2)          # [axis; anchor x axis]
+    R0 = R[:, 0]
     S_root = np.zeros((B, 6, 6))
     S_root[:, 3:, :3] = np.eye(3)
     S_root[:, :3, 3:] = R0
-    S_root[:, 3:, 3:] = np.swapaxes(spatial.cross(p0[:, None, :], np.swapaxes(R0, -1, -2)), -1, -2)
+    np.matmul(skew[:, 0], R0, out=S_root[:, 3:, 3:])
 
-    qd_pad = np.concatenate((qd, np.zeros((B, 1))), axis=1)[:, model.dof_index]
+    qd_pad = np.take(np.concatenate((qd, np.zeros((B, 1))), axis=1), model.dof_index, axis=1)
     s_all = np.empty((B, nb, 6))
     s_all[:, 0] = (S_root @ qd[:, :6, None])[..., 0]
     s_all[:, 1:] = (S @ qd_pad[..., None])[..., 0]
     V = model.ancestors @ s_all
     omega = V[..., :3]
-    vel = V[..., 3:] + spatial.cross(omega, pos)          # v_CoM = v_O + omega x c
+    vel = V[..., 3:] - (skew[:, :nb] @ omega[..., None])[..., 0]    # v_CoM = v_O + omega x c
     return Kinematics(R=R, quat=quat, pos=pos, anchor=anchor, S=S, S_root=S_root, s=s_all, V=V,
-                      omega=omega, vel=vel, qd_pad=qd_pad, joint_quat=jq)
+                      omega=omega, vel=vel, qd_pad=qd_pad, joint_quat=compose[..., 0], skew=skew)
 
 
 def center_of_mass(model: Model, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:

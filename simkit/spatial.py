@@ -5,6 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 
+# Coefficient matrices: a product that is linear (or bilinear) in its inputs becomes one
+# matmul of a (B, n, k) array with a constant (k, m) matrix — one NumPy call where the
+# formula written out would take ten or twenty. Keep the batch axis separate (3-D @ 2-D):
+# NumPy then runs one small BLAS product per biped, and a biped's bits do not depend on B.
+
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b on the last axis, (..., 3); cheaper than np.cross on small batches."""
@@ -33,6 +38,74 @@ def quat_right_matrix(b: np.ndarray) -> np.ndarray:
     """(..., 4, 4) M(b) with a ⊗ b = M(b) @ a, so one matmul composes many quaternions."""
     w, x, y, z = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return np.stack((w, -x, -y, -z, x, w, z, -y, y, -z, w, x, z, y, -x, w), axis=-1).reshape(b.shape + (4,))
+
+
+def _right_basis() -> np.ndarray:
+    return np.stack([quat_right_matrix(e).reshape(16) for e in np.eye(4)])
+
+
+QUAT_RIGHT_BASIS = _right_basis()
+"""(4, 16): M(b) flattened = b @ QUAT_RIGHT_BASIS (M as in quat_right_matrix)."""
+
+QUAT_MUL = QUAT_RIGHT_BASIS.reshape(4, 4, 4).transpose(2, 0, 1).reshape(16, 4)
+"""(16, 4): a ⊗ b = (a_i b_j flattened over i, j) @ QUAT_MUL."""
+
+
+def _quat_to_mat_coefficients() -> np.ndarray:
+    K = np.zeros((4, 4, 3, 3))              # R_kl = sum_ij K[i, j, k, l] q_i q_j, for |q| = 1
+    w, x, y, z = range(4)
+    for i, sign in ((w, 1), (x, 1), (y, -1), (z, -1)):
+        K[i, i, 0, 0] = sign
+    for i, sign in ((w, 1), (x, -1), (y, 1), (z, -1)):
+        K[i, i, 1, 1] = sign
+    for i, sign in ((w, 1), (x, -1), (y, -1), (z, 1)):
+        K[i, i, 2, 2] = sign
+    for (k, l), (a, b, sign_ab), (c, d, sign_cd) in (
+            ((0, 1), (x, y, 1), (w, z, -1)), ((1, 0), (x, y, 1), (w, z, 1)),
+            ((0, 2), (x, z, 1), (w, y, 1)), ((2, 0), (x, z, 1), (w, y, -1)),
+            ((1, 2), (y, z, 1), (w, x, -1)), ((2, 1), (y, z, 1), (w, x, 1))):
+        K[a, b, k, l] = K[b, a, k, l] = sign_ab      # 2 x y = x y + y x, exactly
+        K[c, d, k, l] = K[d, c, k, l] = sign_cd
+    return K.reshape(16, 9)
+
+
+QUAT_TO_MAT = _quat_to_mat_coefficients()
+"""(16, 9): R flattened = (q_i q_j flattened) @ QUAT_TO_MAT, for unit quaternions."""
+
+
+def _skew_basis() -> np.ndarray:
+    K = np.zeros((3, 3, 3))
+    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        K[k, i, j], K[k, j, i] = -1.0, 1.0          # [v]x[i, j] = -v_k for (i, j, k) cyclic
+    return K.reshape(3, 9)
+
+
+SKEW = _skew_basis()
+"""(3, 9): [v]x flattened = v @ SKEW."""
+
+
+def _cross6_bases() -> tuple[np.ndarray, np.ndarray]:
+    S = SKEW.reshape(3, 3, 3)
+    crm = np.zeros((6, 6, 6))               # crm(v) = [[w]x 0; [v]x [w]x], v = [w; v]
+    crm[:3, :3, :3] = crm[:3, 3:, 3:] = S
+    crm[3:, 3:, :3] = S
+    crf = -crm.transpose(0, 2, 1)           # crf(v) = -crm(v)^T
+    return crm.reshape(6, 36), crf.reshape(6, 36)
+
+
+MOTION_CROSS, FORCE_CROSS = _cross6_bases()
+"""(6, 36) each: the 6x6 matrices of a x_m . and a x_f . flattened, = a @ MOTION_CROSS etc."""
+
+
+def skew_of(v: np.ndarray) -> np.ndarray:
+    """[v]x for v (B, n, 3) -> (B, n, 3, 3), one matmul."""
+    return (v @ SKEW).reshape(v.shape + (3,))
+
+
+def mats_of_quats(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices of unit quaternions q (B, n, 4) -> (B, n, 3, 3), one matmul."""
+    B, n = q.shape[:2]
+    return ((q[..., :, None] * q[..., None, :]).reshape(B, n, 16) @ QUAT_TO_MAT).reshape(B, n, 3, 3)
 
 
 def quat_conj(q: np.ndarray) -> np.ndarray:
