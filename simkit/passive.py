@@ -2,11 +2,27 @@
 (The spring–dampers of passive-mode joints are actuators: `simkit.actuation`.)"""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from simkit import spatial
+from simkit.cache import per_model
 from simkit.kinematics import Kinematics
 from simkit.types import Model
+
+
+@per_model
+def _tables(model: Model) -> SimpleNamespace:
+    """Constants of `joint_limit_forces`: the stops of the scalar DOFs and of the ball joints'
+    axes, the axes (columns, child frame) and their transposes."""
+    balls = model.ball_joint
+    axes = model.limit_axes[balls]                                   # (n_ball, 3, 3) columns
+    return SimpleNamespace(
+        lo=model.limit_lo[model.scalar_joint, model.scalar_slot],
+        hi=model.limit_hi[model.scalar_joint, model.scalar_slot],
+        ball_lo=model.limit_lo[balls], ball_hi=model.limit_hi[balls],
+        axes=axes, axes_t=np.ascontiguousarray(np.swapaxes(axes, -1, -2)))
 
 
 def joint_limit_forces(model: Model, q: np.ndarray, qd: np.ndarray, kin: Kinematics) -> np.ndarray:
@@ -14,30 +30,25 @@ def joint_limit_forces(model: Model, q: np.ndarray, qd: np.ndarray, kin: Kinemat
 
     Hinge and universal angles are their coordinates; a ball joint's angles are the components
     of its rotation vector on its (swing1, swing2, twist) axes, and the torque acts along them."""
+    t = _tables(model)
     k, b = model.limit_stiffness, model.limit_damping
+    B = q.shape[0]
     out = np.zeros_like(qd)
-    th = q[:, model.scalar_q]
-    th_dot = qd[:, model.scalar_v]
-    lo = model.limit_lo[model.scalar_joint, model.scalar_slot]
-    hi = model.limit_hi[model.scalar_joint, model.scalar_slot]
-    out[:, model.scalar_v] = _push_back(th, th_dot, lo, hi, k, b)
-
-    balls = model.ball_joint
-    axes = model.limit_axes[balls]                                   # (n_ball, 3, 3) columns
-    rv = spatial.quat_to_rotvec(kin.joint_quat[:, balls])            # (B, n_ball, 3)
-    w = qd[:, model.ball_v3]                  # child-frame rates
-    ang = (rv[..., None, :] @ axes)[..., 0, :]
-    ang_dot = (w[..., None, :] @ axes)[..., 0, :]
-    tau_axes = _push_back(ang, ang_dot, model.limit_lo[balls], model.limit_hi[balls], k, b)
-    out[:, model.ball_v3] = (axes @ tau_axes[..., None])[..., 0]
+    out[:, model.scalar_v] = _push_back(np.take(q, model.scalar_q, axis=1),
+                                        np.take(qd, model.scalar_v, axis=1), t.lo, t.hi, k, b)
+    # rotation vector and child-frame rate of each ball, both on its axes: [rv; w] @ axes
+    rw = np.empty((B, len(model.ball_joint), 2, 3))
+    rw[:, :, 0] = spatial.quat_to_rotvec(np.take(kin.joint_quat, model.ball_joint, axis=1))
+    rw[:, :, 1] = np.take(qd, model.ball_v3, axis=1)
+    ang = rw @ t.axes
+    tau_axes = _push_back(ang[:, :, 0], ang[:, :, 1], t.ball_lo, t.ball_hi, k, b)
+    out[:, model.ball_v3] = (tau_axes[:, :, None, :] @ t.axes_t)[:, :, 0]
     return out
 
 
 def _push_back(x, x_dot, lo, hi, k, b):
-    over = np.maximum(x - hi, 0.0)
-    under = np.minimum(x - lo, 0.0)
-    beyond = (over > 0) | (under < 0)
-    return -k * (over + under) - b * x_dot * beyond
+    beyond = x - np.minimum(np.maximum(x, lo), hi)          # distance past the stop, else 0
+    return -k * beyond - b * x_dot * (beyond != 0.0)
 
 
 def damping_forces(model: Model, qd: np.ndarray) -> np.ndarray:

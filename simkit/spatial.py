@@ -161,24 +161,27 @@ def axis_angle_quat(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
 
 
 def quat_integrate(q: np.ndarray, omega_local: np.ndarray, h: float) -> np.ndarray:
-    """q ⊗ exp(h·omega/2), renormalised (MJX math.quat_integrate). q (..., 4), omega (..., 3)."""
+    """q ⊗ exp(h·omega/2), renormalised (MJX math.quat_integrate). q (B, n, 4), omega (B, n, 3)."""
+    B, n = q.shape[:2]
     w = omega_local
-    angle = np.sqrt(w[..., 0] ** 2 + w[..., 1] ** 2 + w[..., 2] ** 2)
-    safe = np.where(angle > 1e-12, angle, 1.0)
-    axis = omega_local / safe[..., None]
-    dq = axis_angle_quat(axis, angle * h)
-    out = quat_mul(q, dq)
+    angle = np.sqrt(w[..., 0] * w[..., 0] + w[..., 1] * w[..., 1] + w[..., 2] * w[..., 2])
+    half = 0.5 * (angle * h)
+    dq = np.empty((B, n, 4))
+    np.cos(half, out=dq[..., 0])
+    np.multiply(w, (np.sin(half) / np.where(angle > 1e-12, angle, 1.0))[..., None], out=dq[..., 1:])
+    out = (q[..., :, None] * dq[..., None, :]).reshape(B, n, 16) @ QUAT_MUL
     norm = np.sqrt(out[..., 0] ** 2 + out[..., 1] ** 2 + out[..., 2] ** 2 + out[..., 3] ** 2)
     return out / norm[..., None]
 
 
 def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
     """Rotation vector (axis·angle, shortest path) of quaternions (..., 4) -> (..., 3)."""
-    q = q * np.where(q[..., :1] < 0, -1.0, 1.0)
-    s = np.linalg.norm(q[..., 1:], axis=-1)
-    angle = 2.0 * np.arctan2(s, q[..., 0])
-    scale = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
-    return q[..., 1:] * scale[..., None]
+    v = q[..., 1:]
+    s = np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2])
+    w = q[..., 0]
+    # q and -q are one rotation: take w >= 0, i.e. angle = 2 atan2(s, |w|) along sign(w) v
+    scale = np.where(s > 1e-12, 2.0 * np.arctan2(s, np.abs(w)) / np.where(s > 1e-12, s, 1.0), 2.0)
+    return v * (scale * np.where(w < 0, -1.0, 1.0))[..., None]
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
