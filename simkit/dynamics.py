@@ -22,8 +22,12 @@ def _tables(model: Model) -> SimpleNamespace:
     loops then run over whole arrays, not 3-element rows)."""
     valid = model.dof_index >= 0
     nb = model.nb
+    levels = []                                     # deepest first: bodies s:e, joints, parents
+    for (s, e), onehot in zip(reversed(model.levels), reversed(model.level_parent_sum)):
+        par = model.body_parent[s:e]
+        levels.append((s, e, slice(s - 1, e - 1), par, int(par.min()), int(par.max()) + 1, onehot.copy()))
     return SimpleNamespace(
-        sums=tuple(m.copy() for m in model.level_parent_sum), valid=valid,
+        levels=tuple(levels), valid=valid,
         dof=model.dof_index[valid], univ=model.univ_joint,
         inertia=np.ascontiguousarray(np.broadcast_to(model.body_inertia[:, None, :], (nb, 3, 3))),
         mass=np.ascontiguousarray(np.broadcast_to(model.body_mass[:, None, None], (nb, 3, 3))),
@@ -63,7 +67,7 @@ def bias_accelerations(model: Model, kin: Kinematics) -> np.ndarray:
     c = np.empty_like(kin.s)
     c[:, 1:] = (crm @ kin.s[:, 1:, :, None])[..., 0]
     c[:, 0, :3] = 0.0
-    c[:, 0, 3:] = spatial.cross(kin.vel[:, 0], kin.omega[:, 0])
+    c[:, 0, 3:] = (spatial.skew_of(kin.vel[:, :1]) @ kin.omega[:, :1, :, None])[:, 0, :, 0]
     return c
 
 
@@ -111,19 +115,20 @@ def aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
     armature plus h x damping, which makes joint damping implicit).
 
     Each body carries X = [IA | p] (6 x 7), its articulated inertia and bias force, so that
-    one product per level eliminates a joint from both (Featherstone 2008, table 7.1):
-    with SX = S^T X = [U^T | S^T p] and its last column turned into -u = S^T p - tau,
-    Z = D^-1 SX = [K | -k], X - K^T SX = [IA - U D^-1 U^T | p + U D^-1 u], and the parent
-    receives that times [c; 1]; on the way down qdd = k - K a_parent' (a' = a_parent + c)."""
+    one product per level eliminates a joint from both (Featherstone 2008, table 7.1): with
+    SX = S^T X = [U^T | S^T p] and its last column turned into -u = S^T p - tau,
+    Z = D^-1 SX = [K | -k], the parent receives X - K^T SX = [IA - U D^-1 U^T | p + U D^-1 u];
+    on the way down qdd = k - K a_parent. The velocity-product accelerations c enter once, as
+    forces: a body's acceleration is a = a_hat + c_hat, c_hat the sum of c down its path (what
+    it has at qdd = 0), so I a + p = I a_hat + (p + I c_hat) and the sweeps run with c = 0."""
     t = _tables(model)
     B, nb, nj = tau.shape[0], model.nb, model.nj
     X = np.empty((B, nb, 6, 7))
     I = spatial_inertias(model, kin, out=X)[..., :6]
+    c_hat = model.ancestors @ bias_accelerations(model, kin)          # (B, nb, 6)
+    h = I @ np.stack((kin.V, c_hat), axis=-1)                       # I v, I c_hat
     crf = (kin.V @ spatial.FORCE_CROSS).reshape(B, nb, 6, 6)
-    np.subtract((crf @ (I @ kin.V[..., None]))[..., 0], f_ext, out=X[..., 6])   # v x* I v - f
-    c7 = np.empty((B, nb, 7, 1))                        # [c; 1]
-    c7[:, :, :6, 0] = bias_accelerations(model, kin)
-    c7[:, :, 6] = 1.0
+    X[..., 6] = (crf @ h[..., :1])[..., 0] + h[..., 1] - f_ext      # v x* I v + I c_hat - f
     tau_pad = np.take(np.concatenate((tau, np.zeros((B, 1))), axis=1), model.dof_index, axis=1)[..., None]
     if armature is None:
         arm_diag = model.implicit_armature
@@ -132,8 +137,7 @@ def aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
     St_all = np.ascontiguousarray(np.swapaxes(kin.S, -1, -2))    # (B, nj, 3, 6)
 
     saved = []
-    for (s, e), onehot in zip(reversed(model.levels), reversed(t.sums)):
-        jj = slice(s - 1, e - 1)
+    for s, e, jj, par, ps, pe, onehot in t.levels:
         S = kin.S[:, jj]
         SX = St_all[:, jj] @ X[:, s:e]
         Dinv = _inv3(SX[..., :6] @ S + arm_diag[jj])
@@ -141,11 +145,8 @@ def aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
         Z = Dinv @ SX
         K = Z[..., :6]
         Xp = X[:, s:e] - np.swapaxes(K, -1, -2) @ SX
-        Xp[..., 6:] = Xp @ c7[:, s:e]
-        par = model.body_parent[s:e]
-        ps, pe = par.min(), par.max() + 1
         X[:, ps:pe] += (onehot @ Xp.reshape(B, e - s, 42)).reshape(B, pe - ps, 6, 7)
-        saved.append((s, e, S, K, Z[..., 6:]))
+        saved.append((s, e, jj, par, S, K, -Z[..., 6:]))
 
     # root: a free joint, S0 invertible, so its acceleration is IA0^-1 (f0 - p0) (gravity as a
     # fictitious base acceleration); f0 = S0^-T tau0 = [R0 tau_ang + p0 x tau_lin; tau_lin]
@@ -160,17 +161,16 @@ def aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
     a = np.empty((B, nb, 6, 1))
     a[:, 0, :3] = Schur_inv @ (r[:, :3] - BC @ r[:, 3:])
     a[:, 0, 3:] = Cinv @ (r[:, 3:] - X0[..., 3:, :3] @ a[:, 0, :3])
-    d = a[:, 0] - (t.base + c7[:, 0, :6])               # S0 qdd0 = a0 - a_base - c0
+    d = a[:, 0] - t.base                                # S0 qdd0 = a_hat0 - a_base
     out = np.empty((B, model.nv))
     out[:, 3:6] = (np.swapaxes(R0, -1, -2) @ d[:, :3])[..., 0]
     out[:, :3] = (d[:, 3:] - skew0 @ d[:, :3])[..., 0]
 
     qdd_pad = np.empty((B, nj, 3, 1))
-    for s, e, S, K, minus_k in reversed(saved):
-        a_l = np.take(a, model.body_parent[s:e], axis=1) + c7[:, s:e, :6]
-        qdd = -(minus_k + K @ a_l)
-        a[:, s:e] = a_l + S @ qdd
-        qdd_pad[:, s - 1:e - 1] = qdd
+    for s, e, jj, par, S, K, k in reversed(saved):
+        a_l = np.take(a, par, axis=1)
+        qdd = np.subtract(k, K @ a_l, out=qdd_pad[:, jj])
+        np.add(a_l, S @ qdd, out=a[:, s:e])
     out[:, t.dof] = qdd_pad[:, t.valid, 0]
     return out
 

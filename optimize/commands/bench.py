@@ -1,9 +1,13 @@
 """`musclegait bench`: biped-steps per second per core of the NumPy simulator, side by side
-with MuJoCo (single thread) on the same biped exported to MJCF.
+with MuJoCo (one thread) on the same biped exported to MJCF (`optimize.mujoco_peer`).
 
 Rows: `passive` (the biped standing on its contact spheres, joints held by passive springs),
 `fwalk` (torque-actuated SimBiCon fWalk, controller included) and `muscle56` (fWalk with all 28
-DOFs driven by the 56-muscle set). Medians of --repeat runs."""
+DOFs driven by the 56-muscle set). Every row and the MuJoCo peer time the same start: the
+standing second from the reference pose (passive), fWalk's start state (the walking rows), its
+first `steps` steps. The walking rows are also compared with MuJoCo stepping one biped under
+our controller at B = 1. Rates are per second of process CPU time (so other load on the
+machine slows them less than wall time), one BLAS thread, medians of --repeat timings."""
 from __future__ import annotations
 
 import math
@@ -14,91 +18,121 @@ import time
 from optimize.cli_values import at_least, dumps
 
 SPRING_K, SPRING_B = 3000.0, 20.0
+WALKING = ("fwalk", "muscle56")
+MUJOCO_STEPS = 2000                  # the standing second at dt = 0.5 ms
 
 
 def add_arguments(p):
     p.add_argument("--batch", default="1,16,64,256,1024", help="batch sizes (comma-separated)")
     p.add_argument("--steps", type=at_least(0), default=0,
-                   help="steps per timing (default: ~1 s of work)")
+                   help="steps per timing (default: ~1 s of CPU, at most the first second)")
     p.add_argument("--repeat", type=at_least(1), default=3,
                    help="timings per row; the median is reported")
     p.add_argument("--kinds", default="passive,fwalk,muscle56",
                    help="rows to run: passive, fwalk, muscle56")
     p.add_argument("--stages", action="store_true",
-                   help="instead: microseconds per step of each stage (fWalk state), per batch size")
+                   help="instead: microseconds of CPU per step of each stage (fWalk state), per batch size")
     p.add_argument("--json", action="store_true", help="one JSON object per row")
 
 
 def _steps_for(B: int, requested: int) -> int:
-    return requested or max(10, int(4000 / (1 + B / 8)))
+    return requested or min(MUJOCO_STEPS, max(20, int(4000 / (1 + B / 8))))
 
 
-def bench_passive(B: int, steps: int, repeat: int) -> float:
-    import numpy as np
+def passive_model():
+    """The bench's passive biped: bipV2, every joint a spring–damper toward the reference pose
+    (the MJCF peer gets the same joint springs)."""
     from gaits.library import load_biped
     from gaits.schema import JointActuation, MuscleSet
-    from simkit import Params, build, pipeline
-    from simkit.state import reference_state
+    from simkit import build
     biped = load_biped("bipV2")
     springs = MuscleSet("bench springs", (), tuple(JointActuation(j.name, "passive", SPRING_K)
                                                    for j in biped.joints))
-    model = build(biped, damping=SPRING_B, muscles=springs)
-    params = Params()
-    rates = []
-    for _ in range(repeat):
-        state = reference_state(model, B)
-        data = pipeline.init(model, params, state.q, state.qd)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            data = pipeline.step(model, params, data)
-        rates.append(B * steps / (time.perf_counter() - t0))
-        assert np.isfinite(data.q).all()
-    return statistics.median(rates)
+    return build(biped, damping=SPRING_B, muscles=springs)
 
 
-def bench_fwalk(B: int, steps: int, repeat: int, actuation: str = "torque") -> float:
+def spheres_touching(model, kin):
+    """(B,) number of contact spheres reaching below the ground plane."""
+    b = model.sphere_body
+    y = kin.pos[:, b, 1] + (kin.R[:, b, 1, :] * model.sphere_pos).sum(-1)
+    return (y < model.sphere_radius).sum(1)
+
+
+def _timed_steps(model, params, q, qd, steps: int, count: bool = False):
+    """(CPU seconds, mean spheres touching per biped or None) of `steps` pipeline steps."""
+    import numpy as np
+    from simkit import pipeline
+    data = pipeline.init(model, params, q, qd)
+    touching = []
+    t0 = time.process_time()
+    for _ in range(steps):
+        data = pipeline.step(model, params, data)
+        if count:
+            touching.append(spheres_touching(model, data.kin).mean())
+    cpu = time.process_time() - t0
+    assert np.isfinite(data.q).all()
+    return cpu, (float(np.mean(touching)) if count else None)
+
+
+def bench_passive(B: int, steps: int, repeat: int) -> dict:
+    from simkit import Params
+    from simkit.state import reference_state
+    model = passive_model()
+    s = reference_state(model, B)
+    _timed_steps(model, Params(), s.q, s.qd, 2)                # warm: per-model tables
+    rates = [B * steps / _timed_steps(model, Params(), s.q, s.qd, steps)[0] for _ in range(repeat)]
+    one = reference_state(model, 1)
+    return {"steps_per_s": statistics.median(rates),
+            "contacts": _timed_steps(model, Params(), one.q, one.qd, steps, count=True)[1]}
+
+
+def bench_walk(B: int, steps: int, repeat: int, actuation: str = "torque") -> dict:
+    """A `simkit.rollout` of B fWalk bipeds (what an optimizer's worker runs)."""
     from gaits.library import load_gait
     from optimize.actuation import build_model
-    from simkit import rollout
+    from simkit import make_params, rollout
+    from simkit.state import from_gait_state
     gait = load_gait("fWalk")
     model = build_model(gait, actuation)
+    rollout(model, [gait.controller], 2 * model.dt)            # warm
     rates = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         rollout(model, [gait.controller] * B, steps * model.dt)
-        rates.append(B * steps / (time.perf_counter() - t0))
-    return statistics.median(rates)
+        rates.append(B * steps / (time.process_time() - t0))
+    s = from_gait_state(model, gait.controller.start)
+    contacts = _timed_steps(model, make_params(model, [gait.controller]), s.q, s.qd, steps, count=True)[1]
+    return {"steps_per_s": statistics.median(rates), "contacts": contacts}
 
 
-ROWS = {"passive": bench_passive, "fwalk": bench_fwalk,
-        "muscle56": lambda B, steps, repeat: bench_fwalk(B, steps, repeat, "muscle-56")}
+ROWS = {"passive": bench_passive, "fwalk": bench_walk,
+        "muscle56": lambda B, steps, repeat: bench_walk(B, steps, repeat, "muscle-56")}
 
 
-def bench_mujoco(steps: int, repeat: int) -> float | None:
+def bench_mujoco(repeat: int, walking: bool) -> dict | None:
+    """MuJoCo's rows, or None without the mujoco package: bare (the passive biped's standing
+    second) and, if `walking`, one fWalk biped under our controller."""
     try:
-        import mujoco
+        import mujoco  # noqa: F401
     except ImportError:
         return None
-    from gaits.library import load_biped
-    from simkit import build
-    from simkit.mjcf import to_mjcf
-    model = build(load_biped("bipV2"))
-    mj = mujoco.MjModel.from_xml_string(to_mjcf(model, stiffness=SPRING_K, damping=SPRING_B))
-    rates = []
-    for _ in range(repeat):
-        data = mujoco.MjData(mj)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            mujoco.mj_step(mj, data)
-        rates.append(steps / (time.perf_counter() - t0))
-    return statistics.median(rates)
+    from gaits.library import load_gait
+    from optimize import mujoco_peer
+    from simkit.state import reference_state
+    model = passive_model()
+    out = {"bare": mujoco_peer.bare(model, reference_state(model).q[0], MUJOCO_STEPS, repeat,
+                                    stiffness=SPRING_K, damping=SPRING_B)}
+    if walking:
+        out["control"] = mujoco_peer.with_controller(load_gait("fWalk"), MUJOCO_STEPS, repeat)
+    return out
 
 
 def bench_stages(B: int, repeat: int) -> dict:
-    """Best-of-`repeat` µs per call of each stage of a step, on fWalk's start state."""
+    """Median-of-`repeat` µs of CPU per call of each stage of a step, on fWalk's start state."""
     import numpy as np
     from gaits.library import load_gait
     from simkit import build, contact, control, dynamics, integrator, kinematics, passive
+    from simkit.actuation import torque_forces
     from simkit.state import from_gait_state
     gait = load_gait("fWalk")
     model = build(gait)
@@ -110,26 +144,28 @@ def bench_stages(B: int, repeat: int) -> dict:
     foot = np.zeros((B, 2, 3))
     cin = control.ControlInputs(kin.quat, kin.omega, kin.pos, com, com_vel, foot)
     tau, f = np.zeros((B, model.nv)), np.zeros((B, model.nb, 6))
+    torque = np.zeros((B, model.nj, 3))
     stages = {
         "kinematics": lambda: kinematics.forward_kinematics(model, s.q, s.qd),
+        "controller": lambda: (control.compute_torques(spec, params, cstate, cin, targets=False),
+                               control.advance_control(spec, params, cstate, foot, model.dt)),
+        "actuation": lambda: torque_forces(model, kin, torque),
         "contact": lambda: contact.contact_forces(model, kin),
         "limits": lambda: passive.joint_limit_forces(model, s.q, s.qd, kin),
         "aba": lambda: dynamics.aba(model, kin, tau, f),
         "integrate": lambda: integrator.integrate(model, s.q, s.qd, tau, model.dt),
-        "controller": lambda: (control.compute_torques(spec, params, cstate, cin, targets=False),
-                               control.advance_control(spec, params, cstate, foot, model.dt)),
     }
     n = max(5, int(300 / (1 + B / 16)))
     out = {"batch": B}
     for name, fn in stages.items():
         fn()
-        best = math.inf
+        times = []
         for _ in range(repeat):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             for _ in range(n):
                 fn()
-            best = min(best, (time.perf_counter() - t0) / n * 1e6)
-        out[name] = best
+            times.append((time.process_time() - t0) / n * 1e6)
+        out[name] = statistics.median(times)
     return out
 
 
@@ -152,18 +188,43 @@ def run(args) -> int:
             print(dumps(row) if args.json else
                   "  ".join(f"{k} {v:.0f}" if k != "batch" else f"B={v}" for k, v in row.items()) + "  (µs)")
         return 0
-    mj = bench_mujoco(20000, args.repeat)
+    mj = bench_mujoco(args.repeat, any(k in WALKING for k in kinds))
+    bare = mj["bare"]["steps_per_s"] if mj else None
+    ctrl = mj.get("control") if mj else None
     if not args.json:
-        print(f"{'kind':8} {'batch':>6} {'steps/s':>10} {'mujoco':>10} {'ratio':>7}")
+        _print_mujoco(mj)
+        print(f"{'kind':8} {'batch':>6} {'steps/s':>10} {'contacts':>8} {'vs mujoco':>9} {'vs mujoco+ctrl':>14}")
     for kind in kinds:
         for B in batches:
             steps = _steps_for(B, args.steps)
-            rate = ROWS[kind](B, steps, args.repeat)
-            row = {"kind": kind, "batch": B, "steps_per_s": rate, "mujoco_steps_per_s": mj,
-                   "ratio": rate / mj if mj else None}
+            r = ROWS[kind](B, steps, args.repeat)
+            row = {"kind": kind, "batch": B, "steps": steps, "steps_per_s": r["steps_per_s"],
+                   "contacts": r["contacts"], "mujoco_steps_per_s": bare,
+                   "mujoco_contacts": mj["bare"]["contacts"] if mj else None,
+                   "ratio": r["steps_per_s"] / bare if bare else None}
+            if kind in WALKING:
+                row["mujoco_control_steps_per_s"] = ctrl["steps_per_s"] if ctrl else None
+                row["ratio_control"] = r["steps_per_s"] / ctrl["steps_per_s"] if ctrl else None
             if args.json:
                 print(dumps(row), flush=True)
             else:
-                ratio = f"{row['ratio']:.3f}" if mj else "-"
-                print(f"{kind:8} {B:6d} {rate:10.0f} {mj or 0:10.0f} {ratio:>7}", flush=True)
+                print(f"{kind:8} {B:6d} {row['steps_per_s']:10.0f} {row['contacts']:8.1f} "
+                      f"{_fmt(row['ratio']):>9} {_fmt(row.get('ratio_control')):>14}", flush=True)
     return 0
+
+
+def _fmt(x) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x:.3f}"
+
+
+def _print_mujoco(mj) -> None:
+    if mj is None:
+        print("MuJoCo not installed (pip install -e '.[bench]'): no ratios")
+        return
+    b = mj["bare"]
+    print(f"MuJoCo mj_step, passive biped, standing second: {b['steps_per_s']:.0f} steps/s, "
+          f"{b['contacts']:.1f} contacts")
+    if "control" in mj:
+        c = mj["control"]
+        print(f"MuJoCo + our SimBiCon controller per step (B = 1), fWalk's first second: "
+              f"{c['steps_per_s']:.0f} steps/s, {c['contacts']:.1f} contacts, {c['distance']:.2f} m walked")
