@@ -1,10 +1,13 @@
-"""Share of an optimization's wall time not spent simulating (driver, transfer, logging).
+"""Share of an optimization's wall time not spent simulating (driver, transfer, logging), and
+its simulation throughput per core, to compare with `musclegait bench` at the same batch.
 
     python -m optimize.overhead RUN.h5 --workers 2
 
 Per generation after the first (which includes starting the workers): wall = time between
 generation commits; simulating = sum of the rollouts' own simulation wall times / workers.
-overhead = 1 - simulating / wall. Reports the median over generations."""
+overhead = 1 - simulating / wall. Reports the median over generations, and biped-steps per
+second per core over those generations: the steps every rollout simulated (its duration / dt;
+failed rollouts stop early) / (wall x workers)."""
 from __future__ import annotations
 
 import argparse
@@ -16,18 +19,24 @@ from optimize.cli_values import at_least, dumps
 
 
 def overhead(path, workers: int) -> dict:
+    from optimize.experiment import parse_experiment
     from storage.reader import Run
     run = Run(path)
     with run._open() as f:
         committed = np.asarray(f["generations/committed_at"][...])
+    dt = parse_experiment(run.meta["experiment_text"]).dt
     rows = run.rollouts()
-    shares = []
+    shares, steps, wall_total = [], 0.0, 0.0
     for g in range(1, len(committed)):
         wall = committed[g] - committed[g - 1]
-        busy = rows["wall_time"][rows["generation"] == g].sum() / workers
+        gen = rows["generation"] == g
+        busy = rows["wall_time"][gen].sum() / workers
         shares.append(1.0 - busy / wall)
+        steps += np.round(rows["duration"][gen] / dt).sum()
+        wall_total += wall
     return {"generations": len(committed), "median_overhead": statistics.median(shares) if shares else None,
-            "per_generation": shares}
+            "per_generation": shares,
+            "steps_per_s_per_core": steps / (wall_total * workers) if wall_total > 0 else None}
 
 
 def main(argv=None) -> int:

@@ -42,7 +42,7 @@ def spatial_inertias(model: Model, kin: Kinematics, out: np.ndarray | None = Non
     B, nb = R.shape[:2]
     if out is None:
         out = np.empty((B, nb, 6, 6))
-    Rt = np.ascontiguousarray(np.swapaxes(R, -1, -2))   # matmul is slow on transposed views
+    Rt = np.ascontiguousarray(R.swapaxes(-1, -2))   # matmul is slow on transposed views
     skew = kin.skew[:, :nb]
     m_skew = t.mass * skew
     out[..., :3, :3] = (R * t.inertia) @ Rt - m_skew @ skew
@@ -60,7 +60,7 @@ def bias_accelerations(model: Model, kin: Kinematics) -> np.ndarray:
     (only a universal joint's axis b; s_pf x s_pf = 0). Free root: [0; pdot x omega]."""
     t = _tables(model)
     B = kin.s.shape[0]
-    left = np.take(kin.V, model.joint_parent, axis=1)
+    left = kin.V.take(model.joint_parent, axis=1)
     u = t.univ
     left[:, u] += kin.S[:, u][..., 0] * kin.qd_pad[:, u, :1]
     crm = (left @ spatial.MOTION_CROSS).reshape(B, model.nj, 6, 6)
@@ -92,7 +92,7 @@ def _inv3(D: np.ndarray) -> np.ndarray:
     matrix, many gather whole component rows."""
     n = D.size // 9
     if n < _MANY:
-        g = np.take(D.reshape(n, 9), _MINORS, axis=1)            # (n, 4, 9)
+        g = D.reshape(n, 9).take(_MINORS, axis=1)            # (n, 4, 9)
         F, adj = D.reshape(n, 9).T, g[:, 0] * g[:, 1]
         adj -= g[:, 2] * g[:, 3]
         det = F[0] * adj[:, 0] + F[1] * adj[:, 3] + F[2] * adj[:, 6]
@@ -106,13 +106,30 @@ def _inv3(D: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray((adj / det).T).reshape(D.shape)
 
 
+CHUNK = 256          # bipeds per ABA sweep: its ~5 kB per biped of temporaries stay in cache
+
+
 def aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
         armature: np.ndarray | None = None) -> np.ndarray:
     """Joint accelerations qdd (B, nv).
 
     tau (B, nv) generalized forces; f_ext (B, nb, 6) external spatial forces at the world
     origin; armature (nv,) added to the joint-space inertia diagonal (default: the model's
-    armature plus h x damping, which makes joint damping implicit).
+    armature plus h x damping, which makes joint damping implicit). Batches larger than CHUNK
+    run as CHUNK-row sweeps (rows are independent: the bits are the same)."""
+    B = tau.shape[0]
+    if B <= CHUNK:
+        return _aba(model, kin, tau, f_ext, armature)
+    out = np.empty((B, model.nv))
+    for s in range(0, B, CHUNK):
+        rows = slice(s, s + CHUNK)
+        out[rows] = _aba(model, kin.take(rows), tau[rows], f_ext[rows], armature)
+    return out
+
+
+def _aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
+         armature: np.ndarray | None) -> np.ndarray:
+    """`aba` for one chunk of rows.
 
     Each body carries X = [IA | p] (6 x 7), its articulated inertia and bias force, so that
     one product per level eliminates a joint from both (Featherstone 2008, table 7.1): with
@@ -126,15 +143,17 @@ def aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
     X = np.empty((B, nb, 6, 7))
     I = spatial_inertias(model, kin, out=X)[..., :6]
     c_hat = model.ancestors @ bias_accelerations(model, kin)          # (B, nb, 6)
-    h = I @ np.stack((kin.V, c_hat), axis=-1)                       # I v, I c_hat
+    vc = np.empty((B, nb, 6, 2))                                    # [v, c_hat] columns
+    vc[..., 0], vc[..., 1] = kin.V, c_hat
+    h = I @ vc                                                      # I v, I c_hat
     crf = (kin.V @ spatial.FORCE_CROSS).reshape(B, nb, 6, 6)
     X[..., 6] = (crf @ h[..., :1])[..., 0] + h[..., 1] - f_ext      # v x* I v + I c_hat - f
-    tau_pad = np.take(np.concatenate((tau, np.zeros((B, 1))), axis=1), model.dof_index, axis=1)[..., None]
+    tau_pad = np.concatenate((tau, np.zeros((B, 1))), axis=1).take(model.dof_index, axis=1)[..., None]
     if armature is None:
         arm_diag = model.implicit_armature
     else:
         arm_diag = np.where(t.valid, np.append(armature, 1.0)[model.dof_index], 1.0)[..., None] * np.eye(3)
-    St_all = np.ascontiguousarray(np.swapaxes(kin.S, -1, -2))    # (B, nj, 3, 6)
+    St_all = np.ascontiguousarray(kin.S.swapaxes(-1, -2))    # (B, nj, 3, 6)
 
     saved = []
     for s, e, jj, par, ps, pe, onehot in t.levels:
@@ -144,7 +163,7 @@ def aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
         SX[..., 6:] -= tau_pad[:, jj]
         Z = Dinv @ SX
         K = Z[..., :6]
-        Xp = X[:, s:e] - np.swapaxes(K, -1, -2) @ SX
+        Xp = X[:, s:e] - K.swapaxes(-1, -2) @ SX
         X[:, ps:pe] += (onehot @ Xp.reshape(B, e - s, 42)).reshape(B, pe - ps, 6, 7)
         saved.append((s, e, jj, par, S, K, -Z[..., 6:]))
 
@@ -163,12 +182,12 @@ def aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
     a[:, 0, 3:] = Cinv @ (r[:, 3:] - X0[..., 3:, :3] @ a[:, 0, :3])
     d = a[:, 0] - t.base                                # S0 qdd0 = a_hat0 - a_base
     out = np.empty((B, model.nv))
-    out[:, 3:6] = (np.swapaxes(R0, -1, -2) @ d[:, :3])[..., 0]
+    out[:, 3:6] = (R0.swapaxes(-1, -2) @ d[:, :3])[..., 0]
     out[:, :3] = (d[:, 3:] - skew0 @ d[:, :3])[..., 0]
 
     qdd_pad = np.empty((B, nj, 3, 1))
     for s, e, jj, par, S, K, k in reversed(saved):
-        a_l = np.take(a, par, axis=1)
+        a_l = a.take(par, axis=1)
         qdd = np.subtract(k, K @ a_l, out=qdd_pad[:, jj])
         np.add(a_l, S @ qdd, out=a[:, s:e])
     out[:, t.dof] = qdd_pad[:, t.valid, 0]

@@ -26,8 +26,8 @@ def integrate(model: Model, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, h: f
     t = _tables(model)
     qd = qd + h * qdd
     out = q.copy()
-    out[:, t.add_q] += h * np.take(qd, t.add_v, axis=1)
-    out[:, t.quat_q] = spatial.quat_integrate(np.take(q, t.quat_q, axis=1), np.take(qd, t.quat_v, axis=1), h)
+    out[:, t.add_q] += h * qd.take(t.add_v, axis=1)
+    out[:, t.quat_q] = spatial.quat_integrate(q.take(t.quat_q, axis=1), qd.take(t.quat_v, axis=1), h)
     return out, qd
 
 

@@ -81,7 +81,7 @@ def _joint_right_matrices(model: Model, q: np.ndarray) -> np.ndarray:
     np.sin(half, out=cs[:, 1])
     prod = cs[:, :, None, t.u_b] * cs[:, None, :, t.u_a]          # (B, 2, 2, nu)
     X = np.concatenate((q, cs.reshape(B, -1), prod.reshape(B, -1)), axis=1)
-    F = np.take(X, t.feat, axis=1)                                 # (B, nj, 4)
+    F = X.take(t.feat, axis=1)                                 # (B, nj, 4)
     return (F[:, :, None, :] @ t.weight).reshape(B, model.nj, 4, 4)
 
 
@@ -93,17 +93,17 @@ def forward_kinematics(model: Model, q: np.ndarray, qd: np.ndarray) -> Kinematic
     quat = np.empty((B, nb, 4))
     quat[:, 0] = q[:, 3:7]
     for s, e in model.levels:
-        quat[:, s:e] = (compose[:, s - 1:e - 1] @ np.take(quat, model.body_parent[s:e], axis=1)[..., None])[..., 0]
+        quat[:, s:e] = (compose[:, s - 1:e - 1] @ quat.take(model.body_parent[s:e], axis=1)[..., None])[..., 0]
     R = spatial.mats_of_quats(quat)
 
     # joint j: anchor = p_parent + R_parent p_j; body = anchor - R_child c_j; summed down the tree
-    Rp = np.take(R, model.joint_parent, axis=1)
+    Rp = R.take(model.joint_parent, axis=1)
     off_parent = (Rp @ t.parent_pos)[..., 0]
     step = off_parent - (R[:, 1:] @ t.child_pos)[..., 0]
     points = np.empty((B, nb + nj, 3))                    # body CoMs, then joint anchors
     pos, anchor = points[:, :nb], points[:, nb:]
     np.add(q[:, None, :3], t.joint_ancestors @ step, out=pos)
-    np.add(np.take(pos, model.joint_parent, axis=1), off_parent, out=anchor)
+    np.add(pos.take(model.joint_parent, axis=1), off_parent, out=anchor)
     skew = spatial.skew_of(points)                        # [p]x of every body and anchor
 
     # motion subspaces: rotation axes in world (parent- or child-fixed), through the anchors
@@ -115,7 +115,7 @@ def forward_kinematics(model: Model, q: np.ndarray, qd: np.ndarray) -> Kinematic
     S_root[:, :3, 3:] = R0
     np.matmul(skew[:, 0], R0, out=S_root[:, 3:, 3:])
 
-    qd_pad = np.take(np.concatenate((qd, np.zeros((B, 1))), axis=1), model.dof_index, axis=1)
+    qd_pad = np.concatenate((qd, np.zeros((B, 1))), axis=1).take(model.dof_index, axis=1)
     s_all = np.empty((B, nb, 6))
     s_all[:, 0] = (S_root @ qd[:, :6, None])[..., 0]
     s_all[:, 1:] = (S @ qd_pad[..., None])[..., 0]

@@ -34,12 +34,12 @@ def joint_limit_forces(model: Model, q: np.ndarray, qd: np.ndarray, kin: Kinemat
     k, b = model.limit_stiffness, model.limit_damping
     B = q.shape[0]
     out = np.zeros_like(qd)
-    out[:, model.scalar_v] = _push_back(np.take(q, model.scalar_q, axis=1),
-                                        np.take(qd, model.scalar_v, axis=1), t.lo, t.hi, k, b)
+    out[:, model.scalar_v] = _push_back(q.take(model.scalar_q, axis=1),
+                                        qd.take(model.scalar_v, axis=1), t.lo, t.hi, k, b)
     # rotation vector and child-frame rate of each ball, both on its axes: [rv; w] @ axes
     rw = np.empty((B, len(model.ball_joint), 2, 3))
-    rw[:, :, 0] = spatial.quat_to_rotvec(np.take(kin.joint_quat, model.ball_joint, axis=1))
-    rw[:, :, 1] = np.take(qd, model.ball_v3, axis=1)
+    rw[:, :, 0] = spatial.quat_to_rotvec(kin.joint_quat.take(model.ball_joint, axis=1))
+    rw[:, :, 1] = qd.take(model.ball_v3, axis=1)
     ang = rw @ t.axes
     tau_axes = _push_back(ang[:, :, 0], ang[:, :, 1], t.ball_lo, t.ball_hi, k, b)
     out[:, model.ball_v3] = (tau_axes[:, :, None, :] @ t.axes_t)[:, :, 0]

@@ -11,11 +11,16 @@ import numpy as np
 # NumPy then runs one small BLAS product per biped, and a biped's bits do not depend on B.
 
 
+def _shape(a: np.ndarray, b: np.ndarray) -> tuple:
+    """The broadcast shape of a and b (np.broadcast_shapes costs microseconds: skip it when equal)."""
+    return a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape)
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b on the last axis, (..., 3); cheaper than np.cross on small batches."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))   # (np.stack costs more than the math)
+    out = np.empty(_shape(a, b))                # (np.stack costs more than the math)
     out[..., 0] = a1 * b2 - a2 * b1
     out[..., 1] = a2 * b0 - a0 * b2
     out[..., 2] = a0 * b1 - a1 * b0
@@ -26,7 +31,7 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a ⊗ b, (..., 4)."""
     aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out = np.empty(_shape(a, b))
     out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
     out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
     out[..., 2] = aw * by - ax * bz + ay * bw + az * bx

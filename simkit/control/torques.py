@@ -89,7 +89,8 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     cos_h = (qh[0] * qh[0] - qh[2] * qh[2])[:, None]      # a pure yaw: R = [[c 0 s] [0 1 0] [-s 0 c]]
     sin_h = (2.0 * qh[0] * qh[2])[:, None]
     foot = kin.body_pos[rows, spec.feet[stance]]
-    world = soa(np.stack((kin.com - foot, kin.com_vel), 1))                # (3, B, 2) d, v in world
+    world = np.empty((3, B, 2))                                            # d, v in world
+    world[:, :, 0], world[:, :, 1] = (kin.com - foot).T, kin.com_vel.T
     dv = np.empty((3, B, 2))
     dv[0] = cos_h * world[0] - sin_h * world[2]
     dv[1] = world[1]
@@ -116,8 +117,8 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
 
     # the frame of each row's target: parent body, heading (character frame) or root frame
     half = 0.5 * params.desired_heading
-    zero = np.zeros(B)
-    q_des = np.stack((np.cos(half), zero, np.sin(half), zero))
+    q_des = np.zeros((4, B))
+    q_des[0], q_des[2] = np.cos(half), np.sin(half)
     root_frame = np.where(params.heading_control, q_des, qh)
     qe = np.concatenate((bq, qh[:, :, None], root_frame[:, :, None]), 2).reshape(4, B * (nb + 2))
     frame = qe.take(np.where(cf, nb, spec.row_frame) + rows[:, None] * (nb + 2), axis=1)
@@ -147,7 +148,7 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     make_up = -tau_w[:, :, nj]
     for j in spec.root_children:
         make_up = make_up - tau_w[:, :, j]
-    if np.any(params.root_predictive_torque_scale != 0.0):
+    if (params.root_predictive_torque_scale != 0.0).any():
         pred = np.zeros((3, B))
         pred[2] = params.root_predictive_torque_scale * GRAVITY * dv[0, :, 0]
         make_up = make_up - mat_vec(quat_to_mat(qh), pred)
@@ -164,7 +165,7 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     share[:, 1] = np.where(left, other, ratio)
     tau_h = tau_w[:, :, spec.hips] + make_up[:, :, None] * share * s_root[:, None]   # (3, B, 2)
     damping = params.stance_hip_damping
-    if np.any(damping > 0):
+    if (damping > 0).any():
         wy = bw[1, :, spec.root_body] - bw[1, rows, spec.hip_child[stance]]
         wmax = params.stance_hip_max_velocity
         wy = np.minimum(np.maximum(wy, -wmax), wmax)                  # |w| <= maxVelocity
