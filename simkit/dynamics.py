@@ -174,12 +174,8 @@ def _aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
     r = -X0[..., 6:]
     r[:, :3] += R0 @ tau[:, 3:6, None] + skew0 @ tau[:, :3, None]
     r[:, 3:] += tau[:, :3, None]
-    Cinv = _inv3(np.ascontiguousarray(X0[..., 3:, 3:6]))
-    BC = X0[..., :3, 3:6] @ Cinv
-    Schur_inv = _inv3(X0[..., :3, :3] - BC @ X0[..., 3:, :3])
     a = np.empty((B, nb, 6, 1))
-    a[:, 0, :3] = Schur_inv @ (r[:, :3] - BC @ r[:, 3:])
-    a[:, 0, 3:] = Cinv @ (r[:, 3:] - X0[..., 3:, :3] @ a[:, 0, :3])
+    a[:, 0] = np.linalg.solve(X0[..., :6], r)          # LU per biped: one call for the batch
     d = a[:, 0] - t.base                                # S0 qdd0 = a_hat0 - a_base
     out = np.empty((B, model.nv))
     out[:, 3:6] = (R0.swapaxes(-1, -2) @ d[:, :3])[..., 0]
