@@ -28,7 +28,8 @@ def _tables(model: Model) -> SimpleNamespace:
         levels.append((s, e, slice(s - 1, e - 1), par, int(par.min()), int(par.max()) + 1, onehot.copy()))
     return SimpleNamespace(
         levels=tuple(levels), valid=valid,
-        dof=model.dof_index[valid], univ=model.univ_joint,
+        dof=model.dof_index[valid],
+        parent_fixed=np.isin(np.arange(model.nj), model.univ_joint).astype(float)[:, None],
         inertia=np.ascontiguousarray(np.broadcast_to(model.body_inertia[:, None, :], (nb, 3, 3))),
         mass=np.ascontiguousarray(np.broadcast_to(model.body_mass[:, None, None], (nb, 3, 3))),
         mass_block=model.body_mass_block, base=np.r_[0.0, 0.0, 0.0, 0.0, model.gravity, 0.0][:, None])
@@ -61,8 +62,7 @@ def bias_accelerations(model: Model, kin: Kinematics) -> np.ndarray:
     t = _tables(model)
     B = kin.s.shape[0]
     left = kin.V.take(model.joint_parent, axis=1)
-    u = t.univ
-    left[:, u] += kin.S[:, u][..., 0] * kin.qd_pad[:, u, :1]
+    left += kin.S[..., 0] * (kin.qd_pad[..., :1] * t.parent_fixed)
     crm = (left @ spatial.MOTION_CROSS).reshape(B, model.nj, 6, 6)
     c = np.empty_like(kin.s)
     c[:, 1:] = (crm @ kin.s[:, 1:, :, None])[..., 0]
@@ -92,10 +92,12 @@ def _inv3(D: np.ndarray) -> np.ndarray:
     matrix, many gather whole component rows."""
     n = D.size // 9
     if n < _MANY:
-        g = D.reshape(n, 9).take(_MINORS, axis=1)            # (n, 4, 9)
-        F, adj = D.reshape(n, 9).T, g[:, 0] * g[:, 1]
+        D9 = D.reshape(n, 9)
+        g = D9.take(_MINORS, axis=1)                             # (n, 4, 9)
+        adj = g[:, 0] * g[:, 1]
         adj -= g[:, 2] * g[:, 3]
-        det = F[0] * adj[:, 0] + F[1] * adj[:, 3] + F[2] * adj[:, 6]
+        p = D9[:, :3] * adj[:, ::3]
+        det = p[:, 0] + p[:, 1] + p[:, 2]
         return (adj / det[:, None]).reshape(D.shape)
     F = np.ascontiguousarray(D.reshape(n, 9).T)                   # (9, n)
     g = F[_MINORS]                                                # (4, 9, n)
