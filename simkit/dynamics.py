@@ -108,6 +108,21 @@ def _inv3(D: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray((adj / det).T).reshape(D.shape)
 
 
+def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """A^-1 b for (B, n, n), (B, n, 1): one LU per biped in one call; a singular A (a state
+    gone non-finite) gives NaN for its own row only, so the rollout can fail it as diverged."""
+    try:
+        return np.linalg.solve(A, b)
+    except np.linalg.LinAlgError:
+        out = np.full(b.shape, np.nan)
+        for i in range(A.shape[0]):
+            try:
+                out[i] = np.linalg.solve(A[i:i + 1], b[i:i + 1])[0]
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
+
 CHUNK = 256          # bipeds per ABA sweep: its ~5 kB per biped of temporaries stay in cache
 
 
@@ -177,7 +192,7 @@ def _aba(model: Model, kin: Kinematics, tau: np.ndarray, f_ext: np.ndarray,
     r[:, :3] += R0 @ tau[:, 3:6, None] + skew0 @ tau[:, :3, None]
     r[:, 3:] += tau[:, :3, None]
     a = np.empty((B, nb, 6, 1))
-    a[:, 0] = np.linalg.solve(X0[..., :6], r)          # LU per biped: one call for the batch
+    a[:, 0] = _solve(X0[..., :6], r)
     d = a[:, 0] - t.base                                # S0 qdd0 = a_hat0 - a_base
     out = np.empty((B, model.nv))
     out[:, 3:6] = (R0.swapaxes(-1, -2) @ d[:, :3])[..., 0]

@@ -45,16 +45,19 @@ def test_aba_matches_pinocchio_on_random_states(model):
     assert worst <= 1e-8
 
 
-def test_batched_aba_rows_equal_single_calls(model):
+@pytest.mark.parametrize("B, rows", [(8, range(8)), (300, (0, 150, 255, 256, 299))])
+def test_batched_aba_rows_equal_single_calls(model, B, rows):
+    """B = 300 runs as two ABA chunks and takes the component-first 3x3 inverses."""
     rng = np.random.default_rng(1)
-    states = [random_state(model, rng) for _ in range(8)]
+    states = [random_state(model, rng) for _ in range(B)]
     q = np.array([s[0] for s in states])
     qd = np.array([s[1] for s in states])
-    tau = rng.normal(size=(8, model.nv))
-    batch = dynamics.aba(model, kinematics.forward_kinematics(model, q, qd), tau, np.zeros((8, model.nb, 6)), model.armature)
-    for i in range(8):
+    tau = rng.normal(size=(B, model.nv))
+    f = rng.normal(size=(B, model.nb, 6))
+    batch = dynamics.aba(model, kinematics.forward_kinematics(model, q, qd), tau, f, model.armature)
+    for i in rows:
         one = dynamics.aba(model, kinematics.forward_kinematics(model, q[i:i + 1], qd[i:i + 1]), tau[i:i + 1],
-                           np.zeros((1, model.nb, 6)), model.armature)
+                           f[i:i + 1], model.armature)
         assert np.array_equal(batch[i], one[0])
 
 
@@ -113,3 +116,17 @@ def test_point_velocities_match_finite_differences(model):
     q1, _ = integrate(model, q[None], qd[None], np.zeros((1, model.nv)), h)
     k1 = kinematics.forward_kinematics(model, q1, qd[None])
     assert np.allclose((k1.pos - k0.pos) / h, k0.vel, atol=1e-4)
+
+
+def test_a_singular_root_inertia_fails_only_its_own_row():
+    """A diverged biped can make its root solve singular: its row turns NaN (the rollout then
+    fails it as diverged), the other rows keep the bits they have alone."""
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(3, 6, 6))
+    A = A @ A.transpose(0, 2, 1) + np.eye(6)
+    A[1] = 0.0
+    b = rng.normal(size=(3, 6, 1))
+    x = dynamics._solve(A, b)
+    assert np.isnan(x[1]).all()
+    for i in (0, 2):
+        assert np.array_equal(x[i], np.linalg.solve(A[i:i + 1], b[i:i + 1])[0])

@@ -10,26 +10,7 @@ from simkit.build import build
 from simkit.mjcf import to_mjcf
 
 mujoco = pytest.importorskip("mujoco", reason="MuJoCo is the speed peer (bench extra)")
-
-
-def coordinate_maps(model, mj):
-    """Index arrays: our q[i] = MuJoCo qpos[qmap[i]], our qd[i] = MuJoCo qvel[vmap[i]].
-    Same conventions (free joint: world linear, local angular velocity; w-first quaternions;
-    a universal joint = hinge b then hinge a), but MuJoCo orders joints depth-first."""
-    qmap, vmap = np.zeros(model.nq, int), np.zeros(model.nv, int)
-    root = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_JOINT, "root")
-    qmap[:7] = mj.jnt_qposadr[root] + np.arange(7)
-    vmap[:6] = mj.jnt_dofadr[root] + np.arange(6)
-    for k, name in enumerate(model.joint_names):
-        parts = [name] if mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_JOINT, name) >= 0 else [name + "_b", name + "_a"]
-        qs = [mj.jnt_qposadr[mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_JOINT, p)] for p in parts]
-        vs = [mj.jnt_dofadr[mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_JOINT, p)] for p in parts]
-        sl = model.q_index[k]
-        if len(parts) == 1 and sl.stop - sl.start == 4:
-            qmap[sl], vmap[model.dof_index[k]] = qs[0] + np.arange(4), vs[0] + np.arange(3)
-        else:
-            qmap[sl], vmap[model.dof_index[k][:len(parts)]] = qs, vs
-    return qmap, vmap
+from optimize.mujoco_peer import coordinate_maps  # noqa: E402
 
 
 def test_exported_model_has_our_accelerations_on_random_states():
@@ -63,6 +44,17 @@ def test_bench_json_rows(capsys):
     for r in rows:
         assert r["steps_per_s"] > 0 and r["mujoco_steps_per_s"] > 0
         assert np.isclose(r["ratio"], r["steps_per_s"] / r["mujoco_steps_per_s"])
+        assert r["contacts"] >= 2 and r["mujoco_contacts"] >= 2     # standing on the foot spheres
+
+
+def test_mujoco_walks_the_exported_biped_under_our_controller():
+    """The bench's MyoAssist-style peer: MuJoCo steps fWalk's biped, our SimBiCon controller
+    computes its torques every step; over its first second it walks forward as ours does."""
+    from gaits.library import load_gait
+    from optimize.mujoco_peer import with_controller
+    row = with_controller(load_gait("fWalk"), 2000, 1)
+    assert row["steps_per_s"] > 0 and row["contacts"] >= 2
+    assert 0.5 < row["distance"] < 1.5
 
 
 def test_bench_stages_lists_every_stage(capsys):
