@@ -197,24 +197,3 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
 def heading_angle(q: np.ndarray) -> np.ndarray:
     """Yaw about world +y of orientations q (..., 4): the twist part of a swing-twist split."""
     return 2.0 * np.arctan2(q[..., 2], q[..., 0])
-
-
-def skew(v: np.ndarray) -> np.ndarray:
-    """(..., 3) -> (..., 3, 3) cross-product matrices [v]x."""
-    z = np.zeros_like(v[..., 0])
-    x, y, w = v[..., 0], v[..., 1], v[..., 2]
-    return np.stack((z, -w, y, w, z, -x, -y, x, z), axis=-1).reshape(v.shape + (3,))
-
-
-def motion_cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Spatial motion cross product a ×m b for (..., 6) vectors."""
-    wa, va = a[..., :3], a[..., 3:]
-    wb, vb = b[..., :3], b[..., 3:]
-    return np.concatenate((cross(wa, wb), cross(wa, vb) + cross(va, wb)), axis=-1)
-
-
-def force_cross(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Spatial force cross product v ×* f for (..., 6) vectors."""
-    w, lin = v[..., :3], v[..., 3:]
-    n, force = f[..., :3], f[..., 3:]
-    return np.concatenate((cross(w, n) + cross(lin, force), cross(w, force)), axis=-1)
