@@ -9,6 +9,9 @@ import numpy as np
 # matmul of a (B, n, k) array with a constant (k, m) matrix — one NumPy call where the
 # formula written out would take ten or twenty. Keep the batch axis separate (3-D @ 2-D):
 # NumPy then runs one small BLAS product per biped, and a biped's bits do not depend on B.
+# (A product's bits also depend on its operands' memory layout, as NumPy picks BLAS or its own
+# loop by strides: the step gathers with `ndarray.take`, which returns C order, and keeps
+# transposed intermediates out of products.)
 
 
 def _shape(a: np.ndarray, b: np.ndarray) -> tuple:
@@ -51,9 +54,6 @@ def _right_basis() -> np.ndarray:
 
 QUAT_RIGHT_BASIS = _right_basis()
 """(4, 16): M(b) flattened = b @ QUAT_RIGHT_BASIS (M as in quat_right_matrix)."""
-
-QUAT_MUL = QUAT_RIGHT_BASIS.reshape(4, 4, 4).transpose(2, 0, 1).reshape(16, 4)
-"""(16, 4): a ⊗ b = (a_i b_j flattened over i, j) @ QUAT_MUL."""
 
 
 def _quat_to_mat_coefficients() -> np.ndarray:
@@ -174,7 +174,7 @@ def quat_integrate(q: np.ndarray, omega_local: np.ndarray, h: float) -> np.ndarr
     dq = np.empty((B, n, 4))
     np.cos(half, out=dq[..., 0])
     np.multiply(w, (np.sin(half) / np.where(angle > 1e-12, angle, 1.0))[..., None], out=dq[..., 1:])
-    out = (q[..., :, None] * dq[..., None, :]).reshape(B, n, 16) @ QUAT_MUL
+    out = ((dq @ QUAT_RIGHT_BASIS).reshape(B, n, 4, 4) @ q[..., None])[..., 0]    # q ⊗ dq
     norm = np.sqrt(out[..., 0] ** 2 + out[..., 1] ** 2 + out[..., 2] ** 2 + out[..., 3] ** 2)
     return out / norm[..., None]
 
