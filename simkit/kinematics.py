@@ -62,8 +62,10 @@ def _tables(model: Model) -> SimpleNamespace:
     return SimpleNamespace(
         feat=feat, weight=weight, u_b=model.univ_b, u_a=model.univ_a,
         joint_ancestors=model.ancestors[:, 1:].copy(),   # (nb, nj): joint k on body i's path
-        axes=np.concatenate((model.axes_parent, model.axes_child), axis=1),   # (nj, 6, 3)
-        parent_pos=model.parent_pos[..., None], child_pos=model.child_pos[..., None])
+        axes_child=model.axes_child, univ=model.univ_joint, axes_univ=model.axes_parent[model.univ_joint],
+        # p[k] broadcast over the rows i of R: R p = sum_k R[:, k] p[k], whole-array products
+        parent_pos=np.repeat(model.parent_pos[:, :, None], 3, axis=2),
+        child_pos=np.repeat(model.child_pos[:, :, None], 3, axis=2))
 
 
 def joint_quaternions(model: Model, q: np.ndarray) -> np.ndarray:
@@ -85,6 +87,11 @@ def _joint_right_matrices(model: Model, q: np.ndarray) -> np.ndarray:
     return (F[:, :, None, :] @ t.weight).reshape(B, model.nj, 4, 4)
 
 
+def _rotate(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """R p for R (B, n, 3, 3) and constant vectors given as p[j, k, i] = p_j[k] (n, 3, 3)."""
+    return R[..., 0] * p[:, 0] + R[..., 1] * p[:, 1] + R[..., 2] * p[:, 2]
+
+
 def forward_kinematics(model: Model, q: np.ndarray, qd: np.ndarray) -> Kinematics:
     """Positions, orientations, motion subspaces and velocities for q (B,nq), qd (B,nv)."""
     t = _tables(model)
@@ -98,8 +105,8 @@ def forward_kinematics(model: Model, q: np.ndarray, qd: np.ndarray) -> Kinematic
 
     # joint j: anchor = p_parent + R_parent p_j; body = anchor - R_child c_j; summed down the tree
     Rp = R.take(model.joint_parent, axis=1)
-    off_parent = (Rp @ t.parent_pos)[..., 0]
-    step = off_parent - (R[:, 1:] @ t.child_pos)[..., 0]
+    off_parent = _rotate(Rp, t.parent_pos)
+    step = off_parent - _rotate(R[:, 1:], t.child_pos)
     points = np.empty((B, nb + nj, 3))                    # body CoMs, then joint anchors
     pos, anchor = points[:, :nb], points[:, nb:]
     np.add(q[:, None, :3], t.joint_ancestors @ step, out=pos)
@@ -107,8 +114,10 @@ def forward_kinematics(model: Model, q: np.ndarray, qd: np.ndarray) -> Kinematic
     skew = spatial.skew_of(points)                        # [p]x of every body and anchor
 
     # motion subspaces: rotation axes in world (parent- or child-fixed), through the anchors
-    ang = np.concatenate((Rp, R[:, 1:]), axis=-1) @ t.axes          # (B, nj, 3, 3)
-    S = np.concatenate((ang, skew[:, nb:] @ ang), axis=-2)          # [axis; anchor x axis]
+    S = np.empty((B, nj, 6, 3))                                    # [axis; anchor x axis]
+    ang = np.matmul(R[:, 1:], t.axes_child, out=S[..., :3, :])
+    ang[:, t.univ] += Rp[:, t.univ] @ t.axes_univ                  # parent-fixed axis b
+    np.matmul(skew[:, nb:], ang, out=S[..., 3:, :])
     R0 = R[:, 0]
     S_root = np.zeros((B, 6, 6))
     S_root[:, 3:, :3] = np.eye(3)
@@ -121,7 +130,7 @@ def forward_kinematics(model: Model, q: np.ndarray, qd: np.ndarray) -> Kinematic
     s_all[:, 1:] = (S @ qd_pad[..., None])[..., 0]
     V = model.ancestors @ s_all
     omega = V[..., :3]
-    vel = V[..., 3:] - (skew[:, :nb] @ omega[..., None])[..., 0]    # v_CoM = v_O + omega x c
+    vel = V[..., 3:] + spatial.cross(omega, pos)                    # v_CoM = v_O + omega x c
     return Kinematics(R=R, quat=quat, pos=pos, anchor=anchor, S=S, S_root=S_root, s=s_all, V=V,
                       omega=omega, vel=vel, qd_pad=qd_pad, joint_quat=compose[..., 0], skew=skew)
 
