@@ -87,7 +87,8 @@ def bench_passive(B: int, steps: int, repeat: int) -> dict:
 
 
 def bench_walk(B: int, steps: int, repeat: int, actuation: str = "torque") -> dict:
-    """A `simkit.rollout` of B fWalk bipeds (what an optimizer's worker runs)."""
+    """A `simkit.rollout` of B fWalk bipeds (what an optimizer's worker runs), less the time of
+    a rollout of no step (compiling B controllers, the start state: not per step)."""
     from gaits.library import load_gait
     from optimize.actuation import build_model
     from simkit import make_params, rollout
@@ -95,11 +96,14 @@ def bench_walk(B: int, steps: int, repeat: int, actuation: str = "torque") -> di
     gait = load_gait("fWalk")
     model = build_model(gait, actuation)
     rollout(model, [gait.controller], 2 * model.dt)            # warm
+
+    def cpu(n):
+        t0 = time.process_time()
+        rollout(model, [gait.controller] * B, n * model.dt)
+        return time.process_time() - t0
     rates = []
     for _ in range(repeat):
-        t0 = time.process_time()
-        rollout(model, [gait.controller] * B, steps * model.dt)
-        rates.append(B * steps / (time.process_time() - t0))
+        rates.append(B * steps / (cpu(steps) - cpu(0)))
     s = from_gait_state(model, gait.controller.start)
     contacts = _timed_steps(model, make_params(model, [gait.controller]), s.q, s.qd, steps, count=True)[1]
     return {"steps_per_s": statistics.median(rates), "contacts": contacts}
