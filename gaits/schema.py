@@ -72,6 +72,8 @@ class Biped:
     root_position: Vec3
     bodies: tuple[Body, ...]
     joints: tuple[Joint, ...]
+    # rotor inertia (kg m^2) added to every joint DOF's diagonal; SimBiCon's bipV2 has none
+    armature: float = 0.0
 
     def body(self, name: str) -> Body:
         for b in self.bodies:

@@ -251,6 +251,8 @@ def _check_joint(j: Joint):
 
 
 def _check_biped(b: Biped):
+    if not b.armature >= 0:
+        return "armature", "must be >= 0 (kg m^2)"
     names = [body.name for body in b.bodies]
     if not names or names[0] != b.root:
         return "bodies", f"the root {b.root!r} must be the first body"

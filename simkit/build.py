@@ -48,13 +48,14 @@ def _bfs_joints(biped: Biped):
     return order, depth
 
 
-def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float = 0.005,
+def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float | None = None,
           damping: float = 0.0, limit_stiffness: float = 1000.0, limit_damping: float = 10.0,
           contact: dict | None = None, all_body_contact: bool = False,
           muscles: MuscleSet | None = None, muscle_options: dict | None = None) -> Model:
     """Build the static Model of a biped (or of a gait's biped).
 
-    armature (kg m^2) and damping (N m s/rad) apply to every internal DOF; soft joint limits
+    armature (kg m^2; default: the biped file's `armature`, 0 for SimBiCon's bipeds) and damping
+    (N m s/rad) apply to every internal DOF; soft joint limits
     push back with limit_stiffness (N m/rad) and limit_damping (N m s/rad) beyond their stops.
     muscles: the muscle set whose `mode(joint)` drives each joint (torque | muscle | passive,
     with the passive joints' spring–dampers) and whose muscles act on the muscle-driven joints;
@@ -137,7 +138,7 @@ def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float = 0.005,
     q_ref[3] = 1.0
     for s in ball_q:
         q_ref[s] = 1.0
-    arm = np.full(nv, armature)
+    arm = np.full(nv, biped.armature if armature is None else armature)
     arm[:6] = 0.0
     damp = np.full(nv, damping)
     damp[:6] = 0.0

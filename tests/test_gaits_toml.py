@@ -157,6 +157,8 @@ def test_bad_gait_documents(tmp_path, change, key, problem):
     (lambda d: put(d, ("bodies", 2, "mass"), float("nan")), "bodies[2].mass", "finite"),
     (lambda d: put(d, ("bodies", 1, "inertia", 0), float("inf")), "bodies[1].inertia[0]", "finite"),
     (lambda d: put(d, ("root_position", 1), float("nan")), "root_position[1]", "finite"),
+    (lambda d: d.update(armature=-0.005), "armature", "must be >= 0"),
+    (lambda d: d.update(armature=float("inf")), "armature", "finite"),
 ])
 def test_bad_biped_documents(tmp_path, change, key, problem):
     data = biped_doc()

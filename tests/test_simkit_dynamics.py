@@ -61,6 +61,29 @@ def test_batched_aba_rows_equal_single_calls(model, B, rows):
         assert np.array_equal(batch[i], one[0])
 
 
+def joint_space_inertia(model, q):
+    """M(q) from the ABA: its columns at rest without gravity are M^-1 e_i."""
+    m = dataclasses.replace(model, gravity=0.0)
+    kin = kinematics.forward_kinematics(m, q[None], np.zeros((1, m.nv)))
+    Minv = np.stack([dynamics.aba(m, kin, e[None], np.zeros((1, m.nb, 6)), m.armature)[0]
+                     for e in np.eye(m.nv)], axis=1)
+    return np.linalg.inv(Minv)
+
+
+def test_biped_armature_adds_to_the_joint_diagonal_of_the_inertia_matrix(model, tmp_path):
+    """The original bipV2 has no armature (issue 10); a biped file's `armature` adds a 1 on
+    every joint DOF's diagonal of M(q) times its value, and nothing on the root's six."""
+    from gaits import toml_io
+    assert model.armature.max() == 0.0
+    path = tmp_path / "heavy.toml"
+    toml_io.write(dataclasses.replace(load_biped("bipV2"), armature=0.01), path)
+    heavy = build(toml_io.read_biped(path))
+    q, _ = random_state(model, np.random.default_rng(3))
+    extra = joint_space_inertia(heavy, q) - joint_space_inertia(model, q)
+    expected = np.diag(np.r_[np.zeros(6), np.full(model.nv - 6, 0.01)])
+    assert np.abs(extra - expected).max() < 1e-9
+
+
 def kinetic_energy(model, state):
     kin = kinematics.forward_kinematics(model, state.q, state.qd)
     I = dynamics.spatial_inertias(model, kin)
