@@ -22,7 +22,7 @@ from optimize.failures import make_monitors
 from optimize.objectives import Accumulator, fitness
 from optimize.params import ParamSpace
 from optimize.scenarios import split_jobs
-from simkit.rollout import DIVERGED
+from simkit.rollout import BATCH_LIMIT, DIVERGED
 from storage.schema import ScoredRollout
 
 _MODELS: dict = {}       # (gait, actuation, dt) -> (Gait, simkit Model), per process
@@ -100,7 +100,11 @@ def _rollout(spec: RolloutSpec, model, jobs: list) -> list:
 
 
 def _rollouts_or_none(spec: RolloutSpec, model, jobs: list) -> list:
-    """RolloutResults of the batch; if it raises, of each row alone, None for a row that raises."""
+    """RolloutResults of the batch (in batches of at most BATCH_LIMIT); if one raises, of each
+    of its rows alone, None for a row that raises."""
+    if len(jobs) > BATCH_LIMIT:
+        return [r for s in range(0, len(jobs), BATCH_LIMIT)
+                for r in _rollouts_or_none(spec, model, jobs[s:s + BATCH_LIMIT])]
     try:
         return _rollout(spec, model, jobs)
     except Exception as exc:

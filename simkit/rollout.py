@@ -20,6 +20,11 @@ from simkit.spatial import heading_angle, wrap_angle
 from simkit.state import from_gait_state, reference_state
 from simkit.types import Model, State
 
+# Bipeds per batch a worker runs at once: larger populations go as consecutive batches of this
+# size, whose per-step temporaries stay in cache (a 56-muscle batch of 1024 is ~15 % slower
+# per biped than four of 256). Rows are independent, so the results are the same.
+BATCH_LIMIT = 256
+
 
 @dataclass(frozen=True)
 class Record:

@@ -395,3 +395,22 @@ def test_real_run_from_the_cli_logs_trajectories(tmp_path, capsys):
     assert best.trajectory["body_pos"].shape[1:] == (15, 3) and best.terms["feedback_torque"] > 0
     assert main(["resume", str(out), "--generations", "1", "--quiet"]) == 0
     assert Run(out).meta["committed_generations"] == 3
+
+
+def test_a_chunk_larger_than_the_batch_limit_runs_as_batches_with_the_same_results(monkeypatch):
+    """A worker runs a big chunk as consecutive simkit batches of BATCH_LIMIT (cache-sized);
+    rows are independent, so the scores equal one batch's bit for bit."""
+    simulator()
+    from optimize import worker
+    from optimize.run import prepare
+    setup = prepare(experiment(*REAL))
+    X = setup.space.x0 * (1 + 0.05 * np.random.default_rng(2).normal(size=(5, setup.space.dim)))
+    whole = simulate_chunk(setup.spec, X)
+    monkeypatch.setattr(worker, "BATCH_LIMIT", 2)
+    sizes, run_batch = [], worker._rollout
+    monkeypatch.setattr(worker, "_rollout", lambda spec, model, jobs: sizes.append(len(jobs)) or run_batch(spec, model, jobs))
+    split = simulate_chunk(setup.spec, X)
+    assert sizes == [2, 2, 1]
+    assert [(r.fitness, r.terms, r.failure, r.duration) for r in whole] == \
+        [(r.fitness, r.terms, r.failure, r.duration) for r in split]
+    assert len({r.fitness for r in whole}) == 5

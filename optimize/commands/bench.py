@@ -92,14 +92,16 @@ def bench_walk(B: int, steps: int, repeat: int, actuation: str = "torque") -> di
     from gaits.library import load_gait
     from optimize.actuation import build_model, muscle_set
     from simkit import make_params, rollout
+    from simkit.rollout import BATCH_LIMIT
     from simkit.state import from_gait_state
     gait = load_gait("fWalk")
     model = build_model(gait, muscle_set(gait, actuation))
     rollout(model, [gait.controller], 2 * model.dt)            # warm
 
-    def cpu(n):
+    def cpu(n):                                    # in the worker's batches (BATCH_LIMIT)
         t0 = time.process_time()
-        rollout(model, [gait.controller] * B, n * model.dt)
+        for s in range(0, B, BATCH_LIMIT):
+            rollout(model, [gait.controller] * min(BATCH_LIMIT, B - s), n * model.dt)
         return time.process_time() - t0
     rates = []
     for _ in range(repeat):
