@@ -12,9 +12,12 @@ creates it on its first call). The muscle stage reads data.torque (the feedback 
 data.kin and params.muscle (per-biped values with `take(rows)`)."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from simkit import spatial
+from simkit.cache import per_model
 from simkit.forces import control_forces
 from simkit.kinematics import Kinematics
 from simkit.types import Model
@@ -29,17 +32,26 @@ def torque_forces(model: Model, kin: Kinematics, torque: np.ndarray) -> np.ndarr
     return qfrc
 
 
+@per_model
+def _spring_tables(model: Model) -> SimpleNamespace:
+    """Constants of `spring_forces`: DOF indices, and per ball q_rest* ⊗ . as a matrix acting
+    on row quaternions (x @ M = q_rest* ⊗ x), so the rest offsets are one product."""
+    s = model.springs
+    rest_conj = spatial.quat_conj(s.ball_rest)
+    left = np.array([[spatial.quat_mul(r, e) for e in np.eye(4)] for r in rest_conj]).reshape(-1, 4, 4)
+    return SimpleNamespace(v=model.scalar_v[s.scalar], iq=model.scalar_q[s.scalar],
+                           bv=model.ball_v3[s.ball], joints=model.ball_joint[s.ball], rest_left=left)
+
+
 def spring_forces(model: Model, q: np.ndarray, qd: np.ndarray, kin: Kinematics) -> np.ndarray:
     """Generalized forces (B, nv) of the passive-mode joints' spring–dampers (types.JointSprings);
     zero elsewhere. q (B, nq), qd (B, nv)."""
-    s = model.springs
+    s, t = model.springs, _spring_tables(model)
     out = np.zeros_like(qd)
-    v, iq = model.scalar_v[s.scalar], model.scalar_q[s.scalar]
-    out[:, v] = -s.scalar_k * (q[:, iq] - s.scalar_rest) - s.scalar_b * qd[:, v]
-    bv = model.ball_v3[s.ball]
-    q_rel = kin.joint_quat[:, model.ball_joint[s.ball]]
-    rv = spatial.quat_to_rotvec(spatial.quat_mul(spatial.quat_conj(s.ball_rest), q_rel))
-    out[:, bv] = -s.ball_k[:, None] * rv - s.ball_b[:, None] * qd[:, bv]
+    out[:, t.v] = -s.scalar_k * (q.take(t.iq, axis=1) - s.scalar_rest) - s.scalar_b * qd.take(t.v, axis=1)
+    q_rel = kin.joint_quat.take(t.joints, axis=1)
+    rv = spatial.quat_to_rotvec((q_rel[:, :, None, :] @ t.rest_left)[:, :, 0])
+    out[:, t.bv] = -s.ball_k[:, None] * rv - s.ball_b[:, None] * qd.take(t.bv, axis=1)
     return out
 
 
