@@ -96,7 +96,7 @@ def with_controller(gait, steps: int, repeat: int) -> dict:
             q, qd = data.qpos[qmap][None], data.qvel[vmap][None]
             kin = kinematics.forward_kinematics(model, q, qd)
             com, com_vel = kinematics.center_of_mass(model, kin)
-            inputs = control.ControlInputs(kin.quat, kin.omega, kin.pos, com, com_vel, foot_force)
+            inputs = control.ControlInputs(kin.quat, kin.omega, kin.pos, com, com_vel, foot_force, kin.R)
             torque, _ = control.compute_torques(spec, cparams, cstate, inputs, targets=False)
             data.qfrc_applied[vmap] = torque_forces(model, kin, torque)[0]
             mujoco.mj_step(mj, data)

@@ -15,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 from simkit import spatial
-from simkit.forces import control_forces
+from simkit.cache import per_model
+from simkit.forces import control_forces, dof_sources
 from simkit.kinematics import Kinematics
 from simkit.types import Model
 
@@ -23,10 +24,15 @@ from simkit.types import Model
 def torque_forces(model: Model, kin: Kinematics, torque: np.ndarray) -> np.ndarray:
     """Generalized forces (B, nv) of the controller's joint torques (B, nj, 3, world) on the
     TORQUE-mode joints; zero on the DOFs of the others."""
-    qfrc = control_forces(model, kin, torque)
-    if len(model.torque_free_v):
-        qfrc[:, model.torque_free_v] = 0.0
-    return qfrc
+    return control_forces(model, kin, torque, _torque_sources)
+
+
+@per_model
+def _torque_sources(model: Model) -> np.ndarray:
+    """forces.dof_sources with the DOFs that take no controller torque pointing at the zero."""
+    src = dof_sources(model).copy()
+    src[model.torque_free_v] = model.nj * 3
+    return src
 
 
 def spring_forces(model: Model, q: np.ndarray, qd: np.ndarray, kin: Kinematics) -> np.ndarray:

@@ -10,6 +10,7 @@ import numpy as np
 
 from gaits.errors import MusclegaitError
 from simkit import batch, spatial
+from simkit.cache import per_model
 from simkit.kinematics import Kinematics
 from simkit.types import Model
 
@@ -125,14 +126,46 @@ def point_forces(model: Model, kin: Kinematics, body: np.ndarray, local: np.ndar
     return onehot @ wrench
 
 
-def control_forces(model: Model, kin: Kinematics, torque: np.ndarray) -> np.ndarray:
+def control_forces(model: Model, kin: Kinematics, torque: np.ndarray, sources=None) -> np.ndarray:
     """Joint torques (B, nj, 3) acting on each child (reaction on its parent), world frame ->
-    generalized forces (B, nv): the projection on each DOF's world axis."""
-    B = torque.shape[0]
-    tau_pad = (np.swapaxes(kin.S[..., :3, :], -1, -2) @ torque[..., None])[..., 0]
-    out = np.zeros((B, model.nv + 1))
-    out[:, model.dof_index] = tau_pad
-    return out[:, :-1]
+    generalized forces (B, nv): the projection on each DOF's world axis. sources: a per_model
+    function giving which of the nj·3 padded joint DOFs each DOF takes (nv,) (nj·3: none),
+    default `dof_sources`."""
+    B, nj = torque.shape[:2]
+    # component-first with the batch innermost: long contiguous loops at any B
+    p = np.multiply(kin.S[:, :, :3, :].transpose(2, 3, 0, 1), torque.transpose(2, 0, 1)[:, None],
+                    out=np.empty((3, 3, B, nj)))                      # (3 world, 3 DOF, B, nj)
+    pad = np.empty(3 * B * nj + 1)
+    pad[-1] = 0.0
+    np.add(p[0] + p[1], p[2], out=pad[:-1].reshape(3, B, nj))
+    return pad.take(_gather(model, B, sources or dof_sources))
+
+
+@per_model
+def dof_sources(model: Model) -> np.ndarray:
+    """(nv,) index of each DOF among the padded joint DOFs (joint·3 + slot); the root's six
+    DOFs take none (nj·3)."""
+    src = np.full(model.nv, model.nj * 3)
+    j, k = np.nonzero(model.dof_index >= 0)
+    src[model.dof_index[j, k]] = j * 3 + k
+    return src
+
+
+@per_model
+def _gathers(model: Model) -> dict:
+    """(B, sources) -> `_gather`'s table."""
+    return {}
+
+
+def _gather(model: Model, B: int, sources) -> np.ndarray:
+    """(B, nv) flat indices into control_forces' (3 slots, B, nj) projections (then a zero)."""
+    g = _gathers(model).get((B, sources))
+    if g is None:
+        nj, src = model.nj, sources(model)
+        j, k = np.divmod(src, 3)
+        g = (k * B * nj + j)[None, :] + np.arange(B)[:, None] * nj
+        g = _gathers(model)[B, sources] = np.where(src == nj * 3, 3 * B * nj, g)
+    return g
 
 
 def stage(model: Model, params, data):

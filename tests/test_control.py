@@ -4,6 +4,7 @@ Sign convention under test: the returned torque acts on the joint's child body (
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -422,16 +423,18 @@ def test_stance_rules_next_state_and_start():
 # ------------------------------------------------------------------ batches
 
 def _perturbed(spec, params, rng):
-    p = params
+    """New params (the tabulated ones are read-only) with every biped's values perturbed."""
+    new = {}
     for name in ("kp", "kd", "knot_v", "fb_cd", "fb_cv", "duration", "stance_hip_damping",
                  "desired_heading"):
-        a = getattr(p, name)
-        a *= rng.uniform(0.7, 1.3, a.shape)
+        a = getattr(params, name)
+        new[name] = a * rng.uniform(0.7, 1.3, a.shape)
         if name == "desired_heading":
-            a += rng.normal(scale=0.2, size=a.shape)
-    p.scale *= rng.uniform(0.5, 1.0, p.scale.shape)
-    p.heading_control[::3] = False
-    return p
+            new[name] += rng.normal(scale=0.2, size=a.shape)
+    new["scale"] = params.scale * rng.uniform(0.5, 1.0, params.scale.shape)
+    new["heading_control"] = params.heading_control.copy()
+    new["heading_control"][::3] = False
+    return dataclasses.replace(params, **new)
 
 
 def test_batch_rows_equal_single_runs_bit_for_bit():
@@ -474,7 +477,9 @@ def test_per_biped_values_change_only_their_row():
     kin3 = type(kin)(**{k: np.repeat(v, 3, 0) for k, v in vars(kin).items()})
     t0, _ = compute_torques(spec, params, cs, kin3)
     np.testing.assert_array_equal(t0[0], t0[1])
-    params.knot_v[1] += 0.05
+    knot_v = params.knot_v.copy()            # tabulated values are read-only: new params
+    knot_v[1] += 0.05
+    params = dataclasses.replace(params, knot_v=knot_v)
     params.kp[2] *= 2
     t1, _ = compute_torques(spec, params, cs, kin3)
     np.testing.assert_array_equal(t1[0], t0[0])

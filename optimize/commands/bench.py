@@ -146,7 +146,7 @@ def bench_stages(B: int, repeat: int) -> dict:
     kin = kinematics.forward_kinematics(model, s.q, s.qd)
     com, com_vel = kinematics.center_of_mass(model, kin)
     foot = np.zeros((B, 2, 3))
-    cin = control.ControlInputs(kin.quat, kin.omega, kin.pos, com, com_vel, foot)
+    cin = control.ControlInputs(kin.quat, kin.omega, kin.pos, com, com_vel, foot, kin.R)
     tau, f = np.zeros((B, model.nv)), np.zeros((B, model.nb, 6))
     torque = np.zeros((B, model.nj, 3))
     stages = {

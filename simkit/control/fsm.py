@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from simkit.control.derived import values_of
 from simkit.control.params import ControlParams, ControlState
 from simkit.control.spec import LEFT, MIN_PHASE_FOOT_DOWN, MIN_SWING_FOOT_FORCE, ControlSpec
 
@@ -40,16 +41,24 @@ def advance_control(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     from the new state's stateStance, φ = 0. Returns (new ControlState, swapped (B,) bool: the
     stance changed this step — one walking step)."""
     B = cstate.phase.shape[0]
-    rows = np.arange(B)
     st = cstate.state
     stance = cstate.stance
-    with np.errstate(divide="ignore"):
-        phase = cstate.phase + dt / params.duration[rows, st]
+    rate = values_of(spec, params).rate
+    inc = rate.get(dt)
+    if inc is None:                          # T = 0: an infinite rate, a transition at once
+        with np.errstate(divide="ignore"):
+            inc = rate[dt] = dt / params.duration                      # (B, n_states)
+    one = spec.n_states == 1
+    phase = cstate.phase + (inc[:, 0] if one else inc[np.arange(B), st])
     time = cstate.time + dt
-    f_swing = np.abs(foot_force[rows, 1 - stance, 1])
     at_end = phase >= 1.0
-    foot_down = ((phase > MIN_PHASE_FOOT_DOWN) & (f_swing > MIN_SWING_FOOT_FORCE)) | at_end
-    trans = np.where(spec.foot_down[st], foot_down, at_end)
+    if one and not spec.foot_down[0]:
+        trans = at_end
+    else:
+        fy = foot_force[:, :, 1]
+        f_swing = np.abs(np.where(stance == LEFT, fy[:, 1], fy[:, 0]))
+        foot_down = ((phase > MIN_PHASE_FOOT_DOWN) & (f_swing > MIN_SWING_FOOT_FORCE)) | at_end
+        trans = foot_down if one else np.where(spec.foot_down[st], foot_down, at_end)
     # strength is shared, not copied: compute_torques replaces the array, never writes into it
     if not trans.any():
         return ControlState(st, phase, stance, time, cstate.strength), np.zeros(B, dtype=bool)

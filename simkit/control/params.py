@@ -33,9 +33,25 @@ class ControlParams:
     desired_heading: np.ndarray   # (B,) rad about +y (SimGlobals::desiredHeading, default 0)
     heading_control: np.ndarray   # (B,) bool (SimGlobals::forceHeadingControl, default on)
 
+    def __post_init__(self):
+        # `compute_torques` keeps tables built from these (`derived`): they must not change in
+        # place (make a new ControlParams, e.g. dataclasses.replace, to change them)
+        for a in (self.max_torque, self.scale, self.knot_t, self.knot_v, self.fb_cd, self.fb_cv,
+                  self.fb_d_min, self.fb_d_max, self.fb_v_min, self.fb_v_max, self.duration,
+                  self.stance_hip_damping, self.root_predictive_torque_scale):
+            a.flags.writeable = False
+
     @property
     def B(self) -> int:
         return self.kp.shape[0]
+
+    def derived(self, build):
+        """build(self), made on the first call and kept (per ControlParams: `take` and
+        dataclasses.replace make new ones)."""
+        d = self.__dict__.get("_derived")
+        if d is None:
+            d = self.__dict__["_derived"] = build(self)
+        return d
 
     def take(self, rows) -> "ControlParams":
         """The bipeds `rows` (an index array, mask or slice) as a new ControlParams."""

@@ -33,16 +33,15 @@ class StateSpec:
     stance_rule: int              # STANCE_CODES
     traj_names: tuple[str, ...]
     n_traj: int
-    comp_cols: np.ndarray         # (Nc+1,) spline columns of the components, then the constant 0
-    comp_sign: np.ndarray         # (2, Nc+1) ±1: reverseTargetAngleOnStance per stance
-    comp_pad: np.ndarray          # (T+1, Cmax) index into comp_cols (padding -> the 0); row T is
-                                  # an extra all-padding trajectory: the identity
-    comp_axes: np.ndarray         # (3, T+1, Cmax) unit rotation axes, component-first (padding: x)
-    strength_cols: np.ndarray     # (T+1,) spline columns of the strengths, then the constant 1
-    fb_comp: np.ndarray           # (Nf,) component index carrying feedback
+    theta_cols: np.ndarray        # (Cmax, T+1) spline-value column of each trajectory's components
+                                  # (padding: the constant 0); trajectory T is the identity
+    mono: np.ndarray              # (2^Cmax, 4, T+1) q = sum over the products of one cos or sin
+                                  # per component (mono[m]) of these quaternions (see structure)
+    strength_cols: np.ndarray     # (T+1,) spline-value columns of the strengths, then the constant 1
+    fb_pos: np.ndarray            # (Nf,) flat index into (Cmax, T+1) of each component with feedback
     fb_axis: np.ndarray           # (3, Nf) unit feedbackProjectionAxis, component-first
     fb_slice: slice               # columns of the ControlParams.fb_* arrays
-    dv_cols: tuple[int, int, int, int]   # spline columns of dTrajX, dTrajZ, vTrajX, vTrajZ
+    fb_off: np.ndarray            # (2, 3) spline-value columns of d0 and v0 (x, the 0, z)
     row_map: np.ndarray           # (2, R) per stance: trajectory driving each row, T = none
     has_traj: np.ndarray          # (2, nj) bool: the joint has a trajectory (its strength updates)
     char_frame: np.ndarray        # (2, R) bool: target is in the character frame (root row False)
@@ -61,8 +60,14 @@ class ControlSpec:
     root_children: np.ndarray     # joints whose parent is the root (pelvis_torso, lHip, rHip)
     joint_parent: np.ndarray      # (nj,)
     row_child: np.ndarray         # (R,) body driven by each row
-    row_frame: np.ndarray         # (R,) index into [bodies..., heading, root frame] for targets
-    row_frame_w: np.ndarray       # (R,) index into [bodies..., zero] for the frame velocity
+    # per code = 2 state + stance (`code_of`):
+    row_traj: np.ndarray          # (2 n_states, R) trajectory of each row among all states' (the
+                                  # states' T+1 trajectories one after another)
+    row_has: np.ndarray           # (2 n_states, R) bool: the row's strength comes from a trajectory
+    row_frame: np.ndarray         # (2 n_states, R) index into [bodies..., heading, root frame]: the
+                                  # frame of the row's target
+    row_parent_w: np.ndarray      # (2 n_states, R) 1.0 where the target is relative to the parent
+                                  # (the frame turns with the parent's angular velocity), else 0.0
     states: tuple[StateSpec, ...]
     next_state: np.ndarray        # (n_states,)
     foot_down: np.ndarray         # (n_states,) bool
@@ -70,6 +75,10 @@ class ControlSpec:
     start_state: int
     starting_stance: int          # LEFT | RIGHT | -1 (keep what startAtState gave)
     splines: SplineTable
+    spline_sign: np.ndarray       # (2, S + 2) per stance ±1 on every spline value: reverseTarget-
+                                  # AngleOnStance, and x of d0, v0 negated in right stance
+    traj_strength: np.ndarray     # (sum of T+1,) spline-value column of every trajectory's strength
+    batch_tables: dict            # B -> index tables of `compute_torques` (built on first use)
     spline_order: np.ndarray      # (S,) canonical spline index (controller_splines) of each table column
     spline_labels: tuple[str, ...]
     fb_labels: tuple[str, ...]
@@ -82,3 +91,7 @@ class ControlSpec:
     @property
     def n_states(self) -> int:
         return len(self.states)
+
+    def code_of(self, state: np.ndarray, stance: np.ndarray) -> np.ndarray:
+        """(B,) index of the per-code tables: 2 state + stance."""
+        return stance if len(self.states) == 1 else 2 * state + stance

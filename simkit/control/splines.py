@@ -14,6 +14,8 @@ controller's splines in the canonical order the compiler lays out.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from gaits.errors import MusclegaitError
@@ -43,16 +45,12 @@ def catmull_rom(knots, phi: float) -> float:
     return p1 * (2 * u3 - 3 * u2 + 1) + m1 * (u3 - 2 * u2 + u) + p2 * (-2 * u3 + 3 * u2) + m2 * (u3 - u2)
 
 
-_OFF = np.array([-2, -1, 0, 1])
-
-
 class SplineTable:
     """Static layout of S splines padded to K knots: spline s uses columns 0..n[s]-1.
 
     The splines with several knots come first (columns 0..Sm-1), the constants (one knot)
     after them: `order_multi_first` gives that order. Padding (made by `pad_knots`): phases
-    continue past the last knot (t_last + 1, + 2, ...) and values repeat the last value, so
-    gathers stay in range and no padded segment has zero length."""
+    continue past the last knot (t_last + 1, + 2, ...) and values repeat the last value."""
 
     def __init__(self, n_knots: np.ndarray, k_max: int):
         self.n = np.asarray(n_knots, dtype=np.int64)                 # (S,)
@@ -63,10 +61,7 @@ class SplineTable:
         self.Sm = int(np.sum(self.n > 1))
         if np.any(self.n[:self.Sm] < 2):
             raise ValueError("splines with several knots must come first")
-        nm = self.n[:self.Sm]
-        self.Km = int(nm.max()) if self.Sm else 1                    # knots used by multi splines
-        self.last = (nm - 1)[:, None]                                # (Sm, 1)
-        self.seg_hi = np.maximum(nm - 1, 1)                          # (Sm,)
+        self.Km = int(self.n[:self.Sm].max()) if self.Sm else 1     # knots used by multi splines
         self._base = {}
 
     @staticmethod
@@ -76,10 +71,10 @@ class SplineTable:
         return np.concatenate([np.flatnonzero(n > 1), np.flatnonzero(n <= 1)])
 
     def base(self, B: int) -> np.ndarray:
-        """(B, Sm, 1) flat offsets of each (biped, multi spline) row in a (B, S, K) array."""
+        """(B, Sm) offsets of each (biped, multi spline) in the flat segment table."""
         b = self._base.get(B)
         if b is None:
-            b = ((np.arange(B)[:, None] * self.S + np.arange(self.Sm)[None, :]) * self.K)[..., None]
+            b = (np.arange(B)[:, None] * self.Sm + np.arange(self.Sm)[None, :]) * (self.Km + 1)
             self._base[B] = b
         return b
 
@@ -96,51 +91,91 @@ class SplineTable:
             v[s, n:] = v[s, n - 1]
         return t, v
 
+    def segments(self, t: np.ndarray, v: np.ndarray) -> "Segments":
+        """The per-biped segment table of padded knots t, v (B, S, K) (see `Segments`)."""
+        B, Sm, Km = t.shape[0], self.Sm, self.Km
+        const = np.zeros((B, self.S - Sm + 2))
+        const[:, :self.S - Sm] = v[:, Sm:, 0]
+        const[:, -1] = 1.0
+        tm, vm = t[:, :Sm, :Km], v[:, :Sm, :Km]
+        n = self.n[:Sm, None]                                        # (Sm, 1)
+        c = np.arange(Km + 1)                                        # knots at or before phi
+        s = np.arange(Sm)[:, None]
+        i1, i2 = np.maximum(c - 1, 0), np.minimum(c, Km - 1)         # segment [i1, i2]
+        p0, p1 = vm[:, s, np.maximum(c - 2, 0)], vm[:, s, i1]        # (B, Sm, Km+1)
+        p2, p3 = vm[:, s, i2], vm[:, s, np.minimum(c + 1, n - 1)]
+        t1 = tm[:, s, i1]
+        den = tm[:, s, i2] - t1
+        seg = np.stack([p1, 0.5 * (p2 - p0), p2, 0.5 * (p3 - p1), t1, den])   # (6, B, Sm, Km+1)
+        # outside the knots and on a zero-length segment (reached only at phi = t_0 when t_0
+        # is repeated): a constant, u = 0 (den = inf), weights (1, 0, 0, 0)
+        end = (c == 0) | (c >= n)
+        flat = end | (den <= 0.0)
+        seg[0] = np.where(c >= n, vm[..., -1:], np.where(flat, vm[..., :1], p1))   # padding repeats p_last
+        seg[1:4] = np.where(flat, 0.0, seg[1:4])
+        seg[4] = np.where(flat, 0.0, t1)
+        seg[5] = np.where(flat, np.inf, den)
+        # count t_0 only once phi is past it: SimBiCon returns p_0 at phi <= t_0
+        tc = tm.copy()
+        tc[..., 0] = np.nextafter(tc[..., 0], np.inf)
+        return Segments(tc, seg.reshape(6, -1), const)
 
-def eval_splines(table: SplineTable, t: np.ndarray, v: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    """Evaluate all splines. t, v: (B, S, K) padded knots; phi: (B,) -> (B, S + 2), the two
-    extra columns being the constants 0 (column S) and 1 (column S + 1).
 
-    The segment search counts the knots at or before φ (padded knots may add to the count;
-    the clip and the end tests make that harmless). As in SimBiCon the end tests come first —
-    φ <= t_0 gives p_0, φ >= t_last gives p_last — which also settles duplicated end knots."""
-    B = t.shape[0]
-    S, Sm, km = table.S, table.Sm, table.Km
-    out = np.empty((B, S + 2))
-    out[:, S] = 0.0
-    out[:, S + 1] = 1.0
-    out[:, Sm:S] = v[:, Sm:, 0]                                      # the constants
+@dataclass(frozen=True, eq=False)
+class Segments:
+    """What `eval_segments` reads, built once per batch by `SplineTable.segments`.
+
+    tc (B, Sm, Km): the multi splines' knot phases, t_0 replaced by the next float up, so that
+    c = #(tc <= phi) is 0 for phi <= t_0, k for t_(k-1) <= phi < t_k and n at or past the last
+    knot; seg (6, B*Sm*(Km+1)): per count c the Hermite form (p1, m1, p2, m2, t1, t2 - t1) of
+    the segment it selects, constants at the ends; const (B, S - Sm + 2): the one-knot splines'
+    values, then the constants 0 and 1."""
+    tc: np.ndarray
+    seg: np.ndarray
+    const: np.ndarray
+
+
+# Hermite basis in SimBiCon's form: h = C3 u^3 + C2 u^2, then + 1 (h00) and + u (h10)
+_C3 = np.array([2.0, 1.0, -2.0, 1.0])[:, None, None]
+_C2 = np.array([-3.0, -2.0, 3.0, -1.0])[:, None, None]
+
+
+def eval_segments(table: SplineTable, segs: Segments, phi: np.ndarray) -> np.ndarray:
+    """All splines at phi (B,) -> (B, S + 2): columns in table order, then the constants 0, 1.
+
+    Same arithmetic as `catmull_rom` (u = (phi - t1)/(t2 - t1), the Hermite polynomial summed
+    in its order); every element depends on its own biped only."""
+    B = phi.shape[0]
+    Sm = table.Sm
+    out = np.empty((B, table.S + 2))
+    out[:, Sm:] = segs.const
     if not Sm:
         return out
-    tm = t[:, :Sm, :km]                                              # (B, Sm, Km) view
-    ph = phi[:, None]
-    c = tm <= ph[..., None]
-    if B * km <= 64:                          # few rows: one reduction is cheapest
-        i = c.sum(-1)
+    c = segs.tc <= phi[:, None, None]                                # (B, Sm, Km)
+    if B * table.Km <= 64:                    # few rows: one reduction is cheapest
+        cnt = c.sum(-1)
     else:                                     # many rows: slice adds beat a short-axis reduce
         c = c.view(np.int8)
-        i = c[..., 0] + c[..., 1]
-        for k in range(2, km):
-            i = i + c[..., k]
-    ic = np.minimum(np.maximum(i, 1), table.seg_hi)                  # segment [ic-1, ic]
-    idx = np.minimum(np.maximum(ic[..., None] + _OFF, 0), table.last)   # (B, Sm, 4): p0..p3
-    flat = idx + table.base(B)
-    p = v.take(flat)
-    tt = t.take(flat[..., 1:3])
-    t1 = tt[..., 0]
-    den = tt[..., 1] - t1
-    den = np.where(den > 0.0, den, 1.0)
-    u = np.minimum(np.maximum((ph - t1) / den, 0.0), 1.0)
-    p0, p1, p2, p3 = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
-    m1 = 0.5 * (p2 - p0)
-    m2 = 0.5 * (p3 - p1)
+        cnt = c[..., 0] + c[..., 1]
+        for k in range(2, table.Km):
+            cnt = cnt + c[..., k]
+    g = segs.seg.take(cnt + table.base(B), axis=1)                   # (6, B, Sm)
+    u = (phi[:, None] - g[4]) / g[5]
     u2 = u * u
     u3 = u2 * u
-    val = p1 * (2 * u3 - 3 * u2 + 1) + m1 * (u3 - 2 * u2 + u) + p2 * (-2 * u3 + 3 * u2) + m2 * (u3 - u2)
-    lastf = table.base(B)[..., 0] + table.last[:, 0]
-    val = np.where(ph >= t.take(lastf), v.take(lastf), val)
-    out[:, :Sm] = np.where(ph <= tm[..., 0], v[:, :Sm, 0], val)
+    h = _C3 * u3 + _C2 * u2                                          # (4, B, Sm)
+    h[0] += 1.0
+    h[1] += u
+    pr = g[:4] * h                                                   # p1 h00, m1 h10, p2 h01, m2 h11
+    np.add(pr[0] + pr[1] + pr[2], pr[3], out=out[:, :Sm])
     return out
+
+
+def eval_splines(table: SplineTable, t: np.ndarray, v: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """Evaluate all splines of padded knots t, v (B, S, K) at phi (B,) -> (B, S + 2), the two
+    extra columns being the constants 0 (column S) and 1 (column S + 1). As in SimBiCon the
+    end tests come first: phi <= t_0 gives p_0, phi >= t_last gives p_last."""
+    return eval_segments(table, table.segments(t, v), phi)
 
 
 def _sorted_knots(knots, default: float, what: str):

@@ -68,6 +68,7 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
     col = 0
     fcol = 0
     state_specs = []
+    signs = []                                       # per state: (2, its splines) ±1
     for si, st in enumerate(ref.states):
         if st.index != si:
             raise MusclegaitError(f"controller {ref.name!r}: state {si} has index {st.index} "
@@ -83,11 +84,11 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
         comps = [(ti, ci, co) for ti, tr in enumerate(trajs) for ci, co in enumerate(tr.components)]
         Nc = len(comps)
         cmax = max([len(tr.components) for tr in trajs] + [1])
-        comp_sign = np.ones((2, Nc + 1))
+        comp_sign = np.ones((2, Nc))
         comp_pad = np.full((T + 1, cmax), Nc, dtype=np.int64)
         comp_axes = np.zeros((T + 1, cmax, 3))
         comp_axes[..., 0] = 1.0
-        fb_comp, fb_axis = [], []
+        fb_pos, fb_axis = [], []
         for k, (ti, ci, co) in enumerate(comps):
             what = f"state {si} trajectory {trajs[ti].joint!r} component {ci}"
             comp_pad[ti, ci] = k
@@ -99,12 +100,16 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
             elif co.reverse_on is not None:
                 raise MusclegaitError(f"{what}: reverse_on {co.reverse_on!r} must be 'left', 'right' or None")
             if co.feedback is not None:
-                fb_comp.append(k)
+                fb_pos.append(ci * (T + 1) + ti)
                 fb_axis.append(_unit(co.feedback.axis, f"{what} feedback"))
-        Nf = len(fb_comp)
+        Nf = len(fb_pos)
         comp_cols = np.arange(col, col + Nc + 1)          # the last is fixed up below (zero)
         strength_cols = np.arange(col + Nc, col + Nc + T + 1)   # idem (one)
         dv_cols = tuple(range(col + Nc + T, col + Nc + T + 4))
+        sign = np.ones((2, Nc + T + 4))
+        sign[:, :Nc] = comp_sign
+        sign[RIGHT, [Nc + T, Nc + T + 2]] = -1.0           # x of d0, v0 (README §4.2)
+        signs.append(sign)
         col += Nc + T + 4
         fb_slice = slice(fcol, fcol + Nf)
         fcol += Nf
@@ -127,12 +132,11 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
         state_specs.append(StateSpec(
             index=si, duration_col=si, next_state=nxt, foot_down=st.transition == "footDown",
             stance_rule=STANCE_CODES[st.stance], traj_names=tuple(tr.joint for tr in trajs),
-            n_traj=T, comp_cols=comp_cols, comp_sign=comp_sign, comp_pad=comp_pad,
-            comp_axes=np.ascontiguousarray(np.moveaxis(comp_axes, -1, 0)),
-            strength_cols=strength_cols, fb_comp=np.array(fb_comp, dtype=np.int64),
+            n_traj=T, theta_cols=comp_cols[comp_pad.T], mono=_monomials(comp_axes),
+            strength_cols=strength_cols, fb_pos=np.array(fb_pos, dtype=np.int64),
             fb_axis=np.ascontiguousarray(np.array(fb_axis).reshape(Nf, 3).T),
-            fb_slice=fb_slice, dv_cols=dv_cols, row_map=row_map, has_traj=has_traj,
-            char_frame=char_frame))
+            fb_slice=fb_slice, fb_off=np.array([[dv_cols[0], -1, dv_cols[1]], [dv_cols[2], -1, dv_cols[3]]]),
+            row_map=row_map, has_traj=has_traj, char_frame=char_frame))
 
     if ref.starting_stance is None:
         starting = -1
@@ -147,27 +151,63 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
     knots, canon_labels, _, fb_labels = controller_splines(ref)
     n_canon = np.array([len(k) for k in knots])
     order = SplineTable.order_multi_first(n_canon)        # table column c holds canonical order[c]
-    column = np.empty_like(order)
-    column[order] = np.arange(len(order))                 # canonical index -> table column
     table = SplineTable(n_canon[order], int(n_canon.max()))
+    S = table.S
+    column = np.append(np.argsort(order), [S, S + 1])      # canonical (then 0, 1) -> value column
     for i, s in enumerate(state_specs):
-        s.comp_cols[:-1] = column[s.comp_cols[:-1]]
-        s.comp_cols[-1] = table.S             # the constant columns appended by eval_splines
-        s.strength_cols[:-1] = column[s.strength_cols[:-1]]
-        s.strength_cols[-1] = table.S + 1
-        state_specs[i] = replace(s, dv_cols=tuple(int(column[c]) for c in s.dv_cols))
+        # canonical index -> value column; past the state's components the constant 0, past
+        # its strengths the constant 1, the missing y of d0 and v0 the 0
+        theta = np.where(s.theta_cols == s.strength_cols[0], S, column[s.theta_cols])
+        strength = column[s.strength_cols]
+        strength[-1] = S + 1
+        state_specs[i] = replace(s, theta_cols=theta, strength_cols=strength,
+                                 fb_off=np.where(s.fb_off < 0, S, column[s.fb_off]))
+    sign = np.ones((2, S + 2))
+    sign[:, :S] = np.concatenate(signs, axis=1)[:, order]
+    R = nj + 1
+    bodies = np.concatenate([jchild, [root]])
+    first = np.cumsum([0] + [s.n_traj + 1 for s in state_specs])
+    row_traj = np.concatenate([s.row_map + f for s, f in zip(state_specs, first)])      # (2 ns, R)
+    char = np.concatenate([s.char_frame for s in state_specs])
+    row_has = np.concatenate([np.pad(s.has_traj, ((0, 0), (0, 1))) for s in state_specs])
+    parent = np.concatenate([jparent, [nb + 1]])                    # the root row: root frame
     return ControlSpec(
         nj=nj, nb=nb, joint_names=jnames, root_body=root, hips=hips,
         hip_child=jchild[hips], feet=feet,
         root_children=np.flatnonzero(jparent == root),
-        joint_parent=jparent,
-        row_child=np.concatenate([jchild, [root]]),
-        row_frame=np.concatenate([jparent, [nb + 1]]),
-        row_frame_w=np.concatenate([jparent, [nb]]),
+        joint_parent=jparent, row_child=bodies, row_traj=row_traj, row_has=row_has,
+        row_frame=np.where(char, nb, parent),
+        row_parent_w=np.where(char | (np.arange(R) == nj), 0.0, 1.0),
         states=tuple(state_specs),
         next_state=np.array([s.next_state for s in state_specs]),
         foot_down=np.array([s.foot_down for s in state_specs]),
         stance_rule=np.array([s.stance_rule for s in state_specs]),
         start_state=start_state, starting_stance=starting,
-        splines=table, spline_order=order, spline_labels=tuple(canon_labels[i] for i in order),
+        splines=table, spline_sign=sign, batch_tables={},
+        traj_strength=np.concatenate([s.strength_cols for s in state_specs]),
+        spline_order=order, spline_labels=tuple(canon_labels[i] for i in order),
         fb_labels=tuple(fb_labels), row_labels=jnames + ("root",))
+
+
+def _monomials(axes: np.ndarray) -> np.ndarray:
+    """(T, C, 3) component axes -> (2^C, 4, T): the product q_C-1 ⊗ ... ⊗ q_0 of rotations
+    q_c = cos_c + sin_c (0, a_c) is sum_m mono[m] x_0[b_0] ... x_C-1[b_C-1] with x = (cos, sin)
+    and m = the bits b_0 ... b_C-1 (b_0 the highest): mono[m] = e_C-1 ⊗ ... ⊗ e_0, e_c = 1 or
+    (0, a_c) by b_c."""
+    T, C, _ = axes.shape
+    out = np.zeros((2 ** C, 4, T))
+    for m in range(2 ** C):
+        for t in range(T):
+            q = np.array([1.0, 0.0, 0.0, 0.0])
+            for c in range(C):
+                if m >> (C - 1 - c) & 1:
+                    q = _qmul(np.concatenate([[0.0], axes[t, c]]), q)
+            out[m, :, t] = q
+    return out
+
+
+def _qmul(a, b):
+    a0, a1, a2, a3 = a
+    b0, b1, b2, b3 = b
+    return np.array([a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3, a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+                     a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1, a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0])

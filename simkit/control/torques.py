@@ -1,189 +1,182 @@
 """SimBiCon's joint torques for B bipeds at once (README §4.2–4.7): targets from the splines
 and balance feedback, PD on quaternions, the root's make-up torque through the hips.
-Internally component-first (`simkit.control.rotations`)."""
+Internally component-first (`simkit.control.rotations`). At small B the cost is the number of
+NumPy calls, so every stage is a few gathers from static index tables (`derived`) and whole-
+array formulas, the same for every batch size."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
+from simkit.control.derived import batch_of, values_of
 from simkit.control.params import ControlParams, ControlState
-from simkit.control.rotations import (aos, heading_quat, mat_t_vec, mat_vec, qconj_mul, qmul,
-                                      quat_to_mat, soa)
-from simkit.control.spec import (FADE_H_MAX, FADE_H_MIN, GRAVITY, LEFT, RIGHT, ZERO_TOL, ControlSpec,
+from simkit.control.rotations import mat_t_vec, mat_vec, qconj_mul, qmul, quat_to_mat
+from simkit.control.spec import (FADE_H_MAX, FADE_H_MIN, GRAVITY, LEFT, ZERO_TOL, ControlSpec,
                                  StateSpec)
-from simkit.control.splines import eval_splines
+from simkit.control.splines import eval_segments
+
+_LR = np.array([LEFT, 1 - LEFT])
 
 
 @dataclass
 class ControlInputs:
     """What `compute_torques` reads of the simulator (world frame, leading B): body_quat
     (B, nb, 4), body_omega (B, nb, 3), body_pos (B, nb, 3) CoMs, com and com_vel (B, 3),
-    foot_force (B, 2, 3) on [left, right] foot + toes."""
+    foot_force (B, 2, 3) on [left, right] foot + toes; body_rot (B, nb, 3, 3) the
+    orientations as matrices, or None to compute them from body_quat."""
     body_quat: np.ndarray
     body_omega: np.ndarray
     body_pos: np.ndarray
     com: np.ndarray
     com_vel: np.ndarray
     foot_force: np.ndarray
+    body_rot: np.ndarray | None = None
 
 
-def _state_targets(st: StateSpec, params: ControlParams, spl: np.ndarray, stance: np.ndarray,
-                   dv: np.ndarray, rows: np.ndarray, nj: int):
-    """Targets of one FSM state for every biped (as if all were in it). spl (B, S) spline
-    values, dv (3, B, 2) [d, v] in the character frame.
-
-    Returns target (4, B, R) per row (relative for parent-relative rows, in the character or
-    root frame otherwise), char_frame (B, R), has_traj (B, nj), joint strength (B, nj), root
-    strength (B,)."""
-    B = spl.shape[0]
-    theta = spl.take(st.comp_cols, axis=1) * st.comp_sign[stance]         # (B, Nc+1), last = 0
-    if len(st.fb_comp):
-        dx, dz, vx, vz = st.dv_cols
-        rel = dv.copy()                                # (3, B, 2): d - d0, v - v0 (x, y, z)
-        rel[0] -= spl[:, [dx, vx]] * np.where(stance == RIGHT, -1.0, 1.0)[:, None]   # x of d0, v0
-        rel[2] -= spl[:, [dz, vz]]                     # is negated in right stance (README §4.2)
-        p = rel[..., None] * st.fb_axis[:, None, None, :]
-        proj = p[0] + p[1] + p[2]                                             # (B, 2, Nf)
-        fs = st.fb_slice
-        # clamp as SimBiCon does: to the min first, then to the max
-        pd = np.minimum(np.maximum(proj[:, 0], params.fb_d_min[:, fs]), params.fb_d_max[:, fs])
-        pv = np.minimum(np.maximum(proj[:, 1], params.fb_v_min[:, fs]), params.fb_v_max[:, fs])
-        theta[:, st.fb_comp] += pd * params.fb_cd[:, fs] + pv * params.fb_cv[:, fs]
-    half = 0.5 * theta                       # rot(θ, axis) = (cos θ/2, sin θ/2 · axis)
-    qc = np.empty((4, B) + st.comp_pad.shape)                              # (4, B, T+1, Cmax)
-    qc[0] = np.cos(half)[:, st.comp_pad]
-    np.multiply(np.sin(half)[:, st.comp_pad], st.comp_axes[:, None], out=qc[1:])
-    q = qc[..., 0]
-    for c in range(1, qc.shape[-1]):
-        q = qmul(qc[..., c], q)                                             # q_N ⋯ q_1
-    T1 = st.n_traj + 1                       # trajectory T is the identity (all padding)
-    idx = st.row_map[stance]                                                # (B, R)
-    flat = idx + rows[:, None] * T1
-    target = q.reshape(4, B * T1).take(flat, axis=1)                        # (4, B, R)
-    strength = spl.take(st.strength_cols, axis=1).reshape(-1)               # (B*(T+1),)
-    return (target, st.char_frame[stance], st.has_traj[stance], strength.take(flat[:, :nj]),
-            strength.take(flat[:, nj]))
+def _trajectories(st: StateSpec, fb, val: np.ndarray, dv: np.ndarray) -> np.ndarray:
+    """Every trajectory's target of one FSM state, for every biped (as if all were in it).
+    val (B, S + 2) signed spline values, dv (B, 2, 3) [d; v] in the character frame, fb the
+    state's (lo, hi, gain) -> (4, B, T+1) (trajectory T: the identity)."""
+    B = val.shape[0]
+    theta = val.take(st.theta_cols, axis=1)                         # (B, Cmax, T+1)
+    if len(st.fb_pos):
+        lo, hi, gain = fb
+        p = (dv - val.take(st.fb_off, axis=1))[..., None] * st.fb_axis   # (B, 2, 3, Nf)
+        proj = p[:, :, 0] + p[:, :, 1] + p[:, :, 2]                 # (d - d0, v - v0)·axis
+        g = np.minimum(np.maximum(proj, lo), hi) * gain             # clamp to the min, then the max
+        theta.reshape(B, -1)[:, st.fb_pos] += g[:, 0] + g[:, 1]
+    half = 0.5 * theta                      # rot(θ, a) = (cos θ/2, sin θ/2 a), then q_C ⋯ q_1
+    x = np.empty((2,) + theta.shape)        # as sum_m mono[m] · (one cos or sin per component)
+    np.cos(half, out=x[0])
+    np.sin(half, out=x[1])
+    m = x[:, :, 0]
+    for c in range(1, x.shape[2]):
+        m = (m[:, None] * x[None, :, :, c]).reshape((-1,) + m.shape[1:])
+    p = m[:, None] * st.mono[:, :, None, :]                         # (2^C, 4, B, T+1)
+    while p.shape[0] > 1:
+        p = p[:p.shape[0] // 2] + p[p.shape[0] // 2:]
+    return p[0]
 
 
 def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlState, kin,
                     targets: bool = True):
     """SimBiCon torques for B bipeds.
 
-    kin (world frame, batched): body_quat (B, nb, 4), body_omega (B, nb, 3), body_pos (B, nb, 3)
-    body CoM positions, com (B, 3), com_vel (B, 3), foot_force (B, 2, 3) [left, right].
+    kin (world frame, batched, a ControlInputs): body_quat (B, nb, 4), body_omega (B, nb, 3),
+    body_pos (B, nb, 3) body CoM positions, com (B, 3), com_vel (B, 3), foot_force (B, 2, 3)
+    [left, right], optionally body_rot (B, nb, 3, 3).
     Returns torque (B, nj, 3): world-frame torque on each joint's child body (−torque on its
     parent); targets (B, nj, 4): target relative orientations q_parent*·q_child_desired (None
-    when targets=False: they are only for recording and cost ~10% of the step at B = 1).
-    Updates cstate.strength (persistent strengths). Internally component-first (control_math)."""
-    nj, nb = spec.nj, spec.nb
-    bq = soa(kin.body_quat)                                                 # (4, B, nb)
-    bw = soa(kin.body_omega)                                                # (3, B, nb)
+    when targets=False: they are only for recording).
+    Updates cstate.strength (persistent strengths). Internally component-first."""
+    nj, nb, R = spec.nj, spec.nb, spec.R
     stance = cstate.stance
     B = stance.shape[0]
-    rows = np.arange(B)
-    phi = np.minimum(cstate.phase, 1.0)
+    val_t, bat = values_of(spec, params), batch_of(spec, B)
+    code = spec.code_of(cstate.state, stance)
 
-    # 1. character frame, d and v (README §4.2)
-    qh = heading_quat(bq[:, :, spec.root_body])                            # (4, B)
-    cos_h = (qh[0] * qh[0] - qh[2] * qh[2])[:, None]      # a pure yaw: R = [[c 0 s] [0 1 0] [-s 0 c]]
-    sin_h = (2.0 * qh[0] * qh[2])[:, None]
-    foot = kin.body_pos[rows, spec.feet[stance]]
-    world = np.empty((3, B, 2))                                            # d, v in world
-    world[:, :, 0], world[:, :, 1] = (kin.com - foot).T, kin.com_vel.T
-    dv = np.empty((3, B, 2))
-    dv[0] = cos_h * world[0] - sin_h * world[2]
-    dv[1] = world[1]
-    dv[2] = sin_h * world[0] + cos_h * world[2]
+    # 1. character frame (README §4.2): the frames of the targets are the bodies, the heading
+    # q_h (swing–twist of the pelvis about +y: normalised (w, 0, y, 0)) and the root frame
+    quat = np.empty((B, nb + 2, 4))
+    quat[:, :nb] = kin.body_quat
+    quat[:, nb:] = 0.0
+    wy = kin.body_quat[:, spec.root_body, ::2]                       # (B, 2) w, y of the pelvis
+    sq = wy * wy
+    n = np.sqrt(sq[:, 0] + sq[:, 1])
+    ok = n > 1e-12
+    if ok.all():
+        qh = np.divide(wy, n[:, None], out=quat[:, nb, ::2])
+    else:                                    # upside down (w = y = 0): the identity
+        qh = quat[:, nb, ::2]
+        qh[...] = np.where(ok[:, None], wy / np.where(ok, n, 1.0)[:, None], [1.0, 0.0])
+    half = 0.5 * params.desired_heading      # heading control: rot(desiredHeading, y)
+    np.cos(half, out=quat[:, nb + 1, 0])
+    np.sin(half, out=quat[:, nb + 1, 2])
+    if not params.heading_control.all():
+        quat[:, nb + 1] = np.where(params.heading_control[:, None], quat[:, nb + 1], quat[:, nb])
+    sq = qh * qh
+    cos_h = (sq[:, 0] - sq[:, 1])[:, None]   # a pure yaw: R = [[c 0 s] [0 1 0] [-s 0 c]]
+    sin_h = (2.0 * qh[:, 0] * qh[:, 1])[:, None]
+    world = np.empty((B, 2, 3))                                      # [d; v] in world
+    np.subtract(kin.com, kin.body_pos[bat.rows, spec.feet[stance]], out=world[:, 0])
+    world[:, 1] = kin.com_vel
+    dv = np.empty((B, 2, 3))                                         # in the character frame
+    np.subtract(cos_h * world[..., 0], sin_h * world[..., 2], out=dv[..., 0])
+    dv[..., 1] = world[..., 1]
+    np.add(sin_h * world[..., 0], cos_h * world[..., 2], out=dv[..., 2])
 
-    # 2-4. trajectories -> targets
-    spl = eval_splines(spec.splines, params.knot_t, params.knot_v, phi)
+    # 2-4. every spline at min(φ, 1), signed per stance; trajectories -> targets per row
+    val = eval_segments(spec.splines, val_t.segments, np.minimum(cstate.phase, 1.0))
+    val *= spec.spline_sign.take(stance, axis=0)
     if spec.n_states == 1:
-        target, cf, has, jstr, sroot = _state_targets(spec.states[0], params, spl, stance, dv, rows, nj)
+        traj = _trajectories(spec.states[0], val_t.fb[0], val, dv)
     else:
-        target = cf = has = jstr = sroot = None
-        for s in spec.states:
-            out = _state_targets(s, params, spl, stance, dv, rows, nj)
-            if target is None:
-                target, cf, has, jstr, sroot = out
-                continue
-            m = cstate.state == s.index
-            target = np.where(m[:, None], out[0], target)
-            cf = np.where(m[:, None], out[1], cf)
-            has = np.where(m[:, None], out[2], has)
-            jstr = np.where(m[:, None], out[3], jstr)
-            sroot = np.where(m, out[4], sroot)
-    cstate.strength = np.where(has, jstr, cstate.strength)
-
-    # the frame of each row's target: parent body, heading (character frame) or root frame
-    half = 0.5 * params.desired_heading
-    q_des = np.zeros((4, B))
-    q_des[0], q_des[2] = np.cos(half), np.sin(half)
-    root_frame = np.where(params.heading_control, q_des, qh)
-    qe = np.concatenate((bq, qh[:, :, None], root_frame[:, :, None]), 2).reshape(4, B * (nb + 2))
-    frame = qe.take(np.where(cf, nb, spec.row_frame) + rows[:, None] * (nb + 2), axis=1)
-    we = np.concatenate((bw, np.zeros((3, B, 1))), 2).reshape(3, B * (nb + 1))
-    w_frame = we.take(np.where(cf, nb, spec.row_frame_w) + rows[:, None] * (nb + 1), axis=1)
+        traj = np.concatenate([_trajectories(s, fb, val, dv) for s, fb in zip(spec.states, val_t.fb)], 2)
+    rows_t = spec.row_traj.take(code, axis=0) + bat.traj_base          # (B, R) flat
+    target = traj.reshape(4, -1).take(rows_t, axis=1)                 # (4, B, R)
+    row_str = val.take(spec.traj_strength, axis=1).reshape(-1).take(rows_t)   # (B, R)
+    strength = np.empty((B, R))              # persistent strengths (README §8.6); the root row 1
+    strength[:, :nj] = cstate.strength
+    strength[:, nj] = 1.0
+    strength = np.where(spec.row_has.take(code, axis=0), row_str, strength)
+    cstate.strength = strength[:, :nj]
 
     # 5. PD on quaternions, all R rows at once (README §4.4), in child coordinates
-    q_child = bq.take(spec.row_child, axis=2)                          # (4, B, R)
+    flat_q = quat.reshape(-1)
+    q_child = flat_q.take(bat.q_child)                                # (4, B, R)
+    frame = flat_q.take(bat.q_base + spec.row_frame.take(code, axis=0) * 4)
     q_des_w = qmul(frame, target)               # desired world orientation of each child
     q_err = qconj_mul(q_child, q_des_w)
-    r_child = quat_to_mat(q_child)                                          # (3, 3, B, R)
-    w_rel = mat_t_vec(r_child, bw.take(spec.row_child, axis=2) - w_frame)
+    rot = getattr(kin, "body_rot", None)
+    r_child = quat_to_mat(q_child) if rot is None else rot.reshape(-1).take(bat.r_child)   # (3, 3, B, R)
+    w = kin.body_omega.reshape(-1).take(bat.omega)                   # (2, 3, B, R) child, parent
+    w_rel = mat_t_vec(r_child, w[0] - w[1] * spec.row_parent_w.take(code, axis=0))
     v = q_err[1:]
-    sin_t = np.minimum(np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]), 1.0)
-    nz = sin_t >= ZERO_TOL                      # IS_ZERO(sinθ): no proportional term
-    ang = 2.0 * np.arcsin(sin_t)
-    fac = np.where(nz, (1.0 / np.where(nz, sin_t, 1.0)) * ang * params.kp
-                   * np.where(q_err[0] < 0, -1.0, 1.0), 0.0)
-    strength = np.concatenate((cstate.strength, np.ones((B, 1))), 1)
-    scale = soa(params.scale)                                               # (3, B, R)
-    tau = (v * fac - params.kd * w_rel) * (strength * scale)
-    lim = scale * params.max_torque
-    tau = np.minimum(np.maximum(tau, -lim), lim)
-    tau_w = mat_vec(r_child, tau)                                           # (3, B, R) world
+    vv = v * v
+    sin_t = np.minimum(np.sqrt(vv[0] + vv[1] + vv[2]), 1.0)
+    # IS_ZERO(sinθ): no proportional term (θ/sinθ -> 0)
+    fac = 2.0 * np.arcsin(sin_t) / np.where(sin_t >= ZERO_TOL, sin_t, np.inf)
+    fac *= np.where(q_err[0] < 0, -params.kp, params.kp)
+    tau = (v * fac - params.kd * w_rel) * (strength * val_t.scale)
+    tau = mat_vec(r_child, np.minimum(np.maximum(tau, val_t.neg_lim), val_t.lim))   # (3, B, R) world
 
     # 6. root make-up torque through the hips (README §4.7)
-    make_up = -tau_w[:, :, nj]
+    make_up = -tau[:, :, nj]
     for j in spec.root_children:
-        make_up = make_up - tau_w[:, :, j]
-    if (params.root_predictive_torque_scale != 0.0).any():
+        make_up = make_up - tau[:, :, j]
+    if val_t.predictive:
         pred = np.zeros((3, B))
-        pred[2] = params.root_predictive_torque_scale * GRAVITY * dv[0, :, 0]
-        make_up = make_up - mat_vec(quat_to_mat(qh), pred)
+        pred[2] = params.root_predictive_torque_scale * GRAVITY * dv[:, 0, 0]
+        make_up = make_up - mat_vec(quat_to_mat(quat[:, nb].T), pred)
     fy = kin.foot_force[:, :, 1]                   # vertical force on [left, right] foot + toes
-    left = stance == LEFT
-    f_st = np.where(left, fy[:, 0], fy[:, 1])
+    st_mask = stance[:, None] == _LR                                  # (B, 2): [lHip, rHip] is the stance hip
+    left = st_mask[:, 0]
     total = fy[:, 0] + fy[:, 1]
     none = np.abs(total) < ZERO_TOL
-    ratio = np.where(none, -1.0, f_st / np.where(none, 1.0, total))   # -1: no contact
-    s_root = np.where(ratio < 0, 0.0, np.minimum(np.maximum(sroot, 0.0), 1.0))
-    share = np.empty((B, 2))                                          # [lHip, rHip]
-    other = 1.0 - ratio
-    share[:, 0] = np.where(left, ratio, other)
-    share[:, 1] = np.where(left, other, ratio)
-    tau_h = tau_w[:, :, spec.hips] + make_up[:, :, None] * share * s_root[:, None]   # (3, B, 2)
-    damping = params.stance_hip_damping
-    if (damping > 0).any():
-        wy = bw[1, :, spec.root_body] - bw[1, rows, spec.hip_child[stance]]
+    ratio = np.where(none, -1.0, np.where(left, fy[:, 0], fy[:, 1]) / np.where(none, 1.0, total))
+    s_root = np.where(ratio < 0, 0.0, np.minimum(np.maximum(row_str[:, nj], 0.0), 1.0))
+    share = np.where(st_mask, ratio[:, None], (1.0 - ratio)[:, None])
+    tau_h = tau.take(spec.hips, axis=2) + make_up[:, :, None] * share * s_root[:, None]   # (3, B, 2)
+    if val_t.damping is not None:           # stance-hip yaw damping, |w| <= maxVelocity
+        wy = w[0, 1, :, nj] - np.where(left, w[0, 1, :, spec.hips[0]], w[0, 1, :, spec.hips[1]])
         wmax = params.stance_hip_max_velocity
-        wy = np.minimum(np.maximum(wy, -wmax), wmax)                  # |w| <= maxVelocity
-        tau_h[1, rows, stance] += np.where(damping > 0, damping * wy * np.abs(wy), 0.0)
-    r_hip = r_child[:, :, :, spec.hips]
-    lim_h = lim[:, :, spec.hips]
-    tau_h = mat_vec(r_hip, np.minimum(np.maximum(mat_t_vec(r_hip, tau_h), -lim_h), lim_h))
-    torque = tau_w[:, :, :nj]
+        wy = np.minimum(np.maximum(wy, -wmax), wmax)
+        tau_h[1] += (val_t.damping * wy * np.abs(wy))[:, None] * st_mask
+    r_hip = r_child.take(spec.hips, axis=3)
+    tau_h = mat_vec(r_hip, np.minimum(np.maximum(mat_t_vec(r_hip, tau_h), val_t.neg_lim_h), val_t.lim_h))
+    torque = tau[:, :, :nj]
     torque[:, :, spec.hips] = tau_h
     h = (np.minimum(np.maximum(kin.body_pos[:, spec.root_body, 1], FADE_H_MIN), FADE_H_MAX)
          - FADE_H_MIN) / (FADE_H_MAX - FADE_H_MIN)
-    torque = torque * h[:, None]
+    out = np.multiply(torque.transpose(1, 2, 0), h[:, None, None], out=np.empty((B, nj, 3)))
 
     if not targets:
-        return aos(torque), None
+        return out, None
     # targets relative to the (current) parent, for recording
-    rel = qconj_mul(bq.take(spec.joint_parent, axis=2), q_des_w[:, :, :nj])
-    return aos(torque), aos(np.where(cf[:, :nj], rel, target[:, :, :nj]))
+    rel = qconj_mul(flat_q.take(bat.q_parent), q_des_w[:, :, :nj])
+    cf = spec.row_parent_w.take(code, axis=0)[:, :nj] == 0.0
+    return out, np.where(cf, rel, target[:, :, :nj]).transpose(1, 2, 0).copy()
 
 
 def stage(model, params, data, targets: bool = False):
@@ -194,7 +187,7 @@ def stage(model, params, data, targets: bool = False):
         data.torque = data.targets = None
         return data
     kin = data.kin
-    inputs = ControlInputs(kin.quat, kin.omega, kin.pos, data.com, data.com_vel, data.foot_force)
+    inputs = ControlInputs(kin.quat, kin.omega, kin.pos, data.com, data.com_vel, data.foot_force, kin.R)
     data.torque, data.targets = compute_torques(params.control_spec, params.control, data.control,
                                                 inputs, targets=targets)
     return data

@@ -1,0 +1,60 @@
+"""Tables `compute_torques` and `advance_control` build once and reuse every step: per batch of
+values (`values_of`: kept by the ControlParams, whose source arrays are read-only) and per
+batch size (`batch_of`: index arrays of the gathers, kept by the ControlSpec)."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from simkit.control.params import ControlParams
+from simkit.control.spec import ControlSpec
+
+
+def values_of(spec: ControlSpec, params: ControlParams) -> SimpleNamespace:
+    """segments (splines.Segments), scale (3, B, R), lim / neg_lim (3, B, R) ±scale·maxTorque
+    and their hip columns lim_h / neg_lim_h (3, B, 2), per state the feedback clamps and gains
+    (lo, hi, gain), each (B, 2, Nf) [d; v], damping (B,) max(stanceHipDamping, 0) or None
+    when no biped damps, predictive: whether some biped has a rootPredictiveTorqueScale,
+    rate: dt -> dt / duration (B, n_states)."""
+    return params.derived(lambda p: _build(spec, p))
+
+
+def _build(spec: ControlSpec, p: ControlParams) -> SimpleNamespace:
+    scale = np.ascontiguousarray(p.scale.transpose(2, 0, 1))
+    lim = scale * p.max_torque
+    fb = []
+    for st in spec.states:
+        f = st.fb_slice
+        fb.append((np.stack([p.fb_d_min[:, f], p.fb_v_min[:, f]], 1),
+                   np.stack([p.fb_d_max[:, f], p.fb_v_max[:, f]], 1),
+                   np.stack([p.fb_cd[:, f], p.fb_cv[:, f]], 1)))
+    lim_h = np.ascontiguousarray(lim[:, :, spec.hips])
+    damping = p.stance_hip_damping
+    return SimpleNamespace(
+        segments=spec.splines.segments(p.knot_t, p.knot_v), scale=scale, lim=lim, neg_lim=-lim,
+        lim_h=lim_h, neg_lim_h=-lim_h, fb=fb,
+        damping=np.maximum(damping, 0.0) if (damping > 0).any() else None,
+        predictive=bool((p.root_predictive_torque_scale != 0.0).any()), rate={})
+
+
+def batch_of(spec: ControlSpec, B: int) -> SimpleNamespace:
+    """Flat gather indices for B bipeds: rows (B,); q_child (4, B, R) into the (B, nb + 2, 4)
+    quaternions [bodies, heading, root frame]; q_base (4, B, 1) the start of each biped's
+    there; q_parent (4, B, nj); omega (2, 3, B, R) the child's and the parent's into
+    (B, nb, 3); r_child (3, 3, B, R) into (B, nb, 3, 3); traj_base (B, 1) per biped start of
+    the (B, sum of T+1) trajectories."""
+    t = spec.batch_tables.get(B)
+    if t is None:
+        rows = np.arange(B)
+        n4 = (spec.nb + 2) * 4
+        q_base = np.arange(4)[:, None, None] + rows[None, :, None] * n4
+        parent = np.append(spec.joint_parent, 0)                  # the root row: masked out
+        w = np.arange(3)[None, :, None, None] + rows[None, None, :, None] * (spec.nb * 3)
+        t = spec.batch_tables[B] = SimpleNamespace(
+            rows=rows, q_base=q_base, q_child=q_base + spec.row_child * 4,
+            q_parent=q_base + spec.joint_parent * 4,
+            omega=w + np.stack([spec.row_child, parent])[:, None, None, :] * 3,
+            r_child=(np.arange(9).reshape(3, 3, 1, 1) + (rows[:, None] * spec.nb + spec.row_child) * 9),
+            traj_base=rows[:, None] * sum(s.n_traj + 1 for s in spec.states))
+    return t
