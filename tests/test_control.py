@@ -477,10 +477,10 @@ def test_per_biped_values_change_only_their_row():
     kin3 = type(kin)(**{k: np.repeat(v, 3, 0) for k, v in vars(kin).items()})
     t0, _ = compute_torques(spec, params, cs, kin3)
     np.testing.assert_array_equal(t0[0], t0[1])
-    knot_v = params.knot_v.copy()            # tabulated values are read-only: new params
+    knot_v, kp = params.knot_v.copy(), params.kp.copy()   # tabulated: read-only, new params
     knot_v[1] += 0.05
-    params = dataclasses.replace(params, knot_v=knot_v)
-    params.kp[2] *= 2
+    kp[2] *= 2
+    params = dataclasses.replace(params, knot_v=knot_v, kp=kp)
     t1, _ = compute_torques(spec, params, cs, kin3)
     np.testing.assert_array_equal(t1[0], t0[0])
     assert np.abs(t1[1] - t0[1]).max() > 1.0 and np.abs(t1[2] - t0[2]).max() > 1.0

@@ -8,15 +8,15 @@ from types import SimpleNamespace
 import numpy as np
 
 from simkit.control.params import ControlParams
-from simkit.control.spec import ControlSpec
+from simkit.control.spec import LEFT, RIGHT, ControlSpec
 
 
 def values_of(spec: ControlSpec, params: ControlParams) -> SimpleNamespace:
     """segments (splines.Segments), scale (3, B, R), lim / neg_lim (3, B, R) ±scale·maxTorque
-    and their hip columns lim_h / neg_lim_h (3, B, 2), per state the feedback clamps and gains
+    and those of the hips lim_h / neg_lim_h (2, 3, B), kp2 / neg_kp2 (B, R) ±2 kp, per state the feedback clamps and gains
     (lo, hi, gain), each (B, 2, Nf) [d; v], damping (B,) max(stanceHipDamping, 0) or None
     when no biped damps, predictive: whether some biped has a rootPredictiveTorqueScale,
-    rate: dt -> dt / duration (B, n_states)."""
+    rate: dt -> dt / duration (B, n_states), neg_max_velocity (B,) -stanceHipMaxVelocity."""
     return params.derived(lambda p: _build(spec, p))
 
 
@@ -29,21 +29,25 @@ def _build(spec: ControlSpec, p: ControlParams) -> SimpleNamespace:
         fb.append((np.stack([p.fb_d_min[:, f], p.fb_v_min[:, f]], 1),
                    np.stack([p.fb_d_max[:, f], p.fb_v_max[:, f]], 1),
                    np.stack([p.fb_cd[:, f], p.fb_cv[:, f]], 1)))
-    lim_h = np.ascontiguousarray(lim[:, :, spec.hips])
+    lim_h = np.ascontiguousarray(lim[:, :, spec.hips].transpose(2, 0, 1))
     damping = p.stance_hip_damping
     return SimpleNamespace(
         segments=spec.splines.segments(p.knot_t, p.knot_v), scale=scale, lim=lim, neg_lim=-lim,
-        lim_h=lim_h, neg_lim_h=-lim_h, fb=fb,
+        lim_h=lim_h, neg_lim_h=-lim_h, fb=fb, kp2=2.0 * p.kp, neg_kp2=-2.0 * p.kp,
         damping=np.maximum(damping, 0.0) if (damping > 0).any() else None,
-        predictive=bool((p.root_predictive_torque_scale != 0.0).any()), rate={})
+        predictive=bool((p.root_predictive_torque_scale != 0.0).any()), rate={},
+        neg_max_velocity=-p.stance_hip_max_velocity)
 
 
 def batch_of(spec: ControlSpec, B: int) -> SimpleNamespace:
     """Flat gather indices for B bipeds: rows (B,); q_child (4, B, R) into the (B, nb + 2, 4)
     quaternions [bodies, heading, root frame]; q_base (4, B, 1) the start of each biped's
     there; q_parent (4, B, nj); omega (2, 3, B, R) the child's and the parent's into
-    (B, nb, 3); r_child (3, 3, B, R) into (B, nb, 3, 3); traj_base (B, 1) per biped start of
-    the (B, sum of T+1) trajectories."""
+    (B, nb, 3); r_child (2, 3, 3, B, R) R and R^T of the children and r_hips (2, 2, 3, 3, B)
+    those of the thighs, into (B, nb, 3, 3); make_up (6, 3, B) into the (3, B, R) torques: the
+    root row, the root's children, the hips; left_right (2, 1); traj_base (B, 1) per biped start of
+    the (B, sum of T+1) trajectories; val_base (B, 1) of the (B, W) values; fb_off per state
+    (3, B, 2) its d0, v0 values."""
     t = spec.batch_tables.get(B)
     if t is None:
         rows = np.arange(B)
@@ -51,10 +55,18 @@ def batch_of(spec: ControlSpec, B: int) -> SimpleNamespace:
         q_base = np.arange(4)[:, None, None] + rows[None, :, None] * n4
         parent = np.append(spec.joint_parent, 0)                  # the root row: masked out
         w = np.arange(3)[None, :, None, None] + rows[None, None, :, None] * (spec.nb * 3)
+        ij = np.arange(3)[:, None] * 3 + np.arange(3)             # R_ij, then R^T_ij = R_ji
+        r = np.stack([ij, ij.T])[..., None, None] + (rows[:, None] * spec.nb + spec.row_child) * 9
+        hips = np.stack([ij, ij.T])[:, None, :, :, None] + (rows * spec.nb + spec.hip_child[:, None])[None, :, None, None] * 9
+        mk = np.concatenate([[spec.nj], spec.root_children, spec.hips])
         t = spec.batch_tables[B] = SimpleNamespace(
             rows=rows, q_base=q_base, q_child=q_base + spec.row_child * 4,
             q_parent=q_base + spec.joint_parent * 4,
             omega=w + np.stack([spec.row_child, parent])[:, None, None, :] * 3,
-            r_child=(np.arange(9).reshape(3, 3, 1, 1) + (rows[:, None] * spec.nb + spec.row_child) * 9),
-            traj_base=rows[:, None] * sum(s.n_traj + 1 for s in spec.states))
+            r_child=r, r_hips=hips,
+            make_up=mk[:, None, None] + np.arange(3)[:, None] * (B * spec.R) + rows * spec.R,
+            left_right=np.array([[LEFT], [RIGHT]]),
+            traj_base=rows[:, None] * sum(s.n_traj + 1 for s in spec.states),
+            val_base=rows[:, None] * spec.n_values,
+            fb_off=[s.fb_off[:, None, :] + rows[:, None] * spec.n_values for s in spec.states])
     return t

@@ -36,9 +36,10 @@ class ControlParams:
     def __post_init__(self):
         # `compute_torques` keeps tables built from these (`derived`): they must not change in
         # place (make a new ControlParams, e.g. dataclasses.replace, to change them)
-        for a in (self.max_torque, self.scale, self.knot_t, self.knot_v, self.fb_cd, self.fb_cv,
+        for a in (self.kp, self.max_torque, self.scale, self.knot_t, self.knot_v, self.fb_cd, self.fb_cv,
                   self.fb_d_min, self.fb_d_max, self.fb_v_min, self.fb_v_max, self.duration,
-                  self.stance_hip_damping, self.root_predictive_torque_scale):
+                  self.stance_hip_damping, self.stance_hip_max_velocity,
+                  self.root_predictive_torque_scale):
             a.flags.writeable = False
 
     @property

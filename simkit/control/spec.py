@@ -35,13 +35,15 @@ class StateSpec:
     n_traj: int
     theta_cols: np.ndarray        # (Cmax, T+1) spline-value column of each trajectory's components
                                   # (padding: the constant 0); trajectory T is the identity
-    mono: np.ndarray              # (2^Cmax, 4, T+1) q = sum over the products of one cos or sin
+    mono: np.ndarray              # (2^Cmax, 4, 1, T+1) q = sum over the products of one cos or sin
                                   # per component (mono[m]) of these quaternions (see structure)
     strength_cols: np.ndarray     # (T+1,) spline-value columns of the strengths, then the constant 1
-    fb_pos: np.ndarray            # (Nf,) flat index into (Cmax, T+1) of each component with feedback
-    fb_axis: np.ndarray           # (3, Nf) unit feedbackProjectionAxis, component-first
+    fb_cols: np.ndarray           # (Nf,) value column of each component with feedback (its
+                                  # feedback-adjusted value goes to column S + 2 + fb_slice)
+    fb_axis: np.ndarray           # (3, 1, 1, Nf) unit feedbackProjectionAxis, component-first
     fb_slice: slice               # columns of the ControlParams.fb_* arrays
-    fb_off: np.ndarray            # (2, 3) spline-value columns of d0 and v0 (x, the 0, z)
+    fb_out: slice                 # value columns of the feedback-adjusted components
+    fb_off: np.ndarray            # (3, 2) value columns of d0 and v0 (x, the 0, z), component-first
     row_map: np.ndarray           # (2, R) per stance: trajectory driving each row, T = none
     has_traj: np.ndarray          # (2, nj) bool: the joint has a trajectory (its strength updates)
     char_frame: np.ndarray        # (2, R) bool: target is in the character frame (root row False)
@@ -63,9 +65,11 @@ class ControlSpec:
     # per code = 2 state + stance (`code_of`):
     row_traj: np.ndarray          # (2 n_states, R) trajectory of each row among all states' (the
                                   # states' T+1 trajectories one after another)
-    row_has: np.ndarray           # (2 n_states, R) bool: the row's strength comes from a trajectory
-    row_frame: np.ndarray         # (2 n_states, R) index into [bodies..., heading, root frame]: the
-                                  # frame of the row's target
+    row_strength: np.ndarray      # (2 n_states, R + 1) value column of each row's strength (its
+                                  # trajectory's, else the persisted one, the root row 1), then
+                                  # the root trajectory's strength
+    row_frame: np.ndarray         # (2 n_states, R) 4 × index into [bodies..., heading, root frame]:
+                                  # the frame of the row's target (its first component)
     row_parent_w: np.ndarray      # (2 n_states, R) 1.0 where the target is relative to the parent
                                   # (the frame turns with the parent's angular velocity), else 0.0
     states: tuple[StateSpec, ...]
@@ -77,7 +81,8 @@ class ControlSpec:
     splines: SplineTable
     spline_sign: np.ndarray       # (2, S + 2) per stance ±1 on every spline value: reverseTarget-
                                   # AngleOnStance, and x of d0, v0 negated in right stance
-    traj_strength: np.ndarray     # (sum of T+1,) spline-value column of every trajectory's strength
+    n_values: int                 # W: columns of compute_torques' per-step values: the S splines,
+                                  # 0, 1, the F feedback-adjusted components, the nj persisted strengths
     batch_tables: dict            # B -> index tables of `compute_torques` (built on first use)
     spline_order: np.ndarray      # (S,) canonical spline index (controller_splines) of each table column
     spline_labels: tuple[str, ...]

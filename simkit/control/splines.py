@@ -140,15 +140,16 @@ _C3 = np.array([2.0, 1.0, -2.0, 1.0])[:, None, None]
 _C2 = np.array([-3.0, -2.0, 3.0, -1.0])[:, None, None]
 
 
-def eval_segments(table: SplineTable, segs: Segments, phi: np.ndarray) -> np.ndarray:
-    """All splines at phi (B,) -> (B, S + 2): columns in table order, then the constants 0, 1.
+def eval_segments(table: SplineTable, segs: Segments, phi: np.ndarray, width: int = 0) -> np.ndarray:
+    """All splines at phi (B,) -> (B, max(S + 2, width)): columns in table order, then the
+    constants 0, 1 (further columns left for the caller).
 
     Same arithmetic as `catmull_rom` (u = (phi - t1)/(t2 - t1), the Hermite polynomial summed
     in its order); every element depends on its own biped only."""
     B = phi.shape[0]
     Sm = table.Sm
-    out = np.empty((B, table.S + 2))
-    out[:, Sm:] = segs.const
+    out = np.empty((B, max(table.S + 2, width)))
+    out[:, Sm:table.S + 2] = segs.const
     if not Sm:
         return out
     c = segs.tc <= phi[:, None, None]                                # (B, Sm, Km)

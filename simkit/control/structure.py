@@ -88,7 +88,7 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
         comp_pad = np.full((T + 1, cmax), Nc, dtype=np.int64)
         comp_axes = np.zeros((T + 1, cmax, 3))
         comp_axes[..., 0] = 1.0
-        fb_pos, fb_axis = [], []
+        fb_pos, fb_axis = [], []                      # flat (component slot, trajectory)
         for k, (ti, ci, co) in enumerate(comps):
             what = f"state {si} trajectory {trajs[ti].joint!r} component {ci}"
             comp_pad[ti, ci] = k
@@ -132,10 +132,11 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
         state_specs.append(StateSpec(
             index=si, duration_col=si, next_state=nxt, foot_down=st.transition == "footDown",
             stance_rule=STANCE_CODES[st.stance], traj_names=tuple(tr.joint for tr in trajs),
-            n_traj=T, theta_cols=comp_cols[comp_pad.T], mono=_monomials(comp_axes),
-            strength_cols=strength_cols, fb_pos=np.array(fb_pos, dtype=np.int64),
-            fb_axis=np.ascontiguousarray(np.array(fb_axis).reshape(Nf, 3).T),
-            fb_slice=fb_slice, fb_off=np.array([[dv_cols[0], -1, dv_cols[1]], [dv_cols[2], -1, dv_cols[3]]]),
+            n_traj=T, theta_cols=comp_cols[comp_pad.T], mono=_monomials(comp_axes)[:, :, None, :],
+            strength_cols=strength_cols,
+            fb_axis=np.ascontiguousarray(np.array(fb_axis).reshape(Nf, 3).T)[:, None, None, :],
+            fb_slice=fb_slice, fb_out=fb_slice, fb_cols=np.array(fb_pos, dtype=np.int64),   # fixed up below
+            fb_off=np.array([[dv_cols[0], dv_cols[2]], [-1, -1], [dv_cols[1], dv_cols[3]]]),
             row_map=row_map, has_traj=has_traj, char_frame=char_frame))
 
     if ref.starting_stance is None:
@@ -153,14 +154,19 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
     order = SplineTable.order_multi_first(n_canon)        # table column c holds canonical order[c]
     table = SplineTable(n_canon[order], int(n_canon.max()))
     S = table.S
-    column = np.append(np.argsort(order), [S, S + 1])      # canonical (then 0, 1) -> value column
+    E = S + 2 + len(fb_labels)             # value columns: splines, 0, 1, components with
+    column = np.append(np.argsort(order), [S, S + 1])   # feedback, persisted strengths (nj)
     for i, s in enumerate(state_specs):
         # canonical index -> value column; past the state's components the constant 0, past
-        # its strengths the constant 1, the missing y of d0 and v0 the 0
-        theta = np.where(s.theta_cols == s.strength_cols[0], S, column[s.theta_cols])
+        # its strengths the constant 1, the missing y of d0 and v0 the 0; the components with
+        # feedback take their feedback-adjusted columns
+        theta = np.ascontiguousarray(np.where(s.theta_cols == s.strength_cols[0], S, column[s.theta_cols]))
+        fb_cols = theta.reshape(-1)[s.fb_cols]
+        fb_out = slice(S + 2 + s.fb_slice.start, S + 2 + s.fb_slice.stop)
+        theta.reshape(-1)[s.fb_cols] = np.arange(fb_out.start, fb_out.stop)
         strength = column[s.strength_cols]
         strength[-1] = S + 1
-        state_specs[i] = replace(s, theta_cols=theta, strength_cols=strength,
+        state_specs[i] = replace(s, theta_cols=theta, strength_cols=strength, fb_cols=fb_cols, fb_out=fb_out,
                                  fb_off=np.where(s.fb_off < 0, S, column[s.fb_off]))
     sign = np.ones((2, S + 2))
     sign[:, :S] = np.concatenate(signs, axis=1)[:, order]
@@ -169,22 +175,24 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
     first = np.cumsum([0] + [s.n_traj + 1 for s in state_specs])
     row_traj = np.concatenate([s.row_map + f for s, f in zip(state_specs, first)])      # (2 ns, R)
     char = np.concatenate([s.char_frame for s in state_specs])
-    row_has = np.concatenate([np.pad(s.has_traj, ((0, 0), (0, 1))) for s in state_specs])
+    traj_strength = np.concatenate([s.strength_cols for s in state_specs])[row_traj]
+    has = np.concatenate([s.has_traj for s in state_specs])
+    row_strength = np.concatenate([np.where(has, traj_strength[:, :nj], E + np.arange(nj)),
+                                   np.full((len(has), 1), S + 1), traj_strength[:, nj:]], axis=1)
     parent = np.concatenate([jparent, [nb + 1]])                    # the root row: root frame
     return ControlSpec(
         nj=nj, nb=nb, joint_names=jnames, root_body=root, hips=hips,
         hip_child=jchild[hips], feet=feet,
         root_children=np.flatnonzero(jparent == root),
-        joint_parent=jparent, row_child=bodies, row_traj=row_traj, row_has=row_has,
-        row_frame=np.where(char, nb, parent),
+        joint_parent=jparent, row_child=bodies, row_traj=row_traj, row_strength=row_strength,
+        row_frame=np.where(char, nb, parent) * 4,
         row_parent_w=np.where(char | (np.arange(R) == nj), 0.0, 1.0),
         states=tuple(state_specs),
         next_state=np.array([s.next_state for s in state_specs]),
         foot_down=np.array([s.foot_down for s in state_specs]),
         stance_rule=np.array([s.stance_rule for s in state_specs]),
         start_state=start_state, starting_stance=starting,
-        splines=table, spline_sign=sign, batch_tables={},
-        traj_strength=np.concatenate([s.strength_cols for s in state_specs]),
+        splines=table, spline_sign=sign, n_values=E + nj, batch_tables={},
         spline_order=order, spline_labels=tuple(canon_labels[i] for i in order),
         fb_labels=tuple(fb_labels), row_labels=jnames + ("root",))
 

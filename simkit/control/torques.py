@@ -12,11 +12,10 @@ import numpy as np
 from simkit.control.derived import batch_of, values_of
 from simkit.control.params import ControlParams, ControlState
 from simkit.control.rotations import mat_t_vec, mat_vec, qconj_mul, qmul, quat_to_mat
-from simkit.control.spec import (FADE_H_MAX, FADE_H_MIN, GRAVITY, LEFT, ZERO_TOL, ControlSpec,
-                                 StateSpec)
+from simkit.control.spec import FADE_H_MAX, FADE_H_MIN, GRAVITY, ZERO_TOL, ControlSpec, StateSpec
 from simkit.control.splines import eval_segments
 
-_LR = np.array([LEFT, 1 - LEFT])
+_S_YAW = np.array([-2.0, 2.0])
 
 
 @dataclass
@@ -34,26 +33,24 @@ class ControlInputs:
     body_rot: np.ndarray | None = None
 
 
-def _trajectories(st: StateSpec, fb, val: np.ndarray, dv: np.ndarray) -> np.ndarray:
+def _trajectories(st: StateSpec, fb, fb_off: np.ndarray, val: np.ndarray, dv: np.ndarray) -> np.ndarray:
     """Every trajectory's target of one FSM state, for every biped (as if all were in it).
-    val (B, S + 2) signed spline values, dv (B, 2, 3) [d; v] in the character frame, fb the
-    state's (lo, hi, gain) -> (4, B, T+1) (trajectory T: the identity)."""
-    B = val.shape[0]
-    theta = val.take(st.theta_cols, axis=1)                         # (B, Cmax, T+1)
-    if len(st.fb_pos):
+    val (B, W) signed values (`ControlSpec.n_values`: this fills the state's feedback-adjusted
+    columns), dv (3, B, 2) [d, v] in the character frame, fb the state's (lo, hi, gain),
+    fb_off its (3, B, 2) flat indices of d0, v0 -> (4, B, T+1) (trajectory T: the identity)."""
+    if len(st.fb_cols):                    # θ += cd·clamp((d - d0)·a) + cv·clamp((v - v0)·a)
         lo, hi, gain = fb
-        p = (dv - val.take(st.fb_off, axis=1))[..., None] * st.fb_axis   # (B, 2, 3, Nf)
-        proj = p[:, :, 0] + p[:, :, 1] + p[:, :, 2]                 # (d - d0, v - v0)·axis
-        g = np.minimum(np.maximum(proj, lo), hi) * gain             # clamp to the min, then the max
-        theta.reshape(B, -1)[:, st.fb_pos] += g[:, 0] + g[:, 1]
-    half = 0.5 * theta                      # rot(θ, a) = (cos θ/2, sin θ/2 a), then q_C ⋯ q_1
-    x = np.empty((2,) + theta.shape)        # as sum_m mono[m] · (one cos or sin per component)
-    np.cos(half, out=x[0])
+        p = (dv - val.reshape(-1).take(fb_off))[..., None] * st.fb_axis   # (3, B, 2, Nf)
+        g = np.minimum(np.maximum(p[0] + p[1] + p[2], lo), hi) * gain   # clamp to the min, then the max
+        np.add(val.take(st.fb_cols, axis=1), g[:, 0] + g[:, 1], out=val[:, st.fb_out])
+    half = 0.5 * val.take(st.theta_cols, axis=1)                      # (B, Cmax, T+1)
+    x = np.empty((2,) + half.shape)         # rot(θ, a) = (cos θ/2, sin θ/2 a); q_C ⋯ q_1 as
+    np.cos(half, out=x[0])                  # sum_m mono[m] · (one cos or sin per component)
     np.sin(half, out=x[1])
     m = x[:, :, 0]
     for c in range(1, x.shape[2]):
         m = (m[:, None] * x[None, :, :, c]).reshape((-1,) + m.shape[1:])
-    p = m[:, None] * st.mono[:, :, None, :]                         # (2^C, 4, B, T+1)
+    p = m[:, None] * st.mono                                        # (2^C, 4, B, T+1)
     while p.shape[0] > 1:
         p = p[:p.shape[0] // 2] + p[p.shape[0] // 2:]
     return p[0]
@@ -95,81 +92,85 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     np.sin(half, out=quat[:, nb + 1, 2])
     if not params.heading_control.all():
         quat[:, nb + 1] = np.where(params.heading_control[:, None], quat[:, nb + 1], quat[:, nb])
+    # d = x_com - x_stanceFoot, v = v_com in the character frame: a yaw, (x, z) -> c (x, z) +
+    # s (-z, x) with c = w² - y², s = 2 w y
     sq = qh * qh
-    cos_h = (sq[:, 0] - sq[:, 1])[:, None]   # a pure yaw: R = [[c 0 s] [0 1 0] [-s 0 c]]
-    sin_h = (2.0 * qh[:, 0] * qh[:, 1])[:, None]
-    world = np.empty((B, 2, 3))                                      # [d; v] in world
+    cos_h = (sq[:, 0] - sq[:, 1])[:, None, None]
+    sin_h = qh[:, :1] * (qh[:, 1:] * _S_YAW)                        # (B, 2) (-s, s)
+    world = np.empty((B, 2, 3))
     np.subtract(kin.com, kin.body_pos[bat.rows, spec.feet[stance]], out=world[:, 0])
     world[:, 1] = kin.com_vel
-    dv = np.empty((B, 2, 3))                                         # in the character frame
-    np.subtract(cos_h * world[..., 0], sin_h * world[..., 2], out=dv[..., 0])
+    dv = np.empty((B, 2, 3))
     dv[..., 1] = world[..., 1]
-    np.add(sin_h * world[..., 0], cos_h * world[..., 2], out=dv[..., 2])
+    np.add(cos_h * world[..., ::2], sin_h[:, None] * world[..., ::-2], out=dv[..., ::2])
+    dv = dv.transpose(2, 0, 1)                                       # (3, B, 2) [d, v]
 
     # 2-4. every spline at min(φ, 1), signed per stance; trajectories -> targets per row
-    val = eval_segments(spec.splines, val_t.segments, np.minimum(cstate.phase, 1.0))
-    val *= spec.spline_sign.take(stance, axis=0)
+    val = eval_segments(spec.splines, val_t.segments, np.minimum(cstate.phase, 1.0), spec.n_values)
+    S2 = spec.splines.S + 2
+    val[:, :S2] *= spec.spline_sign.take(stance, axis=0)
     if spec.n_states == 1:
-        traj = _trajectories(spec.states[0], val_t.fb[0], val, dv)
+        traj = _trajectories(spec.states[0], val_t.fb[0], bat.fb_off[0], val, dv)
     else:
-        traj = np.concatenate([_trajectories(s, fb, val, dv) for s, fb in zip(spec.states, val_t.fb)], 2)
-    rows_t = spec.row_traj.take(code, axis=0) + bat.traj_base          # (B, R) flat
-    target = traj.reshape(4, -1).take(rows_t, axis=1)                 # (4, B, R)
-    row_str = val.take(spec.traj_strength, axis=1).reshape(-1).take(rows_t)   # (B, R)
-    strength = np.empty((B, R))              # persistent strengths (README §8.6); the root row 1
-    strength[:, :nj] = cstate.strength
-    strength[:, nj] = 1.0
-    strength = np.where(spec.row_has.take(code, axis=0), row_str, strength)
+        traj = np.concatenate([_trajectories(s, fb, off, val, dv)
+                               for s, fb, off in zip(spec.states, val_t.fb, bat.fb_off)], 2)
+    target = traj.reshape(4, -1).take(spec.row_traj.take(code, axis=0) + bat.traj_base, axis=1)
+    # strengths: the trajectory's where the row has one, else the persisted one (README
+    # §8.6), the root row 1; then the root trajectory's (for the make-up torque)
+    val[:, spec.n_values - nj:] = cstate.strength
+    strength = val.reshape(-1).take(spec.row_strength.take(code, axis=0) + bat.val_base)   # (B, R+1)
     cstate.strength = strength[:, :nj]
-
+    s_root = strength[:, R]
+    strength = strength[:, :R]
     # 5. PD on quaternions, all R rows at once (README §4.4), in child coordinates
     flat_q = quat.reshape(-1)
     q_child = flat_q.take(bat.q_child)                                # (4, B, R)
-    frame = flat_q.take(bat.q_base + spec.row_frame.take(code, axis=0) * 4)
+    frame = flat_q.take(spec.row_frame.take(code, axis=0) + bat.q_base)
     q_des_w = qmul(frame, target)               # desired world orientation of each child
     q_err = qconj_mul(q_child, q_des_w)
     rot = getattr(kin, "body_rot", None)
-    r_child = quat_to_mat(q_child) if rot is None else rot.reshape(-1).take(bat.r_child)   # (3, 3, B, R)
+    if rot is None:
+        rot = quat_to_mat(kin.body_quat.transpose(2, 0, 1)).transpose(2, 3, 0, 1)
+    rot = rot.reshape(-1)
+    r = rot.take(bat.r_child)                                         # (2, 3, 3, B, R): R, R^T
     w = kin.body_omega.reshape(-1).take(bat.omega)                   # (2, 3, B, R) child, parent
-    w_rel = mat_t_vec(r_child, w[0] - w[1] * spec.row_parent_w.take(code, axis=0))
+    w_rel = mat_t_vec(r[0], w[0] - w[1] * spec.row_parent_w.take(code, axis=0))
     v = q_err[1:]
     vv = v * v
     sin_t = np.minimum(np.sqrt(vv[0] + vv[1] + vv[2]), 1.0)
-    # IS_ZERO(sinθ): no proportional term (θ/sinθ -> 0)
-    fac = 2.0 * np.arcsin(sin_t) / np.where(sin_t >= ZERO_TOL, sin_t, np.inf)
-    fac *= np.where(q_err[0] < 0, -params.kp, params.kp)
+    # θ/sinθ with θ = 2 asin(sinθ); IS_ZERO(sinθ): no proportional term
+    fac = np.arcsin(sin_t) / np.where(sin_t >= ZERO_TOL, sin_t, np.inf)
+    fac *= np.where(q_err[0] < 0, val_t.neg_kp2, val_t.kp2)
     tau = (v * fac - params.kd * w_rel) * (strength * val_t.scale)
-    tau = mat_vec(r_child, np.minimum(np.maximum(tau, val_t.neg_lim), val_t.lim))   # (3, B, R) world
+    tau = mat_t_vec(r[1], np.minimum(np.maximum(tau, val_t.neg_lim), val_t.lim))   # (3, B, R) world
 
-    # 6. root make-up torque through the hips (README §4.7)
-    make_up = -tau[:, :, nj]
-    for j in spec.root_children:
-        make_up = make_up - tau[:, :, j]
+    # 6. root make-up torque M = -τ_root - Σ τ_(children of the root) through the hips
+    # (README §4.7), in hip-first layout (2, 3, B) [lHip, rHip]
+    g = tau.reshape(-1).take(bat.make_up)                            # (6, 3, B), hips last
+    m = g[0:2] + g[2:4]
+    m = m[0] + m[1]                                                   # -M
     if val_t.predictive:
         pred = np.zeros((3, B))
-        pred[2] = params.root_predictive_torque_scale * GRAVITY * dv[:, 0, 0]
-        make_up = make_up - mat_vec(quat_to_mat(quat[:, nb].T), pred)
+        pred[2] = params.root_predictive_torque_scale * GRAVITY * dv[0, :, 0]
+        m = m + mat_vec(quat_to_mat(quat[:, nb].T), pred)
     fy = kin.foot_force[:, :, 1]                   # vertical force on [left, right] foot + toes
-    st_mask = stance[:, None] == _LR                                  # (B, 2): [lHip, rHip] is the stance hip
-    left = st_mask[:, 0]
+    st = bat.left_right == stance                                     # (2, B) the stance hip
     total = fy[:, 0] + fy[:, 1]
-    none = np.abs(total) < ZERO_TOL
-    ratio = np.where(none, -1.0, np.where(left, fy[:, 0], fy[:, 1]) / np.where(none, 1.0, total))
-    s_root = np.where(ratio < 0, 0.0, np.minimum(np.maximum(row_str[:, nj], 0.0), 1.0))
-    share = np.where(st_mask, ratio[:, None], (1.0 - ratio)[:, None])
-    tau_h = tau.take(spec.hips, axis=2) + make_up[:, :, None] * share * s_root[:, None]   # (3, B, 2)
+    has = np.abs(total) >= ZERO_TOL              # else no contact: no make-up torque
+    ratio = np.where(st[0], fy[:, 0], fy[:, 1]) / np.where(has, total, 1.0)
+    s_root = np.where(has & (ratio >= 0.0), np.minimum(np.maximum(s_root, 0.0), 1.0), 0.0)
+    tau_h = g[4:] - m * (np.where(st, ratio, 1.0 - ratio) * s_root)[:, None]
     if val_t.damping is not None:           # stance-hip yaw damping, |w| <= maxVelocity
-        wy = w[0, 1, :, nj] - np.where(left, w[0, 1, :, spec.hips[0]], w[0, 1, :, spec.hips[1]])
-        wmax = params.stance_hip_max_velocity
-        wy = np.minimum(np.maximum(wy, -wmax), wmax)
-        tau_h[1] += (val_t.damping * wy * np.abs(wy))[:, None] * st_mask
-    r_hip = r_child.take(spec.hips, axis=3)
-    tau_h = mat_vec(r_hip, np.minimum(np.maximum(mat_t_vec(r_hip, tau_h), val_t.neg_lim_h), val_t.lim_h))
-    torque = tau[:, :, :nj]
-    torque[:, :, spec.hips] = tau_h
+        wy = w[0, 1, :, nj] - np.where(st[0], w[0, 1, :, spec.hips[0]], w[0, 1, :, spec.hips[1]])
+        wy = np.minimum(np.maximum(wy, val_t.neg_max_velocity), params.stance_hip_max_velocity)
+        tau_h[:, 1] += (val_t.damping * wy * np.abs(wy)) * st
+    r = rot.take(bat.r_hips)                                          # (2, 2, 3, 3, B): R, R^T
+    p = r[0] * tau_h[:, :, None]                                      # clamped in the thigh frame
+    p = r[1] * np.minimum(np.maximum(p[:, 0] + p[:, 1] + p[:, 2], val_t.neg_lim_h), val_t.lim_h)[:, :, None]
+    tau[:, :, spec.hips] = (p[:, 0] + p[:, 1] + p[:, 2]).transpose(1, 2, 0)
     h = (np.minimum(np.maximum(kin.body_pos[:, spec.root_body, 1], FADE_H_MIN), FADE_H_MAX)
-         - FADE_H_MIN) / (FADE_H_MAX - FADE_H_MIN)
-    out = np.multiply(torque.transpose(1, 2, 0), h[:, None, None], out=np.empty((B, nj, 3)))
+         - FADE_H_MIN) / (FADE_H_MAX - FADE_H_MIN)                   # the height fade
+    out = np.multiply(tau[:, :, :nj].transpose(1, 2, 0), h[:, None, None], out=np.empty((B, nj, 3)))
 
     if not targets:
         return out, None
