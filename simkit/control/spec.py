@@ -37,6 +37,8 @@ class StateSpec:
                                   # (padding: the constant 0); trajectory T is the identity
     mono: np.ndarray              # (2^Cmax, 4, 1, T+1) q = sum over the products of one cos or sin
                                   # per component (mono[m]) of these quaternions (see structure)
+    mono_pick: np.ndarray         # (Cmax, 2^Cmax) the factor of component c in monomial m: row
+                                  # b_c(m)·Cmax + c of the (cos, sin) × components values
     strength_cols: np.ndarray     # (T+1,) spline-value columns of the strengths, then the constant 1
     fb_cols: np.ndarray           # (Nf,) value column of each component with feedback (its
                                   # feedback-adjusted value goes to column S + 2 + fb_slice)

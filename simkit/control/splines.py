@@ -106,13 +106,16 @@ class SplineTable:
         p2, p3 = vm[:, s, i2], vm[:, s, np.minimum(c + 1, n - 1)]
         t1 = tm[:, s, i1]
         den = tm[:, s, i2] - t1
-        seg = np.stack([p1, 0.5 * (p2 - p0), p2, 0.5 * (p3 - p1), t1, den])   # (6, B, Sm, Km+1)
+        m1, m2 = 0.5 * (p2 - p0), 0.5 * (p3 - p1)
+        # the Hermite form p1 h00 + m1 h10 + p2 h01 + m2 h11 as a cubic in u, for Horner
+        seg = np.stack([2.0 * p1 + m1 - 2.0 * p2 + m2, -3.0 * p1 - 2.0 * m1 + 3.0 * p2 - m2,
+                        m1, p1, t1, den])                              # (6, B, Sm, Km+1)
         # outside the knots and on a zero-length segment (reached only at phi = t_0 when t_0
-        # is repeated): a constant, u = 0 (den = inf), weights (1, 0, 0, 0)
+        # is repeated): a constant, u = 0 (den = inf)
         end = (c == 0) | (c >= n)
         flat = end | (den <= 0.0)
-        seg[0] = np.where(c >= n, vm[..., -1:], np.where(flat, vm[..., :1], p1))   # padding repeats p_last
-        seg[1:4] = np.where(flat, 0.0, seg[1:4])
+        seg[:3] = np.where(flat, 0.0, seg[:3])
+        seg[3] = np.where(c >= n, vm[..., -1:], np.where(flat, vm[..., :1], p1))   # padding repeats p_last
         seg[4] = np.where(flat, 0.0, t1)
         seg[5] = np.where(flat, np.inf, den)
         # count t_0 only once phi is past it: SimBiCon returns p_0 at phi <= t_0
@@ -127,25 +130,20 @@ class Segments:
 
     tc (B, Sm, Km): the multi splines' knot phases, t_0 replaced by the next float up, so that
     c = #(tc <= phi) is 0 for phi <= t_0, k for t_(k-1) <= phi < t_k and n at or past the last
-    knot; seg (6, B*Sm*(Km+1)): per count c the Hermite form (p1, m1, p2, m2, t1, t2 - t1) of
-    the segment it selects, constants at the ends; const (B, S - Sm + 2): the one-knot splines'
-    values, then the constants 0 and 1."""
+    knot; seg (6, B*Sm*(Km+1)): per count c the cubic a u³ + b u² + m1 u + p1 of the segment it
+    selects and its t1, t2 - t1 (a, b, m1, p1, t1, t2 - t1), constants at the ends; const
+    (B, S - Sm + 2): the one-knot splines' values, then the constants 0 and 1."""
     tc: np.ndarray
     seg: np.ndarray
     const: np.ndarray
-
-
-# Hermite basis in SimBiCon's form: h = C3 u^3 + C2 u^2, then + 1 (h00) and + u (h10)
-_C3 = np.array([2.0, 1.0, -2.0, 1.0])[:, None, None]
-_C2 = np.array([-3.0, -2.0, 3.0, -1.0])[:, None, None]
 
 
 def eval_segments(table: SplineTable, segs: Segments, phi: np.ndarray, width: int = 0) -> np.ndarray:
     """All splines at phi (B,) -> (B, max(S + 2, width)): columns in table order, then the
     constants 0, 1 (further columns left for the caller).
 
-    Same arithmetic as `catmull_rom` (u = (phi - t1)/(t2 - t1), the Hermite polynomial summed
-    in its order); every element depends on its own biped only."""
+    u = (phi - t1)/(t2 - t1) as `catmull_rom`, its Hermite polynomial by Horner's rule
+    (the same cubic, rounded differently: ~1e-16); every element depends on its own biped only."""
     B = phi.shape[0]
     Sm = table.Sm
     out = np.empty((B, max(table.S + 2, width)))
@@ -162,13 +160,7 @@ def eval_segments(table: SplineTable, segs: Segments, phi: np.ndarray, width: in
             cnt = cnt + c[..., k]
     g = segs.seg.take(cnt + table.base(B), axis=1)                   # (6, B, Sm)
     u = (phi[:, None] - g[4]) / g[5]
-    u2 = u * u
-    u3 = u2 * u
-    h = _C3 * u3 + _C2 * u2                                          # (4, B, Sm)
-    h[0] += 1.0
-    h[1] += u
-    pr = g[:4] * h                                                   # p1 h00, m1 h10, p2 h01, m2 h11
-    np.add(pr[0] + pr[1] + pr[2], pr[3], out=out[:, :Sm])
+    np.add(((g[0] * u + g[1]) * u + g[2]) * u, g[3], out=out[:, :Sm])
     return out
 
 

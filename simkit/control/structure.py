@@ -133,6 +133,8 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
             index=si, duration_col=si, next_state=nxt, foot_down=st.transition == "footDown",
             stance_rule=STANCE_CODES[st.stance], traj_names=tuple(tr.joint for tr in trajs),
             n_traj=T, theta_cols=comp_cols[comp_pad.T], mono=_monomials(comp_axes)[:, :, None, :],
+            mono_pick=(np.arange(2 ** cmax) >> (cmax - 1 - np.arange(cmax))[:, None] & 1) * cmax
+            + np.arange(cmax)[:, None],
             strength_cols=strength_cols,
             fb_axis=np.ascontiguousarray(np.array(fb_axis).reshape(Nf, 3).T)[:, None, None, :],
             fb_slice=fb_slice, fb_out=fb_slice, fb_cols=np.array(fb_pos, dtype=np.int64),   # fixed up below
