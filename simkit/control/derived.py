@@ -16,7 +16,7 @@ def values_of(spec: ControlSpec, params: ControlParams) -> SimpleNamespace:
     and those of the hips lim_h / neg_lim_h (2, 3, B), kp2 / neg_kp2 (B, R) ±2 kp, per state the feedback clamps and gains
     (lo, hi, gain), each (B, 2, Nf) [d; v], damping (B,) max(stanceHipDamping, 0) or None
     when no biped damps, predictive: whether some biped has a rootPredictiveTorqueScale,
-    rate: dt -> dt / duration (B, n_states), neg_max_velocity (B,) -stanceHipMaxVelocity."""
+    rate: dt -> dt / duration (n_states, B), neg_max_velocity (B,) -stanceHipMaxVelocity."""
     return params.derived(lambda p: _build(spec, p))
 
 

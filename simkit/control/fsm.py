@@ -47,17 +47,17 @@ def advance_control(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     inc = rate.get(dt)
     if inc is None:                          # T = 0: an infinite rate, a transition at once
         with np.errstate(divide="ignore"):
-            inc = rate[dt] = dt / params.duration                      # (B, n_states)
+            inc = rate[dt] = np.ascontiguousarray((dt / params.duration).T)   # (n_states, B)
     one = spec.n_states == 1
-    phase = cstate.phase + (inc[:, 0] if one else inc[np.arange(B), st])
+    phase = cstate.phase + (inc[0] if one else inc[st, np.arange(B)])
     time = cstate.time + dt
     at_end = phase >= 1.0
     if one and not spec.foot_down[0]:
         trans = at_end
     else:
         fy = foot_force[:, :, 1]
-        f_swing = np.abs(np.where(stance == LEFT, fy[:, 1], fy[:, 0]))
-        foot_down = ((phase > MIN_PHASE_FOOT_DOWN) & (f_swing > MIN_SWING_FOOT_FORCE)) | at_end
+        swing_down = np.abs(np.where(stance == LEFT, fy[:, 1], fy[:, 0])) > MIN_SWING_FOOT_FORCE
+        foot_down = (phase > MIN_PHASE_FOOT_DOWN) & swing_down | at_end
         trans = foot_down if one else np.where(spec.foot_down[st], foot_down, at_end)
     # strength is shared, not copied: compute_torques replaces the array, never writes into it
     if not trans.any():

@@ -20,9 +20,21 @@ _MUL_S = np.array([[1.0, 1.0, 1.0, 1.0], [-1.0, 1.0, -1.0, 1.0],
 _CMUL_S = _MUL_S * np.array([1.0, -1.0, -1.0, -1.0])[:, None]        # a* ⊗ b
 
 
+def _trailing(c: np.ndarray, ndim: int) -> np.ndarray:
+    """The module constant c with ndim - 1 trailing unit axes (to broadcast over the batch
+    axes), made once."""
+    key = (id(c), ndim)
+    out = _SHAPED.get(key)
+    if out is None:
+        out = _SHAPED[key] = c.reshape(c.shape + (1,) * (ndim - 1))
+    return out
+
+
+_SHAPED = {}
+
+
 def _product(a: np.ndarray, b: np.ndarray, sign: np.ndarray) -> np.ndarray:
-    tail = (1,) * (a.ndim - 1)
-    g = (a[:, None] * sign.reshape(sign.shape + tail)) * b.take(_MUL_K, axis=0)   # (4, 4, ...)
+    g = (a[:, None] * _trailing(sign, a.ndim)) * b.take(_MUL_K, axis=0)   # (4, 4, ...)
     h = g[:2] + g[2:]
     return h[0] + h[1]
 
@@ -45,10 +57,9 @@ _R_EYE = np.eye(3).reshape(9)
 
 def quat_to_mat(q: np.ndarray) -> np.ndarray:
     """(4, ...) unit quaternions -> (3, 3, ...) rotation matrices, m[i, j] = R_ij."""
-    tail = (1,) * (q.ndim - 1)
     p = (q[:, None] * (2.0 * q)[None]).reshape((16,) + q.shape[1:])     # p[4i + j] = 2 q_i q_j
-    g = p.take(_R_IDX, axis=0) * _R_SGN.reshape(_R_SGN.shape + tail)   # (2, 9, ...)
-    return ((_R_EYE.reshape((9,) + tail) + g[0]) + g[1]).reshape((3, 3) + q.shape[1:])
+    g = p.take(_R_IDX, axis=0) * _trailing(_R_SGN, q.ndim)             # (2, 9, ...)
+    return ((_trailing(_R_EYE, q.ndim) + g[0]) + g[1]).reshape((3, 3) + q.shape[1:])
 
 
 def mat_vec(m: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -15,7 +15,6 @@ from simkit.control.rotations import mat_t_vec, mat_vec, qconj_mul, qmul, quat_t
 from simkit.control.spec import FADE_H_MAX, FADE_H_MIN, GRAVITY, ZERO_TOL, ControlSpec, StateSpec
 from simkit.control.splines import eval_segments
 
-_S_YAW = np.array([-2.0, 2.0])
 
 
 @dataclass
@@ -95,18 +94,18 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     np.sin(half, out=quat[:, nb + 1, 2])
     if not params.heading_control.all():
         quat[:, nb + 1] = np.where(params.heading_control[:, None], quat[:, nb + 1], quat[:, nb])
-    # d = x_com - x_stanceFoot, v = v_com in the character frame: a yaw, (x, z) -> c (x, z) +
-    # s (-z, x) with c = w² - y², s = 2 w y
+    # d = x_com - x_stanceFoot, v = v_com in the character frame: the yaw R = [[c 0 s] [0 1 0]
+    # [-s 0 c]] with c = w² - y², s = 2 w y, transposed
     sq = qh * qh
-    cos_h = (sq[:, 0] - sq[:, 1])[:, None, None]
-    sin_h = qh[:, :1] * (qh[:, 1:] * _S_YAW)                        # (B, 2) (-s, s)
-    world = np.empty((B, 2, 3))
-    np.subtract(kin.com, kin.body_pos[bat.rows, spec.feet[stance]], out=world[:, 0])
-    world[:, 1] = kin.com_vel
-    dv = np.empty((B, 2, 3))
-    dv[..., 1] = world[..., 1]
-    np.add(cos_h * world[..., ::2], sin_h[:, None] * world[..., ::-2], out=dv[..., ::2])
-    dv = dv.transpose(2, 0, 1)                                       # (3, B, 2) [d, v]
+    c = sq[:, :1] - sq[:, 1:]
+    s = 2.0 * qh[:, :1] * qh[:, 1:]
+    world = np.empty((3, B, 2))
+    np.subtract(kin.com.T, kin.body_pos[bat.rows, spec.feet[stance]].T, out=world[:, :, 0])
+    world[:, :, 1] = kin.com_vel.T
+    dv = np.empty((3, B, 2))                                         # [d, v]
+    np.subtract(c * world[0], s * world[2], out=dv[0])
+    dv[1] = world[1]
+    np.add(s * world[0], c * world[2], out=dv[2])
 
     # 2-4. every spline at min(φ, 1), signed per stance; trajectories -> targets per row
     val = eval_segments(spec.splines, val_t.segments, np.minimum(cstate.phase, 1.0), spec.n_values)
