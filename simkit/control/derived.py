@@ -45,9 +45,8 @@ def batch_of(spec: ControlSpec, B: int) -> SimpleNamespace:
     there; q_parent (4, B, nj); omega (2, 3, B, R) the child's and the parent's into
     (B, nb, 3); r_child (2, 3, 3, B, R) R and R^T of the children and r_hips (2, 2, 3, 3, B)
     those of the thighs, into (B, nb, 3, 3); make_up (6, 3, B) into the (3, B, R) torques: the
-    root row, the root's children, the hips; left_right (2, 1); traj_base (B, 1) per biped start of
-    the (B, sum of T+1) trajectories; val_base (B, 1) of the (B, W) values; per state fb_off
-    (3, B, 2) its d0, v0 values and theta (Cmax, B, T+1) its components' angles."""
+    root row, the root's children, the hips; left_right (2, 1); val_base (B, 1) of the (B, W) values; per state fb_off
+    (3, B, 2) its d0, v0 values and theta (Cmax, T+1, B) its components' angles."""
     t = spec.batch_tables.get(B)
     if t is None:
         rows = np.arange(B)
@@ -66,8 +65,7 @@ def batch_of(spec: ControlSpec, B: int) -> SimpleNamespace:
             r_child=r, r_hips=hips,
             make_up=mk[:, None, None] + np.arange(3)[:, None] * (B * spec.R) + rows * spec.R,
             left_right=np.array([[LEFT], [RIGHT]]),
-            traj_base=rows[:, None] * sum(s.n_traj + 1 for s in spec.states),
             val_base=rows[:, None] * spec.n_values,
             fb_off=[s.fb_off[:, None, :] + rows[:, None] * spec.n_values for s in spec.states],
-            theta=[s.theta_cols[:, None, :] + rows[:, None] * spec.n_values for s in spec.states])
+            theta=[s.theta_cols[:, :, None] + rows * spec.n_values for s in spec.states])
     return t

@@ -35,7 +35,7 @@ class StateSpec:
     n_traj: int
     theta_cols: np.ndarray        # (Cmax, T+1) spline-value column of each trajectory's components
                                   # (padding: the constant 0); trajectory T is the identity
-    mono: np.ndarray              # (2^Cmax, 4, 1, T+1) q = sum over the products of one cos or sin
+    mono: np.ndarray              # (2^Cmax, 4, T+1, 1) q = sum over the products of one cos or sin
                                   # per component (mono[m]) of these quaternions (see structure)
     mono_pick: np.ndarray         # (Cmax, 2^Cmax) the factor of component c in monomial m: row
                                   # b_c(m)·Cmax + c of the (cos, sin) × components values

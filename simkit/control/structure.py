@@ -132,7 +132,7 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
         state_specs.append(StateSpec(
             index=si, duration_col=si, next_state=nxt, foot_down=st.transition == "footDown",
             stance_rule=STANCE_CODES[st.stance], traj_names=tuple(tr.joint for tr in trajs),
-            n_traj=T, theta_cols=comp_cols[comp_pad.T], mono=_monomials(comp_axes)[:, :, None, :],
+            n_traj=T, theta_cols=comp_cols[comp_pad.T], mono=_monomials(comp_axes)[..., None],
             mono_pick=(np.arange(2 ** cmax) >> (cmax - 1 - np.arange(cmax))[:, None] & 1) * cmax
             + np.arange(cmax)[:, None],
             strength_cols=strength_cols,

@@ -37,22 +37,22 @@ def _trajectories(st: StateSpec, fb, fb_off: np.ndarray, theta: np.ndarray, val:
     """Every trajectory's target of one FSM state, for every biped (as if all were in it).
     val (B, W) signed values (`ControlSpec.n_values`: this fills the state's feedback-adjusted
     columns), dv (3, B, 2) [d, v] in the character frame, fb the state's (lo, hi, gain),
-    fb_off its (3, B, 2) flat indices of d0, v0, theta its (Cmax, B, T+1) of the components'
-    angles -> (4, B, T+1) (trajectory T: the identity)."""
+    fb_off its (3, B, 2) flat indices of d0, v0, theta its (Cmax, T+1, B) of the components'
+    angles -> (4, T+1, B) (trajectory T: the identity)."""
     if len(st.fb_cols):                    # θ += cd·clamp((d - d0)·a) + cv·clamp((v - v0)·a)
         lo, hi, gain = fb
         p = (dv - val.reshape(-1).take(fb_off))[..., None] * st.fb_axis   # (3, B, 2, Nf)
         g = np.minimum(np.maximum(p[0] + p[1] + p[2], lo), hi) * gain   # clamp to the min, then the max
         np.add(val.take(st.fb_cols, axis=1), g[:, 0] + g[:, 1], out=val[:, st.fb_out])
-    half = 0.5 * val.reshape(-1).take(theta)                          # (Cmax, B, T+1)
+    half = 0.5 * val.reshape(-1).take(theta)          # (Cmax, T+1, B): the batch innermost
     x = np.empty((2,) + half.shape)         # rot(θ, a) = (cos θ/2, sin θ/2 a); q_C ⋯ q_1 as
     np.cos(half, out=x[0])                  # sum_m mono[m] · (one cos or sin per component)
     np.sin(half, out=x[1])
-    f = x.reshape((-1,) + half.shape[1:]).take(st.mono_pick, axis=0)  # (Cmax, 2^Cmax, B, T+1)
+    f = x.reshape((-1,) + half.shape[1:]).take(st.mono_pick, axis=0)  # (Cmax, 2^Cmax, T+1, B)
     m = f[0]
     for c in range(1, len(f)):
         m = m * f[c]
-    p = m[:, None] * st.mono                                          # (2^C, 4, B, T+1)
+    p = m[:, None] * st.mono                                          # (2^C, 4, T+1, B)
     while p.shape[0] > 1:
         p = p[:p.shape[0] // 2] + p[p.shape[0] // 2:]
     return p[0]
@@ -115,8 +115,8 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
         traj = _trajectories(spec.states[0], val_t.fb[0], bat.fb_off[0], bat.theta[0], val, dv)
     else:
         traj = np.concatenate([_trajectories(*a, val, dv) for a in zip(
-            spec.states, val_t.fb, bat.fb_off, bat.theta)], 2)
-    target = traj.reshape(4, -1).take(spec.row_traj.take(code, axis=0) + bat.traj_base, axis=1)
+            spec.states, val_t.fb, bat.fb_off, bat.theta)], 1)
+    target = traj.reshape(4, -1).take(spec.row_traj.take(code, axis=0) * B + bat.rows[:, None], axis=1)
     # strengths: the trajectory's where the row has one, else the persisted one (README
     # §8.6), the root row 1; then the root trajectory's (for the make-up torque)
     val[:, spec.n_values - nj:] = cstate.strength
