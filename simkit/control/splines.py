@@ -121,7 +121,7 @@ class SplineTable:
         # count t_0 only once phi is past it: SimBiCon returns p_0 at phi <= t_0
         tc = tm.copy()
         tc[..., 0] = np.nextafter(tc[..., 0], np.inf)
-        return Segments(tc, seg.reshape(6, -1), const)
+        return Segments(tc, np.ascontiguousarray(seg.reshape(6, -1).T), const)
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,7 +130,7 @@ class Segments:
 
     tc (B, Sm, Km): the multi splines' knot phases, t_0 replaced by the next float up, so that
     c = #(tc <= phi) is 0 for phi <= t_0, k for t_(k-1) <= phi < t_k and n at or past the last
-    knot; seg (6, B*Sm*(Km+1)): per count c the cubic a u³ + b u² + m1 u + p1 of the segment it
+    knot; seg (B*Sm*(Km+1), 6): per count c the cubic a u³ + b u² + m1 u + p1 of the segment it
     selects and its t1, t2 - t1 (a, b, m1, p1, t1, t2 - t1), constants at the ends; const
     (B, S - Sm + 2): the one-knot splines' values, then the constants 0 and 1."""
     tc: np.ndarray
@@ -158,9 +158,9 @@ def eval_segments(table: SplineTable, segs: Segments, phi: np.ndarray, width: in
         cnt = c[..., 0] + c[..., 1]
         for k in range(2, table.Km):
             cnt = cnt + c[..., k]
-    g = segs.seg.take(cnt + table.base(B), axis=1)                   # (6, B, Sm)
-    u = (phi[:, None] - g[4]) / g[5]
-    np.add(((g[0] * u + g[1]) * u + g[2]) * u, g[3], out=out[:, :Sm])
+    g = segs.seg.take(cnt + table.base(B), axis=0)                   # (B, Sm, 6): one row a read
+    u = (phi[:, None] - g[..., 4]) / g[..., 5]
+    np.add(((g[..., 0] * u + g[..., 1]) * u + g[..., 2]) * u, g[..., 3], out=out[:, :Sm])
     return out
 
 
