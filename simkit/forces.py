@@ -132,13 +132,11 @@ def control_forces(model: Model, kin: Kinematics, torque: np.ndarray, sources=No
     function giving which of the nj·3 padded joint DOFs each DOF takes (nv,) (nj·3: none),
     default `dof_sources`."""
     B, nj = torque.shape[:2]
-    # component-first with the batch innermost: long contiguous loops at any B
-    p = np.multiply(kin.S[:, :, :3, :].transpose(2, 3, 0, 1), torque.transpose(2, 0, 1)[:, None],
-                    out=np.empty((3, 3, B, nj)))                      # (3 world, 3 DOF, B, nj)
-    pad = np.empty(3 * B * nj + 1)
-    pad[-1] = 0.0
-    np.add(p[0] + p[1], p[2], out=pad[:-1].reshape(3, B, nj))
-    return pad.take(_gather(model, B, sources or dof_sources))
+    pad = np.empty((B, nj * 3 + 1))                                   # the padded DOFs, then a 0
+    pad[:, -1] = 0.0
+    np.matmul(np.swapaxes(kin.S[..., :3, :], -1, -2), torque[..., None],
+              out=pad[:, :-1].reshape(B, nj, 3, 1))
+    return pad.take((sources or dof_sources)(model), axis=1)
 
 
 @per_model
@@ -149,23 +147,6 @@ def dof_sources(model: Model) -> np.ndarray:
     j, k = np.nonzero(model.dof_index >= 0)
     src[model.dof_index[j, k]] = j * 3 + k
     return src
-
-
-@per_model
-def _gathers(model: Model) -> dict:
-    """(B, sources) -> `_gather`'s table."""
-    return {}
-
-
-def _gather(model: Model, B: int, sources) -> np.ndarray:
-    """(B, nv) flat indices into control_forces' (3 slots, B, nj) projections (then a zero)."""
-    g = _gathers(model).get((B, sources))
-    if g is None:
-        nj, src = model.nj, sources(model)
-        j, k = np.divmod(src, 3)
-        g = (k * B * nj + j)[None, :] + np.arange(B)[:, None] * nj
-        g = _gathers(model)[B, sources] = np.where(src == nj * 3, 3 * B * nj, g)
-    return g
 
 
 def stage(model: Model, params, data):
