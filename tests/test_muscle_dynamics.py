@@ -31,12 +31,14 @@ def _elbow_angles(model, seconds=2.0):
 
 def test_aligned_elbow_pair_with_direct_forces_equals_torque_actuation():
     """Report §7.1: arms aligned with the hinge, desired forces applied directly: the elbows move
-    as with torques (to 1e-9 over 2 s of walking)."""
+    as with torques (to 1e-8 over 2 s of walking: the two differ by rounding alone, < 1e-10 up to
+    1.75 s, which the gait then amplifies — equivalent orderings of the path arithmetic end at
+    0.6–4e-9)."""
     torque = _elbow_angles(simkit.build(GAIT))
     muscle = _elbow_angles(simkit.build(GAIT, muscles=load_muscles("elbow-pair", GAIT.biped),
                                         muscle_options={"direct": True}))
     assert np.abs(torque).max() > 0.05                   # the elbows do move
-    assert np.abs(muscle - torque).max() < 1e-9
+    assert np.abs(muscle - torque).max() < 1e-8
 
 
 def _free_flight(model):

@@ -30,26 +30,28 @@ class MuscleModel:
     seg_b: np.ndarray           # (nS,) second point
     seg_muscle: np.ndarray      # (nS,) muscle of each segment
     seg_to_muscle: np.ndarray   # (nS, nm) one-hot: sums segment lengths into MTU lengths
-    pose_to_point: np.ndarray   # (4 nb, nP): [R_b | p_b] rows of the point's body -> R_b r + p_b
-    body_to_point: np.ndarray   # (nb, nP) one-hot: the body of each point
-    point_to_segment: np.ndarray  # (nP, nS): -1 at a segment's first point, +1 at its second
-    force_seg: np.ndarray       # (nF,) segments joining different bodies (the ones that push)
-    force_muscle: np.ndarray    # (nF,) their muscles
-    force_to_point: np.ndarray  # (nF, nP) +1 at a segment's first point, -1 at its second
-    point_to_body: np.ndarray   # (nP, nb) one-hot: sums point wrenches into bodies
+    pose_to_ends: np.ndarray    # (4 nb, 2 nS): [R_b | p_b] rows -> each segment's first point
+                                # R_a r_a + p_a, then its second less its first
+    body_to_seg: np.ndarray     # (nb, nS): +1 at the second point's body, -1 at the first's
+    seg_to_body: np.ndarray     # (nS, nb): -body_to_seg.T, sums segment wrenches into bodies
     cross_seg: np.ndarray       # (nx,) segment of each crossing
-    cross_point: np.ndarray     # (nx,) its first point
     cross_joint: np.ndarray     # (nx,) joint crossed
     cross_sign: np.ndarray      # (nx,) sigma: +1 when the segment's first point is on the child side
     cross_muscle: np.ndarray    # (nx,) muscle of each crossing
     cross_average: np.ndarray   # (nx, nm) one-hot of crossings at muscle-driven joints (desired force)
     n_average: np.ndarray       # (nm,) number of such crossings per muscle
     delay_steps: np.ndarray     # (nm,) neural delay in steps
+    delay_index: np.ndarray     # (H, nm): with the ring buffer's head at h, where in a flat
+                                # (H nm) history row each muscle's delayed excitation is
     biarticular: int            # BIARTICULAR code
     static: bool                # distribution "static" (else the report's per-muscle rule)
     dof_joint: np.ndarray       # (nd,) joint of each muscle-driven DOF (not its torque_dofs)
     dof_slot: np.ndarray        # (nd,) its padded slot
-    arm_to_dof: np.ndarray      # (3 nx, nd nm): crossing arm components per slot -> R[d, m]
+    arm_to_dof: np.ndarray      # (3 nx, nd nm): crossing arms about each slot's axis -> R[d, m]
+    cross_axes: np.ndarray      # (3 slots, 3, nx) flat index in Kinematics.S of the crossed
+                                # joint's slot axes' components
+    dof_axes: np.ndarray        # (3, nd) flat index in S of each DOF's axis components
+    dof_torque: np.ndarray      # (3, nd) flat index in the (nj, 3) torques of its joint's torque
     tendon: int                 # TENDON code
     fmax: np.ndarray            # (nm,) the set's values (per-biped copies live in MuscleParams)
     l_opt: np.ndarray
@@ -122,19 +124,19 @@ def build_muscles(model, mset: MuscleSet, *, delay_scale: float = 1.0,
                                   f"muscle-driven joint ({', '.join(crossed_joints(biped, m))})")
         d = default_delay(biped, m) if m.delay is None else m.delay
         delays.append(int(round(d * delay_scale / model.dt)))
-    nm, nS, nP = len(mset.muscles), len(sa), len(pb)
+    nm, nP = len(mset.muscles), len(pb)
     sa, sb, sm = np.array(sa, int), np.array(sb, int), np.array(sm, int)
     point_body = np.array(pb, int)
     point_pos = np.array(pp, float).reshape(-1, 3)
     onehot = (point_body[None, :] == np.arange(model.nb)[:, None]).astype(float)    # (nb, nP)
-    pose = np.zeros((model.nb, 4, nP))
+    pose = np.zeros((model.nb, 4, nP))                   # [R_b | p_b] rows -> R_b r + p_b per point
     pose[:, :3] = onehot[:, None, :] * point_pos.T[None]
     pose[:, 3] = onehot
-    to_seg = np.zeros((nP, nS))
-    to_seg[sa, np.arange(nS)] -= 1.0
-    to_seg[sb, np.arange(nS)] += 1.0
-    force_seg = np.flatnonzero(point_body[sa] != point_body[sb])
-    force_to_point = -to_seg[:, force_seg].T
+    pose = pose.reshape(model.nb * 4, nP)
+    body_to_seg = onehot[:, sb] - onehot[:, sa]
+    delays = np.array(delays, int)
+    H = int(delays.max(initial=0)) + 1
+    delay_index = (np.arange(H)[:, None] - delays) % H * nm + np.arange(nm)
     xm, xact = np.array(xm, int), np.array(xact, bool)
     average = np.zeros((len(xm), nm))
     average[np.flatnonzero(xact), xm[xact]] = 1.0
@@ -142,12 +144,11 @@ def build_muscles(model, mset: MuscleSet, *, delay_scale: float = 1.0,
         names=tuple(m.name for m in mset.muscles), point_body=point_body,
         point_pos=point_pos, seg_a=sa, seg_b=sb, seg_muscle=sm,
         seg_to_muscle=(sm[:, None] == np.arange(nm)[None, :]).astype(float),
-        pose_to_point=pose.reshape(model.nb * 4, nP), body_to_point=onehot, point_to_segment=to_seg,
-        force_seg=force_seg, force_muscle=sm[force_seg], force_to_point=force_to_point,
-        point_to_body=onehot.T.copy(), cross_seg=np.array(xs, int),
-        cross_point=sa[np.array(xs, int)], cross_joint=np.array(xj, int), cross_sign=np.array(xsg),
+        pose_to_ends=np.concatenate((pose[:, sa], pose[:, sb] - pose[:, sa]), axis=1),
+        body_to_seg=body_to_seg, seg_to_body=(onehot[:, sa] - onehot[:, sb]).T.copy(), cross_seg=np.array(xs, int),
+        cross_joint=np.array(xj, int), cross_sign=np.array(xsg),
         cross_muscle=xm, cross_average=average, n_average=average.sum(0),
-        delay_steps=np.array(delays, int), biarticular=BIARTICULAR[mset.biarticular],
+        delay_steps=delays, delay_index=delay_index, biarticular=BIARTICULAR[mset.biarticular],
         static=mset.distribution == "static", **_dof_map(model, mset, np.array(xj, int), xm, xact, nm),
         tendon=TENDON[mset.tendon], fmax=np.array([m.fmax for m in mset.muscles], float),
         l_opt=np.array([m.l_opt for m in mset.muscles], float),
@@ -157,20 +158,29 @@ def build_muscles(model, mset: MuscleSet, *, delay_scale: float = 1.0,
 
 
 def _dof_map(model, mset, cross_joint, cross_muscle, active, nm) -> dict:
-    """The muscle-driven DOFs and the map from crossing arms to the (nd, nm) DOF moment arms."""
+    """The muscle-driven DOFs, the map from crossing arms (per slot) to the (nd, nm) DOF moment
+    arms, and where the slots' rotation axes and the DOFs' torques lie in a flat row of the
+    kinematics' S (nj, 6, 3) and of the torques (nj, 3)."""
     dofs = []
     for k, name in enumerate(model.joint_names):
         act = joint_actuation(mset, name)
         if act.mode == "muscle":
             dofs += [(k, s) for s in range(3) if model.dof_index[k, s] >= 0 and s not in act.torque_dofs]
     index = {d: i for i, d in enumerate(dofs)}
-    arm_to_dof = np.zeros((3 * len(cross_joint), len(dofs) * nm))
+    nx = len(cross_joint)
+    arm_to_dof = np.zeros((3 * nx, len(dofs) * nm))
     for x, (c, m) in enumerate(zip(cross_joint, cross_muscle)):
         for s in range(3):
             if active[x] and (c, s) in index:
-                arm_to_dof[3 * x + s, index[(c, s)] * nm + m] = 1.0
-    return dict(dof_joint=np.array([c for c, _ in dofs], int), dof_slot=np.array([s for _, s in dofs], int),
-                arm_to_dof=arm_to_dof)
+                arm_to_dof[s * nx + x, index[(c, s)] * nm + m] = 1.0
+    dof_joint = np.array([c for c, _ in dofs], int)
+    dof_slot = np.array([s for _, s in dofs], int)
+    comp = np.arange(3)
+    flat_S = lambda joint, row, slot: np.ravel_multi_index((joint, row, slot), (model.nj, 6, 3))
+    return dict(dof_joint=dof_joint, dof_slot=dof_slot, arm_to_dof=arm_to_dof,
+                cross_axes=flat_S(cross_joint, comp[None, :, None], comp[:, None, None]),
+                dof_axes=flat_S(dof_joint, comp[:, None], dof_slot),
+                dof_torque=dof_joint * 3 + comp[:, None])
 
 
 def _subtrees(model) -> list[set[int]]:

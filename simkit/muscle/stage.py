@@ -52,7 +52,7 @@ class MuscleParams:
 
 @dataclass
 class MuscleState:
-    """history (B, nm, H) desired activations of the last H steps, written at `head` (shared by
+    """history (B, H, nm) desired activations of the last H steps, written at `head` (shared by
     the batch: every row steps together); activation (B, nm); started: the buffer is filled."""
     history: np.ndarray
     head: int
@@ -61,7 +61,7 @@ class MuscleState:
 
     @classmethod
     def initial(cls, mm, B: int) -> MuscleState:
-        return cls(np.zeros((B, mm.nm, mm.history)), 0, np.zeros((B, mm.nm)))
+        return cls(np.zeros((B, mm.history, mm.nm)), 0, np.zeros((B, mm.nm)))
 
     def take(self, rows) -> MuscleState:
         return MuscleState(self.history[rows], self.head, self.activation[rows], self.started)
@@ -89,7 +89,7 @@ class MuscleOutputs:
 
 
 def desired_force(mm, arms: np.ndarray, torque: np.ndarray, kin=None) -> np.ndarray:
-    """F~ (B, nm) from the crossing arms (B, 3, nx) and the controller's torques (B, nj, 3).
+    """F~ (B, nm) from the crossing arms (3, B, nx) and the controller's torques (B, nj, 3).
 
     Report §5.1 steps 1–2 (distribution "report"): per crossing T~ = (r/|r|) . tau~,
     F~_k = T~/|r|, combined over a muscle's crossings of muscle-driven joints by the set's
@@ -97,8 +97,8 @@ def desired_force(mm, arms: np.ndarray, torque: np.ndarray, kin=None) -> np.ndar
     Distribution "static" (needs `kin`): `static_forces`."""
     if mm.static:
         return static_forces(mm, arms, torque, kin)
-    tau = torque.transpose(0, 2, 1)[:, :, mm.cross_joint]            # (B, 3, nx)
-    f = (arms * tau).sum(1) / np.maximum((arms * arms).sum(1), 1e-12)  # (B, nx)
+    tau = torque.take(mm.cross_joint, axis=1).transpose(2, 0, 1)     # (3, B, nx)
+    f = (arms * tau).sum(0) / np.maximum((arms * arms).sum(0), 1e-12)  # (B, nx)
     if mm.biarticular == MEAN:
         return (f @ mm.cross_average) / mm.n_average
     if mm.biarticular == CLIP:
@@ -116,13 +116,12 @@ def static_forces(mm, arms: np.ndarray, torque: np.ndarray, kin) -> np.ndarray:
     muscles' moment arms about the muscle-driven DOFs and tau_d the controller's torques about
     them, by least squares on an active set (muscles that would push are dropped, `STATIC_PASSES`
     times). Biarticular muscles then serve both joints at once, and parallel muscles share."""
-    B = arms.shape[0]
-    axes = kin.S[:, mm.cross_joint, :3, :]                             # (B, nx, 3, 3) slot axes
-    per_slot = np.einsum("bkx,bxks->bxs", arms, axes)                  # (B, nx, 3)
-    R = (per_slot.reshape(B, -1) @ mm.arm_to_dof).reshape(B, len(mm.dof_joint), mm.nm)
-    nd = len(mm.dof_joint)
-    S = kin.S[:, mm.dof_joint, :3, :].transpose(0, 1, 3, 2)[:, np.arange(nd), mm.dof_slot]   # (B, nd, 3)
-    tau_d = (torque[:, mm.dof_joint] * S).sum(-1)                      # (B, nd)
+    B, nd = arms.shape[1], len(mm.dof_joint)
+    S = kin.S.reshape(B, -1)
+    axes = S.take(mm.cross_axes, axis=1)                               # (B, 3 slots, 3, nx)
+    per_slot = (axes * arms.transpose(1, 0, 2)[:, None]).sum(2)        # (B, 3, nx) r . slot axis
+    R = (per_slot.reshape(B, -1) @ mm.arm_to_dof).reshape(B, nd, mm.nm)
+    tau_d = (S.take(mm.dof_axes, axis=1) * torque.reshape(B, -1).take(mm.dof_torque, axis=1)).sum(1)
     active = np.ones((B, 1, mm.nm))
     eye = STATIC_EPS * np.eye(len(mm.dof_joint))
     for _ in range(STATIC_PASSES):
@@ -138,11 +137,10 @@ def delayed(mm, state: MuscleState, desired: np.ndarray) -> tuple[np.ndarray, Mu
     H = mm.history
     hist = state.history
     if not state.started:
-        hist = np.repeat(desired[..., None], H, axis=-1)
+        hist = np.repeat(desired[:, None], H, axis=1)
     head = (state.head + 1) % H
-    hist[..., head] = desired
-    slots = (head - mm.delay_steps) % H
-    u = hist[:, np.arange(mm.nm), slots]
+    hist[:, head] = desired
+    u = hist.reshape(len(hist), -1).take(mm.delay_index[head], axis=1)
     return u, MuscleState(hist, head, state.activation if state.started else desired.copy(), True)
 
 
