@@ -40,9 +40,12 @@ class MuscleModel:
     cross_muscle: np.ndarray    # (nx,) muscle of each crossing
     cross_average: np.ndarray   # (nx, nm) one-hot of crossings at muscle-driven joints (desired force)
     n_average: np.ndarray       # (nm,) number of such crossings per muscle
+    one_to_one: bool            # muscles, segments and crossings coincide (each muscle a single
+                                # segment across one muscle-driven joint): the maps between them
+                                # are identities, and the stage skips them
     delay_steps: np.ndarray     # (nm,) neural delay in steps
-    delay_index: np.ndarray     # (H, nm): with the ring buffer's head at h, where in a flat
-                                # (H nm) history row each muscle's delayed excitation is
+    delay_rows: np.ndarray      # (H, nm): with the ring buffer's head at h, the row of each
+                                # muscle's delayed excitation in the (H nm, B) history
     biarticular: int            # BIARTICULAR code
     static: bool                # distribution "static" (else the report's per-muscle rule)
     dof_joint: np.ndarray       # (nd,) joint of each muscle-driven DOF (not its torque_dofs)
@@ -136,7 +139,7 @@ def build_muscles(model, mset: MuscleSet, *, delay_scale: float = 1.0,
     body_to_seg = onehot[:, sb] - onehot[:, sa]
     delays = np.array(delays, int)
     H = int(delays.max(initial=0)) + 1
-    delay_index = (np.arange(H)[:, None] - delays) % H * nm + np.arange(nm)
+    delay_rows = (np.arange(H)[:, None] - delays) % H * nm + np.arange(nm)
     xm, xact = np.array(xm, int), np.array(xact, bool)
     average = np.zeros((len(xm), nm))
     average[np.flatnonzero(xact), xm[xact]] = 1.0
@@ -148,7 +151,9 @@ def build_muscles(model, mset: MuscleSet, *, delay_scale: float = 1.0,
         body_to_seg=body_to_seg, seg_to_body=(onehot[:, sa] - onehot[:, sb]).T.copy(), cross_seg=np.array(xs, int),
         cross_joint=np.array(xj, int), cross_sign=np.array(xsg),
         cross_muscle=xm, cross_average=average, n_average=average.sum(0),
-        delay_steps=delays, delay_index=delay_index, biarticular=BIARTICULAR[mset.biarticular],
+        one_to_one=len(xm) == len(sa) == nm and bool(xact.all()) and np.array_equal(xs, sm)
+        and np.array_equal(sm, np.arange(nm)),
+        delay_steps=delays, delay_rows=delay_rows, biarticular=BIARTICULAR[mset.biarticular],
         static=mset.distribution == "static", **_dof_map(model, mset, np.array(xj, int), xm, xact, nm),
         tendon=TENDON[mset.tendon], fmax=np.array([m.fmax for m in mset.muscles], float),
         l_opt=np.array([m.l_opt for m in mset.muscles], float),

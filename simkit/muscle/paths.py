@@ -47,6 +47,11 @@ def _cross(a, b, out=None):
     return out
 
 
+def _dot(a, b):
+    """(B, n) dot products over the components of (k, B, n) arrays (einsum: no temporary)."""
+    return np.einsum("kbn,kbn->bn", a, b)
+
+
 def muscle_paths(mm, kin) -> Paths:
     """Points x = p_b + R_b r (one matrix product gives each segment's first point and its
     second point less the first, d); l_MTU = sum over segments of |d|, its rate = sum of
@@ -58,20 +63,24 @@ def muscle_paths(mm, kin) -> Paths:
     pose[..., 3] = kin.pos.transpose(2, 0, 1)
     ends = (pose.reshape(3 * B, nb * 4) @ mm.pose_to_ends).reshape(3, B, 2 * nS)
     start, d = ends[..., :nS], ends[..., nS:]
-    L = np.sqrt((d * d).sum(0))                                     # (B, nS)
+    L = np.sqrt(_dot(d, d))                                         # (B, nS)
     w = np.empty((6, B, nS))
     np.divide(d, L, out=w[3:])
     _cross(start, w[3:], out=w[:3])
     dV = (kin.V.transpose(2, 0, 1).reshape(6 * B, nb) @ mm.body_to_seg).reshape(6, B, nS)
-    rate = (w * dV).sum(0)
+    rate = _dot(w, dV)
+    if mm.one_to_one:
+        return Paths(start=start, wrench=w, length=L, velocity=rate)
     return Paths(start=start, wrench=w, length=L @ mm.seg_to_muscle, velocity=rate @ mm.seg_to_muscle)
 
 
 def crossing_arms(mm, kin, paths: Paths) -> np.ndarray:
     """(3, B, nx) moment arm of every crossing, r = sigma (p_s - j_c) x e_s (report eq. 7): the
     torque on joint c's child per newton of tension."""
-    p = paths.start.take(mm.cross_seg, axis=2) - kin.anchor.take(mm.cross_joint, axis=1).transpose(2, 0, 1)
-    r = _cross(p, paths.e.take(mm.cross_seg, axis=2))
+    start, e = paths.start, paths.e
+    if not mm.one_to_one:
+        start, e = start.take(mm.cross_seg, axis=2), e.take(mm.cross_seg, axis=2)
+    r = _cross(start - kin.anchor.take(mm.cross_joint, axis=1).transpose(2, 0, 1), e)
     r *= mm.cross_sign
     return r
 
@@ -94,6 +103,6 @@ def path_wrenches(mm, paths: Paths, tension: np.ndarray) -> np.ndarray:
     +T w on each segment's first body, -T w on its second (SPEC §4 step 8; zero where both
     points are on one body)."""
     B = tension.shape[0]
-    f = paths.wrench * tension.take(mm.seg_muscle, axis=1)                 # (6, B, nS)
+    f = paths.wrench * (tension if mm.one_to_one else tension.take(mm.seg_muscle, axis=1))  # (6, B, nS)
     nS, nb = mm.seg_to_body.shape
     return (f.reshape(6 * B, nS) @ mm.seg_to_body).reshape(6, B, nb).transpose(1, 2, 0)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from simkit.muscle import curves
-from simkit.muscle.paths import crossing_arms, muscle_paths, path_wrenches
+from simkit.muscle.paths import _dot, crossing_arms, muscle_paths, path_wrenches
 
 MEAN, POSITIVE, CLIP = 0, 1, 2
 SWITCHING, RIGID = 0, 1
@@ -52,8 +52,9 @@ class MuscleParams:
 
 @dataclass
 class MuscleState:
-    """history (B, H, nm) desired activations of the last H steps, written at `head` (shared by
-    the batch: every row steps together); activation (B, nm); started: the buffer is filled."""
+    """history (H, nm, B) desired activations of the last H steps, written at `head` (shared by
+    the batch: every row steps together; batch last, so a delayed read copies whole rows);
+    activation (B, nm); started: the buffer is filled."""
     history: np.ndarray
     head: int
     activation: np.ndarray
@@ -61,10 +62,10 @@ class MuscleState:
 
     @classmethod
     def initial(cls, mm, B: int) -> MuscleState:
-        return cls(np.zeros((B, mm.history, mm.nm)), 0, np.zeros((B, mm.nm)))
+        return cls(np.zeros((mm.history, mm.nm, B)), 0, np.zeros((B, mm.nm)))
 
     def take(self, rows) -> MuscleState:
-        return MuscleState(self.history[rows], self.head, self.activation[rows], self.started)
+        return MuscleState(self.history[..., rows], self.head, self.activation[rows], self.started)
 
 
 @dataclass
@@ -98,7 +99,9 @@ def desired_force(mm, arms: np.ndarray, torque: np.ndarray, kin=None) -> np.ndar
     if mm.static:
         return static_forces(mm, arms, torque, kin)
     tau = torque.take(mm.cross_joint, axis=1).transpose(2, 0, 1)     # (3, B, nx)
-    f = (arms * tau).sum(0) / np.maximum((arms * arms).sum(0), 1e-12)  # (B, nx)
+    f = _dot(arms, tau) / np.maximum(_dot(arms, arms), 1e-12)         # (B, nx)
+    if mm.one_to_one:                          # one crossing per muscle: nothing to combine
+        return np.maximum(f, 0.0) if mm.biarticular == CLIP else f
     if mm.biarticular == MEAN:
         return (f @ mm.cross_average) / mm.n_average
     if mm.biarticular == CLIP:
@@ -137,10 +140,10 @@ def delayed(mm, state: MuscleState, desired: np.ndarray) -> tuple[np.ndarray, Mu
     H = mm.history
     hist = state.history
     if not state.started:
-        hist = np.repeat(desired[:, None], H, axis=1)
+        hist = np.repeat(desired.T[None], H, axis=0)
     head = (state.head + 1) % H
-    hist[:, head] = desired
-    u = hist.reshape(len(hist), -1).take(mm.delay_index[head], axis=1)
+    hist[head] = desired.T
+    u = hist.reshape(H * mm.nm, -1).take(mm.delay_rows[head], axis=0).T
     return u, MuscleState(hist, head, state.activation if state.started else desired.copy(), True)
 
 
