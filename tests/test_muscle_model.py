@@ -203,6 +203,30 @@ def test_static_distribution_reproduces_the_demanded_dof_torques():
     assert np.linalg.norm(produced - demanded) < 0.2 * np.linalg.norm(over - demanded)
 
 
+@pytest.mark.parametrize("name", ["wang2012", "muscle-56"])
+def test_muscle_step_of_a_batch_equals_single_rows_bit_for_bit(name):
+    """Row b of a batch of 12 random states is its single run's, bit for bit: multi-segment
+    muscles, the static distribution's active-set passes (they stop once no row changes its set)
+    and the path products (BLAS sums a 2-D product's row in an order that depends on the rows)."""
+    from simkit.muscle.stage import MuscleParams, MuscleState, muscle_step
+    model = simkit.build(GAIT, muscles=load_muscles(name, GAIT.biped))
+    mm = model.muscles
+    rng = np.random.default_rng(7)
+    q = _random_poses(model, 12, rng, scale=0.3)
+    kin = kinematics.forward_kinematics(model, q, rng.normal(0, 1, (12, model.nv)))
+    torque = rng.normal(0, 50, (12, model.nj, 3))
+
+    def step(rows):
+        k = kin.take(rows)
+        state = MuscleState.initial(mm, len(rows))
+        state, f, out = muscle_step(mm, MuscleParams.defaults(mm, len(rows)), state, k, torque[rows], model.dt)
+        return f, out.force, out.velocity
+    batch = step(np.arange(12))
+    for b in range(12):
+        for single, rows in zip(step(np.array([b])), batch):
+            assert np.array_equal(single[0], rows[b])
+
+
 def test_static_distribution_equals_the_report_rule_for_aligned_pairs():
     """With one aligned pair per DOF (muscle-56 at the reference pose) the minimum-norm forces
     are the report's F~ = r . tau~ / |r|^2 (clamped at 0)."""

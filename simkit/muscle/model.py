@@ -29,7 +29,7 @@ class MuscleModel:
     seg_a: np.ndarray           # (nS,) first point of each segment
     seg_b: np.ndarray           # (nS,) second point
     seg_muscle: np.ndarray      # (nS,) muscle of each segment
-    seg_to_muscle: np.ndarray   # (nS, nm) one-hot: sums segment lengths into MTU lengths
+    seg_start: np.ndarray       # (nm,) first segment of each muscle (a muscle's are consecutive)
     pose_to_ends: np.ndarray    # (4 nb, 2 nS): [R_b | p_b] rows -> each segment's first point
                                 # R_a r_a + p_a, then its second less its first
     body_to_seg: np.ndarray     # (nb, nS): +1 at the second point's body, -1 at the first's
@@ -38,7 +38,8 @@ class MuscleModel:
     cross_joint: np.ndarray     # (nx,) joint crossed
     cross_sign: np.ndarray      # (nx,) sigma: +1 when the segment's first point is on the child side
     cross_muscle: np.ndarray    # (nx,) muscle of each crossing
-    cross_average: np.ndarray   # (nx, nm) one-hot of crossings at muscle-driven joints (desired force)
+    cross_start: np.ndarray     # (nm,) first crossing of each muscle (a muscle's are consecutive)
+    cross_active: np.ndarray    # (nx,) bool: the crossing is at a muscle-driven joint (desired force)
     n_average: np.ndarray       # (nm,) number of such crossings per muscle
     one_to_one: bool            # muscles, segments and crossings coincide (each muscle a single
                                 # segment across one muscle-driven joint): the maps between them
@@ -141,16 +142,15 @@ def build_muscles(model, mset: MuscleSet, *, delay_scale: float = 1.0,
     H = int(delays.max(initial=0)) + 1
     delay_rows = (np.arange(H)[:, None] - delays) % H * nm + np.arange(nm)
     xm, xact = np.array(xm, int), np.array(xact, bool)
-    average = np.zeros((len(xm), nm))
-    average[np.flatnonzero(xact), xm[xact]] = 1.0
     return MuscleModel(
         names=tuple(m.name for m in mset.muscles), point_body=point_body,
         point_pos=point_pos, seg_a=sa, seg_b=sb, seg_muscle=sm,
-        seg_to_muscle=(sm[:, None] == np.arange(nm)[None, :]).astype(float),
+        seg_start=np.searchsorted(sm, np.arange(nm)),
         pose_to_ends=np.concatenate((pose[:, sa], pose[:, sb] - pose[:, sa]), axis=1),
         body_to_seg=body_to_seg, seg_to_body=(onehot[:, sa] - onehot[:, sb]).T.copy(), cross_seg=np.array(xs, int),
         cross_joint=np.array(xj, int), cross_sign=np.array(xsg),
-        cross_muscle=xm, cross_average=average, n_average=average.sum(0),
+        cross_muscle=xm, cross_start=np.searchsorted(xm, np.arange(nm)), cross_active=xact,
+        n_average=np.bincount(xm[xact], minlength=nm).astype(float),
         one_to_one=len(xm) == len(sa) == nm and bool(xact.all()) and np.array_equal(xs, sm)
         and np.array_equal(sm, np.arange(nm)),
         delay_steps=delays, delay_rows=delay_rows, biarticular=BIARTICULAR[mset.biarticular],

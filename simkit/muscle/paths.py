@@ -3,8 +3,11 @@
 
 Arrays here are component-major, (3, B, n) or (6, B, n): a component is then one contiguous
 (B, n) block, so the elementwise work (cross products, dot products over components) runs on
-contiguous memory, and every gather or scatter over segments and bodies is one 2-D matrix
-product (k B, n) @ (n, m) with a static matrix of the MuscleModel, one BLAS call whatever B is.
+contiguous memory. Gathers and scatters are products with static matrices of the MuscleModel.
+Row b of a batch must equal its single run bit for bit, and OpenBLAS sums a row of a 2-D
+product (k B, n) @ (n, m) in an order that depends on k B; so a 2-D product is used only where
+each output is at most two terms of ±1 (exact in any order), the others are stacked (one BLAS
+call of one shape per biped) or sequential sums (`np.add.reduceat`).
 
 Everything is per segment (the line between two consecutive via points of a muscle): with x its
 first point, e its unit direction and T the tension, the segment pulls its first body with the
@@ -52,26 +55,29 @@ def _dot(a, b):
     return np.einsum("kbn,kbn->bn", a, b)
 
 
+def per_muscle(mm, per_seg: np.ndarray) -> np.ndarray:
+    """(B, nm) sums over each muscle's segments of (B, nS) values."""
+    return per_seg if mm.one_to_one else np.add.reduceat(per_seg, mm.seg_start, axis=1)
+
+
 def muscle_paths(mm, kin) -> Paths:
-    """Points x = p_b + R_b r (one matrix product gives each segment's first point and its
+    """Points x = p_b + R_b r (one product per biped gives each segment's first point and its
     second point less the first, d); l_MTU = sum over segments of |d|, its rate = sum of
     w . (V_second - V_first)."""
     B, nb = kin.pos.shape[:2]
     nS = mm.body_to_seg.shape[1]
-    pose = np.empty((3, B, nb, 4))                       # [R_b row i | p_b,i] per body
-    pose[..., :3] = kin.R.transpose(2, 0, 1, 3)
-    pose[..., 3] = kin.pos.transpose(2, 0, 1)
-    ends = (pose.reshape(3 * B, nb * 4) @ mm.pose_to_ends).reshape(3, B, 2 * nS)
+    pose = np.empty((B, 3, nb, 4))                       # [R_b row i | p_b,i] per body
+    pose[..., :3] = kin.R.transpose(0, 2, 1, 3)
+    pose[..., 3] = kin.pos.transpose(0, 2, 1)
+    ends = np.empty((3, B, 2 * nS))
+    np.matmul(pose.reshape(B, 3, nb * 4), mm.pose_to_ends, out=ends.transpose(1, 0, 2))
     start, d = ends[..., :nS], ends[..., nS:]
     L = np.sqrt(_dot(d, d))                                         # (B, nS)
     w = np.empty((6, B, nS))
     np.divide(d, L, out=w[3:])
     _cross(start, w[3:], out=w[:3])
     dV = (kin.V.transpose(2, 0, 1).reshape(6 * B, nb) @ mm.body_to_seg).reshape(6, B, nS)
-    rate = _dot(w, dV)
-    if mm.one_to_one:
-        return Paths(start=start, wrench=w, length=L, velocity=rate)
-    return Paths(start=start, wrench=w, length=L @ mm.seg_to_muscle, velocity=rate @ mm.seg_to_muscle)
+    return Paths(start=start, wrench=w, length=per_muscle(mm, L), velocity=per_muscle(mm, _dot(w, dV)))
 
 
 def crossing_arms(mm, kin, paths: Paths) -> np.ndarray:
@@ -102,7 +108,5 @@ def path_wrenches(mm, paths: Paths, tension: np.ndarray) -> np.ndarray:
     """(B, nb, 6) spatial forces (world, at the origin) of tensions (B, nm) along the paths:
     +T w on each segment's first body, -T w on its second (SPEC §4 step 8; zero where both
     points are on one body)."""
-    B = tension.shape[0]
     f = paths.wrench * (tension if mm.one_to_one else tension.take(mm.seg_muscle, axis=1))  # (6, B, nS)
-    nS, nb = mm.seg_to_body.shape
-    return (f.reshape(6 * B, nS) @ mm.seg_to_body).reshape(6, B, nb).transpose(1, 2, 0)
+    return np.matmul(f.transpose(1, 0, 2), mm.seg_to_body).transpose(0, 2, 1)

@@ -102,12 +102,13 @@ def desired_force(mm, arms: np.ndarray, torque: np.ndarray, kin=None) -> np.ndar
     f = _dot(arms, tau) / np.maximum(_dot(arms, arms), 1e-12)         # (B, nx)
     if mm.one_to_one:                          # one crossing per muscle: nothing to combine
         return np.maximum(f, 0.0) if mm.biarticular == CLIP else f
+    by_muscle = lambda x: np.add.reduceat(x, mm.cross_start, axis=1)    # sequential: batch-exact
     if mm.biarticular == MEAN:
-        return (f @ mm.cross_average) / mm.n_average
+        return by_muscle(np.where(mm.cross_active, f, 0.0)) / mm.n_average
     if mm.biarticular == CLIP:
-        return (np.maximum(f, 0.0) @ mm.cross_average) / mm.n_average
-    pos = f > 0
-    return (np.where(pos, f, 0.0) @ mm.cross_average) / np.maximum(pos @ mm.cross_average, 1.0)
+        return by_muscle(np.where(mm.cross_active, np.maximum(f, 0.0), 0.0)) / mm.n_average
+    pos = (f > 0) & mm.cross_active
+    return by_muscle(np.where(pos, f, 0.0)) / np.maximum(by_muscle(pos.astype(float)), 1.0)
 
 
 STATIC_PASSES = 4           # active-set passes: drop the muscles asked to push, solve again
@@ -122,16 +123,19 @@ def static_forces(mm, arms: np.ndarray, torque: np.ndarray, kin) -> np.ndarray:
     B, nd = arms.shape[1], len(mm.dof_joint)
     S = kin.S.reshape(B, -1)
     axes = S.take(mm.cross_axes, axis=1)                               # (B, 3 slots, 3, nx)
-    per_slot = (axes * arms.transpose(1, 0, 2)[:, None]).sum(2)        # (B, 3, nx) r . slot axis
+    per_slot = np.einsum("bskx,kbx->bsx", axes, arms)                  # (B, 3, nx) r . slot axis
     R = (per_slot.reshape(B, -1) @ mm.arm_to_dof).reshape(B, nd, mm.nm)
-    tau_d = (S.take(mm.dof_axes, axis=1) * torque.reshape(B, -1).take(mm.dof_torque, axis=1)).sum(1)
-    active = np.ones((B, 1, mm.nm))
-    eye = STATIC_EPS * np.eye(len(mm.dof_joint))
+    tau_d = np.einsum("bkd,bkd->bd", S.take(mm.dof_axes, axis=1),
+                      torque.reshape(B, -1).take(mm.dof_torque, axis=1))   # (B, nd)
+    Ra, active = R, np.ones((B, 1, mm.nm))
+    eye = STATIC_EPS * np.eye(nd)
     for _ in range(STATIC_PASSES):
-        Ra = R * active
         y = np.linalg.solve(Ra @ Ra.transpose(0, 2, 1) + eye, tau_d[..., None])
         F = (Ra.transpose(0, 2, 1) @ y)[..., 0]                        # (B, nm)
-        active = active * (F > 0)[:, None, :]
+        kept = active * (F > 0)[:, None, :]
+        if np.array_equal(kept, active):     # no row changed: further passes repeat this one
+            break
+        Ra, active = R * kept, kept
     return np.maximum(F, 0.0) * active[:, 0]
 
 
