@@ -137,7 +137,7 @@ def build_muscles(model, mset: MuscleSet, *, delay_scale: float = 1.0,
     pose[:, :3] = onehot[:, None, :] * point_pos.T[None]
     pose[:, 3] = onehot
     pose = pose.reshape(model.nb * 4, nP)
-    body_to_seg = onehot[:, sb] - onehot[:, sa]
+    body_to_seg = np.ascontiguousarray(onehot[:, sb] - onehot[:, sa])   # C order: BLAS's fast path
     delays = np.array(delays, int)
     H = int(delays.max(initial=0)) + 1
     delay_rows = (np.arange(H)[:, None] - delays) % H * nm + np.arange(nm)
@@ -146,7 +146,7 @@ def build_muscles(model, mset: MuscleSet, *, delay_scale: float = 1.0,
         names=tuple(m.name for m in mset.muscles), point_body=point_body,
         point_pos=point_pos, seg_a=sa, seg_b=sb, seg_muscle=sm,
         seg_start=np.searchsorted(sm, np.arange(nm)),
-        pose_to_ends=np.concatenate((pose[:, sa], pose[:, sb] - pose[:, sa]), axis=1),
+        pose_to_ends=np.ascontiguousarray(np.concatenate((pose[:, sa], pose[:, sb] - pose[:, sa]), axis=1)),
         body_to_seg=body_to_seg, seg_to_body=(onehot[:, sa] - onehot[:, sb]).T.copy(), cross_seg=np.array(xs, int),
         cross_joint=np.array(xj, int), cross_sign=np.array(xsg),
         cross_muscle=xm, cross_start=np.searchsorted(xm, np.arange(nm)), cross_active=xact,

@@ -98,7 +98,7 @@ def desired_force(mm, arms: np.ndarray, torque: np.ndarray, kin=None) -> np.ndar
     Distribution "static" (needs `kin`): `static_forces`."""
     if mm.static:
         return static_forces(mm, arms, torque, kin)
-    tau = torque.take(mm.cross_joint, axis=1).transpose(2, 0, 1)     # (3, B, nx)
+    tau = np.ascontiguousarray(torque.take(mm.cross_joint, axis=1).transpose(2, 0, 1))   # (3, B, nx)
     f = _dot(arms, tau) / np.maximum(_dot(arms, arms), 1e-12)         # (B, nx)
     if mm.one_to_one:                          # one crossing per muscle: nothing to combine
         return np.maximum(f, 0.0) if mm.biarticular == CLIP else f
