@@ -14,24 +14,42 @@ F_LEN = 1.8          # maximum eccentric force multiplier
 V_MAX = 10.0         # maximum shortening velocity, l_opt/s
 
 
+# In-place (augmented) operations where an array is ours: fewer temporaries per step; on scalars
+# they fall back to plain ones.
+
 def active_force_length(l_norm):
     """f_al(l~) = exp(-(l~ - 1)^2 / gamma)   (report eq. 4)."""
     d = l_norm - 1.0
-    return np.exp(-(d * d) / GAMMA)
+    d *= d
+    d /= -GAMMA
+    return np.exp(d)
 
 
 def force_velocity(v_norm):
     """f_v(v~) (report eq. 5): (v~ + vmax)/(vmax - v~/Af) when shortening (v~ <= 0), clamped at 0
     below -vmax; (f_len v~ (2 + 2/Af) + vmax (f_len - 1)) / (v~ (2 + 2/Af) + vmax (f_len - 1))
-    when lengthening, which tends to f_len."""
+    when lengthening, which tends to f_len. Evaluated as the product of the two branches, each
+    at min(v~, 0) and max(v~, 0) respectively: the other branch is then exactly 1."""
     c = 2.0 + 2.0 / A_F
-    short = np.maximum(v_norm + V_MAX, 0.0) / (V_MAX - np.minimum(v_norm, 0.0) / A_F)
+    s = np.minimum(v_norm, 0.0)
+    short = np.maximum(s + V_MAX, 0.0)
+    short /= V_MAX - s / A_F
     vl = np.maximum(v_norm, 0.0)
-    lengthen = (F_LEN * vl * c + V_MAX * (F_LEN - 1.0)) / (vl * c + V_MAX * (F_LEN - 1.0))
-    return np.where(v_norm <= 0.0, short, lengthen)
+    lengthen = F_LEN * vl
+    lengthen *= c
+    lengthen += V_MAX * (F_LEN - 1.0)
+    vl *= c
+    vl += V_MAX * (F_LEN - 1.0)
+    lengthen /= vl
+    short *= lengthen
+    return short
 
 
 def passive_force_length(l_norm):
     """f_pl(l~) = (exp(k_pe (l~ - 1)/eps0) - 1)/(exp(k_pe) - 1) for l~ > 1, else 0 (report eq. 6)."""
     d = np.maximum(l_norm - 1.0, 0.0)
-    return np.expm1(K_PE * d / EPS0) / np.expm1(K_PE)
+    d *= K_PE
+    d /= EPS0
+    f = np.expm1(d)
+    f /= np.expm1(K_PE)
+    return f

@@ -183,9 +183,13 @@ def hill_terms(params: MuscleParams, a, l_ce, v_ce):
     """(F, f_al, active force Fmax a f_al f_v, passive force Fmax f_pl, l~) of `hill_force`."""
     ln = l_ce / params.l_opt
     f_al = curves.active_force_length(ln)
-    active = params.fmax * a * f_al * curves.force_velocity(v_ce / params.l_opt)
-    passive = params.fmax * curves.passive_force_length(ln)
-    return np.maximum(active + passive, 0.0), f_al, active, passive, ln
+    active = params.fmax * a
+    active *= f_al
+    active *= curves.force_velocity(v_ce / params.l_opt)
+    passive = curves.passive_force_length(ln)
+    passive *= params.fmax
+    F = active + passive
+    return np.maximum(F, 0.0, out=F), f_al, active, passive, ln
 
 
 def muscle_step(mm, params: MuscleParams, state: MuscleState, kin, torque: np.ndarray, dt: float):
