@@ -217,9 +217,9 @@ def test_muscle_step_of_a_batch_equals_single_rows_bit_for_bit(name):
     torque = rng.normal(0, 50, (12, model.nj, 3))
 
     def step(rows):
-        k = kin.take(rows)
-        state = MuscleState.initial(mm, len(rows))
-        state, f, out = muscle_step(mm, MuscleParams.defaults(mm, len(rows)), state, k, torque[rows], model.dt)
+        B = len(rows)
+        _, f, out = muscle_step(mm, MuscleParams.defaults(mm, B), MuscleState.initial(mm, B),
+                                kin.take(rows), torque[rows], model.dt)
         return f, out.force, out.velocity
     batch = step(np.arange(12))
     for b in range(12):

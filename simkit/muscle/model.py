@@ -33,7 +33,8 @@ class MuscleModel:
     pose_to_ends: np.ndarray    # (4 nb, 2 nS): [R_b | p_b] rows -> each segment's first point
                                 # R_a r_a + p_a, then its second less its first
     body_to_seg: np.ndarray     # (nb, nS): +1 at the second point's body, -1 at the first's
-    seg_to_body: np.ndarray     # (nS, nb): -body_to_seg.T, sums segment wrenches into bodies
+    seg_to_body: np.ndarray     # (nS, nb) = -body_to_seg.T: sums segment wrenches into bodies
+                                # (all in C order: BLAS's fast path)
     cross_seg: np.ndarray       # (nx,) segment of each crossing
     cross_joint: np.ndarray     # (nx,) joint crossed
     cross_sign: np.ndarray      # (nx,) sigma: +1 when the segment's first point is on the child side
@@ -137,7 +138,8 @@ def build_muscles(model, mset: MuscleSet, *, delay_scale: float = 1.0,
     pose[:, :3] = onehot[:, None, :] * point_pos.T[None]
     pose[:, 3] = onehot
     pose = pose.reshape(model.nb * 4, nP)
-    body_to_seg = np.ascontiguousarray(onehot[:, sb] - onehot[:, sa])   # C order: BLAS's fast path
+    body_to_seg = np.ascontiguousarray(onehot[:, sb] - onehot[:, sa])
+    pose_to_ends = np.ascontiguousarray(np.concatenate((pose[:, sa], pose[:, sb] - pose[:, sa]), axis=1))
     delays = np.array(delays, int)
     H = int(delays.max(initial=0)) + 1
     delay_rows = (np.arange(H)[:, None] - delays) % H * nm + np.arange(nm)
@@ -146,8 +148,8 @@ def build_muscles(model, mset: MuscleSet, *, delay_scale: float = 1.0,
         names=tuple(m.name for m in mset.muscles), point_body=point_body,
         point_pos=point_pos, seg_a=sa, seg_b=sb, seg_muscle=sm,
         seg_start=np.searchsorted(sm, np.arange(nm)),
-        pose_to_ends=np.ascontiguousarray(np.concatenate((pose[:, sa], pose[:, sb] - pose[:, sa]), axis=1)),
-        body_to_seg=body_to_seg, seg_to_body=(onehot[:, sa] - onehot[:, sb]).T.copy(), cross_seg=np.array(xs, int),
+        pose_to_ends=pose_to_ends, body_to_seg=body_to_seg,
+        seg_to_body=(onehot[:, sa] - onehot[:, sb]).T.copy(), cross_seg=np.array(xs, int),
         cross_joint=np.array(xj, int), cross_sign=np.array(xsg),
         cross_muscle=xm, cross_start=np.searchsorted(xm, np.arange(nm)), cross_active=xact,
         n_average=np.bincount(xm[xact], minlength=nm).astype(float),

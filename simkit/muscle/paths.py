@@ -50,7 +50,7 @@ def _cross(a, b, out=None):
     return out
 
 
-def _dot(a, b):
+def component_dot(a, b):
     """(B, n) dot products over the components of (k, B, n) arrays (einsum: no temporary)."""
     return np.einsum("kbn,kbn->bn", a, b)
 
@@ -72,12 +72,13 @@ def muscle_paths(mm, kin) -> Paths:
     ends = np.empty((3, B, 2 * nS))
     np.matmul(pose.reshape(B, 3, nb * 4), mm.pose_to_ends, out=ends.transpose(1, 0, 2))
     start, d = ends[..., :nS], ends[..., nS:]
-    L = np.sqrt(_dot(d, d))                                         # (B, nS)
+    L = np.sqrt(component_dot(d, d))                                # (B, nS)
     w = np.empty((6, B, nS))
     np.divide(d, L, out=w[3:])
     _cross(start, w[3:], out=w[:3])
-    dV = (kin.V.transpose(2, 0, 1).reshape(6 * B, nb) @ mm.body_to_seg).reshape(6, B, nS)
-    return Paths(start=start, wrench=w, length=per_muscle(mm, L), velocity=per_muscle(mm, _dot(w, dV)))
+    dV = (kin.V.transpose(2, 0, 1).reshape(6 * B, nb) @ mm.body_to_seg).reshape(6, B, nS)  # ±1: exact
+    return Paths(start=start, wrench=w, length=per_muscle(mm, L),
+                 velocity=per_muscle(mm, component_dot(w, dV)))
 
 
 def crossing_arms(mm, kin, paths: Paths) -> np.ndarray:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from simkit.muscle import curves
-from simkit.muscle.paths import _dot, crossing_arms, muscle_paths, path_wrenches
+from simkit.muscle.paths import component_dot, crossing_arms, muscle_paths, path_wrenches
 
 MEAN, POSITIVE, CLIP = 0, 1, 2
 SWITCHING, RIGID = 0, 1
@@ -99,7 +99,7 @@ def desired_force(mm, arms: np.ndarray, torque: np.ndarray, kin=None) -> np.ndar
     if mm.static:
         return static_forces(mm, arms, torque, kin)
     tau = np.ascontiguousarray(torque.take(mm.cross_joint, axis=1).transpose(2, 0, 1))   # (3, B, nx)
-    f = _dot(arms, tau) / np.maximum(_dot(arms, arms), 1e-12)         # (B, nx)
+    f = component_dot(arms, tau) / np.maximum(component_dot(arms, arms), 1e-12)   # (B, nx)
     if mm.one_to_one:                          # one crossing per muscle: nothing to combine
         return np.maximum(f, 0.0) if mm.biarticular == CLIP else f
     by_muscle = lambda x: np.add.reduceat(x, mm.cross_start, axis=1)    # sequential: batch-exact
@@ -124,7 +124,7 @@ def static_forces(mm, arms: np.ndarray, torque: np.ndarray, kin) -> np.ndarray:
     S = kin.S.reshape(B, -1)
     axes = S.take(mm.cross_axes, axis=1)                               # (B, 3 slots, 3, nx)
     per_slot = np.einsum("bskx,kbx->bsx", axes, arms)                  # (B, 3, nx) r . slot axis
-    R = (per_slot.reshape(B, -1) @ mm.arm_to_dof).reshape(B, nd, mm.nm)
+    R = (per_slot.reshape(B, -1) @ mm.arm_to_dof).reshape(B, nd, mm.nm)   # one term each: exact
     tau_d = np.einsum("bkd,bkd->bd", S.take(mm.dof_axes, axis=1),
                       torque.reshape(B, -1).take(mm.dof_torque, axis=1))   # (B, nd)
     Ra, active = R, np.ones((B, 1, mm.nm))
