@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from simkit.muscle import curves
-from simkit.muscle.paths import crossing_arms, muscle_paths, path_wrenches
+from simkit.muscle.paths import component_dot, crossing_arms, muscle_paths, path_wrenches
 
 MEAN, POSITIVE, CLIP = 0, 1, 2
 SWITCHING, RIGID = 0, 1
@@ -52,8 +52,9 @@ class MuscleParams:
 
 @dataclass
 class MuscleState:
-    """history (B, nm, H) desired activations of the last H steps, written at `head` (shared by
-    the batch: every row steps together); activation (B, nm); started: the buffer is filled."""
+    """history (H, nm, B) desired activations of the last H steps, written at `head` (shared by
+    the batch: every row steps together; batch last, so a delayed read copies whole rows);
+    activation (B, nm); started: the buffer is filled."""
     history: np.ndarray
     head: int
     activation: np.ndarray
@@ -61,10 +62,10 @@ class MuscleState:
 
     @classmethod
     def initial(cls, mm, B: int) -> MuscleState:
-        return cls(np.zeros((B, mm.nm, mm.history)), 0, np.zeros((B, mm.nm)))
+        return cls(np.zeros((mm.history, mm.nm, B)), 0, np.zeros((B, mm.nm)))
 
     def take(self, rows) -> MuscleState:
-        return MuscleState(self.history[rows], self.head, self.activation[rows], self.started)
+        return MuscleState(self.history[..., rows], self.head, self.activation[rows], self.started)
 
 
 @dataclass
@@ -89,7 +90,7 @@ class MuscleOutputs:
 
 
 def desired_force(mm, arms: np.ndarray, torque: np.ndarray, kin=None) -> np.ndarray:
-    """F~ (B, nm) from the crossing arms (B, 3, nx) and the controller's torques (B, nj, 3).
+    """F~ (B, nm) from the crossing arms (3, B, nx) and the controller's torques (B, nj, 3).
 
     Report §5.1 steps 1–2 (distribution "report"): per crossing T~ = (r/|r|) . tau~,
     F~_k = T~/|r|, combined over a muscle's crossings of muscle-driven joints by the set's
@@ -97,14 +98,17 @@ def desired_force(mm, arms: np.ndarray, torque: np.ndarray, kin=None) -> np.ndar
     Distribution "static" (needs `kin`): `static_forces`."""
     if mm.static:
         return static_forces(mm, arms, torque, kin)
-    tau = torque.transpose(0, 2, 1)[:, :, mm.cross_joint]            # (B, 3, nx)
-    f = (arms * tau).sum(1) / np.maximum((arms * arms).sum(1), 1e-12)  # (B, nx)
+    tau = np.ascontiguousarray(torque.take(mm.cross_joint, axis=1).transpose(2, 0, 1))   # (3, B, nx)
+    f = component_dot(arms, tau) / np.maximum(component_dot(arms, arms), 1e-12)   # (B, nx)
+    if mm.one_to_one:                          # one crossing per muscle: nothing to combine
+        return np.maximum(f, 0.0) if mm.biarticular == CLIP else f
+    by_muscle = lambda x: np.add.reduceat(x, mm.cross_start, axis=1)    # sequential: batch-exact
     if mm.biarticular == MEAN:
-        return (f @ mm.cross_average) / mm.n_average
+        return by_muscle(np.where(mm.cross_active, f, 0.0)) / mm.n_average
     if mm.biarticular == CLIP:
-        return (np.maximum(f, 0.0) @ mm.cross_average) / mm.n_average
-    pos = f > 0
-    return (np.where(pos, f, 0.0) @ mm.cross_average) / np.maximum(pos @ mm.cross_average, 1.0)
+        return by_muscle(np.where(mm.cross_active, np.maximum(f, 0.0), 0.0)) / mm.n_average
+    pos = (f > 0) & mm.cross_active
+    return by_muscle(np.where(pos, f, 0.0)) / np.maximum(by_muscle(pos.astype(float)), 1.0)
 
 
 STATIC_PASSES = 4           # active-set passes: drop the muscles asked to push, solve again
@@ -116,20 +120,22 @@ def static_forces(mm, arms: np.ndarray, torque: np.ndarray, kin) -> np.ndarray:
     muscles' moment arms about the muscle-driven DOFs and tau_d the controller's torques about
     them, by least squares on an active set (muscles that would push are dropped, `STATIC_PASSES`
     times). Biarticular muscles then serve both joints at once, and parallel muscles share."""
-    B = arms.shape[0]
-    axes = kin.S[:, mm.cross_joint, :3, :]                             # (B, nx, 3, 3) slot axes
-    per_slot = np.einsum("bkx,bxks->bxs", arms, axes)                  # (B, nx, 3)
-    R = (per_slot.reshape(B, -1) @ mm.arm_to_dof).reshape(B, len(mm.dof_joint), mm.nm)
-    nd = len(mm.dof_joint)
-    S = kin.S[:, mm.dof_joint, :3, :].transpose(0, 1, 3, 2)[:, np.arange(nd), mm.dof_slot]   # (B, nd, 3)
-    tau_d = (torque[:, mm.dof_joint] * S).sum(-1)                      # (B, nd)
-    active = np.ones((B, 1, mm.nm))
-    eye = STATIC_EPS * np.eye(len(mm.dof_joint))
+    B, nd = arms.shape[1], len(mm.dof_joint)
+    S = kin.S.reshape(B, -1)
+    axes = S.take(mm.cross_axes, axis=1)                               # (B, 3 slots, 3, nx)
+    per_slot = np.einsum("bskx,kbx->bsx", axes, arms)                  # (B, 3, nx) r . slot axis
+    R = (per_slot.reshape(B, -1) @ mm.arm_to_dof).reshape(B, nd, mm.nm)   # one term each: exact
+    tau_d = np.einsum("bkd,bkd->bd", S.take(mm.dof_axes, axis=1),
+                      torque.reshape(B, -1).take(mm.dof_torque, axis=1))   # (B, nd)
+    Ra, active = R, np.ones((B, 1, mm.nm))
+    eye = STATIC_EPS * np.eye(nd)
     for _ in range(STATIC_PASSES):
-        Ra = R * active
         y = np.linalg.solve(Ra @ Ra.transpose(0, 2, 1) + eye, tau_d[..., None])
         F = (Ra.transpose(0, 2, 1) @ y)[..., 0]                        # (B, nm)
-        active = active * (F > 0)[:, None, :]
+        kept = active * (F > 0)[:, None, :]
+        if np.array_equal(kept, active):     # no row changed: further passes repeat this one
+            break
+        Ra, active = R * kept, kept
     return np.maximum(F, 0.0) * active[:, 0]
 
 
@@ -138,11 +144,10 @@ def delayed(mm, state: MuscleState, desired: np.ndarray) -> tuple[np.ndarray, Mu
     H = mm.history
     hist = state.history
     if not state.started:
-        hist = np.repeat(desired[..., None], H, axis=-1)
+        hist = np.repeat(desired.T[None], H, axis=0)
     head = (state.head + 1) % H
-    hist[..., head] = desired
-    slots = (head - mm.delay_steps) % H
-    u = hist[:, np.arange(mm.nm), slots]
+    hist[head] = desired.T
+    u = hist.reshape(H * mm.nm, -1).take(mm.delay_rows[head], axis=0).T
     return u, MuscleState(hist, head, state.activation if state.started else desired.copy(), True)
 
 
@@ -178,9 +183,13 @@ def hill_terms(params: MuscleParams, a, l_ce, v_ce):
     """(F, f_al, active force Fmax a f_al f_v, passive force Fmax f_pl, l~) of `hill_force`."""
     ln = l_ce / params.l_opt
     f_al = curves.active_force_length(ln)
-    active = params.fmax * a * f_al * curves.force_velocity(v_ce / params.l_opt)
-    passive = params.fmax * curves.passive_force_length(ln)
-    return np.maximum(active + passive, 0.0), f_al, active, passive, ln
+    active = params.fmax * a
+    active *= f_al
+    active *= curves.force_velocity(v_ce / params.l_opt)
+    passive = curves.passive_force_length(ln)
+    passive *= params.fmax
+    F = active + passive
+    return np.maximum(F, 0.0, out=F), f_al, active, passive, ln
 
 
 def muscle_step(mm, params: MuscleParams, state: MuscleState, kin, torque: np.ndarray, dt: float):
