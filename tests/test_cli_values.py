@@ -89,7 +89,10 @@ def test_run_summaries_and_browser_json_are_strict(run_file, capsys):
 
 
 def test_bench_json_rows_are_strict(capsys):
-    assert main(["bench", "--kinds", "passive", "--batch", "1", "--steps", "10", "--repeat", "1",
+    assert main(["bench", "--kinds", "passive,fwalk", "--batch", "1", "--steps", "10", "--repeat", "1",
                  "--json"]) == 0
     rows = [strict_json(line) for line in capsys.readouterr().out.splitlines()]
-    assert [r["batch"] for r in rows] == [1] and rows[0]["steps_per_s"] > 0
+    assert [(r["kind"], r["batch"]) for r in rows] == [("passive", 1), ("fwalk", 1)]
+    assert rows[0]["steps_per_s"] > 0
+    # the second goal, as a field: a walking row's rate over the passive row's
+    assert rows[1]["of_passive"] == rows[1]["steps_per_s"] / rows[0]["steps_per_s"]

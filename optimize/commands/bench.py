@@ -199,7 +199,9 @@ def run(args) -> int:
     ctrl = mj.get("control") if mj else None
     if not args.json:
         _print_mujoco(mj)
-        print(f"{'kind':8} {'batch':>6} {'steps/s':>10} {'contacts':>8} {'vs mujoco':>9} {'vs mujoco+ctrl':>14}")
+        print(f"{'kind':8} {'batch':>6} {'steps/s':>10} {'contacts':>8} {'vs mujoco':>9} {'vs mujoco+ctrl':>14} "
+              f"{'of passive':>10}")
+    passive = {}                        # batch -> the passive row's rate, when it ran first
     for kind in kinds:
         for B in batches:
             steps = _steps_for(B, args.steps)
@@ -208,14 +210,18 @@ def run(args) -> int:
                    "contacts": r["contacts"], "mujoco_steps_per_s": bare,
                    "mujoco_contacts": mj["bare"]["contacts"] if mj else None,
                    "ratio": r["steps_per_s"] / bare if bare else None}
+            if kind == "passive":
+                passive[B] = r["steps_per_s"]
             if kind in WALKING:
                 row["mujoco_control_steps_per_s"] = ctrl["steps_per_s"] if ctrl else None
                 row["ratio_control"] = r["steps_per_s"] / ctrl["steps_per_s"] if ctrl else None
+                row["of_passive"] = r["steps_per_s"] / passive[B] if B in passive else None
             if args.json:
                 print(dumps(row), flush=True)
             else:
                 print(f"{kind:8} {B:6d} {row['steps_per_s']:10.0f} {row['contacts']:8.1f} "
-                      f"{_fmt(row['ratio']):>9} {_fmt(row.get('ratio_control')):>14}", flush=True)
+                      f"{_fmt(row['ratio']):>9} {_fmt(row.get('ratio_control')):>14} "
+                      f"{_fmt(row.get('of_passive')):>10}", flush=True)
     return 0
 
 
