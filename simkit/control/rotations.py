@@ -72,13 +72,3 @@ def mat_t_vec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     """R^T v for m (3, 3, ...) and v (3, ...) -> (3, ...)."""
     p = m * v[:, None]
     return p[0] + p[1] + p[2]
-
-
-def soa(a: np.ndarray) -> np.ndarray:
-    """Trailing-component (B, n, k) or (B, k) -> component-first (k, B, n) or (k, B) view."""
-    return a.transpose(2, 0, 1) if a.ndim == 3 else a.T
-
-
-def aos(a: np.ndarray) -> np.ndarray:
-    """Component-first (k, B, n) -> contiguous trailing-component (B, n, k)."""
-    return a.transpose(1, 2, 0).copy()
