@@ -13,7 +13,8 @@ def muscle_set(gait, actuation: str = TORQUE):
     return None if actuation == TORQUE else load_muscles(actuation, gait.biped)
 
 
-def build_model(gait, muscles=None, dt: float = 0.0005):
-    """The simkit Model of `gait` driven by the MuscleSet `muscles` (None: torques)."""
+def build_model(gait, muscles=None, dt: float = 0.0005, engine: str | None = None):
+    """The simkit Model of `gait` driven by the MuscleSet `muscles` (None: torques), run by
+    `engine` (simkit.engine.ENGINES; None: the default)."""
     import simkit
-    return simkit.build(gait, dt=dt, muscles=muscles)
+    return simkit.build(gait, dt=dt, muscles=muscles, engine=engine)

@@ -10,6 +10,13 @@ import json
 import math
 
 
+def add_engine_argument(p, default_help: str = "the default") -> None:
+    """--engine compiled|numpy (simkit.engine.ENGINES); an unknown name is one line, exit 2."""
+    p.add_argument("--engine", metavar="compiled|numpy",
+                   help=f"what runs the rollouts: compiled (Numba) or numpy (the reference); "
+                        f"default: {default_help}")
+
+
 def _parse(text: str, kind=float):
     try:
         value = kind(text)

@@ -19,15 +19,18 @@ from pathlib import Path
 import numpy as np
 
 from gaits.errors import FormatError, MusclegaitError
+from simkit.engine import check_engine
 
 FILE_KEYS = ("duration", "seed", "aggregate", "failures", "scenarios")
 
 
 def evaluate(source: str, scenarios_file: str, rollout: str = "best", *, actuation: str = "torque",
-             backend: str = "process", workers: int = 0, address: str | None = None) -> dict:
+             backend: str = "process", workers: int = 0, address: str | None = None,
+             engine: str | None = None) -> dict:
     """The outcome of `source` (a gait name or TOML file, or a run file's rollout) under every
     scenario of `scenarios_file`: survival rate, mean outcome, aggregated fitness, and each
-    scenario's outcome."""
+    scenario's outcome. engine: what runs the rollouts (None: a run file's own, else the
+    default; simkit.engine.ENGINES)."""
     import h5py
     from optimize.evaluators import make_evaluator
     from optimize.worker import simulate_chunk
@@ -35,6 +38,8 @@ def evaluate(source: str, scenarios_file: str, rollout: str = "best", *, actuati
     spec, x, rollout_id, gait = _run_spec(source, rollout) if is_run else _gait_spec(source, actuation)
     text = _read(scenarios_file)
     spec, aggregate = _with_scenarios(spec, text, scenarios_file, gait)
+    if engine is not None:
+        spec = dataclasses.replace(spec, engine=check_engine(engine))
     evaluator = make_evaluator(backend, simulate_chunk, spec, workers, address)
     from optimize.scenarios import scenario_jobs
     try:

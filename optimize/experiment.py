@@ -2,6 +2,7 @@
 
     name = "fwalk_pd_cma"           gait = "fWalk"        actuation = "torque"
     duration = 10.0                 dt = 0.0005           seed = 1
+    engine = "compiled" | "numpy"   (what runs the rollouts: simkit.engine; same results to rounding)
     [objective]   feedback_torque = 1.0  |  target_speed = { weight = 1.0, speed = 1.2 } ...
     [failures]    penalty = 1e6, com_drop = { ratio = 0.9 }, self_collision = true ...
     [[parameters]] select = "pd.*.kp", bounds = [0.25, 4.0], relative = "factor", precision = 1.0
@@ -28,6 +29,7 @@ from pathlib import Path
 from gaits.errors import FormatError, MusclegaitError
 from optimize.failures import FAILURES, REQUIRED_FAILURES
 from optimize.objectives import OBJECTIVES
+from simkit.engine import DEFAULT_ENGINE, ENGINES
 from gaits.muscles import MUSCLE_SETS
 from optimize.params import ParamSpec
 from optimize.scenarios import Aggregate, Scenario, parse_aggregate, parse_scenarios
@@ -95,6 +97,7 @@ class Experiment:
     source: str
     scenarios: tuple[Scenario, ...] = ()     # none: each candidate runs once, undisturbed
     aggregate: Aggregate = Aggregate()
+    engine: str = DEFAULT_ENGINE             # simkit.engine.ENGINES
 
 
 class _Table:
@@ -308,6 +311,8 @@ def parse_experiment(text: str, source: str = "<experiment>", overrides=()) -> E
                         f"must be torque, a muscle set ({', '.join(MUSCLE_SETS)}) or a .toml file"),
         duration=t.get("duration", float, 10.0, _positive, "must be positive"),
         dt=t.get("dt", float, 0.0005, _positive, "must be positive"),
+        engine=t.get("engine", str, DEFAULT_ENGINE, lambda v: v in ENGINES,
+                     f"must be one of {', '.join(ENGINES)}"),
         seed=t.get("seed", int, 1, lambda v: 1 <= v < 2**32,
                    "must be in [1, 2**32) (pycma takes 0 as 'seed from the clock')"),
         objective=_objective(t.table("objective")),

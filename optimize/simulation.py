@@ -11,8 +11,10 @@ SIMULATE_FAILURES = ("com_drop", "heading", "diverged")    # with their default 
 
 def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushes=(),
              out: str | None = None, rate_hz: float = 100.0, groups=None,
-             actuation: str = "torque", failures=SIMULATE_FAILURES, metrics: bool = False) -> dict:
-    """Run one rollout; returns the outcome dict printed by the command."""
+             actuation: str = "torque", failures=SIMULATE_FAILURES, metrics: bool = False,
+             engine: str | None = None) -> dict:
+    """Run one rollout; returns the outcome dict printed by the command. engine: what runs it
+    (simkit.engine.ENGINES; None: the default)."""
     import simkit
     from gaits.library import load_gait
     from optimize.failures import FAILURES, make_monitors
@@ -28,7 +30,7 @@ def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushe
     calibrated = None if actuation == "torque" else calibrated_gait_path(gait_name, actuation)
     gait = load_gait(calibrated or gait_name)
     mset = muscle_set(gait, actuation)
-    model = build_model(gait, mset)
+    model = build_model(gait, mset, engine=engine)
     for p in pushes:
         if p.body not in model.body_names:
             raise MusclegaitError(f"--push: no body {p.body!r}; bodies: {', '.join(model.body_names)}")
@@ -57,7 +59,7 @@ def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushe
                             desired_heading=heading)[0]
     wall = time.perf_counter() - t0
     outcome = {
-        "gait": gait.name, "actuation": actuation,
+        "gait": gait.name, "actuation": actuation, "engine": model.engine,
         "calibrated": calibrated.name if calibrated else None,      # the shipped gains used
         "duration": duration, "simulated": result.duration,
         "survived": not result.failure, "failure": result.failure or None,

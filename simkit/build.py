@@ -9,6 +9,7 @@ from gaits.schema import (Biped, Gait, JointActuation, MuscleSet, body_order, br
                           foot_bodies)
 from simkit import contact as contact_law
 from simkit import spatial
+from simkit.engine import DEFAULT_ENGINE, check_engine
 from simkit.types import (ACTUATION_CODES, BALL, HINGE, JOINT_CODES, MUSCLE, NQ_OF, NV_OF, PASSIVE,
                           ROOT_NQ, ROOT_NV, UNIVERSAL, JointSprings, Model)
 
@@ -51,7 +52,8 @@ def _bfs_joints(biped: Biped):
 def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float | None = None,
           damping: float = 0.0, limit_stiffness: float = 1000.0, limit_damping: float = 10.0,
           contact: dict | None = None, all_body_contact: bool = False,
-          muscles: MuscleSet | None = None, muscle_options: dict | None = None) -> Model:
+          muscles: MuscleSet | None = None, muscle_options: dict | None = None,
+          engine: str | None = None) -> Model:
     """Build the static Model of a biped (or of a gait's biped).
 
     armature (kg m^2; default: the biped file's `armature`, 0 for SimBiCon's bipeds) and damping
@@ -61,7 +63,10 @@ def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float | None = 
     with the passive joints' spring–dampers) and whose muscles act on the muscle-driven joints;
     without one every joint is torque-driven. muscle_options: keywords of
     `simkit.muscle.build_muscles` (delay_scale, activation_rate, tau_act, tau_deact, direct).
+    engine: what runs the model's rollouts, "compiled" or "numpy" (`simkit.engine`; default
+    `simkit.engine.DEFAULT_ENGINE`).
     """
+    engine = check_engine(DEFAULT_ENGINE if engine is None else engine)
     biped = source.biped if isinstance(source, Gait) else source
     for b in biped.bodies:
         if not (b.mass > 0 and all(i > 0 for i in b.inertia)):
@@ -171,7 +176,7 @@ def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float | None = 
         limit_stiffness=limit_stiffness, limit_damping=limit_damping,
         contact={**contact_law.DEFAULTS, **(contact or {})},
         q_ref=q_ref, **spheres, **_shape_probes(bodies),
-        joint_mode=joint_mode, springs=springs,
+        joint_mode=joint_mode, springs=springs, engine=engine,
     )
     if muscles is None or not muscles.muscles:     # a set may only assign joint modes
         return model

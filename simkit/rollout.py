@@ -11,11 +11,11 @@ import numpy as np
 
 from gaits.errors import MusclegaitError
 from gaits.schema import Controller
-from simkit import channels, contact, pipeline
+from simkit import channels, contact, engine
 from simkit.conditions import realize
 from simkit.data import Data
 from simkit.forces import Push
-from simkit.params import Params, make_params, turned
+from simkit.params import make_params
 from simkit.spatial import heading_angle, wrap_angle
 from simkit.state import from_gait_state, reference_state
 from simkit.types import Model, State
@@ -124,22 +124,21 @@ def rollout(model: Model, controllers: list[Controller], duration: float, *, mon
     if conditions is not None:
         start, fields, params.control.desired_heading[:] = realize(model, conditions, start)
         params = dataclasses.replace(params, **fields)
-    data = pipeline.init(model, params, start.q, start.qd, start.t)
+    sim = engine.start(model, params, start.q, start.qd, start.t, targets=True)
     results = [RolloutResult() for _ in range(B)]
     rows = np.arange(B)
     n_steps = int(round(duration / model.dt))
     every_rec = max(1, int(round(1.0 / (record.rate_hz * model.dt)))) if record else 0
     frames: list = []
-    stats = _Stats(B, _com_height(params, data), params.control.desired_heading, data.com)
+    stats = _Stats(B, _com_height(params.ground, sim.data), params.control.desired_heading, sim.data.com)
     steps_taken = np.zeros(B, int)
 
-    for i in range(n_steps + 1):
-        params = turned(params, data.t)
+    i = 0
+    while True:
         due_obs = i % observe_every == 0 or i == n_steps
         due_rec = every_rec and i % every_rec == 0
-        data = pipeline.forward(model, params, data, targets=bool(due_obs or due_rec))
         if due_obs or due_rec:
-            obs = _observe(model, params, data, rows, need_contact=due_obs and bool(monitors))
+            obs = _observe(model, sim, rows, need_contact=due_obs and bool(monitors))
             if due_rec:
                 frames.append(_frame(model, obs, record.groups))
             if due_obs:
@@ -149,16 +148,17 @@ def rollout(model: Model, controllers: list[Controller], duration: float, *, mon
                 failed = _check(model, obs, monitors, results)
                 if failed.any() or i == n_steps:
                     for k in np.flatnonzero(failed):
-                        results[rows[k]].duration = data.t
+                        results[rows[k]].duration = sim.data.t
                     keep = ~failed
                     if i == n_steps or not keep.any():
                         for k in np.flatnonzero(keep):
-                            results[rows[k]].duration = data.t
-                        rows = rows[keep]
+                            results[rows[k]].duration = sim.data.t
                         break
-                    rows, data, params = rows[keep], data.take(keep), params.take(keep)
-        data = pipeline.advance(model, params, data)
-        steps_taken[rows] += data.swapped
+                    rows = rows[keep]
+                    sim.keep(keep)
+        k = _next_due(i, n_steps, observe_every, every_rec) - i
+        steps_taken[rows] += sim.run(k, targets=True)
+        i += k
 
     acc_terms = [acc.result() for acc in accumulators]
     traj = _assemble(frames, B) if record else None
@@ -171,23 +171,33 @@ def rollout(model: Model, controllers: list[Controller], duration: float, *, mon
     return results
 
 
-def _com_height(params: Params, data: Data) -> np.ndarray:
-    """(B,) COM height above the ground plane."""
-    return data.com[:, 1] if params.ground is None else params.ground.height(data.com[:, None])[:, 0]
+def _next_due(i: int, n_steps: int, observe_every: int, every_rec: int) -> int:
+    """The first step index after i that is observed (every observe_every-th, the last) or
+    recorded (every every_rec-th)."""
+    due = min(n_steps, (i // observe_every + 1) * observe_every)
+    if every_rec:
+        due = min(due, (i // every_rec + 1) * every_rec)
+    return due
 
 
-def _observe(model: Model, params: Params, data: Data, rows, need_contact) -> Observation:
+def _com_height(ground, data: Data) -> np.ndarray:
+    """(B,) COM height above the ground plane (ground None: y = 0)."""
+    return data.com[:, 1] if ground is None else ground.height(data.com[:, None])[:, 0]
+
+
+def _observe(model: Model, sim, rows, need_contact) -> Observation:
+    data, ground = sim.data, sim.ground
     kin, cs, n = data.kin, data.control, len(rows)
     heading = heading_angle(kin.quat[:, 0])
     return Observation(
         t=data.t, rows=rows, com=data.com, com_vel=data.com_vel, body_pos=kin.pos, body_quat=kin.quat,
-        body_vel=kin.vel, body_omega=kin.omega, heading=heading, com_height=_com_height(params, data),
-        ground_heading=heading if params.ground is None else params.ground.heading(kin.quat[:, 0]),
+        body_vel=kin.vel, body_omega=kin.omega, heading=heading, com_height=_com_height(ground, data),
+        ground_heading=heading if ground is None else ground.heading(kin.quat[:, 0]),
         q=data.q, qd=data.qd, torque=data.torque, targets=data.targets, joint_quat=kin.joint_quat,
         foot_force=data.foot_force, foot_cop=data.foot_cop,
-        body_contact=contact.ground_touch(model, kin, params.ground) if need_contact else None,
+        body_contact=contact.ground_touch(model, kin, ground) if need_contact else None,
         stance=cs.stance, phase=cs.phase, alive=np.ones(n, bool),
-        desired_heading=params.control.desired_heading, muscle=data.muscle_out)
+        desired_heading=sim.desired_heading, muscle=data.muscle_out)
 
 
 DIVERGED = "diverged"

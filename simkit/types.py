@@ -104,6 +104,7 @@ class Model:
     muscles: object | None = None  # the muscle sub-record (simkit.muscle.MuscleModel), or None
     torque_kept_v: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # qd indices of
                                    # muscle-driven joints' DOFs that keep the controller's torque
+    engine: str = "numpy"         # what runs its rollouts (simkit.engine.ENGINES)
 
     @cached_property
     def level_parent_sum(self) -> tuple[np.ndarray, ...]:

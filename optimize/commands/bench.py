@@ -1,5 +1,6 @@
-"""`musclegait bench`: biped-steps per second per core of the NumPy simulator, side by side
-with MuJoCo (one thread) on the same biped exported to MJCF (`optimize.mujoco_peer`).
+"""`musclegait bench`: biped-steps per second per core of each engine (compiled and NumPy,
+`simkit.engine`), side by side with MuJoCo (one thread) on the same biped exported to MJCF
+(`optimize.mujoco_peer`).
 
 Rows: `passive` (the biped standing on its contact spheres, joints held by passive springs),
 `fwalk` (torque-actuated SimBiCon fWalk, controller included) and `muscle56` (fWalk with all 28
@@ -30,16 +31,22 @@ def add_arguments(p):
                    help="timings per row; the median is reported")
     p.add_argument("--kinds", default="passive,fwalk,muscle56",
                    help="rows to run: passive, fwalk, muscle56")
+    p.add_argument("--engines", default="compiled,numpy",
+                   help="engines to time, comma-separated (compiled, numpy)")
     p.add_argument("--stages", action="store_true",
                    help="instead: microseconds of CPU per step of each stage (fWalk state), per batch size")
     p.add_argument("--json", action="store_true", help="one JSON object per row")
 
 
-def _steps_for(B: int, requested: int) -> int:
-    return requested or min(MUJOCO_STEPS, max(20, int(4000 / (1 + B / 8))))
+def _steps_for(B: int, requested: int, engine: str = "numpy") -> int:
+    if requested:
+        return requested
+    if engine == "compiled":                 # ~10 µs a biped-step: ~0.5 s of CPU per timing
+        return min(MUJOCO_STEPS, max(100, int(50000 / B)))
+    return min(MUJOCO_STEPS, max(20, int(4000 / (1 + B / 8))))
 
 
-def passive_model():
+def passive_model(engine: str | None = None):
     """The bench's passive biped: bipV2, every joint a spring–damper toward the reference pose
     (the MJCF peer gets the same joint springs)."""
     from gaits.library import load_biped
@@ -48,7 +55,7 @@ def passive_model():
     biped = load_biped("bipV2")
     springs = MuscleSet("bench springs", (), tuple(JointActuation(j.name, "passive", SPRING_K)
                                                    for j in biped.joints))
-    return build(biped, damping=SPRING_B, muscles=springs)
+    return build(biped, damping=SPRING_B, muscles=springs, engine=engine)
 
 
 def spheres_touching(model, kin):
@@ -59,25 +66,28 @@ def spheres_touching(model, kin):
 
 
 def _timed_steps(model, params, q, qd, steps: int, count: bool = False):
-    """(CPU seconds, mean spheres touching per biped or None) of `steps` pipeline steps."""
+    """(CPU seconds, mean spheres touching per biped or None) of `steps` steps of the model's
+    engine (simkit.engine), in one call (count: one call per step, counting contacts)."""
     import numpy as np
-    from simkit import pipeline
-    data = pipeline.init(model, params, q, qd)
+    from simkit import engine
+    sim = engine.start(model, params, q, qd)
     touching = []
     t0 = time.process_time()
-    for _ in range(steps):
-        data = pipeline.step(model, params, data)
-        if count:
-            touching.append(spheres_touching(model, data.kin).mean())
+    if count:
+        for _ in range(steps):
+            sim.run(1)
+            touching.append(spheres_touching(model, sim.data.kin).mean())
+    else:
+        sim.run(steps)
     cpu = time.process_time() - t0
-    assert np.isfinite(data.q).all()
+    assert np.isfinite(sim.data.q).all()
     return cpu, (float(np.mean(touching)) if count else None)
 
 
-def bench_passive(B: int, steps: int, repeat: int) -> dict:
+def bench_passive(B: int, steps: int, repeat: int, engine: str) -> dict:
     from simkit import Params
     from simkit.state import reference_state
-    model = passive_model()
+    model = passive_model(engine)
     s = reference_state(model, B)
     _timed_steps(model, Params(), s.q, s.qd, 2)                # warm: per-model tables
     rates = [B * steps / _timed_steps(model, Params(), s.q, s.qd, steps)[0] for _ in range(repeat)]
@@ -86,7 +96,7 @@ def bench_passive(B: int, steps: int, repeat: int) -> dict:
             "contacts": _timed_steps(model, Params(), one.q, one.qd, steps, count=True)[1]}
 
 
-def bench_walk(B: int, steps: int, repeat: int, actuation: str = "torque") -> dict:
+def bench_walk(B: int, steps: int, repeat: int, engine: str, actuation: str = "torque") -> dict:
     """A `simkit.rollout` of B fWalk bipeds (what an optimizer's worker runs), less the time of
     a rollout of no step (compiling B controllers, the start state: not per step)."""
     from gaits.library import load_gait
@@ -95,7 +105,7 @@ def bench_walk(B: int, steps: int, repeat: int, actuation: str = "torque") -> di
     from simkit.rollout import BATCH_LIMIT
     from simkit.state import from_gait_state
     gait = load_gait("fWalk")
-    model = build_model(gait, muscle_set(gait, actuation))
+    model = build_model(gait, muscle_set(gait, actuation), engine=engine)
     rollout(model, [gait.controller], 2 * model.dt)            # warm
 
     def cpu(n):                                    # in the worker's batches (BATCH_LIMIT)
@@ -112,7 +122,7 @@ def bench_walk(B: int, steps: int, repeat: int, actuation: str = "torque") -> di
 
 
 ROWS = {"passive": bench_passive, "fwalk": bench_walk,
-        "muscle56": lambda B, steps, repeat: bench_walk(B, steps, repeat, "muscle-56")}
+        "muscle56": lambda B, steps, repeat, engine: bench_walk(B, steps, repeat, engine, "muscle-56")}
 
 
 def bench_mujoco(repeat: int, walking: bool) -> dict | None:
@@ -175,8 +185,33 @@ def bench_stages(B: int, repeat: int) -> dict:
     return out
 
 
+def blas_kernel() -> dict:
+    """The BLAS NumPy runs (threadpoolctl): library, its kernel (OpenBLAS' core type, which
+    OPENBLAS_CORETYPE overrides), threads; and the OPENBLAS_* settings of the environment."""
+    from threadpoolctl import threadpool_info
+    blas = [i for i in threadpool_info() if i.get("user_api") == "blas"]
+    env = {k: v for k, v in os.environ.items() if k in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")}
+    info = blas[0] if blas else {}
+    return {"blas": info.get("internal_api"), "kernel": info.get("architecture"),
+            "threads": info.get("num_threads"), "env": env}
+
+
+def _print_kernel(show: bool) -> dict:
+    k = blas_kernel()
+    if show:
+        env = ", ".join(f"{n}={v}" for n, v in k["env"].items()) or "OPENBLAS_CORETYPE, OPENBLAS_L2_SIZE unset"
+        print(f"BLAS: {k['blas']} kernel {k['kernel']}, {k['threads']} thread(s); {env} "
+              "(the compiled engine uses no BLAS)")
+    return k
+
+
 def run(args) -> int:
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")     # per core: one thread
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(1):                       # per core: one BLAS thread
+        return _run(args)
+
+
+def _run(args) -> int:
     from gaits.errors import MusclegaitError
     try:
         batches = [int(b) for b in args.batch.split(",")]
@@ -188,6 +223,9 @@ def run(args) -> int:
     for k in kinds:
         if k not in ROWS:
             raise MusclegaitError(f"--kinds: unknown row {k!r} ({', '.join(ROWS)})")
+    from simkit.engine import check_engine
+    engines = [check_engine(e) for e in args.engines.split(",")]
+    kernel = _print_kernel(not args.json)
     if args.stages:
         for B in batches:
             row = bench_stages(B, args.repeat)
@@ -199,29 +237,28 @@ def run(args) -> int:
     ctrl = mj.get("control") if mj else None
     if not args.json:
         _print_mujoco(mj)
-        print(f"{'kind':8} {'batch':>6} {'steps/s':>10} {'contacts':>8} {'vs mujoco':>9} {'vs mujoco+ctrl':>14} "
-              f"{'of passive':>10}")
-    passive = {}                        # batch -> the passive row's rate, when it ran first
-    for kind in kinds:
-        for B in batches:
-            steps = _steps_for(B, args.steps)
-            r = ROWS[kind](B, steps, args.repeat)
-            row = {"kind": kind, "batch": B, "steps": steps, "steps_per_s": r["steps_per_s"],
-                   "contacts": r["contacts"], "mujoco_steps_per_s": bare,
-                   "mujoco_contacts": mj["bare"]["contacts"] if mj else None,
-                   "ratio": r["steps_per_s"] / bare if bare else None}
-            if kind == "passive":
-                passive[B] = r["steps_per_s"]
-            if kind in WALKING:
-                row["mujoco_control_steps_per_s"] = ctrl["steps_per_s"] if ctrl else None
-                row["ratio_control"] = r["steps_per_s"] / ctrl["steps_per_s"] if ctrl else None
-                row["of_passive"] = r["steps_per_s"] / passive[B] if B in passive else None
-            if args.json:
-                print(dumps(row), flush=True)
-            else:
-                print(f"{kind:8} {B:6d} {row['steps_per_s']:10.0f} {row['contacts']:8.1f} "
-                      f"{_fmt(row['ratio']):>9} {_fmt(row.get('ratio_control')):>14} "
-                      f"{_fmt(row.get('of_passive')):>10}", flush=True)
+        print(f"{'kind':8} {'engine':8} {'batch':>6} {'steps/s':>10} {'contacts':>8} {'vs mujoco':>9} "
+              f"{'vs mujoco+ctrl':>14} {'of passive':>10}")
+    passive = {}                        # (engine, batch) -> the passive row's rate, when it ran first
+    for kind, eng, B in ((k, e, b) for k in kinds for e in engines for b in batches):
+        steps = _steps_for(B, args.steps, eng)
+        r = ROWS[kind](B, steps, args.repeat, eng)
+        row = {"kind": kind, "engine": eng, "batch": B, "steps": steps, "steps_per_s": r["steps_per_s"],
+               "contacts": r["contacts"], "mujoco_steps_per_s": bare,
+               "mujoco_contacts": mj["bare"]["contacts"] if mj else None,
+               "ratio": r["steps_per_s"] / bare if bare else None, "blas_kernel": kernel["kernel"]}
+        if kind == "passive":
+            passive[eng, B] = r["steps_per_s"]
+        if kind in WALKING:
+            row["mujoco_control_steps_per_s"] = ctrl["steps_per_s"] if ctrl else None
+            row["ratio_control"] = r["steps_per_s"] / ctrl["steps_per_s"] if ctrl else None
+            row["of_passive"] = r["steps_per_s"] / passive[eng, B] if (eng, B) in passive else None
+        if args.json:
+            print(dumps(row), flush=True)
+        else:
+            print(f"{kind:8} {eng:8} {B:6d} {row['steps_per_s']:10.0f} {row['contacts']:8.1f} "
+                  f"{_fmt(row['ratio']):>9} {_fmt(row.get('ratio_control')):>14} "
+                  f"{_fmt(row.get('of_passive')):>10}", flush=True)
     return 0
 
 

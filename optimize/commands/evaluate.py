@@ -2,7 +2,7 @@
 rate and mean outcome on a scenario set it was not optimized on (`optimize.evaluate`)."""
 from __future__ import annotations
 
-from optimize.cli_values import at_least, dumps
+from optimize.cli_values import add_engine_argument, at_least, dumps
 
 BACKENDS = ("serial", "process", "ray")
 
@@ -18,12 +18,14 @@ def add_arguments(p) -> None:
     p.add_argument("--backend", choices=BACKENDS, default="process", help="where rollouts run")
     p.add_argument("--workers", type=at_least(0), default=0, help="worker processes (0 = every core)")
     p.add_argument("--address", help="Ray cluster to join: auto or HOST:PORT")
+    add_engine_argument(p)
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
 def run(args) -> int:
     from optimize.evaluate import evaluate, format_report
     report = evaluate(args.source, args.scenarios, args.rollout, actuation=args.actuation,
-                      backend=args.backend, workers=args.workers, address=args.address)
+                      backend=args.backend, workers=args.workers, address=args.address,
+                      engine=args.engine)
     print(dumps(report, indent=2) if args.json else format_report(report))
     return 0

@@ -10,7 +10,7 @@ from __future__ import annotations
 import functools
 import sys
 
-from optimize.cli_values import at_least, dumps
+from optimize.cli_values import add_engine_argument, at_least, dumps
 
 BACKENDS = ("serial", "process", "ray")
 
@@ -31,6 +31,7 @@ def add_arguments(p) -> None:
     p.add_argument("--out", help="run file to create (default: runs/<name>-<UTC time>.h5)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override an experiment value, e.g. driver.popsize=8 (TOML value)")
+    add_engine_argument(p, "the experiment's engine, else compiled")
     add_evaluator_arguments(p)
 
 
@@ -101,6 +102,8 @@ def run(args) -> int:
         overrides.append(f"seed={args.seed}")
     if args.generations is not None:
         overrides.append(f"driver.stop.generations={args.generations}")
+    if args.engine is not None:                     # stored with the experiment, as --seed
+        overrides.append(f'engine="{args.engine}"')
     experiment = load_experiment(args.experiment, overrides)
     summary = optimize(experiment, args.out, backend=args.backend, workers=args.workers,
                        address=args.address, progress=progress_printer(args))

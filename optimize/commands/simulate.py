@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from gaits.errors import MusclegaitError
-from optimize.cli_values import dumps, finite, positive
+from optimize.cli_values import add_engine_argument, dumps, finite, positive
 from optimize.simulation import SIMULATE_FAILURES
 
 
@@ -28,6 +28,7 @@ def add_arguments(p):
                         "leg_crossing, non_foot_contact, self_collision)")
     p.add_argument("--metrics", action="store_true",
                    help="also measure the gait: step length, cadence, stance-foot slip, toe clearance")
+    add_engine_argument(p)
     p.add_argument("--json", action="store_true", help="print the outcome as JSON")
 
 
@@ -53,7 +54,7 @@ def run(args) -> int:
     groups = None if args.groups is None else [g.strip() for g in args.groups.split(",") if g.strip()]
     failures = [f.strip() for f in args.failures.split(",") if f.strip()]
     outcome = simulate(args.gait, args.duration, args.heading, pushes, args.out, args.rate, groups,
-                       args.actuation, failures, args.metrics)
+                       args.actuation, failures, args.metrics, engine=args.engine)
     if args.json:
         print(dumps(outcome))
         return 0

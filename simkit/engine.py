@@ -1,0 +1,96 @@
+"""The engine seam: what runs the steps of a batch between two observations.
+
+A rollout (`simkit.rollout`) talks to its batch through a `Sim`, made by `start(model, params,
+q, qd, t)` for the engine the model was built with (`simkit.build(..., engine=...)`):
+
+    sim = start(model, params, q, qd, t)    # the start state, forwarded at t (turns due applied)
+    sim.data, sim.desired_heading           # what the current instant looks like
+    swaps = sim.run(k, targets=True)        # k steps: advance, turns due, forward (k times)
+    sim.keep(mask)                          # drop failed bipeds
+
+Engines (`ENGINES`):
+* "numpy": the vectorized NumPy stages of `simkit.pipeline`, the readable reference of every
+  formula; one NumPy call per stage and step for the whole batch.
+* "compiled": the same step compiled by Numba (`simkit.compiled`), one biped per loop body and
+  k steps per call, so Python runs once per observation.
+
+Both give a biped the same result whatever its batch (bit for bit within an engine); the two
+engines agree to rounding, not bit for bit (their sums run in different orders)."""
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from gaits.errors import MusclegaitError
+from simkit import pipeline
+from simkit.data import Data
+from simkit.params import Params, turned
+
+ENGINES = ("compiled", "numpy")
+DEFAULT_ENGINE = "numpy"
+
+
+def check_engine(name: str) -> str:
+    """name if it is an engine, else a MusclegaitError naming the engines."""
+    if name not in ENGINES:
+        raise MusclegaitError(f"unknown engine {name!r} (engines: {', '.join(ENGINES)})")
+    return name
+
+
+class Sim(Protocol):
+    """A batch of bipeds being simulated; always forwarded (every field of `data` describes
+    the instant `data.t`)."""
+    data: Data                      # the current instant (fresh arrays: safe to keep)
+    desired_heading: np.ndarray     # (B,) rad about +y, after the turns made so far
+    ground: object                  # simkit.contact.Ground of the batch, or None
+
+    def run(self, k: int, targets: bool = False) -> np.ndarray:
+        """k steps; returns (B,) the stance swaps (walking steps) each biped made. targets:
+        compute the controller's target orientations at the instant reached (for records)."""
+
+    def keep(self, mask: np.ndarray) -> None:
+        """Keep the bipeds where mask (B,) is True, in order."""
+
+
+class NumpySim:
+    """The NumPy engine: `simkit.pipeline`'s stages on the whole batch."""
+
+    def __init__(self, model, params: Params, q: np.ndarray, qd: np.ndarray, t: float = 0.0,
+                 targets: bool = False):
+        self.model = model
+        self.data = pipeline.init(model, params, q, qd, t)
+        self.params = turned(params, t)
+        self.data = pipeline.forward(model, self.params, self.data, targets=targets)
+
+    @property
+    def desired_heading(self) -> np.ndarray:
+        return self.params.control.desired_heading
+
+    @property
+    def ground(self):
+        return self.params.ground
+
+    def run(self, k: int, targets: bool = False) -> np.ndarray:
+        model, data = self.model, self.data
+        swaps = np.zeros(data.B, int)
+        for i in range(k):
+            data = pipeline.advance(model, self.params, data)
+            if data.swapped is not None:
+                swaps += data.swapped
+            self.params = turned(self.params, data.t)
+            data = pipeline.forward(model, self.params, data, targets=targets and i == k - 1)
+        self.data = data
+        return swaps
+
+    def keep(self, mask: np.ndarray) -> None:
+        self.data, self.params = self.data.take(mask), self.params.take(mask)
+
+
+def start(model, params: Params, q: np.ndarray, qd: np.ndarray, t: float = 0.0,
+          targets: bool = False) -> Sim:
+    """A Sim of `model.engine` at the start state q (B, nq), qd (B, nv) and time t."""
+    if model.engine == "numpy":
+        return NumpySim(model, params, q, qd, t, targets)
+    from simkit.compiled.engine import CompiledSim
+    return CompiledSim(model, params, q, qd, t, targets)
