@@ -29,7 +29,7 @@ from pathlib import Path
 from gaits.errors import FormatError, MusclegaitError
 from optimize.failures import FAILURES, REQUIRED_FAILURES
 from optimize.objectives import OBJECTIVES
-from simkit.engine import DEFAULT_ENGINE, ENGINES
+from simkit.types import DEFAULT_ENGINE, ENGINES
 from gaits.muscles import MUSCLE_SETS
 from optimize.params import ParamSpec
 from optimize.scenarios import Aggregate, Scenario, parse_aggregate, parse_scenarios

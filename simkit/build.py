@@ -9,9 +9,8 @@ from gaits.schema import (Biped, Gait, JointActuation, MuscleSet, body_order, br
                           foot_bodies)
 from simkit import contact as contact_law
 from simkit import spatial
-from simkit.engine import DEFAULT_ENGINE, check_engine
 from simkit.types import (ACTUATION_CODES, BALL, HINGE, JOINT_CODES, MUSCLE, NQ_OF, NV_OF, PASSIVE,
-                          ROOT_NQ, ROOT_NV, UNIVERSAL, JointSprings, Model)
+                          ROOT_NQ, ROOT_NV, UNIVERSAL, JointSprings, Model, DEFAULT_ENGINE, check_engine)
 
 CORNER_RADIUS = 0.01        # radius of the spheres placed at the foot boxes' bottom corners
 

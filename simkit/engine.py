@@ -22,20 +22,11 @@ from typing import Protocol
 
 import numpy as np
 
-from gaits.errors import MusclegaitError
 from simkit import pipeline
 from simkit.data import Data
 from simkit.params import Params, turned
 
-ENGINES = ("compiled", "numpy")
-DEFAULT_ENGINE = "numpy"
-
-
-def check_engine(name: str) -> str:
-    """name if it is an engine, else a MusclegaitError naming the engines."""
-    if name not in ENGINES:
-        raise MusclegaitError(f"unknown engine {name!r} (engines: {', '.join(ENGINES)})")
-    return name
+from simkit.types import DEFAULT_ENGINE, ENGINES, check_engine  # noqa: F401  (re-exported)
 
 
 class Sim(Protocol):

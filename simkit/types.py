@@ -19,6 +19,18 @@ def coordinate_sizes(joint_types) -> tuple[int, int]:
     """(nq, nv) of a free root and joints of the given type names ("ball", "hinge", "universal")."""
     codes = [JOINT_CODES[t] for t in joint_types]
     return ROOT_NQ + sum(NQ_OF[c] for c in codes), ROOT_NV + sum(NV_OF[c] for c in codes)
+ENGINES = ("compiled", "numpy")            # what runs a model's rollouts (simkit.engine)
+DEFAULT_ENGINE = "numpy"
+
+
+def check_engine(name: str) -> str:
+    """name if it is an engine, else a MusclegaitError naming the engines."""
+    if name not in ENGINES:
+        from gaits.errors import MusclegaitError
+        raise MusclegaitError(f"unknown engine {name!r} (engines: {', '.join(ENGINES)})")
+    return name
+
+
 TORQUE, MUSCLE, PASSIVE = 0, 1, 2           # joint actuation modes (gaits.schema.ACTUATION_MODES)
 ACTUATION_CODES = {"torque": TORQUE, "muscle": MUSCLE, "passive": PASSIVE}
 

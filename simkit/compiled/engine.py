@@ -1,0 +1,213 @@
+"""CompiledSim: the `simkit.engine.Sim` of the compiled engine.
+
+It turns a Model and Params into the kernels' tables (`tables_of`, once per model; the
+controller's and muscles' per batch), keeps the batch's state in B-leading arrays
+(`step.SimState`) and calls `step.run` for k steps at a time. What an observation reads comes
+back as a fresh `simkit.data.Data` each call."""
+from __future__ import annotations
+
+import functools
+import time
+import weakref
+
+import numpy as np
+
+from gaits.errors import MusclegaitError
+from simkit.control.params import ControlState
+from simkit.data import Data
+from simkit.kinematics import Kinematics
+from simkit.params import Params
+
+_TABLES = weakref.WeakKeyDictionary()          # Model -> step.ModelTables (+ muscle tables)
+COMPILE_SECONDS: dict = {}                     # what loading the kernels took, for `bench`
+
+
+@functools.cache
+def kernels():
+    """The compiled modules (imported here: Numba loads or compiles on first use). A machine
+    where Numba cannot run gets one line naming the NumPy engine."""
+    t0 = time.perf_counter()
+    try:
+        from simkit.compiled import kin, muscles, physics, simbicon, step
+        from simkit.compiled import aba
+    except Exception as exc:       # no numba, no LLVM for this CPU, an unwritable cache...
+        raise MusclegaitError(f"the compiled engine cannot be built here ({type(exc).__name__}: "
+                              f"{exc}); use --engine numpy (engine = \"numpy\")") from None
+    COMPILE_SECONDS["import"] = time.perf_counter() - t0
+    return kin, physics, aba, simbicon, muscles, step
+
+
+def tables_of(model):
+    """(step.ModelTables, MuscleTables or a stand-in) of a model, built once per model."""
+    got = _TABLES.get(model)
+    if got is None:
+        kin, physics, aba, simbicon, muscles, step = kernels()
+        M = step.ModelTables(
+            kin=kin.kin_tables(model), contact=physics.contact_tables(model),
+            passive=physics.passive_tables(model), springs=physics.spring_tables(model),
+            torque=physics.torque_tables(model), integrate=physics.integrate_tables(model),
+            aba=aba.aba_tables(model), dt=float(model.dt))
+        MT = muscles.muscle_tables(model.muscles) if model.muscles is not None else _stand_ins()[2]
+        got = _TABLES[model] = (M, MT)
+    return got
+
+
+@functools.cache
+def _stand_ins():
+    """Tables of the kinds a batch may lack (a controller, muscles), from fWalk and the elbow
+    pair: passed (never read, the flags say so) so that one compiled kernel serves every model."""
+    from gaits.library import load_gait
+    from gaits.muscles import load_muscles
+    from simkit import build
+    from simkit.control import compile_controllers
+    from simkit.muscle import MuscleParams
+    _, _, _, simbicon, muscles, _ = kernels()
+    gait = load_gait("fWalk")
+    model = build(gait, muscles=load_muscles("elbow-pair", gait.biped), engine="numpy")
+    spec, cparams = compile_controllers(model, [gait.controller])
+    CT, CB = simbicon.control_tables(spec), simbicon.control_params(spec, cparams)
+    MT = muscles.muscle_tables(model.muscles)
+    MB = muscles.muscle_batch(MuscleParams.defaults(model.muscles, 1))
+    return CT, CB, MT, MB, simbicon.make_control_work(CT), muscles.make_muscle_work(MT)
+
+
+def _rows(nt, B: int):
+    """A namedtuple of batch arrays with B rows of zeros, of the same types as nt's (its
+    arrays' row 0 shape)."""
+    return type(nt)(*(np.zeros((B,) + a.shape[1:], a.dtype) if isinstance(a, np.ndarray) else a for a in nt))
+
+
+class CompiledSim:
+    """A batch of B bipeds run by the compiled kernels (see simkit.engine.Sim)."""
+
+    def __init__(self, model, params: Params, q: np.ndarray, qd: np.ndarray, t: float = 0.0,
+                 targets: bool = False):
+        kin, physics, aba, simbicon, muscles, step = self._k = kernels()
+        self.model, self.params = model, params
+        B = q.shape[0]
+        self.M, MT = tables_of(model)
+        CT0, CB0, MT0, MB0, CW0, MW0 = _stand_ins()
+        cp = params.control
+        if cp is not None:
+            self.CT = simbicon.control_tables(params.control_spec)
+            self.CB = simbicon.control_params(params.control_spec, cp)
+            cwork = simbicon.make_control_work(self.CT)
+        else:
+            self.CT, self.CB, cwork = CT0, _rows(CB0, B), CW0
+        if model.muscles is not None:
+            from simkit.muscle import MuscleParams
+            mp = params.muscle if params.muscle is not None else MuscleParams.defaults(model.muscles, B)
+            self.MT, self.MB = MT, muscles.muscle_batch(mp)
+            self.MS = muscles.muscle_buffers(MT, B)
+            mwork = muscles.make_muscle_work(MT)
+        else:
+            self.MT, self.MB, mwork = MT0, _rows(MB0, B), MW0
+            self.MS = muscles.muscle_buffers(MT0, B)
+        self.PU = self._pushes(params.pushes, B)
+        self.G = self._ground(params.ground, B)
+        nv, nb, nj = model.nv, model.nb, model.nj
+        P = len(self.PU.body)
+        turns = params.turns
+        self.S = step.SimState(
+            q=np.array(q, float, order="C"), qd=np.array(qd, float, order="C"),
+            foot_force=np.zeros((B, 2, 3)), foot_cop=np.zeros((B, 2, 3)),
+            fsm_state=np.zeros(B, np.int64), stance=np.zeros(B, np.int64), phase=np.zeros(B),
+            time=np.zeros(B), strength=np.ones((B, nj)),
+            turn_time=np.full(B, np.inf) if turns is None else np.array(turns.time, float),
+            turn_heading=np.zeros(B) if turns is None else np.array(turns.heading, float),
+            push_start=np.full((B, P), np.inf), cycle=np.zeros((B, 2)),
+            qfrc_control=np.zeros((B, nv)), qfrc_spring=np.zeros((B, nv)),
+            f_muscle=np.zeros((B, nb, 6)), swaps=np.zeros(B, np.int64))
+        self.W = step.Work(K=kin.make_kin(model), aba=aba.make_aba_work(model), control=cwork,
+                           muscle=mwork, f_contact=np.zeros((nb, 6)), f_applied=np.zeros((nb, 6)),
+                           f_ext=np.zeros((nb, 6)), qfrc_passive=np.zeros(nv), tau=np.zeros(nv),
+                           qdd=np.zeros(nv))
+        self.flags = step.Flags(control=cp is not None, muscles=model.muscles is not None,
+                                springs=model.springs is not None, pushes=params.pushes is not None,
+                                ground=params.ground is not None)
+        self.t = t
+        O = self._frame(targets)
+        t0 = time.perf_counter()
+        step.start(self.M, self.CT, self.CB, self.MT, self.MB, self.MS, self.PU, self.G, self.S,
+                   O, self.W, float(t), bool(targets), self.flags)
+        COMPILE_SECONDS.setdefault("first call", time.perf_counter() - t0)
+        self._set(O, targets)
+
+    # --- the batch's records -------------------------------------------------------------
+
+    @staticmethod
+    def _pushes(pushes, B: int):
+        from simkit.compiled.step import Pushes
+        if pushes is None:
+            return Pushes(np.zeros(0, np.int64), np.zeros((B, 0, 3)), np.zeros((B, 0)),
+                          np.zeros((B, 0)), np.zeros((B, 0)))
+        f = lambda a: np.array(a, float, order="C")
+        return Pushes(np.array(pushes.body, np.int64), f(pushes.force), f(pushes.start),
+                      f(pushes.duration), f(pushes.phase))
+
+    @staticmethod
+    def _ground(ground, B: int):
+        from simkit.compiled.step import Ground
+        if ground is None:
+            return Ground(np.zeros((B, 3, 3)), np.zeros((B, 3)), np.zeros(B), np.zeros(B))
+        f = lambda a: np.array(a, float, order="C")
+        return Ground(f(ground.rotation), f(ground.origin), f(ground.mu_static), f(ground.mu_dynamic))
+
+    def _frame(self, targets: bool):
+        from simkit.compiled.step import Frame
+        B, m = self.S.q.shape[0], self.model
+        nm = self.MT.nm if self.flags.muscles else 0
+        return Frame(R=np.empty((B, m.nb, 3, 3)), quat=np.empty((B, m.nb, 4)), pos=np.empty((B, m.nb, 3)),
+                     V=np.empty((B, m.nb, 6)), vel=np.empty((B, m.nb, 3)), joint_quat=np.empty((B, m.nj, 4)),
+                     com=np.empty((B, 3)), com_vel=np.empty((B, 3)), torque=np.zeros((B, m.nj, 3)),
+                     targets=np.zeros((B, m.nj, 4)), muscle=np.zeros((B, 12, nm)))
+
+    def _set(self, O, targets: bool):
+        """self.data of the instant the last call reached."""
+        S = self.S
+        kin = Kinematics(R=O.R, quat=O.quat, pos=O.pos, anchor=None, S=None, S_root=None, s=None,
+                         V=O.V, omega=O.V[..., :3], vel=O.vel, qd_pad=None, joint_quat=O.joint_quat,
+                         skew=None)
+        control = None
+        if self.flags.control:
+            control = ControlState(S.fsm_state.copy(), S.phase.copy(), S.stance.copy(), S.time.copy(),
+                                   S.strength.copy())
+        muscle_out = None
+        if self.flags.muscles:
+            from simkit.muscle import MuscleOutputs
+            muscle_out = MuscleOutputs(*(O.muscle[:, k] for k in range(12)))
+        self.data = Data(t=self.t, q=S.q.copy(), qd=S.qd.copy(), control=control, kin=kin, com=O.com,
+                         com_vel=O.com_vel, torque=O.torque if self.flags.control else None,
+                         targets=O.targets if (targets and self.flags.control) else None,
+                         foot_force=S.foot_force.copy(), foot_cop=S.foot_cop.copy(), muscle_out=muscle_out)
+
+    @property
+    def desired_heading(self) -> np.ndarray:
+        return self.CB.desired_heading.copy()
+
+    @property
+    def ground(self):
+        return self.params.ground
+
+    # --- the Sim protocol ----------------------------------------------------------------
+
+    def run(self, k: int, targets: bool = False) -> np.ndarray:
+        step = self._k[5]
+        O = self._frame(targets)
+        step.run(self.M, self.CT, self.CB, self.MT, self.MB, self.MS, self.PU, self.G, self.S, O,
+                 self.W, float(self.t), int(k), bool(targets), self.flags)
+        t = self.t
+        for _ in range(k):                    # the same sums as the kernel's (and NumPy's) clock
+            t = t + self.model.dt
+        self.t = t
+        self._set(O, targets)
+        return self.S.swaps.copy()
+
+    def keep(self, mask: np.ndarray) -> None:
+        take = lambda nt: type(nt)(*(a[mask] if isinstance(a, np.ndarray) and a.ndim and
+                                     a.shape[0] == len(mask) else a for a in nt))
+        self.params = self.params.take(mask)
+        self.S, self.MS, self.PU, self.G = take(self.S), take(self.MS), self.PU._replace(
+            **{f: getattr(self.PU, f)[mask] for f in ("force", "start", "duration", "phase")}), take(self.G)
+        self.CB, self.MB = take(self.CB), take(self.MB)
+        self.data = self.data.take(mask)
