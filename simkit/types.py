@@ -20,7 +20,7 @@ def coordinate_sizes(joint_types) -> tuple[int, int]:
     codes = [JOINT_CODES[t] for t in joint_types]
     return ROOT_NQ + sum(NQ_OF[c] for c in codes), ROOT_NV + sum(NV_OF[c] for c in codes)
 ENGINES = ("compiled", "numpy")            # what runs a model's rollouts (simkit.engine)
-DEFAULT_ENGINE = "numpy"
+DEFAULT_ENGINE = "compiled"
 
 
 def check_engine(name: str) -> str:

@@ -92,7 +92,9 @@ def test_bench_json_rows_are_strict(capsys):
     assert main(["bench", "--kinds", "passive,fwalk", "--batch", "1", "--steps", "10", "--repeat", "1",
                  "--json"]) == 0
     rows = [strict_json(line) for line in capsys.readouterr().out.splitlines()]
-    assert [(r["kind"], r["batch"]) for r in rows] == [("passive", 1), ("fwalk", 1)]
-    assert rows[0]["steps_per_s"] > 0
-    # the second goal, as a field: a walking row's rate over the passive row's
-    assert rows[1]["of_passive"] == rows[1]["steps_per_s"] / rows[0]["steps_per_s"]
+    assert [(r["kind"], r["engine"], r["batch"]) for r in rows] == [
+        ("passive", "compiled", 1), ("passive", "numpy", 1), ("fwalk", "compiled", 1), ("fwalk", "numpy", 1)]
+    assert all(r["steps_per_s"] > 0 for r in rows)
+    # a walking row's rate over the passive row's of the same engine
+    for walk, passive in ((rows[2], rows[0]), (rows[3], rows[1])):
+        assert walk["of_passive"] == walk["steps_per_s"] / passive["steps_per_s"]

@@ -40,7 +40,7 @@ def test_bench_json_rows(capsys):
     from optimize.cli import main
     assert main(["bench", "--batch", "1,4", "--steps", "20", "--repeat", "1", "--kinds", "passive", "--json"]) == 0
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
-    assert [r["batch"] for r in rows] == [1, 4]
+    assert [(r["engine"], r["batch"]) for r in rows] == [("compiled", 1), ("compiled", 4), ("numpy", 1), ("numpy", 4)]
     for r in rows:
         assert r["steps_per_s"] > 0 and r["mujoco_steps_per_s"] > 0
         assert np.isclose(r["ratio"], r["steps_per_s"] / r["mujoco_steps_per_s"])

@@ -37,6 +37,25 @@ def kernels():
     return kin, physics, aba, simbicon, muscles, step
 
 
+def warm() -> dict:
+    """Make the kernels ready in this process: load them from the cache, or compile and cache
+    them (once per machine and version of the kernels). Run by the driver before it starts
+    worker processes, so that they load instead of each compiling. Returns {seconds, cached
+    (whether they were on disk before), cache (the directory)}."""
+    from simkit.compiled.cache import cache_dir
+    folder = cache_dir()
+    cached = any(folder.glob("step/*.nbi"))
+    t0 = time.perf_counter()
+    CT, CB, MT, MB, _, _ = _stand_ins()
+    model = _stand_ins.model
+    from simkit import make_params
+    from simkit.state import reference_state
+    from gaits.library import load_gait
+    s = reference_state(model, 1)
+    CompiledSim(model, make_params(model, [load_gait("fWalk").controller]), s.q, s.qd).run(1)
+    return {"seconds": time.perf_counter() - t0, "cached": cached, "cache": str(folder)}
+
+
 def tables_of(model):
     """(step.ModelTables, MuscleTables or a stand-in) of a model, built once per model."""
     got = _TABLES.get(model)
@@ -63,7 +82,7 @@ def _stand_ins():
     from simkit.muscle import MuscleParams
     _, _, _, simbicon, muscles, _ = kernels()
     gait = load_gait("fWalk")
-    model = build(gait, muscles=load_muscles("elbow-pair", gait.biped), engine="numpy")
+    model = _stand_ins.model = build(gait, muscles=load_muscles("elbow-pair", gait.biped), engine="compiled")
     spec, cparams = compile_controllers(model, [gait.controller])
     CT, CB = simbicon.control_tables(spec), simbicon.control_params(spec, cparams)
     MT = muscles.muscle_tables(model.muscles)
@@ -126,12 +145,17 @@ class CompiledSim:
                                 springs=model.springs is not None, pushes=params.pushes is not None,
                                 ground=params.ground is not None)
         self.t = t
-        O = self._frame(targets)
+        self.O = self._frame()
+        self._batch()
         t0 = time.perf_counter()
-        step.start(self.M, self.CT, self.CB, self.MT, self.MB, self.MS, self.PU, self.G, self.S,
-                   O, self.W, float(t), bool(targets), self.flags)
+        step.start(self.bt, float(t), bool(targets))
         COMPILE_SECONDS.setdefault("first call", time.perf_counter() - t0)
-        self._set(O, targets)
+        self._set(targets)
+
+    def _batch(self):
+        """The kernels' one-object view of the records (made again when rows are dropped)."""
+        self.bt = self._k[5].make_batch(self.M, self.CT, self.CB, self.MT, self.MB, self.MS, self.PU,
+                                        self.G, self.S, self.O, self.W, self.flags)
 
     # --- the batch's records -------------------------------------------------------------
 
@@ -153,7 +177,7 @@ class CompiledSim:
         f = lambda a: np.array(a, float, order="C")
         return Ground(f(ground.rotation), f(ground.origin), f(ground.mu_static), f(ground.mu_dynamic))
 
-    def _frame(self, targets: bool):
+    def _frame(self):
         from simkit.compiled.step import Frame
         B, m = self.S.q.shape[0], self.model
         nm = self.MT.nm if self.flags.muscles else 0
@@ -162,12 +186,13 @@ class CompiledSim:
                      com=np.empty((B, 3)), com_vel=np.empty((B, 3)), torque=np.zeros((B, m.nj, 3)),
                      targets=np.zeros((B, m.nj, 4)), muscle=np.zeros((B, 12, nm)))
 
-    def _set(self, O, targets: bool):
-        """self.data of the instant the last call reached."""
-        S = self.S
-        kin = Kinematics(R=O.R, quat=O.quat, pos=O.pos, anchor=None, S=None, S_root=None, s=None,
-                         V=O.V, omega=O.V[..., :3], vel=O.vel, qd_pad=None, joint_quat=O.joint_quat,
-                         skew=None)
+    def _set(self, targets: bool):
+        """self.data of the instant the last call reached (copies: the kernels reuse O, S)."""
+        S, O = self.S, self.O
+        V = O.V.copy()
+        kin = Kinematics(R=O.R.copy(), quat=O.quat.copy(), pos=O.pos.copy(), anchor=None, S=None,
+                         S_root=None, s=None, V=V, omega=V[..., :3], vel=O.vel.copy(), qd_pad=None,
+                         joint_quat=O.joint_quat.copy(), skew=None)
         control = None
         if self.flags.control:
             control = ControlState(S.fsm_state.copy(), S.phase.copy(), S.stance.copy(), S.time.copy(),
@@ -175,10 +200,11 @@ class CompiledSim:
         muscle_out = None
         if self.flags.muscles:
             from simkit.muscle import MuscleOutputs
-            muscle_out = MuscleOutputs(*(O.muscle[:, k] for k in range(12)))
-        self.data = Data(t=self.t, q=S.q.copy(), qd=S.qd.copy(), control=control, kin=kin, com=O.com,
-                         com_vel=O.com_vel, torque=O.torque if self.flags.control else None,
-                         targets=O.targets if (targets and self.flags.control) else None,
+            m = O.muscle.copy()
+            muscle_out = MuscleOutputs(*(m[:, k] for k in range(12)))
+        self.data = Data(t=self.t, q=S.q.copy(), qd=S.qd.copy(), control=control, kin=kin, com=O.com.copy(),
+                         com_vel=O.com_vel.copy(), torque=O.torque.copy() if self.flags.control else None,
+                         targets=O.targets.copy() if (targets and self.flags.control) else None,
                          foot_force=S.foot_force.copy(), foot_cop=S.foot_cop.copy(), muscle_out=muscle_out)
 
     @property
@@ -192,15 +218,12 @@ class CompiledSim:
     # --- the Sim protocol ----------------------------------------------------------------
 
     def run(self, k: int, targets: bool = False) -> np.ndarray:
-        step = self._k[5]
-        O = self._frame(targets)
-        step.run(self.M, self.CT, self.CB, self.MT, self.MB, self.MS, self.PU, self.G, self.S, O,
-                 self.W, float(self.t), int(k), bool(targets), self.flags)
+        self._k[5].run(self.bt, float(self.t), int(k), bool(targets))
         t = self.t
         for _ in range(k):                    # the same sums as the kernel's (and NumPy's) clock
             t = t + self.model.dt
         self.t = t
-        self._set(O, targets)
+        self._set(targets)
         return self.S.swaps.copy()
 
     def keep(self, mask: np.ndarray) -> None:
@@ -209,5 +232,6 @@ class CompiledSim:
         self.params = self.params.take(mask)
         self.S, self.MS, self.PU, self.G = take(self.S), take(self.MS), self.PU._replace(
             **{f: getattr(self.PU, f)[mask] for f in ("force", "start", "duration", "phase")}), take(self.G)
-        self.CB, self.MB = take(self.CB), take(self.MB)
+        self.CB, self.MB, self.O = take(self.CB), take(self.MB), take(self.O)
+        self._batch()
         self.data = self.data.take(mask)

@@ -15,6 +15,8 @@ from __future__ import annotations
 from collections import namedtuple
 
 import numpy as np
+from numba.core import types
+from numba.experimental import structref
 
 from simkit.compiled.aba import aba
 from simkit.compiled.cache import kernel
@@ -74,64 +76,73 @@ Work = namedtuple("Work", [
 Flags = namedtuple("Flags", ["control", "muscles", "springs", "pushes", "ground"])
 
 
-@kernel(inline="always")
-def _advance(M, CT, CB, PU, G, S, W, b, t, fl):
-    """The physics of one step of biped b at time t from its forwarded state (W.K)."""
+@kernel
+def _biped(M, CT, CB, MT, MB, MS, PU, G, S, O, W, b, t, k, targets, fl, first):
+    """Biped b: k steps from time t (first: its start instead, k = 0)."""
     K = W.K
-    contact_forces(M.contact, K, fl.ground, G.rot[b], G.origin[b], G.mu_s[b], G.mu_d[b],
-                   W.f_contact, S.foot_force[b], S.foot_cop[b])
-    f_app = W.f_applied
-    f_app[:] = 0.0
-    if fl.pushes:
-        push_forces(PU.body, PU.force[b], PU.start[b], PU.duration[b], PU.phase[b],
-                    S.push_start[b], S.cycle[b], fl.control, S.phase[b], S.stance[b], t, K, f_app)
-    passive_forces(M.passive, S.q[b], S.qd[b], K, W.qfrc_passive)
-    qc, qs, tau = S.qfrc_control[b], S.qfrc_spring[b], W.tau
-    for i in range(tau.shape[0]):             # the order of simkit.dynamics.stage's sums
-        x = W.qfrc_passive[i]
-        if fl.control:
-            x = x + qc[i]
-        if fl.springs:
-            x = x + qs[i]
-        tau[i] = x
-    fm, f_ext = S.f_muscle[b], W.f_ext
-    for i in range(f_ext.shape[0]):
-        for c in range(6):
-            x = W.f_contact[i, c] + f_app[i, c]
-            if fl.muscles:
-                x = x + fm[i, c]
-            f_ext[i, c] = x
-    aba(M.aba, K, tau, f_ext, W.aba, W.qdd)
-    integrate(M.integrate, S.q[b], S.qd[b], W.qdd, M.dt)
-    if fl.control:
-        st, ph, sn, tm, swapped = advance_control(CT, CB, b, S.fsm_state[b], S.phase[b], S.stance[b],
-                                                  S.time[b], S.foot_force[b], M.dt)
-        S.fsm_state[b], S.phase[b], S.stance[b], S.time[b] = st, ph, sn, tm
-        if swapped:
-            S.swaps[b] += 1
-
-
-@kernel(inline="always")
-def _forward(M, CT, CB, MT, MB, MS, S, O, W, b, targets, fl):
-    """The stages of biped b's current state: kinematics, torques, actuation."""
-    q, qd, K = S.q[b], S.qd[b], W.K
+    q, qd = S.q[b], S.qd[b]
+    foot_force, foot_cop, strength = S.foot_force[b], S.foot_cop[b], S.strength[b]
+    qc, qs, fm = S.qfrc_control[b], S.qfrc_spring[b], S.f_muscle[b]
+    torque, target, mout = O.torque[b], O.targets[b], O.muscle[b]
+    g_rot, g_origin, mu_s, mu_d = G.rot[b], G.origin[b], G.mu_s[b], G.mu_d[b]
+    p_force, p_start, p_duration, p_phase = PU.force[b], PU.start[b], PU.duration[b], PU.phase[b]
+    push_start, cycle = S.push_start[b], S.cycle[b]
+    f_contact, f_app, f_ext, tau = W.f_contact, W.f_applied, W.f_ext, W.tau
+    st, ph, sn, tm = S.fsm_state[b], S.phase[b], S.stance[b], S.time[b]
+    dt = M.dt
     forward_kinematics(M.kin, q, qd, K)
-    torque = O.torque[b]
-    if fl.control:
-        compute_torques(CT, CB, b, S.fsm_state[b], S.phase[b], S.stance[b], S.strength[b], K,
-                        S.foot_force[b], torque, O.targets[b], targets, W.control)
-        torque_forces(M.torque, K, torque, S.qfrc_control[b])
-    if fl.springs:
-        spring_forces(M.springs, q, qd, K, S.qfrc_spring[b])
-    if fl.muscles:
-        muscle_step(MT, MB, b, MS, K, torque, M.dt, S.f_muscle[b], O.muscle[b], W.muscle)
-
-
-@kernel(inline="always")
-def _turn(CB, S, b, t):
-    if S.turn_time[b] <= t:                   # = simkit.params.turned
-        CB.desired_heading[b] = S.turn_heading[b]
-        S.turn_time[b] = np.inf
+    if first:                                 # = pipeline.init: the start state's ground forces
+        contact_forces(M.contact, K, fl.ground, g_rot, g_origin, mu_s, mu_d, f_contact, foot_force, foot_cop)
+        if fl.control:
+            st, ph, sn, tm = init_control(CT, strength)
+        if fl.pushes:
+            init_push_state(p_start, p_phase, push_start, cycle)
+    swaps = 0
+    tb = t
+    for i in range(-1 if first else 0, k):
+        if i >= 0:                            # advance: the physics of one step
+            contact_forces(M.contact, K, fl.ground, g_rot, g_origin, mu_s, mu_d, f_contact, foot_force, foot_cop)
+            f_app[:] = 0.0
+            if fl.pushes:
+                push_forces(PU.body, p_force, p_start, p_duration, p_phase, push_start, cycle,
+                            fl.control, ph, sn, tb, K, f_app)
+            passive_forces(M.passive, q, qd, K, W.qfrc_passive)
+            for j in range(tau.shape[0]):     # the order of simkit.dynamics.stage's sums
+                x = W.qfrc_passive[j]
+                if fl.control:
+                    x = x + qc[j]
+                if fl.springs:
+                    x = x + qs[j]
+                tau[j] = x
+            for j in range(f_ext.shape[0]):
+                for c in range(6):
+                    x = f_contact[j, c] + f_app[j, c]
+                    if fl.muscles:
+                        x = x + fm[j, c]
+                    f_ext[j, c] = x
+            aba(M.aba, K, tau, f_ext, W.aba, W.qdd)
+            integrate(M.integrate, q, qd, W.qdd, dt)
+            tb = tb + dt
+            if fl.control:
+                st, ph, sn, tm, swapped = advance_control(CT, CB, b, st, ph, sn, tm, foot_force, dt)
+                if swapped:
+                    swaps += 1
+            forward_kinematics(M.kin, q, qd, K)
+        if fl.control and S.turn_time[b] <= tb:          # = simkit.params.turned
+            CB.desired_heading[b] = S.turn_heading[b]
+            S.turn_time[b] = np.inf
+        # forward: the controller and the actuators of the current state
+        if fl.control:
+            compute_torques(CT, CB, b, st, ph, sn, strength, K, foot_force, torque, target,
+                            targets and i == k - 1, W.control)
+            torque_forces(M.torque, K, torque, qc)
+        if fl.springs:
+            spring_forces(M.springs, q, qd, K, qs)
+        if fl.muscles:
+            muscle_step(MT, MB, b, MS, K, torque, dt, fm, mout, W.muscle)
+    S.fsm_state[b], S.phase[b], S.stance[b], S.time[b] = st, ph, sn, tm
+    S.swaps[b] = swaps
+    _frame(W, O, b)
 
 
 @kernel(inline="always")
@@ -147,37 +158,40 @@ def _frame(W, O, b):
     O.com_vel[b] = K.com_vel
 
 
+@structref.register
+class BatchType(types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class Batch(structref.StructRefProxy):
+    """Everything a call reads, as one object: Python hands the kernels one pointer per call
+    instead of unpacking every table's arrays (~0.25 µs an array)."""
+
+
+BATCH_FIELDS = ("M", "CT", "CB", "MT", "MB", "MS", "PU", "G", "S", "O", "W", "fl")
+structref.define_proxy(Batch, BatchType, list(BATCH_FIELDS))
+
+
 @kernel
-def start(M, CT, CB, MT, MB, MS, PU, G, S, O, W, t, targets, fl):
+def make_batch(M, CT, CB, MT, MB, MS, PU, G, S, O, W, fl):
+    """The Batch of these records (they stay shared with the caller's namedtuples)."""
+    return Batch(M, CT, CB, MT, MB, MS, PU, G, S, O, W, fl)
+
+
+@kernel
+def start(bt, t, targets):
     """Every biped's start (= pipeline.init, then the turns due at t and pipeline.forward):
     the controller's start state, the ground forces of the start state, the push triggers."""
-    for b in range(S.q.shape[0]):
-        forward_kinematics(M.kin, S.q[b], S.qd[b], W.K)
-        contact_forces(M.contact, W.K, fl.ground, G.rot[b], G.origin[b], G.mu_s[b], G.mu_d[b],
-                       W.f_contact, S.foot_force[b], S.foot_cop[b])
-        if fl.control:
-            st, ph, sn, tm = init_control(CT, S.strength[b])
-            S.fsm_state[b], S.phase[b], S.stance[b], S.time[b] = st, ph, sn, tm
-        if fl.pushes:
-            init_push_state(PU.start[b], PU.phase[b], S.push_start[b], S.cycle[b])
-        if fl.control:
-            _turn(CB, S, b, t)
-        _forward(M, CT, CB, MT, MB, MS, S, O, W, b, targets, fl)
-        _frame(W, O, b)
+    for b in range(bt.S.q.shape[0]):
+        _biped(bt.M, bt.CT, bt.CB, bt.MT, bt.MB, bt.MS, bt.PU, bt.G, bt.S, bt.O, bt.W, b, t, 0,
+               targets, bt.fl, True)
 
 
 @kernel
-def run(M, CT, CB, MT, MB, MS, PU, G, S, O, W, t, k, targets, fl):
+def run(bt, t, k, targets):
     """k steps of every biped from time t (each forwarded at t); S.swaps (B,) counts the
     stance swaps; targets: the controller's targets at the last instant."""
-    for b in range(S.q.shape[0]):
-        S.swaps[b] = 0
-        forward_kinematics(M.kin, S.q[b], S.qd[b], W.K)
-        tb = t
-        for i in range(k):
-            _advance(M, CT, CB, PU, G, S, W, b, tb, fl)
-            tb = tb + M.dt
-            if fl.control:
-                _turn(CB, S, b, tb)
-            _forward(M, CT, CB, MT, MB, MS, S, O, W, b, targets and i == k - 1, fl)
-        _frame(W, O, b)
+    for b in range(bt.S.q.shape[0]):
+        _biped(bt.M, bt.CT, bt.CB, bt.MT, bt.MB, bt.MS, bt.PU, bt.G, bt.S, bt.O, bt.W, b, t, k,
+               targets, bt.fl, False)

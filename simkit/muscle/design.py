@@ -188,7 +188,7 @@ def _gait_statistics(biped_gait, seconds=10.0):
     from simkit import kinematics
     from simkit.muscle import build_muscles, muscle_paths
     gait = biped_gait
-    model = simkit.build(gait)
+    model = simkit.build(gait, engine="compiled")    # no BLAS: the same bits on every CPU
     res = simkit.rollout(model, [gait.controller], seconds,
                          record=simkit.Record(groups=("feedback_torques", "q_qd"), rate_hz=100))
     tr = res[0].trajectory
