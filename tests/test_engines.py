@@ -116,12 +116,13 @@ def _distance(env: dict) -> str:
     return out.stdout.strip().splitlines()[-1]
 
 
-def test_compiled_results_do_not_depend_on_the_cpu_target(tmp_path):
+def test_compiled_results_do_not_depend_on_the_cpu_target_or_blas_kernel(tmp_path):
     """The same bits with Numba generating code for the host CPU and for a generic x86-64 (no
-    FMA, no AVX): no fast-math, no contraction, no BLAS in the step."""
+    FMA, no AVX), and under another OpenBLAS kernel (which changes the NumPy engine's last bits):
+    no fast-math, no contraction, no BLAS in the step."""
     host = _distance({})
-    generic = _distance({"NUMBA_CPU_NAME": "generic", "NUMBA_CACHE_DIR": str(tmp_path)})
-    assert host == generic
+    assert _distance({"OPENBLAS_CORETYPE": "Sandybridge"}) == host
+    assert _distance({"NUMBA_CPU_NAME": "generic", "NUMBA_CACHE_DIR": str(tmp_path)}) == host
 
 
 def test_unknown_engine_is_one_line(capsys):

@@ -172,7 +172,7 @@ def bench_stages(B: int, repeat: int) -> dict:
         "integrate": lambda: integrator.integrate(model, s.q, s.qd, tau, model.dt),
     }
     n = max(5, int(300 / (1 + B / 16)))
-    out = {"batch": B}
+    out = {"batch": B, "engine": "numpy"}
     for name, fn in stages.items():
         fn()
         times = []
@@ -205,6 +205,64 @@ def _print_kernel(show: bool) -> dict:
     return k
 
 
+def bench_stages_compiled(B: int, repeat: int) -> dict:
+    """Median-of-`repeat` µs of CPU per call of each compiled stage kernel over B bipeds (its
+    batch wrapper, called from Python: at small B the call's ~5–20 µs of argument unpacking is
+    most of it; the step calls the kernels from compiled code), fWalk's start state; `muscles`:
+    the 56-muscle set's stage."""
+    import numpy as np
+    from gaits.library import load_gait
+    from optimize.actuation import build_model, muscle_set
+    from simkit import control, make_params
+    from simkit.compiled import aba, kin, muscles, physics, simbicon
+    from simkit.state import from_gait_state
+    gait = load_gait("fWalk")
+    model = build_model(gait, muscle_set(gait, "muscle-56"), engine="compiled")
+    s = from_gait_state(model, gait.controller.start, B)
+    q, qd = s.q.copy(), s.qd.copy()
+    params = make_params(model, [gait.controller] * B)
+    cstate = control.init_control(params.control_spec, params.control, B)
+    KT, CT, CB = kin.kin_tables(model), simbicon.control_tables(params.control_spec), \
+        simbicon.control_params(params.control_spec, params.control)
+    KB = kin.make_kin_batch(model, B)
+    kin.forward_kinematics_batch(KT, q, qd, KB)
+    foot, cop, f = np.zeros((B, 2, 3)), np.zeros((B, 2, 3)), np.zeros((B, model.nb, 6))
+    tau, qdd, torque = np.zeros((B, model.nv)), np.zeros((B, model.nv)), np.zeros((B, model.nj, 3))
+    G0, G1 = np.zeros((B, 3, 3)), np.zeros((B, 3))
+    AT, AW, CW = aba.aba_tables(model), aba.make_aba_work(model), simbicon.make_control_work(CT)
+    MT = muscles.muscle_tables(model.muscles)
+    MB, MS, MW = muscles.muscle_batch(params.muscle), muscles.muscle_buffers(MT, B), muscles.make_muscle_work(MT)
+    mout = np.zeros((B, 12, MT.nm))
+    strength = np.ascontiguousarray(cstate.strength)
+    st, ph, sn = (np.ascontiguousarray(a) for a in (cstate.state, cstate.phase, cstate.stance))
+    CTt, PT, TT, IT = (physics.contact_tables(model), physics.passive_tables(model),
+                       physics.torque_tables(model), physics.integrate_tables(model))
+    qi, qdi = q.copy(), qd.copy()
+    stages = {
+        "kinematics": lambda: kin.forward_kinematics_batch(KT, q, qd, KB),
+        "controller": lambda: simbicon.compute_torques_batch(CT, CB, st, ph, sn, strength, KB, foot, torque,
+                                                             np.zeros((B, model.nj, 4)), False, CW),
+        "actuation": lambda: physics.torque_forces_batch(TT, KB, torque, tau),
+        "muscles": lambda: muscles.muscle_step_batch(MT, MB, MS, KB, torque, model.dt, f, mout, MW),
+        "contact": lambda: physics.contact_forces_batch(CTt, KB, False, G0, G1, G1[:, 0], G1[:, 0], f, foot, cop),
+        "limits": lambda: physics.passive_forces_batch(PT, q, qd, KB, tau),
+        "aba": lambda: aba.aba_batch(AT, KB, tau, f, AW, qdd),
+        "integrate": lambda: physics.integrate_batch(IT, qi, qdi, np.zeros_like(qdd), model.dt),
+    }
+    n = max(5, int(3000 / (1 + B / 4)))
+    out = {"batch": B, "engine": "compiled"}
+    for name, fn in stages.items():
+        fn()
+        times = []
+        for _ in range(repeat):
+            t0 = time.process_time()
+            for _ in range(n):
+                fn()
+            times.append((time.process_time() - t0) / n * 1e6)
+        out[name] = statistics.median(times)
+    return out
+
+
 def run(args) -> int:
     from threadpoolctl import threadpool_limits
     with threadpool_limits(1):                       # per core: one BLAS thread
@@ -226,11 +284,19 @@ def _run(args) -> int:
     from simkit.engine import check_engine
     engines = [check_engine(e) for e in args.engines.split(",")]
     kernel = _print_kernel(not args.json)
+    ready = None
+    if "compiled" in engines:             # before any timing: compiling is not a step
+        from simkit.compiled.engine import warm
+        ready = warm()
+        if not args.json:
+            how = "loaded from the cache" if ready["cached"] else "compiled now (cached for next time)"
+            print(f"compiled engine: kernels ready in {ready['seconds']:.1f} s, {how}: {ready['cache']}")
     if args.stages:
-        for B in batches:
-            row = bench_stages(B, args.repeat)
+        for B, eng in ((b, e) for e in engines for b in batches):
+            row = (bench_stages_compiled if eng == "compiled" else bench_stages)(B, args.repeat)
             print(dumps(row) if args.json else
-                  "  ".join(f"{k} {v:.0f}" if k != "batch" else f"B={v}" for k, v in row.items()) + "  (µs)")
+                  "  ".join(f"{k} {v:.1f}" if k not in ("batch", "engine") else f"{k}={v}"
+                            for k, v in row.items()) + "  (µs)")
         return 0
     mj = bench_mujoco(args.repeat, any(k in WALKING for k in kinds))
     bare = mj["bare"]["steps_per_s"] if mj else None
@@ -247,6 +313,8 @@ def _run(args) -> int:
                "contacts": r["contacts"], "mujoco_steps_per_s": bare,
                "mujoco_contacts": mj["bare"]["contacts"] if mj else None,
                "ratio": r["steps_per_s"] / bare if bare else None, "blas_kernel": kernel["kernel"]}
+        if eng == "compiled":
+            row["kernels_ready_s"], row["kernels_cached"] = ready["seconds"], ready["cached"]
         if kind == "passive":
             passive[eng, B] = r["steps_per_s"]
         if kind in WALKING:

@@ -148,7 +148,7 @@ class CompiledSim:
         self.O = self._frame()
         self._batch()
         t0 = time.perf_counter()
-        step.start(self.bt, float(t), bool(targets))
+        step.run(self.bt, float(t), 0, bool(targets), True)
         COMPILE_SECONDS.setdefault("first call", time.perf_counter() - t0)
         self._set(targets)
 
@@ -218,7 +218,7 @@ class CompiledSim:
     # --- the Sim protocol ----------------------------------------------------------------
 
     def run(self, k: int, targets: bool = False) -> np.ndarray:
-        self._k[5].run(self.bt, float(self.t), int(k), bool(targets))
+        self._k[5].run(self.bt, float(self.t), int(k), bool(targets), False)
         t = self.t
         for _ in range(k):                    # the same sums as the kernel's (and NumPy's) clock
             t = t + self.model.dt

@@ -76,7 +76,7 @@ Work = namedtuple("Work", [
 Flags = namedtuple("Flags", ["control", "muscles", "springs", "pushes", "ground"])
 
 
-@kernel
+@kernel(inline="always")
 def _biped(M, CT, CB, MT, MB, MS, PU, G, S, O, W, b, t, k, targets, fl, first):
     """Biped b: k steps from time t (first: its start instead, k = 0)."""
     K = W.K
@@ -180,18 +180,12 @@ def make_batch(M, CT, CB, MT, MB, MS, PU, G, S, O, W, fl):
 
 
 @kernel
-def start(bt, t, targets):
-    """Every biped's start (= pipeline.init, then the turns due at t and pipeline.forward):
-    the controller's start state, the ground forces of the start state, the push triggers."""
-    for b in range(bt.S.q.shape[0]):
-        _biped(bt.M, bt.CT, bt.CB, bt.MT, bt.MB, bt.MS, bt.PU, bt.G, bt.S, bt.O, bt.W, b, t, 0,
-               targets, bt.fl, True)
-
-
-@kernel
-def run(bt, t, k, targets):
+def run(bt, t, k, targets, first=False):
     """k steps of every biped from time t (each forwarded at t); S.swaps (B,) counts the
-    stance swaps; targets: the controller's targets at the last instant."""
-    for b in range(bt.S.q.shape[0]):
-        _biped(bt.M, bt.CT, bt.CB, bt.MT, bt.MB, bt.MS, bt.PU, bt.G, bt.S, bt.O, bt.W, b, t, k,
-               targets, bt.fl, False)
+    stance swaps; targets: the controller's targets at the last instant. first: instead, every
+    biped's start (= pipeline.init, then the turns due at t and pipeline.forward: the
+    controller's start state, the start state's ground forces, the push triggers)."""
+    M, CT, CB, MT, MB, MS, PU, G, S, O, W, fl = (bt.M, bt.CT, bt.CB, bt.MT, bt.MB, bt.MS, bt.PU, bt.G,
+                                                 bt.S, bt.O, bt.W, bt.fl)   # loaded once
+    for b in range(S.q.shape[0]):
+        _biped(M, CT, CB, MT, MB, MS, PU, G, S, O, W, b, t, k, targets, fl, first)
