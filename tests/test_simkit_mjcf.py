@@ -60,7 +60,9 @@ def test_mujoco_walks_the_exported_biped_under_our_controller():
 def test_bench_stages_lists_every_stage(capsys):
     from optimize.cli import main
     assert main(["bench", "--stages", "--batch", "2", "--repeat", "1", "--json"]) == 0
-    row = json.loads(capsys.readouterr().out)
-    assert row["batch"] == 2
-    for stage in ("kinematics", "contact", "limits", "aba", "integrate", "controller"):
-        assert row[stage] > 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [(r["engine"], r["batch"]) for r in rows] == [("compiled", 2), ("numpy", 2)]
+    for row in rows:
+        for stage in ("kinematics", "contact", "limits", "aba", "integrate", "controller"):
+            assert row[stage] > 0
+    assert rows[0]["muscles"] > 0
