@@ -208,10 +208,11 @@ def diverged(obs: Observation, max_speed: float = math.inf, max_spin: float = ma
     m/s or spins faster than `max_spin` rad/s. A rollout stops non-finite rows by itself; the
     `diverged` failure criterion (optimize.failures) adds the speed limits."""
     bad = ~(np.isfinite(obs.q).all(1) & np.isfinite(obs.qd).all(1) & np.isfinite(obs.com).all(1))
-    if max_speed < math.inf or max_spin < math.inf:
-        with np.errstate(invalid="ignore"):
-            bad |= (np.linalg.norm(obs.body_vel, axis=-1).max(1) > max_speed) | \
-                   (np.linalg.norm(obs.body_omega, axis=-1).max(1) > max_spin)
+    if max_speed < math.inf or max_spin < math.inf:      # |v| > s as v.v > s² (no sqrt, no norm)
+        with np.errstate(invalid="ignore", over="ignore"):
+            v, w = obs.body_vel, obs.body_omega
+            bad |= ((v * v).sum(-1).max(1) > max_speed * max_speed) | \
+                   ((w * w).sum(-1).max(1) > max_spin * max_spin)
     return bad
 
 
