@@ -17,14 +17,14 @@ def write_candidate(path, rollout: int, out) -> list[Path]:
     from gaits import toml_io
     from gaits.builtin import BIPEDS
     from gaits.schema import Gait
-    from optimize.experiment import parse_experiment
+    from optimize.experiment import stored_experiment
     from optimize.run import _is_simulation, prepare
     from storage.reader import Run
     run = Run(path)
     if _is_simulation(run.meta):
         raise MusclegaitError(f"{path}: holds a simulation, not an optimization: its rollout has no "
                               "parameters to write as a gait")
-    experiment = parse_experiment(run.meta["experiment_text"], f"{path} (stored experiment)")
+    experiment = stored_experiment(run.meta, path)
     setup = prepare(experiment)
     x = run.rollout(rollout, []).params
     con = dataclasses.replace(setup.space.controller(setup.gait.controller, x),

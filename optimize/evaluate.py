@@ -72,7 +72,7 @@ def _gait_spec(name: str, actuation: str):
 
 
 def _run_spec(path: str, rollout: str):
-    from optimize.experiment import parse_experiment
+    from optimize.experiment import stored_experiment
     from optimize.run import prepare
     from storage.browse import resolve_rollout
     from storage.reader import Run
@@ -81,7 +81,7 @@ def _run_spec(path: str, rollout: str):
     if meta["meta"].get("command") == "simulate":
         raise MusclegaitError(f"{path}: holds a simulation (`musclegait simulate --out`), not an "
                               f"optimization: evaluate the gait itself ({meta['meta'].get('gait', '?')})")
-    setup = prepare(parse_experiment(meta["experiment_text"], f"{path} (stored experiment)"))
+    setup = prepare(stored_experiment(meta, path))
     rec = run.rollout(resolve_rollout(run, rollout), channels=[])
     spec = dataclasses.replace(setup.spec, record=None)
     return spec, np.asarray(rec.params, float), rec.id, setup.gait

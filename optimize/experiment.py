@@ -29,7 +29,7 @@ from pathlib import Path
 from gaits.errors import FormatError, MusclegaitError
 from optimize.failures import FAILURES, REQUIRED_FAILURES
 from optimize.objectives import OBJECTIVES
-from simkit.types import DEFAULT_ENGINE, ENGINES
+from simkit.types import DEFAULT_ENGINE, ENGINES, check_engine
 from gaits.muscles import MUSCLE_SETS
 from optimize.params import ParamSpec
 from optimize.scenarios import Aggregate, Scenario, parse_aggregate, parse_scenarios
@@ -341,6 +341,15 @@ def _scenarios(t: _Table, fields: dict, source: str) -> tuple[tuple[Scenario, ..
                 raise t.error(f"scenario {s.name!r}: target_speed",
                               "the objective has no target_speed term to aim it at")
     return scenarios, Aggregate() if aggregate is None else parse_aggregate(aggregate, source)
+
+
+def stored_experiment(meta: dict, path) -> Experiment:
+    """The experiment a run file holds (`storage.reader.Run(path).meta`), with the engine its
+    rollouts ran on: the one recorded in its meta, or "numpy" for files written before the
+    compiled engine (which all ran on NumPy), so that `resume` continues them bit for bit."""
+    import dataclasses
+    experiment = parse_experiment(meta["experiment_text"], f"{path} (stored experiment)")
+    return dataclasses.replace(experiment, engine=check_engine(meta["meta"].get("engine", "numpy")))
 
 
 def load_experiment(path: str | Path | None, overrides=()) -> Experiment:

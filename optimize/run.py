@@ -24,7 +24,7 @@ import numpy as np
 from gaits.errors import MusclegaitError
 from optimize import drivers
 from optimize.evaluators import make_evaluator
-from optimize.experiment import EvaluatorSettings, Experiment, StopRules, parse_experiment
+from optimize.experiment import EvaluatorSettings, Experiment, StopRules, stored_experiment
 from optimize.params import ParamSpace
 from optimize.scenarios import check_bodies, scenario_jobs
 from optimize.worker import RolloutSpec, simulate_chunk, spec_for
@@ -130,7 +130,7 @@ def optimize(experiment: Experiment, out=None, *, backend=None, workers=None, ad
         out, experiment_text=experiment.text, seed=experiment.seed, geometry=setup.geometry,
         param_names=setup.space.names, term_names=list(experiment.objective),
         groups=setup.spec.record[0] if setup.spec.record else [],
-        rate_hz=experiment.logging.rate_hz, meta={"source": experiment.source},
+        rate_hz=experiment.logging.rate_hz, meta={"source": experiment.source, "engine": experiment.engine},
         scenarios=[(s.name, s.describe()) for s in experiment.scenarios],
         aggregate=experiment.aggregate.describe())
     try:
@@ -156,7 +156,7 @@ def resume(path, generations: int | None = None, *, backend=None, workers=None, 
         raise MusclegaitError(f"{path}: holds a simulation (`musclegait simulate --out`, gait "
                               f"{meta['meta'].get('gait', '?')}), not an optimization: nothing to "
                               "resume (browse, plot, replay or export it)")
-    experiment = parse_experiment(meta["experiment_text"], f"{path} (stored experiment)")
+    experiment = stored_experiment(meta, path)
     setup = prepare(experiment)
     settings = evaluator_settings(experiment.evaluator, backend, workers, address)
     if meta["committed_generations"]:

@@ -145,3 +145,22 @@ def test_experiment_engine_key():
     assert load_experiment(None, ['engine="numpy"']).engine == "numpy"
     with pytest.raises(MusclegaitError, match="engine"):
         load_experiment(None, ['engine="fast"'])
+
+
+def test_a_run_records_its_engine_and_resume_keeps_it(tmp_path):
+    """The engine is part of a run: recorded in its meta, used again by resume (files written
+    before the compiled engine existed ran on NumPy, and resume on NumPy)."""
+    from optimize.experiment import stored_experiment
+    from storage.reader import Run
+    out = tmp_path / "numpy.h5"
+    args = ["optimize", "--out", str(out), "--generations", "1", "--backend", "serial", "--quiet",
+            "--set", "duration=0.3", "--set", "driver.popsize=4"]
+    assert main(args + ["--engine", "numpy"]) == 0
+    meta = Run(out).meta
+    assert meta["meta"]["engine"] == "numpy" and stored_experiment(meta, out).engine == "numpy"
+    assert main(["resume", str(out), "--generations", "1", "--quiet", "--backend", "serial"]) == 0
+    assert Run(out).meta["committed_generations"] == 2
+    assert main(args[:2] + [str(tmp_path / "default.h5")] + args[3:]) == 0
+    assert Run(tmp_path / "default.h5").meta["meta"]["engine"] == "compiled"
+    old = dict(meta, meta={k: v for k, v in meta["meta"].items() if k != "engine"})
+    assert stored_experiment(old, out).engine == "numpy"
