@@ -61,3 +61,15 @@ def from_pinocchio_acc(model, q, qd, a_pin):
     out = a_pin.copy()
     out[:3] = R @ (a_pin[:3] + np.cross(qd[3:6], v_loc))
     return out
+
+
+def random_state(model, rng):
+    """A random state (q, qd) of `model`: the root moved, every ball and the root turned at random,
+    hinge and universal angles in [-1.5, 1.5] rad, velocities ~N(0, 2)."""
+    q = model.q_ref.copy()
+    q[:3] += rng.normal(size=3) * 0.3
+    for s in np.r_[3, model.ball_q]:
+        v = rng.normal(size=4)
+        q[s:s + 4] = v / np.linalg.norm(v)
+    q[model.scalar_q] = rng.uniform(-1.5, 1.5, len(model.scalar_q))
+    return q, rng.normal(size=model.nv) * 2.0

@@ -10,6 +10,8 @@ from simkit.compiled.kin import kin_from_numpy
 from simkit.params import make_params
 from simkit.state import from_gait_state
 
+from oracles import random_state  # tests/oracles.py
+
 
 @pytest.fixture(scope="module")
 def model():
@@ -20,16 +22,6 @@ def model():
 def heavy():
     """Armature and damping: the default diagonal (armature + h damping) differs from both."""
     return build(load_biped("bipV2"), armature=0.01, damping=2.0)
-
-
-def random_state(model, rng):
-    q = model.q_ref.copy()
-    q[:3] += rng.normal(size=3) * 0.3
-    for s in np.r_[3, model.ball_q]:
-        v = rng.normal(size=4)
-        q[s:s + 4] = v / np.linalg.norm(v)
-    q[model.scalar_q] = rng.uniform(-1.5, 1.5, len(model.scalar_q))
-    return q, rng.normal(size=model.nv) * 2.0
 
 
 def random_batch(model, B, seed):

@@ -24,6 +24,8 @@ from simkit.forces import Push, Pushes
 from simkit.params import make_params
 from simkit.state import from_gait_state
 
+from oracles import random_state  # tests/oracles.py
+
 REFERENCE = Path(os.environ.get("MUSCLEGAIT_REFERENCE")
                  or Path(__file__).resolve().parents[1].parent / "shared" / "reference")
 CHARACTERS = REFERENCE / "simbicon" / "simbicon-1.5-cef" / "data" / "characters"
@@ -35,17 +37,6 @@ def close(got, ref, what="", rtol=1e-12, floor=0.0):
     finite = np.abs(ref[np.isfinite(ref)])
     scale = max(float(finite.max()) if finite.size else 0.0, floor)
     np.testing.assert_allclose(got, ref, rtol=rtol, atol=rtol * (scale or 1.0), err_msg=what)
-
-
-def random_state(model, rng):
-    """As tests/test_simkit_dynamics.py::random_state."""
-    q = model.q_ref.copy()
-    q[:3] += rng.normal(size=3) * 0.3
-    for s in np.r_[3, model.ball_q]:
-        v = rng.normal(size=4)
-        q[s:s + 4] = v / np.linalg.norm(v)
-    q[model.scalar_q] = rng.uniform(-1.5, 1.5, len(model.scalar_q))
-    return q, rng.normal(size=model.nv) * 2.0
 
 
 def random_states(model, n, seed=0):

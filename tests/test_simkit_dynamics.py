@@ -12,21 +12,12 @@ from simkit.state import from_gait_state, reference_state
 
 pin = pytest.importorskip("pinocchio", reason="Pinocchio (pin) is the dynamics oracle")
 import oracles  # noqa: E402  (tests/oracles.py)
+from oracles import random_state  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def model():
     return build(load_biped("bipV2"))
-
-
-def random_state(model, rng):
-    q = model.q_ref.copy()
-    q[:3] += rng.normal(size=3) * 0.3
-    for s in np.r_[3, model.ball_q]:
-        v = rng.normal(size=4)
-        q[s:s + 4] = v / np.linalg.norm(v)
-    q[model.scalar_q] = rng.uniform(-1.5, 1.5, len(model.scalar_q))
-    return q, rng.normal(size=model.nv) * 2.0
 
 
 def test_aba_matches_pinocchio_on_random_states(model):

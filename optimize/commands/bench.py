@@ -173,7 +173,13 @@ def bench_stages(B: int, repeat: int) -> dict:
     }
     n = max(5, int(300 / (1 + B / 16)))
     out = {"batch": B, "engine": "numpy"}
-    for name, fn in stages.items():
+    return {**out, **_time_calls(stages, n, repeat)}
+
+
+def _time_calls(calls: dict, n: int, repeat: int) -> dict:
+    """{name: median over `repeat` timings of µs of CPU per call} of n calls each (one first, untimed)."""
+    out = {}
+    for name, fn in calls.items():
         fn()
         times = []
         for _ in range(repeat):
@@ -251,16 +257,7 @@ def bench_stages_compiled(B: int, repeat: int) -> dict:
     }
     n = max(5, int(3000 / (1 + B / 4)))
     out = {"batch": B, "engine": "compiled"}
-    for name, fn in stages.items():
-        fn()
-        times = []
-        for _ in range(repeat):
-            t0 = time.process_time()
-            for _ in range(n):
-                fn()
-            times.append((time.process_time() - t0) / n * 1e6)
-        out[name] = statistics.median(times)
-    return out
+    return {**out, **_time_calls(stages, n, repeat)}
 
 
 def run(args) -> int:
