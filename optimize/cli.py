@@ -28,6 +28,7 @@ COMMANDS = {
     "evaluate": ("evaluate", "survival rate and mean outcome of a gait or rollout on a scenario set"),
     "plot": ("plot", "plots of a run or a rollout (PNG/SVG)"),
     "export": ("export", "export a rollout to CSV or OpenSim .mot/.sto"),
+    "compare": ("compare", "a rollout's gait cycles against recorded human walking (OpenSim .mot)"),
     "export-osim": ("export_osim", "write a biped and its muscles as an OpenSim model (.osim)"),
     "replay": ("replay", "3D replay of a rollout with PyVista"),
     "serve": ("serve", "web result browser: rollouts, plots, 3D replay, live (read-only)"),

@@ -55,12 +55,21 @@ class Observation:
     joint_quat: np.ndarray
     foot_force: np.ndarray
     foot_cop: np.ndarray
-    body_contact: np.ndarray
     stance: np.ndarray
     phase: np.ndarray
     alive: np.ndarray
     desired_heading: np.ndarray
     muscle: object = None            # simkit.muscle.MuscleOutputs of this step, or None
+    touch: object = None             # () -> (n, nb) bool: which bodies touch the ground
+
+    @property
+    def body_contact(self) -> np.ndarray:
+        """(n, nb) bool: the body touches the ground (computed on first use: few monitors
+        need it, and it costs as much as the rest of an observation at small batches)."""
+        got = self.__dict__.get("_body_contact")
+        if got is None:
+            got = self.__dict__["_body_contact"] = self.touch()
+        return got
 
 
 @dataclass(kw_only=True)
@@ -138,7 +147,7 @@ def rollout(model: Model, controllers: list[Controller], duration: float, *, mon
         due_obs = i % observe_every == 0 or i == n_steps
         due_rec = every_rec and i % every_rec == 0
         if due_obs or due_rec:
-            obs = _observe(model, sim, rows, need_contact=due_obs and bool(monitors))
+            obs = _observe(model, sim, rows)
             if due_rec:
                 frames.append(_frame(model, obs, record.groups))
             if due_obs:
@@ -185,7 +194,7 @@ def _com_height(ground, data: Data) -> np.ndarray:
     return data.com[:, 1] if ground is None else ground.height(data.com[:, None])[:, 0]
 
 
-def _observe(model: Model, sim, rows, need_contact) -> Observation:
+def _observe(model: Model, sim, rows) -> Observation:
     data, ground = sim.data, sim.ground
     kin, cs, n = data.kin, data.control, len(rows)
     heading = heading_angle(kin.quat[:, 0])
@@ -195,7 +204,7 @@ def _observe(model: Model, sim, rows, need_contact) -> Observation:
         ground_heading=heading if ground is None else ground.heading(kin.quat[:, 0]),
         q=data.q, qd=data.qd, torque=data.torque, targets=data.targets, joint_quat=kin.joint_quat,
         foot_force=data.foot_force, foot_cop=data.foot_cop,
-        body_contact=contact.ground_touch(model, kin, ground) if need_contact else None,
+        touch=lambda: contact.ground_touch(model, kin, ground),
         stance=cs.stance, phase=cs.phase, alive=np.ones(n, bool),
         desired_heading=sim.desired_heading, muscle=data.muscle_out)
 
