@@ -1,0 +1,1 @@
+"""Other tools' file formats: OpenSim Storage text files (`storage.interop.mot`)."""
