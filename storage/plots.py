@@ -5,7 +5,10 @@ convergence: best and median fitness per generation (and best so far), one or mo
 joints: joint angles (rotation-vector components in the parent frame) against their targets
 (from the body poses, without targets, when the controller group is not logged);
 torques: PD feedback torques (world frame); muscles: desired activation, excitation and
-activation per muscle (the report's fig. 15); grf: ground reaction forces per foot.
+activation per muscle (the report's fig. 15); grf: ground reaction forces per foot;
+gaitcycle: hip, knee and ankle over 0-100 % of the gait cycle, both sides, our strides' mean ± SD
+against a recorded trial's, toe-offs marked (`storage.analysis.compare_run` and
+`plot_comparison`, as `musclegait compare --out` draws it; matplotlib only, not in the browser).
 """
 from __future__ import annotations
 
@@ -221,8 +224,19 @@ def grf(run: Run, rollout: int, out) -> Path:
     return draw(grf_figure(run, rollout), out)
 
 
+def gaitcycle(run: Run, rollout: int, out, reference=None, reference_grf=None) -> Path:
+    """Gait cycles of one rollout against a recorded trial (default the shipped subject01 IK and
+    GRF, as `musclegait compare`): `storage.analysis.compare_run` then `plot_comparison`. Needs
+    the q_qd (or body_poses) and contact (or controller) channel groups."""
+    from storage import analysis
+    if reference_grf and not reference:
+        raise MusclegaitError("--reference-grf needs --reference (the trial's coordinates)")
+    result = analysis.compare_run(run.path, rollout, reference, reference_grf)
+    return analysis.plot_comparison(result, out)
+
+
 KINDS = {"convergence": convergence, "joints": joints, "torques": torques, "muscles": muscles,
-         "metabolics": metabolics, "grf": grf}
+         "metabolics": metabolics, "grf": grf, "gaitcycle": gaitcycle}
 
 
 def _select(all_names, wanted, what) -> list[tuple[int, str]]:

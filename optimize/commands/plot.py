@@ -1,16 +1,18 @@
-"""`musclegait plot RUN.h5 KIND`: convergence, joints, torques, muscles, metabolics or grf, to PNG/SVG."""
+"""`musclegait plot RUN.h5 KIND`: convergence, joints, torques, muscles, metabolics, grf or
+gaitcycle (against a recorded trial, `--reference`), to PNG/SVG."""
 from __future__ import annotations
 
 from pathlib import Path
 
-KINDS = ("convergence", "joints", "torques", "muscles", "metabolics", "grf")
+KINDS = ("convergence", "joints", "torques", "muscles", "metabolics", "grf", "gaitcycle")
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("run", metavar="RUN.h5")
     parser.add_argument("kind", choices=KINDS, metavar="KIND", help=", ".join(KINDS))
     parser.add_argument("--rollout", default="best", metavar="best|ID",
-                        help="rollout for joints/torques/muscles/metabolics/grf (default best)")
+                        help="rollout for joints/torques/muscles/metabolics/grf/gaitcycle "
+                             "(default best)")
     parser.add_argument("--out", metavar="FILE.png|.svg",
                         help="output (default RUN-KIND.png in the current folder)")
     parser.add_argument("--joints", nargs="+", metavar="JOINT", help="joints to plot (default all)")
@@ -18,6 +20,13 @@ def add_arguments(parser) -> None:
                         help="muscles to plot (default all)")
     parser.add_argument("--compare", nargs="+", default=[], metavar="RUN.h5",
                         help="more runs drawn in the convergence plot")
+    parser.add_argument("--reference", metavar="IK.mot",
+                        help="gaitcycle only: the recorded trial's coordinates (gait2392 names; "
+                             "default: subject01 walk 1, as `musclegait compare`)")
+    parser.add_argument("--reference-grf", metavar="GRF.mot",
+                        help="gaitcycle only: its ground forces, for the reference's heel strikes "
+                             "(default: subject01's with the default reference; without it, "
+                             "events from kinematics)")
 
 
 def run(args) -> int:
@@ -32,9 +41,9 @@ def run(args) -> int:
     else:
         rollout = resolve_rollout(run_, args.rollout)
         out = args.out or f"{stem}-rollout{rollout}-{args.kind}.png"
-        names = {"joints": args.joints, "torques": args.joints, "muscles": args.muscles,
-                 "metabolics": args.muscles}
-        extra = (names[args.kind],) if args.kind in names else ()
+        extra = {"joints": (args.joints,), "torques": (args.joints,), "muscles": (args.muscles,),
+                 "metabolics": (args.muscles,),
+                 "gaitcycle": (args.reference, args.reference_grf)}.get(args.kind, ())
         out = plots.KINDS[args.kind](run_, rollout, out, *extra)
     print(f"wrote {out}")
     return 0
