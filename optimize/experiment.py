@@ -165,6 +165,9 @@ def _objective(t: _Table) -> dict:
             sub.finish()
         else:
             settings = {"weight": t.get(name, float), **OBJECTIVES[name].settings}
+        problem = OBJECTIVES[name].check(settings) if settings["weight"] != 0 else None
+        if problem:                          # e.g. tracking's coordinates or reference file
+            raise t.error(f"{name}.{problem[0]}", problem[1])
         if settings["weight"] != 0:
             terms[name] = settings
     t.finish()

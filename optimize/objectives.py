@@ -12,8 +12,15 @@ A term averages a per-observation quantity over the row's observations until it 
 (`value`), then may transform the mean (`finish`); a term with a second quantity (`extra`, e.g.
 the forward speed of a cost of transport) gets both means in `finish(mean, extra_mean)`. Fitness = sum of weight x term (lower is better); a failed rollout instead gets
 `penalty - survived time`, so longer survival ranks better and every fitness is finite.
+
+A term that needs the row's whole record rather than a running mean (`tracking`) gathers what
+it needs in `value` (indexing by obs.rows; it returns zeros) and computes its (B,) values in
+`finish` (B = len(mean)).
 """
 from __future__ import annotations
+
+import functools
+import math
 
 import numpy as np
 
@@ -25,6 +32,11 @@ class Term:
     `finish(mean (B,)) -> (B,)`. `settings` are its experiment keys with their defaults."""
     name = ""
     settings: dict = {}
+
+    @classmethod
+    def check(cls, settings: dict) -> tuple[str, str] | None:
+        """(setting, problem) if the experiment's settings cannot work, else None (at load)."""
+        return None
 
     def __init__(self, model):
         pass
@@ -144,9 +156,109 @@ class CostOfTransport(MetabolicPower):
         return mean / (self.mass * np.maximum(extra_mean, 0.05))
 
 
+TRACKING_MISS = 90.0     # deg: the tracking value of a rollout with no whole stride after settle
+
+
+@functools.lru_cache(maxsize=16)
+def _reference_curves(reference: str, reference_grf: str, columns: tuple) -> dict:
+    from storage.analysis import reference_curves
+    return reference_curves(reference or None, reference_grf or None, columns)
+
+
+class Tracking(Term):
+    """RMS difference (deg) over the gait cycle between the rollout's mean stride curves and a
+    recorded trial's, averaged over the tracked columns (gait2392 names and signs, as
+    `musclegait compare`: a stem such as "knee_angle" is both sides, "knee_angle_r" one side).
+
+    The rollout's own states, sampled at 100 Hz (every other 5 ms observation): our OpenSim
+    coordinates (storage.opensim_coords, unwrapped, degrees, mapped by storage.analysis.MAPPING)
+    and the vertical foot forces; heel strikes by compare's rule (storage.analysis.force_events);
+    the strides starting `settle` s or later after the start, each resampled to 0..100 % and
+    averaged (storage.analysis.mean_curves); the same per column of the reference, over all its
+    strides (default: the shipped subject01 IK with its GRF events; a `reference` without a
+    `reference_grf` gets its events from kinematics). A row without a whole stride of a side it
+    needs after `settle` (e.g. it fell or ran too short) gets TRACKING_MISS (90 deg), a large
+    finite value, so it stays a scored rollout rather than a "diverged" one."""
+    name = "tracking"
+    settings = {"reference": "", "reference_grf": "", "coordinates": list(("hip_flexion", "knee_angle",
+                                                                          "ankle_angle")),
+                "settle": 2.0}
+    rate_hz = 100.0
+
+    @classmethod
+    def check(cls, settings):
+        from gaits.errors import MusclegaitError
+        from storage.analysis import tracked_columns
+        try:
+            columns = tracked_columns(settings["coordinates"])
+        except MusclegaitError as exc:
+            return "coordinates", str(exc)
+        if not (settings["settle"] >= 0 and math.isfinite(settings["settle"])):
+            return "settle", f"must be >= 0 (got {settings['settle']!r})"
+        if settings["reference_grf"] and not settings["reference"]:
+            return "reference_grf", "give the reference (IK .mot) it belongs to"
+        try:
+            _reference_curves(settings["reference"], settings["reference_grf"], tuple(columns))
+        except MusclegaitError as exc:
+            return "reference", str(exc)
+        return None
+
+    def __init__(self, model, reference: str, reference_grf: str, coordinates, settle: float):
+        from storage import opensim_coords
+        from storage.analysis import ours_of, tracked_columns
+        self.columns = tracked_columns(coordinates)
+        self.reference = _reference_curves(reference, reference_grf, tuple(self.columns))
+        self.settle = float(settle)
+        self.layout = opensim_coords.layout(model.biped)
+        ours = [ours_of(c) for c in self.columns]
+        self.index = np.array([self.layout.names.index(n) for n, _ in ours])
+        self.sign = np.array([sg for _, sg in ours])
+        self.frames: list = []               # (rows, t, coordinates (n, c) rad, vertical force (n, 2))
+        self.next_t = -math.inf
+
+    def value(self, model, obs):
+        """Gathers the observation (every 1 / rate_hz s); the term's value comes from `finish`."""
+        # (a stand-in observation without the simulator's full state gathers nothing)
+        full = getattr(obs, "foot_force", None) is not None and np.shape(obs.q)[-1] == model.nq
+        if full and obs.t >= self.next_t - 1e-6:
+            self._gather(obs)
+        return np.zeros(len(obs.rows))
+
+    def _gather(self, obs):
+        from storage import opensim_coords
+        self.next_t = float(obs.t) + 1.0 / self.rate_hz
+        c = opensim_coords.coordinates(self.layout, obs.q)[:, self.index]
+        self.frames.append((np.array(obs.rows), float(obs.t), c, np.array(obs.foot_force[:, :, 1], float)))
+
+    def finish(self, mean):
+        return self.values(len(mean))
+
+    def values(self, batch: int) -> np.ndarray:
+        """(batch,) RMS differences (deg) of the gathered rows; TRACKING_MISS without strides."""
+        from storage.analysis import force_events, mean_curves, tracking_rms
+        per = [([], [], []) for _ in range(batch)]
+        for rows, t, c, fy in self.frames:
+            for k, r in enumerate(rows):
+                per[r][0].append(t), per[r][1].append(c[k]), per[r][2].append(fy[k])
+        out = np.full(batch, TRACKING_MISS)
+        for b, (t, c, fy) in enumerate(per):
+            if len(t) < 2:
+                continue
+            t, c, fy = np.array(t), np.array(c), np.array(fy)
+            with np.errstate(invalid="ignore"):
+                deg = self.sign * np.degrees(np.unwrap(c, axis=0))
+            if not (np.isfinite(deg).all() and np.isfinite(fy).all()):
+                continue
+            curves = mean_curves(t, dict(zip(self.columns, deg.T)), force_events(t, fy),
+                                 self.columns, self.settle)
+            if curves is not None:
+                out[b] = tracking_rms(curves, self.reference)
+        return out
+
+
 OBJECTIVES = {cls.name: cls for cls in (FeedbackTorque, Effort, PoseTracking, TargetSpeed,
                                         HeadingError, ActivationEffort, MetabolicPower,
-                                        CostOfTransport)}
+                                        CostOfTransport, Tracking)}
 MUSCLE_OBJECTIVES = tuple(n for n, c in OBJECTIVES.items() if issubclass(c, _MuscleTerm))
 
 

@@ -525,3 +525,97 @@ def plot_comparison(result: dict, out) -> Path:
         fig.savefig(tmp, format=out.suffix.lstrip(".") or "png")
     plt.close(fig)
     return out
+
+
+# ------------------------------------------------------------------ tracking a reference
+# (what optimize.objectives' `tracking` term computes per rollout, from the rollout's own states)
+
+TRACKED = PLOTTED       # the tracking term's default coordinates: hip flexion, knee, ankle
+
+
+def known_coordinates() -> tuple[str, ...]:
+    """The gait2392 coordinate stems MAPPING knows (what `compare` and tracking name)."""
+    return tuple(theirs for _, theirs, _, _ in MAPPING)
+
+
+def tracked_columns(coordinates) -> list[str]:
+    """gait2392 columns ("knee_angle_r", ...) of coordinate names: a stem ("knee_angle") is both
+    sides [l, r], a sided name ("knee_angle_r") itself; MusclegaitError naming the known ones."""
+    stems = known_coordinates()
+    out = []
+    for name in coordinates:
+        if not isinstance(name, str):
+            raise MusclegaitError(f"coordinate {name!r} is not a name (known: {', '.join(stems)}, "
+                                  "each also with _l or _r)")
+        stem, _, side = name.rpartition("_")
+        if name in stems:
+            cols = [f"{name}_{s}" for s in SIDES]
+        elif stem in stems and side in SIDES:
+            cols = [name]
+        else:
+            raise MusclegaitError(f"unknown coordinate {name!r} (known: {', '.join(stems)}, "
+                                  "each also with _l or _r)")
+        out += [c for c in cols if c not in out]
+    if not out:
+        raise MusclegaitError(f"no coordinates to track (known: {', '.join(stems)})")
+    return out
+
+
+def ours_of(column: str) -> tuple[str, float]:
+    """(our coordinate name, sign) of a gait2392 column: value_2392 = sign * ours."""
+    stem, _, side = column.rpartition("_")
+    mine, sign = next((m, sg) for m, theirs, sg, _ in MAPPING if theirs == stem)
+    return f"{mine}_{side}", sign
+
+
+def mean_curves(time, coords: dict, events: Events, columns, settle: float = 0.0) -> dict | None:
+    """{column: mean (POINTS,) curve} over the strides (`strides`) of each column's side starting
+    `settle` s after the record's start, resampled by `normalise` (what `compare` compares);
+    None if a side some column needs has no whole stride."""
+    t = np.asarray(time, float)
+    spans, out = {}, {}
+    for col in columns:
+        s = SIDES.index(col.rpartition("_")[2])
+        if s not in spans:
+            spans[s] = strides(events, s, t, settle)
+            if not spans[s]:
+                return None
+        out[col] = normalise(t, np.asarray(coords[col], float), spans[s]).mean(0)
+    return out
+
+
+def reference_curves(ik=None, grf=None, columns=None, convention: str = "auto") -> dict:
+    """{column: mean curve} of a recorded trial (`reference_gait`: default the shipped subject01
+    IK with its GRF events) over all its strides; MusclegaitError (one line) if it cannot be read,
+    lacks a column or has no whole stride of a side."""
+    ref = reference_gait(ik, grf, convention)
+    columns = tracked_columns(TRACKED) if columns is None else list(columns)
+    missing = [c for c in columns if c not in ref.coords]
+    if missing:
+        raise MusclegaitError(f"{ref.name}: no column {', '.join(missing)}")
+    curves = mean_curves(ref.time, ref.coords, ref.events, columns, 0.0)
+    if curves is None:
+        raise MusclegaitError(f"{ref.name}: no whole stride of each side in the reference "
+                              f"(events from {ref.events.source})")
+    return curves
+
+
+def tracking_rms(ours: dict, reference: dict) -> float:
+    """Mean over the columns of the RMS difference (deg) between two sets of mean curves."""
+    return float(np.mean([curve_measures(ours[c], reference[c])["rms"] for c in reference]))
+
+
+def trajectory_gait(biped, trajectory: dict, name: str = "rollout") -> Gait:
+    """An in-memory rollout trajectory (simkit's {time, q, foot_force}, e.g. Record groups q_qd
+    and contact) as a Gait with contact events: what `run_gait` makes of the logged rollout."""
+    from storage import opensim_coords
+    lay = opensim_coords.layout(biped)
+    t = np.asarray(trajectory["time"], float)
+    c = opensim_coords.coordinates(lay, np.asarray(trajectory["q"], float))
+    rot = np.array([not k.translation for k in lay.coordinates])
+    c[:, rot] = np.degrees(np.unwrap(c[:, rot], axis=0))
+    coords = to_gait2392(dict(zip(lay.names, c.T)))
+    fy = np.asarray(trajectory["foot_force"], float)[:, :, 1]
+    bw = float(biped.total_mass) * GRAVITY
+    ev = force_events(t, fy, source="contact forces")
+    return Gait(name, t, coords, ev, t, fy / bw, ev, bw, info={"events": ev.source})
