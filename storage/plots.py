@@ -8,7 +8,7 @@ torques: PD feedback torques (world frame); muscles: desired activation, excitat
 activation per muscle (the report's fig. 15); grf: ground reaction forces per foot;
 gaitcycle: hip, knee and ankle over 0-100 % of the gait cycle, both sides, our strides' mean ± SD
 against a recorded trial's, toe-offs marked (`storage.analysis.compare_run` and
-`plot_comparison`, as `musclegait compare --out` draws it; matplotlib only, not in the browser).
+`plot_comparison`, as `musclegait compare --out` draws it; the web page draws the same curves as its own figure, storage.web.figures.gaitcycle_figure).
 """
 from __future__ import annotations
 

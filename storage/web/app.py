@@ -128,7 +128,7 @@ class Browser:
             n, rid = views.parse_key(key, self.runs)
             run = self.runs[n]
             s.details = {**views.details(run, rid), "run": Path(run.path).name}
-            kinds = s.cards[n].get("plot_kinds") or []
+            kinds = s.cards[n].get("tabs") or []
             s.plot_kinds = kinds
             if not kinds:
                 s.rollout_error = f"{Path(run.path).name} logged no trajectory channels to plot"

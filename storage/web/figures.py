@@ -3,14 +3,25 @@
 Panels become subplots on one grid whose x axes are linked (zooming one zooms all); curves of
 the same label share a legend entry (clicking it toggles them in every panel). plotly.js gives
 zoom, pan and hover values in the page.
+
+Besides `storage.plots.ROLLOUT_FIGURES`, the page has the "gaitcycle" panel (`gaitcycle_figure`):
+hip, knee and ankle over 0-100 % of the gait cycle, both sides, our strides' mean ± SD against
+the shipped subject01 reference's, toe-offs marked (`storage.analysis.compare` with
+`compare_run`'s defaults, as `musclegait compare` and `musclegait plot ... gaitcycle`). A rollout
+it cannot be computed for (channel groups not logged, no whole stride) gets a one-line message
+figure instead (`message_figure`).
 """
 from __future__ import annotations
 
+import functools
 import math
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from storage.plots import Figure
+from gaits.errors import MusclegaitError
+from storage.plots import Figure, Line, Panel
 
 # matplotlib's tab10 cycle ("C0".."C9"), which plotly's default colorway also is
 TAB10 = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
@@ -62,14 +73,100 @@ def plotly_figure(figure: Figure) -> dict:
                               "width": 1.5},
                      "marker": {"color": _color(line.color), "size": 6},
                      "legendgroup": line.label or "", "hoverlabel": {"namelength": -1}}
+            if isinstance(line, Band):              # an SD band's edge: no line, filled
+                trace["line"]["width"] = 0
+                trace["hoverinfo"] = "skip"
+                if line.fill:
+                    trace["fill"] = "tonexty"
+                    trace["fillcolor"] = _rgba(_color(line.color), line.alpha)
             show = bool(line.label) and line.label not in in_legend
             trace["showlegend"] = show
             if line.label:
                 in_legend.add(line.label)
-            else:
+            elif "hoverinfo" not in trace:
                 trace["hoverinfo"] = "skip" if line.style == "markers" else "x+y"
             data.append(trace)
     return {"data": data, "layout": layout}
+
+
+@dataclass
+class Band(Line):
+    """An edge of a shaded band, drawn without a line; fill: shade down to the previous curve
+    (the band's other edge, which must come just before it)."""
+    fill: bool = False
+    alpha: float = 0.2
+
+
+GAITCYCLE = "gaitcycle"
+GAITCYCLE_NEEDS = "q_qd (or body_poses) and contact (or controller)"
+
+
+@functools.lru_cache(maxsize=1)
+def _reference():
+    from storage import analysis
+    return analysis.reference_gait()                # compare_run's default: subject01 IK + GRF
+
+
+def gaitcycle_figure(run, rollout: int) -> Figure | str:
+    """The gait-cycle panels of a rollout (rows hip flexion, knee, ankle; columns left, right):
+    our mean (solid) ± SD (shaded) and the reference's (black), toe-offs dashed (ours) and
+    dotted (reference); x 0-100 % of the cycle, 101 points. What `compare_run(run.path,
+    rollout)` computes, from this (already open) run. A one-line message (str) where the rollout
+    has no gait cycle to show."""
+    from storage import analysis
+    logged = set(run.meta["channels"])
+    if not ({"q", "body_pos"} & logged and {"foot_force", "stance"} & logged):
+        return (f"gait cycle: {Path(run.path).name} did not log the channel groups it needs, "
+                f"{GAITCYCLE_NEEDS}")
+    try:
+        ours = analysis.run_gait(run, rollout)
+        result = analysis.compare(ours, _reference(), analysis.SETTLE)
+    except MusclegaitError as exc:
+        return "gait cycle: " + " ".join(str(exc).split())
+    pct = np.linspace(0.0, 100.0, analysis.POINTS)
+    panels = []
+    for name in analysis.PLOTTED:
+        for side in analysis.SIDES:
+            c, m = result["curves"][name][side], result["coordinates"][name][side]
+            p = Panel(f"{name}_{side}: r {m['r']:.2f}, RMS {m['rms']:.1f} deg", "deg")
+            for who, color, label in (("reference", "black", f"reference {result['reference']}"),
+                                      ("ours", "C0", "ours")):
+                mean, sd = c[f"{who}_mean"], c[f"{who}_sd"]
+                p.lines += [Band(pct, mean - sd, None, color),
+                            Band(pct, mean + sd, None, color, fill=True),
+                            Line(pct, mean, f"{label} (mean ± SD)", color)]
+            lo = min(float(np.min(c[f"{w}_mean"] - c[f"{w}_sd"])) for w in ("ours", "reference"))
+            hi = max(float(np.max(c[f"{w}_mean"] + c[f"{w}_sd"])) for w in ("ours", "reference"))
+            for who, color, style in (("ours", "C0", "dashed"), ("reference", "black", "dotted")):
+                if c[f"{who}_toe_off"] is not None:
+                    x = c[f"{who}_toe_off"]
+                    p.lines.append(Line(np.array([x, x]), np.array([lo, hi]), f"toe-off ({who})",
+                                        color, style))
+            panels.append(p)
+    m = result["coordinates"][analysis.PLOTTED[0]]
+    title = (f"{Path(run.path).stem}, rollout {rollout}: gait cycle vs {result['reference']} "
+             f"(strides l/r: ours {m['l']['strides']}/{m['r']['strides']} after "
+             f"{analysis.SETTLE:g} s, reference {m['l']['reference_strides']}/"
+             f"{m['r']['reference_strides']})")
+    return Figure(title, panels, 2, xlabel="% gait cycle (heel strike to heel strike)")
+
+
+def message_figure(title: str, message: str) -> dict:
+    """A plotly figure that only says `message` (one line), where a figure would be."""
+    hidden = {"visible": False}
+    return {"data": [], "layout": {
+        "title": {"text": title, "font": {"size": 14}}, "height": 160,
+        "margin": {"l": 20, "r": 20, "t": 60, "b": 20}, "xaxis": hidden, "yaxis": hidden,
+        "plot_bgcolor": "white", "showlegend": False, "meta": {"message": message},
+        "annotations": [{"text": message, "showarrow": False, "xref": "paper", "yref": "paper",
+                         "x": 0.5, "y": 0.5, "xanchor": "center", "yanchor": "middle"}]}}
+
+
+def _rgba(hex_color: str, alpha: float) -> str:
+    if not hex_color.startswith("#") or len(hex_color) != 7:
+        hex_color = {"black": "#000000"}.get(hex_color, "#7f7f7f")
+    r, g, b = (int(hex_color[i:i + 2], 16) for i in (1, 3, 5))
+    return f"rgba({r}, {g}, {b}, {alpha:g})"
 
 
 def _color(name: str) -> str:

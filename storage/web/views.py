@@ -12,7 +12,7 @@ from pathlib import Path
 from gaits.errors import MusclegaitError
 from storage import browse, plots
 from storage.reader import Run
-from storage.web.figures import plotly_figure
+from storage.web.figures import GAITCYCLE, gaitcycle_figure, message_figure, plotly_figure
 
 NOT_FAILED = "(none)"           # the failure filter's entry for rollouts that did not fail
 COLUMNS = [("run", "run"), ("id", "id"), ("generation", "gen"), ("index", "idx"),
@@ -29,7 +29,14 @@ def card(run: Run) -> dict:
         "experiment_text": m["experiment_text"], "term_names": m["term_names"],
         "failures_text": ", ".join(f"{k} {v}" for k, v in s["failures"].items()) or "none",
         "logged": ", ".join(s["groups"]) or "no trajectories",
-        "plot_kinds": plots.rollout_kinds(run), "error": None})
+        "plot_kinds": plots.rollout_kinds(run), "tabs": tabs(run), "error": None})
+
+
+def tabs(run: Run) -> list[str]:
+    """The page's plot tabs for the run's rollouts: `plots.rollout_kinds` and, where the run
+    logged any trajectories, the gait cycle (a message where its channels are missing)."""
+    kinds = plots.rollout_kinds(run)
+    return [*kinds, GAITCYCLE] if run.meta["channels"] else kinds
 
 
 def rows(runs: list[Run], generation=None, failure=None, only_run=None) -> list[dict]:
@@ -92,10 +99,21 @@ def convergence(runs: list[Run]) -> dict:
 
 
 def rollout_figure(run: Run, rollout: int, kind: str) -> dict:
-    """A per-rollout plot (`plots.ROLLOUT_FIGURES`) as a plotly figure."""
+    """A per-rollout plot (`plots.ROLLOUT_FIGURES`, or the gait cycle) as a plotly figure."""
+    if kind == GAITCYCLE:
+        return gaitcycle(run, rollout)
     if kind not in plots.ROLLOUT_FIGURES:
         raise MusclegaitError(f"unknown plot {kind!r}")
     return plotly_figure(plots.ROLLOUT_FIGURES[kind][0](run, rollout))
+
+
+def gaitcycle(run: Run, rollout: int) -> dict:
+    """The gait-cycle panels (`figures.gaitcycle_figure`) as a plotly figure, or a figure that
+    says in one line why the rollout has none (its layout.meta.message)."""
+    fig = gaitcycle_figure(run, rollout)
+    if isinstance(fig, str):
+        return message_figure(f"{Path(run.path).stem}, rollout {rollout}: gait cycle", fig)
+    return plotly_figure(fig)
 
 
 def _round(v):
