@@ -1,6 +1,6 @@
 """The data model of bipeds and SimBiCon controllers: plain frozen dataclasses.
 
-Conventions (SimBiCon's, see shared/reference/simbicon/README.md §0): SI units, world y up,
+Conventions (SimBiCon's, see SimBiCon notes (docs/simbicon.md) §0): SI units, world y up,
 z forward, x lateral (+x is the character's left). Quaternions are (w, x, y, z), Hamilton
 product, mapping local to world. Every body frame sits at its centre of mass with axes along
 the principal axes of inertia; in the reference pose every orientation is the identity.
@@ -49,7 +49,7 @@ class Joint:
 
     axes: ball -> (swing1, twist) as in `ballInSocketJoint`; hinge -> (axis,);
     universal -> (a, b): a is attached to the child (foot), b to the parent (shank), so
-    q_rel = R_b(beta) * R_a(alpha) (ODE's attachment, SimBiCon README §8.2).
+    q_rel = R_b(beta) * R_a(alpha) (ODE's attachment, SimBiCon notes §8.2).
     limits: ball -> (minSwing1, maxSwing1, minSwing2, maxSwing2, minTwist, maxTwist);
     hinge -> (min, max); universal -> (minA, maxA, minB, maxB).
     """
@@ -111,7 +111,7 @@ def body_order(biped: "Biped") -> tuple[str, ...]:
     return (biped.root,) + tuple(j.child for j in breadth_first(biped.root, biped.joints))
 
 
-FEET = ("lFoot", "rFoot")            # the foot bodies SimBiController requires (README §2.2)
+FEET = ("lFoot", "rFoot")            # the foot bodies SimBiController requires (SimBiCon notes §2.2)
 
 
 def foot_bodies(biped: "Biped") -> tuple[tuple[str, str], tuple[str, str]]:
@@ -234,7 +234,7 @@ class Gait:
     meta: dict = field(default_factory=dict, compare=False)
 
 
-# ------------------------------------------------------------------ muscles (SPEC §4)
+# ------------------------------------------------------------------ muscles (report §4–5)
 
 ACTUATION_MODES = ("torque", "muscle", "passive")
 BIARTICULAR_MODES = ("mean", "positive", "clip")   # report §7.3: signed mean, positive terms only, negatives -> 0
@@ -252,7 +252,7 @@ class ViaPoint:
 class Muscle:
     """A Hill-type muscle–tendon unit along a via-point path (report §4).
 
-    delay: neural delay in seconds; None = by attachment (SPEC §4 step 4): 20 ms if a via point
+    delay: neural delay in seconds; None = by attachment (Geijtenbeek et al. 2013): 20 ms if a via point
     lies on a foot or toes, 10 ms on a lower leg, 5 ms otherwise.
     fast_twitch: fraction of fast-twitch fibres (metabolic models), None = the model's default."""
     name: str

@@ -1,7 +1,7 @@
 """Readers of SimBiCon 1.5's own files: `.rbs` (bodies and the articulated figure), `.sbc`
-(controller) and `.rs` (reduced character state); see shared/reference/simbicon/README.md §2.
+(controller) and `.rs` (reduced character state); see SimBiCon notes (docs/simbicon.md) §2.
 
-Lexical rules (README §2.0): lines are read one by one (at most 195 characters), trimmed;
+Lexical rules (SimBiCon notes §2.0): lines are read one by one (at most 195 characters), trimmed;
 blank lines and lines starting with `#` are skipped; a line's keyword is the first entry of the
 format's keyword table that prefixes it, the rest of the line holds the arguments. A line that
 matches no keyword is skipped as the original does ("Ignoring input line"), and so reported: a
@@ -41,7 +41,7 @@ RBS_KEYWORDS = (
     "orientation", "velocity", "angularVelocity", "frictionCoefficient",
     "restitutionCoefficient", "minBoundingSphere", "hingeJoint", "jointLimits", "universalJoint",
     "ballInSocketJoint", "CDP_Box", "planar", "ODEGroundParameters", "softBody",
-    # the muscle extension of the report's code (t-bonis/SimBiCon bipV2M.rbs, README §7)
+    # the muscle extension of the report's code (t-bonis/SimBiCon bipV2M.rbs, SimBiCon notes §7)
     "Muscle", "/Muscle", "maxForce", "optimalLength", "slackLength", "delay", "actuationType")
 ACTUATION_TYPES = ("torque", "muscle")
 SBC_KEYWORDS = (
@@ -165,7 +165,7 @@ def read_rbs(path) -> Biped:
 
 def read_rbs_muscles(path) -> MuscleSet | None:
     """The `Muscle … /Muscle` blocks and joints' `actuationType` of a `.rbs` file (the report's
-    muscle extension, README §7) as a MuscleSet named after the file, or None if it has none.
+    muscle extension, SimBiCon notes §7) as a MuscleSet named after the file, or None if it has none.
     Joints without an `actuationType` line are torque-driven."""
     _, muscles, actuation = _read_rbs(path)
     if not muscles:

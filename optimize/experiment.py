@@ -1,4 +1,4 @@
-"""The experiment file (TOML): what to optimize, how, and where to run it (SPEC §6).
+"""The experiment file (TOML): what to optimize, how, and where to run it.
 
     name = "fwalk_pd_cma"           gait = "fWalk"        actuation = "torque"
     duration = 10.0                 dt = 0.0005           seed = 1

@@ -1,4 +1,4 @@
-"""Failure criteria of a rollout (SPEC §5) as monitors the simulator calls every control step.
+"""Failure criteria of a rollout as monitors the simulator calls every control step.
 
 Monitor protocol (what `simkit.rollout(..., monitors=[...])` calls):
     monitor = FAILURES[name](model, **settings)      # fresh for every rollout batch (may keep state)

@@ -1,4 +1,4 @@
-"""Objective terms of a rollout (SPEC §5), accumulated per control step, and the fitness.
+"""Objective terms of a rollout, accumulated per control step, and the fitness.
 
 Accumulator protocol (what `simkit.rollout(..., accumulators=[acc])` calls):
     acc = Accumulator(objective, model, B)    one per rollout batch of B rows

@@ -1,4 +1,4 @@
-"""Scenarios of a robust optimization (SPEC §10): named sets of conditions every candidate is
+"""Scenarios of a robust optimization: named sets of conditions every candidate is
 simulated under, and the aggregation of its per-scenario fitness.
 
 In an experiment (or a `musclegait evaluate --scenarios` file):

@@ -107,7 +107,7 @@ def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float | None = 
             swing1, twist = _unit(j.axes[0]), _unit(j.axes[1])
             limit_axes[k] = np.stack((swing1, np.cross(swing1, twist), twist), axis=1)
             if len(lim) == 6:
-                # ODE AMotor stops; the second axis's high stop is maxSwing1 (SimBiCon README §8.1)
+                # ODE AMotor stops; the second axis's high stop is maxSwing1 (SimBiCon notes §8.1)
                 limit_lo[k] = lim[0], lim[2], lim[4]
                 limit_hi[k] = lim[1], lim[1], lim[5]
             ball_q.append(iq)

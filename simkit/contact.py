@@ -1,8 +1,8 @@
-"""Ground contact: smoothed Hunt–Crossley spheres against the plane y = 0 (physics notes §2.1,
-after Simbody's SmoothSphereHalfSpaceForce, Falisse et al.), with a Stribeck-like friction.
+"""Ground contact: smoothed Hunt–Crossley spheres against the plane y = 0 (after Simbody's
+SmoothSphereHalfSpaceForce, Sherman et al. 2011; Falisse et al. 2019), with a Stribeck-like friction.
 
 The Hertz term uses max(x, 0)^1.5 instead of sqrt(x² + cf)^1.5 so a stiff ground does not hold
-the body up above the plane (physics notes §2.4, caveat on cf).
+the body up above the plane (the smoothing constant cf alone gives a resting sphere a force).
 
 A batch may instead stand on per-biped ground planes with their own friction (`Ground`, in
 `Params.ground`, from a scenario's slope and friction): the same law is evaluated in each

@@ -1,5 +1,5 @@
 """Forward dynamics by the articulated-body algorithm in the world frame (Featherstone;
-Pinocchio's abaWorldConvention; physics notes §1.2), swept level by level over the tree.
+Pinocchio's abaWorldConvention), swept level by level over the tree.
 
 Every non-root joint is padded to 3 DOF: padded columns of S are zero and their D diagonal
 is 1, so one closed-form 3x3 inverse serves ball, universal and hinge joints alike."""

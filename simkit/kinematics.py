@@ -56,7 +56,7 @@ def _tables(model: Model) -> SimpleNamespace:
         feat[k, :2] = nq + s, nq + ns + s
         weight[k, 0], weight[k, 1] = E[0], model.scalar_axis[s] @ E[1:]
     for u, (k, sb, sa) in enumerate(zip(model.univ_joint, model.univ_b, model.univ_a)):
-        a, b = model.scalar_axis[sa], model.scalar_axis[sb]      # q_b ⊗ q_a, README §8.2
+        a, b = model.scalar_axis[sa], model.scalar_axis[sb]      # q_b ⊗ q_a, SimBiCon notes §8.2
         feat[k] = nq + 2 * ns + np.arange(4) * nu + u          # cb ca, cb sa, sb ca, sb sa
         weight[k] = E[0], a @ E[1:], b @ E[1:], np.r_[-(b @ a), np.cross(b, a)] @ E
     return SimpleNamespace(

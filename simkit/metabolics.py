@@ -36,7 +36,7 @@ from gaits.errors import MusclegaitError
 SPECIFIC_TENSION = 0.25e6   # Pa: OpenSim's metabolics probes and SCONE's default (mammalian muscle)
 DENSITY = 1059.7            # kg/m^3: Ward & Lieber 2005, J Biomech 38:2317-20
 FAST_TWITCH = 0.5           # fraction where a muscle gives none: OpenSim's and SCONE's default
-V_MAX = 10.0                # l_opt/s: max shortening velocity of the Hill model (SPEC §4, Thelen 2003)
+V_MAX = 10.0                # l_opt/s: max shortening velocity of the Hill model (Thelen 2003)
 
 
 def muscle_mass(fmax, l_opt, specific_tension=SPECIFIC_TENSION, density=DENSITY) -> np.ndarray:

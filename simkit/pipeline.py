@@ -7,7 +7,7 @@
 
 `forward` computes everything that depends on the current state alone, so an observation
 between the two halves sees one consistent instant (what `rollout` does); `advance` moves the
-state by model.dt. Order as SimBiCon (README §3.1): the controller computes torques from the
+state by model.dt. Order as SimBiCon (SimBiCon notes §3.1): the controller computes torques from the
 current state and the contact forces of the previous step (data.foot_force, set by the last
 contact stage, or by `init`); the physics advances; the controller's phase advances and it may
 switch stance on the new contact forces. The stages hold the physics; this file only orders

@@ -1,6 +1,6 @@
 """Batched rotation and spatial-vector math. Quaternions are (..., 4) arrays (w, x, y, z),
 Hamilton product, mapping local to world. Spatial motion vectors are [omega; v_O] and spatial
-forces [n_O; f], both taken at the world origin (physics notes §1.2)."""
+forces [n_O; f], both taken at the world origin (Featherstone 2008, ch. 2)."""
 from __future__ import annotations
 
 import numpy as np

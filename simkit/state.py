@@ -1,4 +1,4 @@
-"""Initial states: the reference pose, and SimBiCon `.rs` reduced states (README §2.3)."""
+"""Initial states: the reference pose, and SimBiCon `.rs` reduced states (SimBiCon notes §2.3)."""
 from __future__ import annotations
 
 import numpy as np
@@ -48,7 +48,7 @@ def from_gait_state(model: Model, gs: GaitState, B: int = 1, heading: float | No
             axis = model.axes_child[k][:, 0]
             q[sl] = 2.0 * np.arctan2(qr[1:] @ axis, qr[0])
             qd[dof[0]] = w_par @ axis
-        else:                                       # q_rel = R_b(beta) R_a(alpha), README §8.2
+        else:                                       # q_rel = R_b(beta) R_a(alpha), SimBiCon notes §8.2
             b, a = model.axes_parent[k][:, 0], model.axes_child[k][:, 1]
             R = spatial.quat_to_mat(qr)
             Ra = R @ a

@@ -9,7 +9,7 @@ only: no contact forces are exported).
 
 Muscles are RigidTendonMuscles whose curves are `simkit.muscle.curves`, written as OpenSim
 ExpressionBasedFunctions (OpenSim >= 4.5.2): F = Fmax (a f_al(l~) f_v(v~) + f_pl(l~)), pennation
-0, l~ = (l_MTU - l_slack)/l_opt, v~ = v_MTU/(l_opt v_max) (SPEC §4 step 7, Lee et al. 2014).
+0, l~ = (l_MTU - l_slack)/l_opt, v~ = v_MTU/(l_opt v_max) (Lee et al. 2014; report eq. 1–6).
 Our rigid tendon is this exactly, but for OpenSim capping f_pl at 10. Our switching tendon
 (l_CE = l_opt and v_CE = 0 while l_MTU - l_opt >= l_slack) is the same with l~ clamped at 1,
 hence no passive force, while OpenSim applies f_v(v_MTU) in that regime too. Activation is the

@@ -1,6 +1,6 @@
 """RunWriter: the single writer of a run file (the optimization driver).
 
-Crash safety (measured on h5py 3.16 / HDF5 2.0, see shared/reference/ecosystem-notes.md §3.4):
+Crash safety (measured on h5py 3.16 / HDF5 2.0):
 - the file is written in SWMR mode, so readers (`storage.reader.Run`) follow it live;
 - `write_generation` appends a whole generation, flushes, then writes `committed_generations`
   and flushes again: a reader, or a resume after SIGKILL, trusts only committed rows;

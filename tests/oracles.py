@@ -1,4 +1,4 @@
-"""Pinocchio built from a simkit Model (physics notes §5.1) and coordinate conversions."""
+"""Pinocchio built from a simkit Model and coordinate conversions."""
 from __future__ import annotations
 
 import numpy as np

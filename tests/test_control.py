@@ -1,4 +1,4 @@
-"""The batched SimBiCon controller against hand-computed values (README §4).
+"""The batched SimBiCon controller against hand-computed values (SimBiCon notes §4).
 
 Sign convention under test: the returned torque acts on the joint's child body (world frame).
 """

@@ -1,5 +1,5 @@
 """Fixtures for the controller tests: a bipV2 skeleton, a tiny model object, the fWalk
-controller typed from shared/reference/simbicon/README.md §4.8, and synthetic kinematics.
+controller typed from SimBiCon notes (docs/simbicon.md) §4.8, and synthetic kinematics.
 
 No simulator needed: the controller only reads the model fields listed in `make_model`.
 """
@@ -15,7 +15,7 @@ from gaits.schema import (Biped, Body, Component, ConState, Controller, Feedback
 
 X, Y, Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
 
-# (name, type, parent, child) in breadth-first order (README §0)
+# (name, type, parent, child) in breadth-first order (SimBiCon notes §0)
 _JOINTS = [
     ("pelvis_torso", "ball", "pelvis", "torso"),
     ("lHip", "ball", "pelvis", "lUpperleg"),
@@ -67,7 +67,7 @@ def _c(axis, knots=(), rev=None, fb=None):
 
 
 def fwalk_controller() -> Controller:
-    """fWalk.sbc as listed in README §4.8."""
+    """fWalk.sbc as listed in SimBiCon notes §4.8."""
     g = [("root", 3000, 300, 10000, (1, 0.2, 1)), ("pelvis_torso", 200, 30, 10000, (1, 0.2, 1)),
          ("lHip", 300, 30, 10000, (1, 0.66, 1)), ("rHip", 300, 30, 10000, (1, 0.66, 1)),
          ("torso_head", 200, 20, 10000, (1, 0.2, 1)), ("lShoulder", 20, 5, 10000, (0.5, 1, 1)),

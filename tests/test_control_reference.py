@@ -1,4 +1,4 @@
-"""An independent, literal scalar transcription of SimBiCon's controller (README §4), one biped
+"""An independent, literal scalar transcription of SimBiCon's controller (SimBiCon notes §4), one biped
 at a time, following SimBiController::computeTorques / PoseController::computePDTorque /
 computeHipTorques step by step in parent coordinates and SimBiCon's own sign — then compared
 with the batched simkit.control on random states of real gaits.

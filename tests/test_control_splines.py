@@ -1,4 +1,4 @@
-"""SimBiCon's Catmull-Rom trajectories (README §4.3): hand-computed values, unscaled tangents,
+"""SimBiCon's Catmull-Rom trajectories (SimBiCon notes §4.3): hand-computed values, unscaled tangents,
 clamped ends, and the batched evaluator against the scalar formula."""
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The built-in bipV2 biped and its seven gaits: loading by name or path, and facts derived from
-the files (README §1, §4.8, §5 of shared/reference/simbicon)."""
+the files (SimBiCon notes §1, §4.8; docs/simbicon.md)."""
 import pytest
 
 from gaits.errors import MusclegaitError

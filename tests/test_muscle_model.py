@@ -1,5 +1,5 @@
 """Muscle curves, activation and delays, path geometry (moment arm = -dl/dtheta), and the shipped
-muscle sets' routes (SPEC §4; issue 8 §5)."""
+muscle sets' routes (report §4–5)."""
 from __future__ import annotations
 
 import dataclasses

@@ -1,6 +1,6 @@
 """OpenSim itself checks the exported model: it loads, its mass, centre of mass and body poses are
 our forward kinematics, its muscle lengths and moment arms are ours, a simulated fWalk's .mot
-puts its bodies where our log has them, and its muscle curves are the SPEC §4 Hill curves.
+puts its bodies where our log has them, and its muscle curves are the Hill curves of simkit.muscle.curves.
 
 Needs the `opensim` package (`pip install -e '.[opensim]'`); skipped without it."""
 from dataclasses import replace
@@ -247,7 +247,7 @@ def test_mot_from_body_poses_equals_mot_from_q(exported, fwalk_run):
     np.testing.assert_allclose(opensim_coords.coordinates(lay, q), from_q, rtol=0, atol=2e-5)
 
 
-# ------------------------------------------------------------------ Hill curves (SPEC §4 step 7)
+# ------------------------------------------------------------------ Hill curves (report eq. 4–6)
 
 def our_force(muscles, a, length, velocity):
     """Our Hill force of every muscle of the set at MTU lengths and velocities (nm,)."""

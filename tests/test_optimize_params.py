@@ -54,7 +54,7 @@ def test_names_read_the_gait_values(fwalk):
     space = ParamSpace.build(fwalk, everything())
     value = dict(zip(space.names, space.x0))
     assert value["pd.lKnee.kp"] == 300.0 and value["pd.root.kd"] == 300.0
-    assert value["knot.SWING_Hip.x.1"] == -0.476365         # README §4.8
+    assert value["knot.SWING_Hip.x.1"] == -0.476365         # SimBiCon notes §4.8
     assert value["feedback.SWING_Hip.z.cd"] == 0.55 and value["feedback.STANCE_Ankle.x.cv"] == 0.2
     assert value["init.root_vel.z"] == 1.07819 and value["init.heading"] == 0.005036
 

@@ -51,7 +51,7 @@ def test_a_sideways_push_moves_the_walker_sideways(fwalk):
 
 
 def test_fwalk_walks_20_seconds(fwalk):
-    """SPEC §3: no fall for 20 s, COM above 0.9 x start, heading within 45°, 0.8–1.4 m/s."""
+    """SimBiCon's fWalk: no fall for 20 s, COM above 0.9 x start, heading within 45°, 0.8–1.4 m/s."""
     gait, model = fwalk
     res = simkit.rollout(model, [gait.controller], 20.0, monitors=monitors(model))[0]
     assert res.failure == "", f"{res.failure} at {res.failure_time}"

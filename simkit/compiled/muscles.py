@@ -1,12 +1,12 @@
 """The muscle stage of one biped (= simkit.muscle.stage.muscle_step), compiled.
 
-Per step, from the controller's feedback torques tau~ (nj, 3; on each joint's child), SPEC §4
+Per step, from the controller's feedback torques tau~ (nj, 3; on each joint's child), report §5
 steps 1–8, report §4–5: via-point paths (l_MTU, its rate, the unit-tension wrenches; physics
 notes §3.5), crossing arms r = sigma (p_s - j_c) x e_s (report eq. 7), desired forces (report
 §5.1 steps 1–2 with the set's biarticular rule, or the "static" distribution), a~ = clamp(F~ /
 Fmax, 0, 1), the excitation u = a~(t - delay) from a per-biped ring buffer, the activation
 (report eq. 10, or Thelen's asymmetric rates), the fibre from the tendon model (report §4.1.1),
-the Hill force (report eq. 1–6) and the path wrenches summed into the bodies (SPEC §4 step 8).
+the Hill force (report eq. 1–6) and the path wrenches summed into the bodies (report §5 step 8).
 
 Records:
 * `MuscleTables` (`muscle_tables(mm)`): the static MuscleModel as flat index arrays.
@@ -183,7 +183,7 @@ def make_muscle_work(mt: MuscleTables) -> MuscleWork:
 
 @kernel(inline="always")
 def muscle_paths(mt, K, out, W):
-    """Via-point paths of one biped (= simkit.muscle.paths.muscle_paths; physics notes §3.5).
+    """Via-point paths of one biped (= simkit.muscle.paths.muscle_paths).
     K: Kin (R, pos, V read); writes W.start (nS, 3) first points x = p + R r, W.wrench (nS, 6)
     [x x e; e], W.seg_len / W.seg_vel (nS,), and out[O_LENGTH] (l_MTU, the segments' lengths
     summed) and out[O_VELOCITY] (its rate, sum of w . (V_second - V_first)) (nm,)."""
@@ -410,7 +410,7 @@ def force_velocity(v):
 
 @kernel
 def muscle_step(mt, mb, b, ms, K, torque, dt, f_muscle, out, W):
-    """One step of biped b's muscles (= simkit.muscle.stage.muscle_step; SPEC §4 steps 1–8).
+    """One step of biped b's muscles (= simkit.muscle.stage.muscle_step; report §5 steps 1–8).
 
     mt MuscleTables; mb MuscleBatch (B, nm) and the row b; ms MuscleBuffers (B-leading: row b read
     and updated); K Kin of biped b; torque (nj, 3) the controller's torques (world, on the
@@ -481,7 +481,7 @@ def muscle_step(mt, mb, b, ms, K, torque, dt, f_muscle, out, W):
             out[O_ACTIVE, m] = active
             out[O_PASSIVE, m] = passive
             out[O_LNORM, m] = ln
-    for i in range(f_muscle.shape[0]):             # SPEC §4 step 8 (= paths.path_wrenches)
+    for i in range(f_muscle.shape[0]):             # report §5 step 8 (= paths.path_wrenches)
         for k in range(6):
             f_muscle[i, k] = 0.0
     for s in range(mt.nS):

@@ -1,5 +1,5 @@
 """SimBiCon's controller for one biped, compiled (= simkit.control: compute_torques,
-advance_control, init_control; SimBiCon README §4.1–4.7, §8.5, §8.6).
+advance_control, init_control; SimBiCon notes §4.1–4.7, §8.5, §8.6).
 
 `control_tables(spec)` turns a ControlSpec into a ControlTables (the static structure, shared
 by a batch), `control_params(spec, params)` a ControlParams into a ControlBatch (per-biped
@@ -253,10 +253,10 @@ def state_stance(rule, old):
 @kernel
 def compute_torques(CT, CB, b, fsm_state, phase, stance, strength, K, foot_force, torque,
                     targets, want_targets, W):
-    """SimBiCon torques of biped b (= simkit.control.compute_torques; SimBiCon README §4.2–4.7).
+    """SimBiCon torques of biped b (= simkit.control.compute_torques; SimBiCon notes §4.2–4.7).
 
     fsm_state (int), phase (float), stance (int 0 left, 1 right): its FSM state; strength
-    (nj,) its persistent joint strengths, updated in place (README §8.6: a joint with a
+    (nj,) its persistent joint strengths, updated in place (SimBiCon notes §8.6: a joint with a
     trajectory in the current state takes that trajectory's strength, the others keep
     theirs); K (Kin) its kinematics (reads quat, R, pos, V[:, :3], com, com_vel); foot_force
     (2, 3) ground force on [left, right] foot + toes of the previous step. Writes torque
@@ -276,7 +276,7 @@ def compute_torques(CT, CB, b, fsm_state, phase, stance, strength, K, foot_force
     V = K.V
     root = CT.root_body
 
-    # 1. character frame (README §4.2): heading q_h = swing–twist of the pelvis about +y
+    # 1. character frame (SimBiCon notes §4.2): heading q_h = swing–twist of the pelvis about +y
     qw = quat[root, 0]
     qy = quat[root, 2]
     n = math.sqrt(qw * qw + qy * qy)
@@ -315,7 +315,7 @@ def compute_torques(CT, CB, b, fsm_state, phase, stance, strength, K, foot_force
     vx = c * ux - s * uz
     vz = s * ux + c * uz
 
-    # 2. the state's splines at min(φ, 1) (README §4.3), signed per stance
+    # 2. the state's splines at min(φ, 1) (SimBiCon notes §4.3), signed per stance
     phi = 1.0 if phase > 1.0 else phase
     for i in range(CT.n_cols[st]):
         col = CT.cols[st, i]
@@ -336,7 +336,7 @@ def compute_torques(CT, CB, b, fsm_state, phase, stance, strength, K, foot_force
     for j in range(nj):
         val[E + j] = strength[j]
 
-    # 3. balance feedback: θ += cd·clamp((d − d0)·a) + cv·clamp((v − v0)·a) (README §4.2)
+    # 3. balance feedback: θ += cd·clamp((d − d0)·a) + cv·clamp((v − v0)·a) (SimBiCon notes §4.2)
     d0x = val[CT.fb_off[st, 0]]
     d0z = val[CT.fb_off[st, 1]]
     v0x = val[CT.fb_off[st, 2]]
@@ -372,7 +372,7 @@ def compute_torques(CT, CB, b, fsm_state, phase, stance, strength, K, foot_force
         tq[t, 2] = q2
         tq[t, 3] = q3
 
-    # 5. PD on quaternions for the nj joints and the root row (README §4.4), in the child
+    # 5. PD on quaternions for the nj joints and the root row (SimBiCon notes §4.4), in the child
     # frame: τ = (2 kp asin|v|/|v| v sgn(w) − kd ω_rel) · strength · scale, clamped
     for r in range(CT.R):
         child = CT.row_child[r]
@@ -446,13 +446,13 @@ def compute_torques(CT, CB, b, fsm_state, phase, stance, strength, K, foot_force
             W.tau_root[0] = o0
             W.tau_root[1] = o1
             W.tau_root[2] = o2
-    # strengths (README §8.6): the trajectory's, else the persisted one; the root trajectory's
+    # strengths (SimBiCon notes §8.6): the trajectory's, else the persisted one; the root trajectory's
     for j in range(nj):
         strength[j] = val[CT.row_strength[code, j]]
     s_root = val[CT.row_strength[code, CT.R]]
 
     # 6. root make-up torque M = −τ_root − Σ τ_(children of the root) through the hips
-    # (README §4.7): −M = m
+    # (SimBiCon notes §4.7): −M = m
     rc = CT.root_children
     tr_ = W.tau_root
     if rc.shape[0] == 3:                      # NumPy's order of the sum
@@ -513,7 +513,7 @@ def compute_torques(CT, CB, b, fsm_state, phase, stance, strength, K, foot_force
 
 @kernel(inline="always")
 def advance_control(CT, CB, b, fsm_state, phase, stance, time, foot_force, dt):
-    """After a physics step of biped b (= simkit.control.advance_control; README §4.1, §8.5):
+    """After a physics step of biped b (= simkit.control.advance_control; SimBiCon notes §4.1, §8.5):
     φ += dt/T (T = 0: an infinite rate, a transition at once), then the transition test:
     footDown: (φ > 0.5 and |F_swing·y| > 20 N) or φ >= 1; timeUp: φ >= 1. On a transition
     FSM ← nextState, stance from the new state's stateStance, φ = 0, time = 0.
@@ -536,7 +536,7 @@ def advance_control(CT, CB, b, fsm_state, phase, stance, time, foot_force, dt):
 
 @kernel
 def init_control(CT, strength):
-    """The start state (= simkit.control.init_control; README §8.5): stance left, then
+    """The start state (= simkit.control.init_control; SimBiCon notes §8.5): stance left, then
     startAtState (FSM ← start state, its stateStance applied to the stance, φ = 0), then
     startingStance if given; strength (nj,) set to 1. Returns (state, phase, stance, time)."""
     state = CT.start_state

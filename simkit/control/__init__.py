@@ -1,4 +1,4 @@
-"""The SimBiCon controller, batched over B bipeds (shared/reference/simbicon/README.md §4).
+"""The SimBiCon controller, batched over B bipeds (SimBiCon notes (docs/simbicon.md) §4).
 
 Files: `spec` (ControlSpec: static structure, constants), `params` (ControlParams: per-biped
 values; ControlState), `compile` (controllers -> spec by `structure`, params by `values`),
@@ -13,7 +13,7 @@ the pipeline's phase stage).
         ... physics step ...
         cstate, swapped = advance_control(spec, params, cstate, foot_force, dt)   # after it
 
-What `compute_torques` does, in SimBiCon's order (README §4.2–4.7):
+What `compute_torques` does, in SimBiCon's order (SimBiCon notes §4.2–4.7):
 1. Character frame q_h = heading of the pelvis (swing–twist about +y); d = q_h*(x_com −
    x_stanceFoot), v = q_h* v_com.
 2. Every spline of the current FSM state at min(φ, 1) (`control_splines`).
@@ -27,16 +27,16 @@ What `compute_torques` does, in SimBiCon's order (README §4.2–4.7):
    sgn(q_err.w) − Kd·ω, ω the child's angular velocity relative to the frame (the parent, or
    the world for character-frame rows), times the joint strength, scaled per axis and clamped
    to ±scale·maxTorque in the child frame. This equals SimBiCon's computePDTorque computed in
-   parent coordinates (README §4.4), with the opposite sign (see below).
+   parent coordinates (SimBiCon notes §4.4), with the opposite sign (see below).
 6. Root make-up torque M = −τ_root − Σ τ_(children of the pelvis), split r·s_root·M on the stance
    hip and (1−r)·s_root·M on the swing hip, r = stance-foot share of the vertical ground force;
    stance-hip yaw damping; hips clamped in the thigh frame; everything times the height fade.
 
 Sign convention: the returned torque τ_j (world frame) acts ON THE CHILD body of joint j; the
-parent receives −τ_j. This is the negative of SimBiCon's stored torque (README §4.4).
+parent receives −τ_j. This is the negative of SimBiCon's stored torque (SimBiCon notes §4.4).
 
 `compute_torques` also replaces `cstate.strength` by the updated persistent joint strengths
-(README §8.6) — the only field it touches; `compute_torques(..., targets=False)` skips the
+(SimBiCon notes §8.6) — the only field it touches; `compute_torques(..., targets=False)` skips the
 recorded target quaternions (returns None for them). `advance_control` returns a new
 ControlState.
 """

@@ -4,7 +4,7 @@
 (states, trajectories, components, axes, knot counts, feedback placement) and returns the
 ControlSpec (static structure shared by the batch, `structure.compile_spec`) and the
 ControlParams (per-biped values, `values.compile_params`).
-Reference: shared/reference/simbicon/README.md §2.2, §4, §8.
+Reference: SimBiCon notes (docs/simbicon.md) §2.2, §4, §8.
 """
 from __future__ import annotations
 

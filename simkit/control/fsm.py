@@ -1,5 +1,5 @@
 """SimBiCon's finite-state machine, batched: the start state, and after each physics step the
-phase advance and the footDown/timeUp transition with its stance swap (README §4.1, §8.5)."""
+phase advance and the footDown/timeUp transition with its stance swap (SimBiCon notes §4.1, §8.5)."""
 from __future__ import annotations
 
 import numpy as np
@@ -18,7 +18,7 @@ def _state_stance(rule: np.ndarray, old: np.ndarray) -> np.ndarray:
 
 
 def init_control(spec: ControlSpec, params: ControlParams, B: int | None = None) -> ControlState:
-    """The start state (README §8.5): stance left, then `startAtState` (FSM ← start state, its
+    """The start state (SimBiCon notes §8.5): stance left, then `startAtState` (FSM ← start state, its
     stateStance applied to the stance, φ = 0), then `startingStance` if given."""
     if B is None:
         B = params.B
@@ -34,7 +34,7 @@ def init_control(spec: ControlSpec, params: ControlParams, B: int | None = None)
 
 def advance_control(spec: ControlSpec, params: ControlParams, cstate: ControlState,
                     foot_force: np.ndarray, dt: float) -> tuple[ControlState, np.ndarray]:
-    """After a physics step: φ += dt/T, then the transition test (README §4.1).
+    """After a physics step: φ += dt/T, then the transition test (SimBiCon notes §4.1).
 
     foot_force: (B, 2, 3) ground force on [left, right] foot+toes. footDown: (φ > 0.5 and
     |F_swing·y| > 20 N) or φ >= 1; timeUp: φ >= 1. On a transition: FSM ← nextState, stance

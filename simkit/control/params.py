@@ -63,7 +63,7 @@ class ControlParams:
 class ControlState:
     """Per-biped controller state. `strength` is SimBiCon's persistent joint strength: it is
     recomputed by `compute_torques` for joints that have a trajectory in the current state and
-    kept otherwise (README §8.6). compute_torques assigns a new array to `strength`; successive
+    kept otherwise (SimBiCon notes §8.6). compute_torques assigns a new array to `strength`; successive
     states may share arrays, so replace fields rather than writing into them."""
     state: np.ndarray             # (B,) int FSM state index
     phase: np.ndarray             # (B,) φ = time / T (may exceed 1 until the transition)

@@ -1,6 +1,6 @@
 """The controller's static structure, shared by a batch: ControlSpec (with one StateSpec per
 FSM state), and the constants fixed in SimBiCon's code. Built by `simkit.control.structure`.
-Reference: shared/reference/simbicon/README.md §2.2, §4, §8."""
+Reference: SimBiCon notes (docs/simbicon.md) §2.2, §4, §8."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -13,7 +13,7 @@ LEFT, RIGHT = 0, 1
 STANCE_CODES = {"left": 0, "right": 1, "reverse": 2, "same": 3}
 TRANSITIONS = ("footDown", "timeUp")
 
-# Constants fixed in SimBiCon's code (README §2.2, §4.7; mathLib.h).
+# Constants fixed in SimBiCon's code (SimBiCon notes §2.2, §4.7; mathLib.h).
 MIN_PHASE_FOOT_DOWN = 0.5       # minPhiBeforeTransitionOnFootContact
 MIN_SWING_FOOT_FORCE = 20.0     # minSwingFootForceForContact, N
 FADE_H_MIN, FADE_H_MAX = 0.2, 0.4   # height fade on the pelvis CoM height, m

@@ -1,7 +1,7 @@
-"""SimBiCon's Catmull-Rom trajectories (README §4.3, `GenericTrajectory::evaluate_catmull_rom`).
+"""SimBiCon's Catmull-Rom trajectories (SimBiCon notes §4.3, `GenericTrajectory::evaluate_catmull_rom`).
 
 A trajectory is a list of knots (t_k, p_k) sorted by t. At φ <= t_0 it returns p_0, at
-φ >= t_last it returns p_last (values are held constant outside the knot range, README §8.8).
+φ >= t_last it returns p_last (values are held constant outside the knot range, SimBiCon notes §8.8).
 Otherwise it finds the segment [t1, t2] that holds φ (t1 <= φ < t2), takes the neighbours p0,
 p3 (an end knot is its own neighbour), u = (φ - t1)/(t2 - t1), and the tangents
 m1 = (p2 - p0)/2, m2 = (p3 - p1)/2 — NOT scaled by the uneven knot spacing — and returns

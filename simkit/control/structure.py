@@ -1,7 +1,7 @@
 """The static structure of a batch's controllers (a ControlSpec), from controller 0: per FSM
 state the trajectories resolved per stance (SWING_/STANCE_ names), component axes, reverse
 signs, feedback axes, index maps from trajectories to PD "rows" (the nj joints, then the
-root), and the layout of every spline in one padded table (README §2.2, §4)."""
+root), and the layout of every spline in one padded table (SimBiCon notes §2.2, §4)."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -23,7 +23,7 @@ def _unit(v, what: str) -> np.ndarray:
 
 
 def _resolve(name: str, stance: int, jindex: dict) -> int:
-    """Trajectory name -> joint index (-1 for root), README §2.2."""
+    """Trajectory name -> joint index (-1 for root), SimBiCon notes §2.2."""
     if name == "root":
         return -1
     if name.startswith("SWING_"):
@@ -108,7 +108,7 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
         dv_cols = tuple(range(col + Nc + T, col + Nc + T + 4))
         sign = np.ones((2, Nc + T + 4))
         sign[:, :Nc] = comp_sign
-        sign[RIGHT, [Nc + T, Nc + T + 2]] = -1.0           # x of d0, v0 (README §4.2)
+        sign[RIGHT, [Nc + T, Nc + T + 2]] = -1.0           # x of d0, v0 (SimBiCon notes §4.2)
         signs.append(sign)
         col += Nc + T + 4
         fb_slice = slice(fcol, fcol + Nf)

@@ -1,4 +1,4 @@
-"""SimBiCon's joint torques for B bipeds at once (README §4.2–4.7): targets from the splines
+"""SimBiCon's joint torques for B bipeds at once (SimBiCon notes §4.2–4.7): targets from the splines
 and balance feedback, PD on quaternions, the root's make-up torque through the hips.
 Internally component-first (`simkit.control.rotations`). At small B the cost is the number of
 NumPy calls, so every stage is a few gathers from static index tables (`derived`) and whole-
@@ -75,7 +75,7 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     val_t, bat = values_of(spec, params), batch_of(spec, B)
     code = spec.code_of(cstate.state, stance)
 
-    # 1. character frame (README §4.2): the frames of the targets are the bodies, the heading
+    # 1. character frame (SimBiCon notes §4.2): the frames of the targets are the bodies, the heading
     # q_h (swing–twist of the pelvis about +y: normalised (w, 0, y, 0)) and the root frame
     quat = np.empty((B, nb + 2, 4))
     quat[:, :nb] = kin.body_quat
@@ -124,7 +124,7 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     cstate.strength = strength[:, :nj]
     s_root = strength[:, R]
     strength = strength[:, :R]
-    # 5. PD on quaternions, all R rows at once (README §4.4), in child coordinates
+    # 5. PD on quaternions, all R rows at once (SimBiCon notes §4.4), in child coordinates
     flat_q = quat.reshape(-1)
     q_child = flat_q.take(bat.q_child)                                # (4, B, R)
     frame = flat_q.take(spec.row_frame.take(code, axis=0) + bat.q_base)
@@ -147,7 +147,7 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     tau = mat_t_vec(r[1], np.minimum(np.maximum(tau, val_t.neg_lim), val_t.lim))   # (3, B, R) world
 
     # 6. root make-up torque M = -τ_root - Σ τ_(children of the root) through the hips
-    # (README §4.7), in hip-first layout (2, 3, B) [lHip, rHip]
+    # (SimBiCon notes §4.7), in hip-first layout (2, 3, B) [lHip, rHip]
     g = tau.reshape(-1).take(bat.make_up)                            # (6, 3, B), hips last
     m = g[0:2] + g[2:4]
     m = m[0] + m[1]                                                   # -M

@@ -1,4 +1,4 @@
-"""Hill-type muscle–tendon units driven by the controller's feedback torques (SPEC §4)."""
+"""Hill-type muscle–tendon units driven by the controller's feedback torques (report §4–5)."""
 from simkit.muscle.model import MuscleModel, build_muscles, default_delay
 from simkit.muscle.paths import Paths, crossing_arms, generalized_arms, muscle_paths, path_wrenches
 from simkit.muscle.stage import MuscleOutputs, MuscleParams, MuscleState, muscle_step, stage

@@ -1,6 +1,6 @@
-"""Hill-type muscle curves of Lee et al. 2014 (report eq. 4–6; SPEC §4 step 7), elementwise.
+"""Hill-type muscle curves of Lee et al. 2014 (report eq. 4–6; §5 step 7), elementwise.
 
-The constants are OpenSim's Thelen2003Muscle_Deprecated defaults (physics notes §3.2–3.3).
+The constants are OpenSim's Thelen2003Muscle_Deprecated defaults (Thelen 2003).
 Lengths are normalized by l_opt, velocities in l_opt/s (negative = shortening)."""
 from __future__ import annotations
 

@@ -4,7 +4,7 @@ writes them (a test checks the shipped files equal a fresh run).
 muscle-56 (report §7.5, fig. 16): one uniarticular agonist/antagonist pair per DOF of the 28.
 Each route has two via points, P on the parent and C on the child, in the plane through the joint
 centre J normal to its DOF's axis e (at the reference pose, where every frame is aligned with the
-world), so its moment arm lies along e (SPEC §4 step 2). In that plane, with angles measured from
+world), so its moment arm lies along e (report §5 step 2). In that plane, with angles measured from
 a reference direction u (the limb, or any normal direction for a twist) towards d = e x u, the
 torque on the child per newton of tension is -|P||C| sin(phi_C - phi_P)/|C - P|: the arm keeps its
 sign while phi_C - phi_P stays within (-pi, 0) (agonist of +e) or (0, pi) (antagonist) — no
@@ -41,7 +41,7 @@ ROUTES = {
     "ToeJoint": dict(u=(0, 0, 1), rho=0.02, r_p=0.06, beta=0.3, l_opt=0.03),
 }
 # passive viscosity of the muscle-driven joints, N m s/rad: it damps with no neural delay, which
-# the delayed PD loop cannot (../shared/reference/muscle-delay-notes.md); measured on fWalk with
+# the delayed PD loop cannot (measured: a delayed PD term cannot damp); measured on fWalk with
 # fWalk's own gains and the 20/10/5 ms delays (20 s, every failure criterion): 0 falls at 0.6 s,
 # 10, 15 and 20 walk (1.05, 1.08, 1.11 m/s)
 JOINT_DAMPING = 10.0
@@ -107,7 +107,7 @@ def _design_range(j: Joint, slot: int):
 
 def _limits(j: Joint):
     """(lo, hi) per DOF slot, qd order. Ball limits are (swing1, swing2, twist) about the axes
-    (swing1, swing1 x twist, twist) (README §8.1); each qd axis is one of them, up to sign."""
+    (swing1, swing1 x twist, twist) (SimBiCon notes §8.1); each qd axis is one of them, up to sign."""
     L = j.limits
     if j.type == "hinge":
         return [(L[0], L[1])] if L else [(-1.0, 1.0)]
@@ -254,7 +254,7 @@ def elbow_sets(m56: MuscleSet) -> tuple[MuscleSet, MuscleSet]:
 
 # Wang et al. 2012 leg muscles as routes over the 56 set's uniarticular ones: (name, [(muscle of
 # the 56 set, via point index), ...], Fmax N, l_opt m) — Fmax and l_opt from SCONE's H0918 legs
-# (physics notes §3.2), biarticular routes joined from the uniarticular ones' points.
+# (OpenSim-like values, Delp et al. 1990), biarticular routes joined from the uniarticular ones' points.
 WANG2012 = (
     ("GLU", [("Hip_ext", 0), ("Hip_ext", 1)], 1944, 0.147),
     ("HFL", [("Hip_flex", 0), ("Hip_flex", 1)], 2342, 0.100),

@@ -15,7 +15,7 @@ from gaits.errors import MusclegaitError
 from gaits.muscles import crossed_joints, joint_actuation, path_joints
 from gaits.schema import MuscleSet
 
-DELAY_FOOT, DELAY_SHANK, DELAY_OTHER = 0.020, 0.010, 0.005   # SPEC §4 step 4 (Geijtenbeek 2013)
+DELAY_FOOT, DELAY_SHANK, DELAY_OTHER = 0.020, 0.010, 0.005   # Geijtenbeek et al. 2013
 BIARTICULAR = {"mean": 0, "positive": 1, "clip": 2}
 TENDON = {"switching": 0, "rigid": 1}
 
@@ -82,7 +82,7 @@ class MuscleModel:
 
 
 def default_delay(biped, muscle) -> float:
-    """SPEC §4 step 4: 20 ms for a muscle attached to a foot (or toes), 10 ms to a lower leg,
+    """Geijtenbeek et al. 2013: 20 ms for a muscle attached to a foot (or toes), 10 ms to a lower leg,
     5 ms otherwise. Feet are bodies with a box shape, toes their children, lower legs their
     parents."""
     boxes = {b.name for b in biped.bodies if any(s.kind == "box" for s in b.shapes)}

@@ -1,5 +1,5 @@
 """Via-point paths: MTU lengths and velocities, moment arms, and the forces along the path
-(physics notes §3.5; report §4.2, eq. 7–9; SPEC §4 steps 2, 6 and 8).
+(report §4.2, eq. 7–9; §5 steps 2, 6 and 8).
 
 Arrays here are component-major, (3, B, n) or (6, B, n): a component is then one contiguous
 (B, n) block, so the elementwise work (cross products, dot products over components) runs on
@@ -107,7 +107,7 @@ def generalized_arms(model, mm, kin, arms: np.ndarray) -> np.ndarray:
 
 def path_wrenches(mm, paths: Paths, tension: np.ndarray) -> np.ndarray:
     """(B, nb, 6) spatial forces (world, at the origin) of tensions (B, nm) along the paths:
-    +T w on each segment's first body, -T w on its second (SPEC §4 step 8; zero where both
+    +T w on each segment's first body, -T w on its second (report §5 step 8; zero where both
     points are on one body)."""
     f = paths.wrench * (tension if mm.one_to_one else tension.take(mm.seg_muscle, axis=1))  # (6, B, nS)
     return np.matmul(f.transpose(1, 0, 2), mm.seg_to_body).transpose(0, 2, 1)

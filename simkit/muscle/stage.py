@@ -1,4 +1,4 @@
-"""The muscle stage, vectorized over B bipeds x nm muscles (SPEC §4 steps 1–8; report §5).
+"""The muscle stage, vectorized over B bipeds x nm muscles (report §5, steps 1–8).
 
 Per step, from the controller's feedback torques tau~ (B, nj, 3; on each joint's child):
   arms r at every crossing -> desired force F~ = combine_k (r_k . tau~_k)/|r_k|^2 -> desired
