@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import time
 import weakref
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -18,23 +19,20 @@ from simkit.data import Data
 from simkit.kinematics import Kinematics
 from simkit.params import Params
 
-_TABLES = weakref.WeakKeyDictionary()          # Model -> step.ModelTables (+ muscle tables)
-COMPILE_SECONDS: dict = {}                     # what loading the kernels took, for `bench`
+_TABLES = weakref.WeakKeyDictionary()          # Model -> (step.ModelTables, muscle tables)
 
 
 @functools.cache
-def kernels():
-    """The compiled modules (imported here: Numba loads or compiles on first use). A machine
-    where Numba cannot run gets one line naming the NumPy engine."""
-    t0 = time.perf_counter()
+def kernels() -> SimpleNamespace:
+    """The compiled modules kin, physics, aba, simbicon, muscles, step (imported here: Numba
+    loads or compiles on first use). A machine where Numba cannot run gets one line naming the
+    NumPy engine."""
     try:
-        from simkit.compiled import kin, muscles, physics, simbicon, step
-        from simkit.compiled import aba
+        from simkit.compiled import aba, kin, muscles, physics, simbicon, step
     except Exception as exc:       # no numba, no LLVM for this CPU, an unwritable cache...
         raise MusclegaitError(f"the compiled engine cannot be built here ({type(exc).__name__}: "
                               f"{exc}); use --engine numpy (engine = \"numpy\")") from None
-    COMPILE_SECONDS["import"] = time.perf_counter() - t0
-    return kin, physics, aba, simbicon, muscles, step
+    return SimpleNamespace(kin=kin, physics=physics, aba=aba, simbicon=simbicon, muscles=muscles, step=step)
 
 
 def warm() -> dict:
@@ -45,14 +43,12 @@ def warm() -> dict:
     from simkit.compiled.cache import cache_dir
     folder = cache_dir()
     cached = any(folder.glob("step/*.nbi"))
-    t0 = time.perf_counter()
-    CT, CB, MT, MB, _, _ = _stand_ins()
-    model = _stand_ins.model
     from simkit import make_params
     from simkit.state import reference_state
-    from gaits.library import load_gait
-    s = reference_state(model, 1)
-    CompiledSim(model, make_params(model, [load_gait("fWalk").controller]), s.q, s.qd).run(1)
+    t0 = time.perf_counter()
+    si = _stand_ins()
+    s = reference_state(si.model, 1)
+    CompiledSim(si.model, make_params(si.model, [si.controller]), s.q, s.qd).run(1)
     return {"seconds": time.perf_counter() - t0, "cached": cached, "cache": str(folder)}
 
 
@@ -60,34 +56,38 @@ def tables_of(model):
     """(step.ModelTables, MuscleTables or a stand-in) of a model, built once per model."""
     got = _TABLES.get(model)
     if got is None:
-        kin, physics, aba, simbicon, muscles, step = kernels()
-        M = step.ModelTables(
+        k = kernels()
+        kin, physics = k.kin, k.physics
+        M = k.step.ModelTables(
             kin=kin.kin_tables(model), contact=physics.contact_tables(model),
             passive=physics.passive_tables(model), springs=physics.spring_tables(model),
             torque=physics.torque_tables(model), integrate=physics.integrate_tables(model),
-            aba=aba.aba_tables(model), dt=float(model.dt))
-        MT = muscles.muscle_tables(model.muscles) if model.muscles is not None else _stand_ins()[2]
+            aba=k.aba.aba_tables(model), dt=float(model.dt))
+        MT = k.muscles.muscle_tables(model.muscles) if model.muscles is not None else _stand_ins().MT
         got = _TABLES[model] = (M, MT)
     return got
 
 
 @functools.cache
-def _stand_ins():
+def _stand_ins() -> SimpleNamespace:
     """Tables of the kinds a batch may lack (a controller, muscles), from fWalk and the elbow
-    pair: passed (never read, the flags say so) so that one compiled kernel serves every model."""
+    pair: passed (never read, the flags say so) so that one compiled kernel serves every model.
+    Also that model and controller (`warm` runs them)."""
     from gaits.library import load_gait
     from gaits.muscles import load_muscles
     from simkit import build
     from simkit.control import compile_controllers
     from simkit.muscle import MuscleParams
-    _, _, _, simbicon, muscles, _ = kernels()
+    k = kernels()
     gait = load_gait("fWalk")
-    model = _stand_ins.model = build(gait, muscles=load_muscles("elbow-pair", gait.biped), engine="compiled")
+    model = build(gait, muscles=load_muscles("elbow-pair", gait.biped), engine="compiled")
     spec, cparams = compile_controllers(model, [gait.controller])
-    CT, CB = simbicon.control_tables(spec), simbicon.control_params(spec, cparams)
-    MT = muscles.muscle_tables(model.muscles)
-    MB = muscles.muscle_batch(MuscleParams.defaults(model.muscles, 1))
-    return CT, CB, MT, MB, simbicon.make_control_work(CT), muscles.make_muscle_work(MT)
+    CT = k.simbicon.control_tables(spec)
+    MT = k.muscles.muscle_tables(model.muscles)
+    return SimpleNamespace(
+        model=model, controller=gait.controller, CT=CT, CB=k.simbicon.control_params(spec, cparams),
+        CW=k.simbicon.make_control_work(CT), MT=MT, MW=k.muscles.make_muscle_work(MT),
+        MB=k.muscles.muscle_batch(MuscleParams.defaults(model.muscles, 1)))
 
 
 def _rows(nt, B: int):
@@ -101,18 +101,19 @@ class CompiledSim:
 
     def __init__(self, model, params: Params, q: np.ndarray, qd: np.ndarray, t: float = 0.0,
                  targets: bool = False):
-        kin, physics, aba, simbicon, muscles, step = self._k = kernels()
+        k = self._k = kernels()
+        simbicon, muscles, step = k.simbicon, k.muscles, k.step
         self.model, self.params = model, params
         B = q.shape[0]
         self.M, MT = tables_of(model)
-        CT0, CB0, MT0, MB0, CW0, MW0 = _stand_ins()
+        si = _stand_ins()
         cp = params.control
         if cp is not None:
             self.CT = simbicon.control_tables(params.control_spec)
             self.CB = simbicon.control_params(params.control_spec, cp)
             cwork = simbicon.make_control_work(self.CT)
         else:
-            self.CT, self.CB, cwork = CT0, _rows(CB0, B), CW0
+            self.CT, self.CB, cwork = si.CT, _rows(si.CB, B), si.CW
         if model.muscles is not None:
             from simkit.muscle import MuscleParams
             mp = params.muscle if params.muscle is not None else MuscleParams.defaults(model.muscles, B)
@@ -120,8 +121,8 @@ class CompiledSim:
             self.MS = muscles.muscle_buffers(MT, B)
             mwork = muscles.make_muscle_work(MT)
         else:
-            self.MT, self.MB, mwork = MT0, _rows(MB0, B), MW0
-            self.MS = muscles.muscle_buffers(MT0, B)
+            self.MT, self.MB, mwork = si.MT, _rows(si.MB, B), si.MW
+            self.MS = muscles.muscle_buffers(si.MT, B)
         self.PU = self._pushes(params.pushes, B)
         self.G = self._ground(params.ground, B)
         nv, nb, nj = model.nv, model.nb, model.nj
@@ -137,7 +138,7 @@ class CompiledSim:
             push_start=np.full((B, P), np.inf), cycle=np.zeros((B, 2)),
             qfrc_control=np.zeros((B, nv)), qfrc_spring=np.zeros((B, nv)),
             f_muscle=np.zeros((B, nb, 6)), swaps=np.zeros(B, np.int64))
-        self.W = step.Work(K=kin.make_kin(model), aba=aba.make_aba_work(model), control=cwork,
+        self.W = step.Work(K=k.kin.make_kin(model), aba=k.aba.make_aba_work(model), control=cwork,
                            muscle=mwork, f_contact=np.zeros((nb, 6)), f_applied=np.zeros((nb, 6)),
                            f_ext=np.zeros((nb, 6)), qfrc_passive=np.zeros(nv), tau=np.zeros(nv),
                            qdd=np.zeros(nv))
@@ -145,16 +146,14 @@ class CompiledSim:
                                 springs=model.springs is not None, pushes=params.pushes is not None,
                                 ground=params.ground is not None)
         self.t = t
-        self.O = self._frame()
+        self.O = self._outputs()
         self._batch()
-        t0 = time.perf_counter()
         step.run(self.bt, float(t), 0, bool(targets), True)
-        COMPILE_SECONDS.setdefault("first call", time.perf_counter() - t0)
         self._set(targets)
 
     def _batch(self):
         """The kernels' one-object view of the records (made again when rows are dropped)."""
-        self.bt = self._k[5].make_batch(self.M, self.CT, self.CB, self.MT, self.MB, self.MS, self.PU,
+        self.bt = self._k.step.make_batch(self.M, self.CT, self.CB, self.MT, self.MB, self.MS, self.PU,
                                         self.G, self.S, self.O, self.W, self.flags)
 
     # --- the batch's records -------------------------------------------------------------
@@ -177,7 +176,7 @@ class CompiledSim:
         f = lambda a: np.array(a, float, order="C")
         return Ground(f(ground.rotation), f(ground.origin), f(ground.mu_static), f(ground.mu_dynamic))
 
-    def _frame(self):
+    def _outputs(self):
         from simkit.compiled.step import Frame
         B, m = self.S.q.shape[0], self.model
         nm = self.MT.nm if self.flags.muscles else 0
@@ -218,7 +217,7 @@ class CompiledSim:
     # --- the Sim protocol ----------------------------------------------------------------
 
     def run(self, k: int, targets: bool = False) -> np.ndarray:
-        self._k[5].run(self.bt, float(self.t), int(k), bool(targets), False)
+        self._k.step.run(self.bt, float(self.t), int(k), bool(targets), False)
         t = self.t
         for _ in range(k):                    # the same sums as the kernel's (and NumPy's) clock
             t = t + self.model.dt
