@@ -16,17 +16,6 @@ SHIPPED = [analysis.REFERENCE_IK, analysis.REFERENCE_GRF]
 README_HEEL_STRIKES = {"l": (1.247, 2.460), "r": (0.618, 1.853)}      # gaits/reference/README.md
 
 
-@pytest.fixture(scope="module")
-def muscle_run(tmp_path_factory):
-    """A 12 s muscle-56 fWalk with the groups compare needs."""
-    from optimize.simulation import simulate
-    path = tmp_path_factory.mktemp("compare") / "m56.h5"
-    out = simulate("fWalk", 12.0, actuation="muscle-56", out=str(path),
-                   groups=("q_qd", "contact", "controller"))
-    assert out["survived"]
-    return path
-
-
 # ------------------------------------------------------------------ the reader
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)

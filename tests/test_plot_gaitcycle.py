@@ -17,17 +17,6 @@ matplotlib.use("Agg")
 PANELS = [f"{name}_{side}" for name in analysis.PLOTTED for side in analysis.SIDES]
 
 
-@pytest.fixture(scope="module")
-def muscle_run(tmp_path_factory):
-    """A 12 s muscle-56 fWalk with the groups compare needs."""
-    from optimize.simulation import simulate
-    path = tmp_path_factory.mktemp("gaitcycle") / "m56.h5"
-    out = simulate("fWalk", 12.0, actuation="muscle-56", out=str(path),
-                   groups=("q_qd", "contact", "controller"))
-    assert out["survived"]
-    return path
-
-
 @pytest.fixture
 def kept_figures(monkeypatch):
     """The figures plot_comparison closes, kept open for inspection."""

@@ -14,17 +14,6 @@ PANELS = [(name, side) for name in analysis.PLOTTED for side in analysis.SIDES]
 OURS, REF = "ours (mean ± SD)", "reference subject01_walk1_ik.mot (mean ± SD)"
 
 
-@pytest.fixture(scope="module")
-def muscle_run(tmp_path_factory):
-    """A 12 s muscle-56 fWalk with the groups the gait cycle needs."""
-    from optimize.simulation import simulate
-    path = tmp_path_factory.mktemp("webgait") / "m56.h5"
-    out = simulate("fWalk", 12.0, out=str(path), groups=["q_qd", "contact", "controller",
-                                                         "body_poses"], actuation="muscle-56")
-    assert out["survived"]
-    return path
-
-
 def by_panel(fig: dict) -> list[dict]:
     """{trace name: trace} per subplot, in subplot order."""
     axes = sorted({t["xaxis"] for t in fig["data"]}, key=lambda a: int(a[1:] or 1))
