@@ -2,15 +2,21 @@
 name (`gaits.muscles.MUSCLE_SETS`: muscle-56, wang2012, ...) or a muscle-set TOML file."""
 from __future__ import annotations
 
+import dataclasses
+
 from gaits.muscles import MUSCLE_SETS, load_muscles
 
 TORQUE = "torque"
 ACTUATIONS = (TORQUE,) + MUSCLE_SETS
 
 
-def muscle_set(gait, actuation: str = TORQUE):
-    """The muscle set of `actuation` on the gait's biped, None for torque actuation."""
-    return None if actuation == TORQUE else load_muscles(actuation, gait.biped)
+def muscle_set(gait, actuation: str = TORQUE, joint_damping: float | None = None):
+    """The muscle set of `actuation` on the gait's biped, None for torque actuation;
+    joint_damping (N m s/rad) replaces the set's passive viscosity of its muscle-driven joints."""
+    if actuation == TORQUE:
+        return None
+    mset = load_muscles(actuation, gait.biped)
+    return mset if joint_damping is None else dataclasses.replace(mset, joint_damping=joint_damping)
 
 
 def build_model(gait, muscles=None, dt: float = 0.0005, engine: str | None = None):

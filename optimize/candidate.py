@@ -1,5 +1,5 @@
 """A rollout's candidate as files: the gait (controller with the rollout's parameters) and, when
-muscle properties were optimized, its muscle set — what `export --format gait` writes, so a
+muscle properties or the joint damping were set, its muscle set — what `export --format gait` writes, so a
 calibrated candidate can be simulated, shared and shipped like any gait."""
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from gaits.errors import MusclegaitError
 def write_candidate(path, rollout: int, out) -> list[Path]:
     """Write rollout `rollout` of optimization run `path` as a gait TOML at `out` (the biped by
     its built-in name when it has one), plus `<out stem>-muscles.toml` if the run optimized
-    muscle properties. Returns the files written."""
+    muscle properties or set the joint damping. Returns the files written."""
     import dataclasses
 
     from gaits import toml_io
@@ -35,8 +35,8 @@ def write_candidate(path, rollout: int, out) -> list[Path]:
     ref = setup.gait.biped.name if setup.gait.biped.name in BIPEDS else None
     out = Path(out)
     written = [toml_io.write(gait, out, header=header, biped_ref=ref)]
-    if any(p.partition(".")[0] == "muscle" for p in setup.space.names):
-        from gaits.muscles import load_muscles
-        mset = setup.space.muscles(load_muscles(experiment.actuation, setup.gait.biped), x)
+    if experiment.joint_damping is not None or any(p.partition(".")[0] == "muscle" for p in setup.space.names):
+        from optimize.actuation import muscle_set
+        mset = setup.space.muscles(muscle_set(setup.gait, experiment.actuation, experiment.joint_damping), x)
         written.append(toml_io.write(mset, out.with_name(f"{out.stem}-muscles.toml"), header=header))
     return written

@@ -3,6 +3,7 @@
     name = "fwalk_pd_cma"           gait = "fWalk"        actuation = "torque"
     duration = 10.0                 dt = 0.0005           seed = 1
     engine = "compiled" | "numpy"   (what runs the rollouts: simkit.engine; same results to rounding)
+    joint_damping = 2.0             (N m s/rad, muscle actuation: replaces the set's joint_damping)
     [objective]   feedback_torque = 1.0  |  target_speed = { weight = 1.0, speed = 1.2 } ...
     [failures]    penalty = 1e6, com_drop = { ratio = 0.9 }, self_collision = true ...
     [[parameters]] select = "pd.*.kp", bounds = [0.25, 4.0], relative = "factor", precision = 1.0
@@ -98,6 +99,7 @@ class Experiment:
     scenarios: tuple[Scenario, ...] = ()     # none: each candidate runs once, undisturbed
     aggregate: Aggregate = Aggregate()
     engine: str = DEFAULT_ENGINE             # simkit.engine.ENGINES
+    joint_damping: float | None = None       # N m s/rad: the muscle set's joint_damping, replaced
 
 
 class _Table:
@@ -140,6 +142,10 @@ class _Table:
         if unknown:
             known = ", ".join(sorted(self.read))
             raise self.error(unknown[0], f"unknown key (known here: {known})")
+
+
+# N m s/rad: the muscle sets ship 10; far beyond it the damper, not the muscles, moves the joints
+MAX_JOINT_DAMPING = 100.0
 
 
 def _actuation(v: str) -> bool:
@@ -316,6 +322,8 @@ def parse_experiment(text: str, source: str = "<experiment>", overrides=()) -> E
         dt=t.get("dt", float, 0.0005, _positive, "must be positive"),
         engine=t.get("engine", str, DEFAULT_ENGINE, lambda v: v in ENGINES,
                      f"must be one of {', '.join(ENGINES)}"),
+        joint_damping=t.get("joint_damping", float, None, lambda v: 0 <= v <= MAX_JOINT_DAMPING,
+                            f"must be in [0, {MAX_JOINT_DAMPING:g}] N m s/rad"),
         seed=t.get("seed", int, 1, lambda v: 1 <= v < 2**32,
                    "must be in [1, 2**32) (pycma takes 0 as 'seed from the clock')"),
         objective=_objective(t.table("objective")),
@@ -324,6 +332,8 @@ def parse_experiment(text: str, source: str = "<experiment>", overrides=()) -> E
         evaluator=_evaluator(t.table("evaluator")),
         logging=_logging(t.table("logging")))
     fields["failures"], fields["penalty"] = _failures(t.table("failures"))
+    if fields["joint_damping"] is not None and fields["actuation"] == "torque":
+        raise t.error("joint_damping", "is the passive viscosity of muscle-driven joints (actuation is torque)")
     fields["scenarios"], fields["aggregate"] = _scenarios(t, fields, source)
     t.finish()
     return Experiment(**fields, text=text, source=source)

@@ -165,6 +165,39 @@ def _reference_curves(reference: str, reference_grf: str, columns: tuple) -> dic
     return reference_curves(reference or None, reference_grf or None, columns)
 
 
+class _Frames:
+    """What a whole-record term gathers: per observation (every 1 / rate_hz s of simulated
+    time), the rows' arrays, kept per row for `rows(B)`."""
+
+    def __init__(self, rate_hz: float):
+        self.rate_hz, self.next_t, self.frames = rate_hz, -math.inf, []
+
+    def due(self, model, obs) -> bool:
+        # (a stand-in observation without the simulator's full state gathers nothing)
+        full = getattr(obs, "foot_force", None) is not None and np.shape(obs.q)[-1] == model.nq
+        return full and obs.t >= self.next_t - 1e-6
+
+    def add(self, obs, **arrays) -> None:
+        self.next_t = float(obs.t) + 1.0 / self.rate_hz
+        self.frames.append((np.array(obs.rows), float(obs.t), {k: np.array(v) for k, v in arrays.items()}))
+
+    def rows(self, batch: int) -> list:
+        """Per row b: None (fewer than two frames) or {"t": (T,), name: (T, ...)}."""
+        per = [[] for _ in range(batch)]
+        for rows, t, arrays in self.frames:
+            for k, r in enumerate(rows):
+                per[r].append((t, {n: a[k] for n, a in arrays.items()}))
+        out = []
+        for frames in per:
+            if len(frames) < 2:
+                out.append(None)
+                continue
+            rec = {"t": np.array([t for t, _ in frames])}
+            rec.update({n: np.array([a[n] for _, a in frames]) for n in frames[0][1]})
+            out.append(rec)
+        return out
+
+
 class Tracking(Term):
     """RMS difference (deg) over the gait cycle between the rollout's mean stride curves and a
     recorded trial's, averaged over the tracked columns (gait2392 names and signs, as
@@ -213,22 +246,15 @@ class Tracking(Term):
         ours = [ours_of(c) for c in self.columns]
         self.index = np.array([self.layout.names.index(n) for n, _ in ours])
         self.sign = np.array([sg for _, sg in ours])
-        self.frames: list = []               # (rows, t, coordinates (n, c) rad, vertical force (n, 2))
-        self.next_t = -math.inf
+        self.frames = _Frames(self.rate_hz)
 
     def value(self, model, obs):
         """Gathers the observation (every 1 / rate_hz s); the term's value comes from `finish`."""
-        # (a stand-in observation without the simulator's full state gathers nothing)
-        full = getattr(obs, "foot_force", None) is not None and np.shape(obs.q)[-1] == model.nq
-        if full and obs.t >= self.next_t - 1e-6:
-            self._gather(obs)
-        return np.zeros(len(obs.rows))
-
-    def _gather(self, obs):
         from storage import opensim_coords
-        self.next_t = float(obs.t) + 1.0 / self.rate_hz
-        c = opensim_coords.coordinates(self.layout, obs.q)[:, self.index]
-        self.frames.append((np.array(obs.rows), float(obs.t), c, np.array(obs.foot_force[:, :, 1], float)))
+        if self.frames.due(model, obs):
+            self.frames.add(obs, q=opensim_coords.coordinates(self.layout, obs.q)[:, self.index],
+                            fy=np.array(obs.foot_force[:, :, 1], float))
+        return np.zeros(len(obs.rows))
 
     def finish(self, mean):
         return self.values(len(mean))
@@ -236,15 +262,11 @@ class Tracking(Term):
     def values(self, batch: int) -> np.ndarray:
         """(batch,) RMS differences (deg) of the gathered rows; TRACKING_MISS without strides."""
         from storage.analysis import force_events, mean_curves, tracking_rms
-        per = [([], [], []) for _ in range(batch)]
-        for rows, t, c, fy in self.frames:
-            for k, r in enumerate(rows):
-                per[r][0].append(t), per[r][1].append(c[k]), per[r][2].append(fy[k])
         out = np.full(batch, TRACKING_MISS)
-        for b, (t, c, fy) in enumerate(per):
-            if len(t) < 2:
+        for b, rec in enumerate(self.frames.rows(batch)):
+            if rec is None:
                 continue
-            t, c, fy = np.array(t), np.array(c), np.array(fy)
+            t, c, fy = rec["t"], rec["q"], rec["fy"]
             with np.errstate(invalid="ignore"):
                 deg = self.sign * np.degrees(np.unwrap(c, axis=0))
             if not (np.isfinite(deg).all() and np.isfinite(fy).all()):
@@ -256,9 +278,89 @@ class Tracking(Term):
         return out
 
 
+MEASURE_MISS = 10.0    # cm: the value of a gait-measure term when the rollout has no measurable step
+
+
+class _GaitMeasure(Term):
+    """A term from `storage.gait_metrics` of the rollout's own record (body poses, stance and
+    foot forces gathered at 100 Hz; the measures' first step skipped, as there), lengths in cm;
+    MEASURE_MISS when the rollout has no measurable step (it fell or ran too short)."""
+    rate_hz = 100.0
+    measure = ""
+    unit = 100.0           # cm per m
+
+    def __init__(self, model):
+        from storage.geometry import from_biped
+        self.geometry = from_biped(model.biped, body_names=model.body_names)
+        self.frames = _Frames(self.rate_hz)
+
+    def value(self, model, obs):
+        if self.frames.due(model, obs):
+            self.frames.add(obs, body_pos=obs.body_pos, body_quat=obs.body_quat, stance=obs.stance,
+                            foot_force=obs.foot_force, com=obs.com)
+        return np.zeros(len(obs.rows))
+
+    def finish(self, mean):
+        from storage.gait_metrics import gait_metrics
+        out = np.full(len(mean), MEASURE_MISS)
+        for b, rec in enumerate(self.frames.rows(len(mean))):
+            if rec is not None and np.isfinite(rec["body_pos"]).all():
+                rec["time"] = rec.pop("t")
+                got = gait_metrics(rec, self.geometry)[self.measure]
+                if math.isfinite(got):
+                    out[b] = self.score(self.unit * got)
+        return out
+
+
+class ToeClearance(_GaitMeasure):
+    """Shortfall (cm) of the mean mid-swing toe clearance below `clearance` (m; 0 when it is
+    reached): max(0, 100 (clearance - measured)). `simulate --metrics`' toe_clearance."""
+    name = "toe_clearance"
+    settings = {"clearance": 0.01}
+    measure = "toe_clearance"
+
+    def __init__(self, model, clearance: float):
+        super().__init__(model)
+        self.target = 100.0 * clearance
+
+    def score(self, cm):
+        return max(0.0, self.target - cm)
+
+
+class Slip(_GaitMeasure):
+    """Mean stance-foot slip (cm) above `allowed` (m; 0 within it): max(0, 100 (measured -
+    allowed)). `simulate --metrics`' slip."""
+    name = "slip"
+    settings = {"allowed": 0.0}
+    measure = "slip"
+
+    def __init__(self, model, allowed: float):
+        super().__init__(model)
+        self.allowed = 100.0 * allowed
+
+    def score(self, cm):
+        return max(0.0, cm - self.allowed)
+
+
+class Cadence(_GaitMeasure):
+    """|cadence - `cadence`| (steps/min): walking steps (stance swaps) per minute of the
+    rollout against a target, e.g. a recorded trial's (subject01: 120 / 1.224 s = 98)."""
+    name = "cadence"
+    settings = {"cadence": 98.0}
+    measure = "cadence"
+    unit = 1.0
+
+    def __init__(self, model, cadence: float):
+        super().__init__(model)
+        self.target = cadence
+
+    def score(self, value):
+        return abs(value - self.target)
+
+
 OBJECTIVES = {cls.name: cls for cls in (FeedbackTorque, Effort, PoseTracking, TargetSpeed,
                                         HeadingError, ActivationEffort, MetabolicPower,
-                                        CostOfTransport, Tracking)}
+                                        CostOfTransport, Tracking, ToeClearance, Slip, Cadence)}
 MUSCLE_OBJECTIVES = tuple(n for n, c in OBJECTIVES.items() if issubclass(c, _MuscleTerm))
 
 

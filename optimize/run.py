@@ -80,12 +80,11 @@ def prepare(experiment: Experiment) -> Setup:
         gait = load_gait(experiment.gait)
     except MusclegaitError as exc:
         raise MusclegaitError(f"{experiment.source}: gait: {exc}") from None
-    from gaits.muscles import load_muscles
-    from optimize.actuation import TORQUE
+    from optimize.actuation import TORQUE, muscle_set
     mset = None
     if experiment.actuation != TORQUE:
         try:
-            mset = load_muscles(experiment.actuation, gait.biped)
+            mset = muscle_set(gait, experiment.actuation, experiment.joint_damping)
         except MusclegaitError as exc:
             raise MusclegaitError(f"{experiment.source}: actuation: {exc}") from None
     from optimize.objectives import MUSCLE_OBJECTIVES

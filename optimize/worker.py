@@ -25,7 +25,7 @@ from optimize.scenarios import split_jobs
 from simkit.rollout import BATCH_LIMIT, DIVERGED
 from storage.schema import ScoredRollout
 
-_MODELS: dict = {}       # (gait, actuation, dt, engine) -> (Gait, simkit Model), per process
+_MODELS: dict = {}       # (gait, actuation, dt, engine, joint damping) -> (Gait, simkit Model), per process
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,7 @@ class RolloutSpec:
     record: tuple | None
     scenarios: tuple = ()            # optimize.scenarios.Scenario; none: rows are plain vectors
     engine: str | None = None        # simkit.engine.ENGINES; None: the default
+    joint_damping: float | None = None   # N m s/rad replacing the muscle set's; None: the set's
 
 
 def spec_for(experiment, space: ParamSpace) -> RolloutSpec:
@@ -49,17 +50,17 @@ def spec_for(experiment, space: ParamSpace) -> RolloutSpec:
     record = None if log.subset == "none" else (tuple(log.groups), log.rate_hz)
     return RolloutSpec(experiment.gait, experiment.actuation, experiment.dt, experiment.duration,
                        space, experiment.objective, experiment.failures, experiment.penalty, record,
-                       experiment.scenarios, experiment.engine)
+                       experiment.scenarios, experiment.engine, experiment.joint_damping)
 
 
 def model_for(spec: RolloutSpec):
     """(Gait, Model, MuscleSet or None) of the spec, built once per process."""
-    key = (spec.gait, spec.actuation, spec.dt, spec.engine)
+    key = (spec.gait, spec.actuation, spec.dt, spec.engine, spec.joint_damping)
     if key not in _MODELS:
         from gaits.library import load_gait
         from optimize.actuation import build_model, muscle_set
         gait = load_gait(spec.gait)
-        mset = muscle_set(gait, spec.actuation)
+        mset = muscle_set(gait, spec.actuation, spec.joint_damping)
         _MODELS[key] = gait, build_model(gait, mset, spec.dt, spec.engine), mset
     return _MODELS[key]
 
