@@ -5,11 +5,13 @@ Observation or a recorder may keep references across steps. Shapes (leading axis
 
     t              float, simulated time (s)
     q (B, nq), qd (B, nv)      generalized coordinates and velocities (see `simkit.types.Model`)
-    control        ControlState (FSM state, phase, stance, strengths) or None without a controller
+    control        the controller's state (simkit.controllers: `stance`, `phase` (B,) and the
+                   family's own; SimBiCon: ControlState with FSM state, strengths) or None
     muscle         the actuator state of the muscles (activations, delay buffers; its own
                    `take(rows)`), None without muscles
     kin            Kinematics of (q, qd);  com, com_vel (B, 3) whole-body CoM, world
     torque         (B, nj, 3) controller feedback torques on each joint's child, world frame
+    excitation     (B, nm) neural excitations a controller gives the muscles directly, or None
     targets        (B, nj, 4) target joint orientations relative to the parent (recorded steps)
     qfrc_control   (B, nv) controller torques on the TORQUE-mode joints' DOFs
     qfrc_spring    (B, nv) spring–dampers of the PASSIVE-mode joints, None if none
@@ -35,7 +37,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from simkit import batch
-from simkit.control import ControlState
 from simkit.kinematics import Kinematics
 
 
@@ -44,12 +45,13 @@ class Data:
     t: float
     q: np.ndarray
     qd: np.ndarray
-    control: ControlState | None = None
+    control: object | None = None
     muscle: object | None = None
     kin: Kinematics | None = None
     com: np.ndarray | None = None
     com_vel: np.ndarray | None = None
     torque: np.ndarray | None = None
+    excitation: np.ndarray | None = None
     targets: np.ndarray | None = None
     qfrc_control: np.ndarray | None = None
     qfrc_spring: np.ndarray | None = None

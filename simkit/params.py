@@ -1,15 +1,17 @@
 """Params: the per-biped values of a batch (leading axis B) in one bundle with one `take(rows)`,
 so that a parameter group can target a muscle's Fmax as it targets a PD gain.
 
-    control       ControlParams (PD gains, knots, feedback, durations, desired heading), or None
-                  for a biped without a controller
+    controller    the controller family that runs the batch (`simkit.controllers`; SimBiCon
+                  when control is given without one), or None without a controller
+    control       the family's per-biped values (SimBiCon: ControlParams: PD gains, knots,
+                  feedback, durations, desired heading), or None without a controller
     muscle        the muscles' per-biped values (Fmax, l_opt, l_slack; their own `take(rows)`),
                   None without muscles
     pushes        simkit.forces.Pushes: the scripted pushes of each biped, or None
     ground        simkit.contact.Ground: each biped's ground plane and friction, or None for
                   the plane y = 0 with the model's friction
     turns         Turns: a scheduled change of each biped's desired heading, or None
-    control_spec  ControlSpec: the controller structure the batch shares (not per biped)
+    control_spec  the controller structure the batch shares (not per biped; SimBiCon: ControlSpec)
 
 Pushes live here, not in a per-rollout setting, because `pipeline.step(model, params, data)`
 needs them and they can differ per biped (a batch of perturbations); the desired heading is a
@@ -22,9 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simkit import batch, control
+from simkit import batch
 from simkit.contact import Ground
-from simkit.control import ControlParams, ControlSpec
+from simkit.controllers import SIMBICON, family_of
 from simkit.forces import Pushes
 from simkit.types import Model
 
@@ -42,12 +44,17 @@ class Turns:
 
 @dataclass(frozen=True, eq=False)
 class Params:
-    control: ControlParams | None = None
+    control: object | None = None
     muscle: object | None = None
     pushes: Pushes | None = None
     ground: Ground | None = None
     turns: Turns | None = None
-    control_spec: ControlSpec | None = None
+    control_spec: object | None = None
+    controller: object | None = None
+
+    def __post_init__(self):
+        if self.controller is None and self.control is not None:
+            object.__setattr__(self, "controller", SIMBICON)
 
     def take(self, rows) -> "Params":
         """The bipeds `rows` (an index array, mask or slice) as a new Params."""
@@ -67,15 +74,17 @@ def turned(params: Params, t: float) -> Params:
 
 def make_params(model: Model, controllers, *, pushes=(), desired_heading: np.ndarray | float = 0.0,
                 muscles=None) -> Params:
-    """Params of len(controllers) bipeds (controllers of one structure) with the same pushes
+    """Params of len(controllers) bipeds (controllers of one family and structure, run by
+    `simkit.controllers.family_of(controllers)`) with the same pushes
     (a sequence of simkit.Push) and desired heading(s) (rad about +y, scalar or (B,)); muscles:
     one MuscleSet per biped (its muscles' Fmax, l_opt, l_slack), None for the model's own."""
-    spec, cparams = control.compile_controllers(model, controllers)
+    family = family_of(controllers)
+    spec, cparams = family.compile(model, controllers)
     cparams.desired_heading[:] = desired_heading
     mparams = None
     if model.muscles is not None:
         from simkit.muscle import MuscleParams
-        mparams = (MuscleParams.defaults(model.muscles, cparams.B) if muscles is None
+        mparams = (MuscleParams.defaults(model.muscles, len(controllers)) if muscles is None
                    else MuscleParams.of(model.muscles, muscles))
-    return Params(control=cparams, muscle=mparams, pushes=Pushes.of(model, pushes, cparams.B),
-                  control_spec=spec)
+    return Params(control=cparams, muscle=mparams, pushes=Pushes.of(model, pushes, len(controllers)),
+                  control_spec=spec, controller=family)

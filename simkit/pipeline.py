@@ -1,6 +1,7 @@
 """One simulation step as a list of stages, each `stage(model, [params,] data) -> data`.
 
-    forward:  kinematics -> control -> actuation (torque | passive springs | muscles)
+    forward:  kinematics -> controller (its family's stage: simkit.controllers) -> actuation
+              (torque | passive springs | muscles)
     advance:  contact -> applied forces (pushes) -> passive -> dynamics -> integration
               -> controller phase advance
     step = advance after forward
@@ -16,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simkit import actuation, contact, control, dynamics, forces, integrator, kinematics, passive
+from simkit import actuation, contact, dynamics, forces, integrator, kinematics, passive
 from simkit.data import Data
 from simkit.params import Params
 from simkit.types import Model
@@ -25,7 +26,8 @@ from simkit.types import Model
 def init(model: Model, params: Params, q: np.ndarray, qd: np.ndarray, t: float = 0.0) -> Data:
     """Data at a start state q (B, nq), qd (B, nv): the controller's start state, and the
     kinematics and ground forces of that state (what the first control step reads)."""
-    cstate = None if params.control is None else control.init_control(params.control_spec, params.control, q.shape[0])
+    family = params.controller
+    cstate = None if family is None else family.init(params.control_spec, params.control, q.shape[0])
     data = Data(t=t, q=q, qd=qd, control=cstate)
     data = kinematics.stage(model, data)
     return contact.stage(model, params, data)
@@ -34,7 +36,10 @@ def init(model: Model, params: Params, q: np.ndarray, qd: np.ndarray, t: float =
 def forward(model: Model, params: Params, data: Data, *, targets: bool = False) -> Data:
     """The stages of the current state; `targets`: also the controller's target orientations."""
     data = kinematics.stage(model, data)
-    data = control.stage(model, params, data, targets=targets)
+    if params.controller is None:
+        data.torque = data.targets = data.excitation = None
+    else:
+        data = params.controller.stage(model, params, data, targets=targets)
     data = actuation.stage(model, params, data)
     return data
 
@@ -46,7 +51,8 @@ def advance(model: Model, params: Params, data: Data) -> Data:
     data = passive.stage(model, data)
     data = dynamics.stage(model, data)
     data = integrator.stage(model, data)
-    data = control.phase_stage(model, params, data)
+    if params.controller is not None:
+        data = params.controller.phase_stage(model, params, data)
     return data
 
 

@@ -10,9 +10,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gaits.errors import MusclegaitError
-from gaits.schema import Controller
 from simkit import channels, contact, engine
 from simkit.conditions import realize
+from simkit.controllers import family_of
 from simkit.data import Data
 from simkit.forces import Push
 from simkit.params import make_params
@@ -97,20 +97,24 @@ def _initial_states(model: Model, controllers, initial: State | None) -> State:
     if initial is not None:
         return State(q=initial.q.copy(), qd=initial.qd.copy(), t=initial.t)
     cache, qs, qds = {}, [], []
+    family = family_of(controllers)
     for c in controllers:
-        key = id(c.start)
+        start = family.start(c)
+        key = id(start)
         if key not in cache:
-            cache[key] = reference_state(model) if c.start is None else from_gait_state(model, c.start)
+            cache[key] = reference_state(model) if start is None else from_gait_state(model, start)
         qs.append(cache[key].q[0]), qds.append(cache[key].qd[0])
     return State(q=np.array(qs), qd=np.array(qds))
 
 
-def rollout(model: Model, controllers: list[Controller], duration: float, *, monitors=(),
+def rollout(model: Model, controllers: list, duration: float, *, monitors=(),
             accumulators=(), record: Record | None = None, pushes: tuple[Push, ...] = (),
             initial: State | None = None, observe_every: int = 10,
             desired_heading: np.ndarray | float = 0.0, muscles=None,
             conditions=None) -> list[RolloutResult]:
     """Simulate len(controllers) bipeds for `duration` seconds from their start states.
+    controllers: one per biped, of one family (`simkit.controllers`: SimBiCon's
+    gaits.schema.Controller, or a registered family's).
 
     monitors: callables monitor(model, obs) -> (n,) bool (True = failed), with a `.name`;
     accumulators: objects with update(model, obs) (rows say which bipeds) and

@@ -6,6 +6,9 @@ Per step, from the controller's feedback torques tau~ (B, nj, 3; on each joint's
   activation a += c_a h (u - a) -> fibre length/velocity from the tendon model -> Hill force
   F = Fmax (a f_al f_v + f_pl) >= 0 -> equal and opposite point forces along the path.
 
+A controller that gives excitations itself (data.excitation, `simkit.controllers`) replaces the
+first four steps: u is its excitation, as given (its delays are the controller's).
+
 Start: the first step fills the delay buffer with its a~ and sets a = a~ (the muscles start
 in equilibrium with the controller's first demand, not slack)."""
 from __future__ import annotations
@@ -192,10 +195,15 @@ def hill_terms(params: MuscleParams, a, l_ce, v_ce):
     return np.maximum(F, 0.0, out=F), f_al, active, passive, ln
 
 
-def muscle_step(mm, params: MuscleParams, state: MuscleState, kin, torque: np.ndarray, dt: float):
+def muscle_step(mm, params: MuscleParams, state: MuscleState, kin, torque: np.ndarray, dt: float,
+                excitation: np.ndarray | None = None):
     """One step of every muscle. Returns (new MuscleState, f_muscle (B, nb, 6) spatial forces at
-    the world origin, MuscleOutputs)."""
+    the world origin, MuscleOutputs). excitation (B, nm): the controller's own neural
+    excitations u, used as they are (clipped to [0, 1]; the controller owns their delays) in
+    place of the torque conversion and delay; a~ then reports u."""
     paths = muscle_paths(mm, kin)
+    if excitation is not None:
+        return _excited(mm, params, state, paths, np.clip(excitation, 0.0, 1.0), dt)
     arms = crossing_arms(mm, kin, paths)
     F_desired = desired_force(mm, arms, torque, kin)
     if mm.direct:                                  # report §7.1: F = F~, muscles only pull
@@ -205,6 +213,18 @@ def muscle_step(mm, params: MuscleParams, state: MuscleState, kin, torque: np.nd
         return state, path_wrenches(mm, paths, F), out
     desired = np.clip(F_desired / params.fmax, 0.0, 1.0)          # report §5.1 step 3
     u, state = delayed(mm, state, desired)
+    return _contract(mm, params, state, paths, desired, u, dt)
+
+
+def _excited(mm, params, state: MuscleState, paths, u: np.ndarray, dt: float):
+    """muscle_step from given excitations: no delay buffer; the first step starts a = u."""
+    if not state.started:
+        state = MuscleState(state.history, state.head, u.copy(), True)
+    return _contract(mm, params, state, paths, u, u, dt)
+
+
+def _contract(mm, params, state: MuscleState, paths, desired, u, dt: float):
+    """Activation dynamics, fibre state and Hill force from the excitations u (steps 5-8)."""
     a = activate(mm, state.activation, u, dt)
     state.activation = a
     l_ce, v_ce = fibre(mm, params, paths.length, paths.velocity)
@@ -216,11 +236,12 @@ def muscle_step(mm, params: MuscleParams, state: MuscleState, kin, torque: np.nd
 
 def stage(model, params, data):
     """Pipeline stage (inside `simkit.actuation.stage`): the muscles' forces from the controller's
-    torques, data.torque -> data.f_muscle, data.muscle (state), data.muscle_out."""
+    torques (data.torque) or its excitations (data.excitation, when a controller gives them) ->
+    data.f_muscle, data.muscle (state), data.muscle_out."""
     mm = model.muscles
     state = MuscleState.initial(mm, data.B) if data.muscle is None else data.muscle
     mparams = MuscleParams.defaults(mm, data.B) if params.muscle is None else params.muscle
     torque = np.zeros((data.B, model.nj, 3)) if data.torque is None else data.torque   # no controller
     data.muscle, data.f_muscle, data.muscle_out = muscle_step(mm, mparams, state, data.kin, torque,
-                                                              model.dt)
+                                                              model.dt, data.excitation)
     return data

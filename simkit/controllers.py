@@ -1,0 +1,107 @@
+"""The controller seam: what a family of controllers gives the step, so that the pipeline, the
+rollout and the muscle stage need not know which family drives a batch.
+
+A *controller* is one biped's configuration (a `gaits.schema.Controller` for SimBiCon); its
+*family* (`family_of(controller)`) is the code that runs a batch of them:
+
+    spec, params = family.compile(model, controllers)   # static structure (shared by the batch)
+                                                        # + per-biped values (a dataclass of
+                                                        #   B-leading arrays with `take(rows)`
+                                                        #   and a (B,) `desired_heading`)
+    state = family.init(spec, params, B)                # per-biped state with take(rows) and
+                                                        #   the (B,) arrays `stance` (0 left,
+                                                        #   1 right) and `phase` (in [0, 1])
+    family.stage(model, params, data, targets)          # before the physics: data.torque
+                                                        #   (B, nj, 3, on each joint's child,
+                                                        #   world) and/or data.excitation
+                                                        #   (B, nm), data.targets (or None)
+    family.phase_stage(model, params, data)             # after it: data.control (the new state),
+                                                        #   data.swapped (B,) bool
+
+`Params.controller` holds the family, `Params.control_spec` and `Params.control` the compiled
+spec and values, `Data.control` the state. Monitors and phase pushes read only `stance` and
+`phase`. A family that drives muscles directly sets `data.excitation` (the muscle stage then
+uses it as the neural excitation u, and skips its own torque-to-force conversion and delay: the
+controller owns its delays); one that gives torques sets `data.torque`, which torque-driven
+joints take and the muscle stage converts (`simkit.muscle.stage`).
+
+Families: SimBiCon (`SIMBICON`, `simkit.control`). A new family registers its controller type
+with `register(ControllerType, family)`. The compiled engine runs SimBiCon (its kernels inline
+the controller); other families run on the NumPy engine."""
+from __future__ import annotations
+
+from typing import Protocol
+
+from gaits.errors import MusclegaitError
+from gaits.schema import Controller
+
+
+class ControllerFamily(Protocol):
+    name: str
+
+    def compile(self, model, controllers) -> tuple[object, object]:
+        """(spec shared by the batch, per-biped params of len(controllers) rows)."""
+
+    def init(self, spec, params, B: int):
+        """The start state of B bipeds (with `stance`, `phase` (B,) and `take(rows)`)."""
+
+    def start(self, controller):
+        """The controller's start state (a gaits.schema.GaitState-like record with the root's
+        pose and velocity and the joints' angles), or None for the model's reference pose."""
+
+    def stage(self, model, params, data, targets: bool = False):
+        """Before the physics: data.torque and/or data.excitation, data.targets."""
+
+    def phase_stage(self, model, params, data):
+        """After the physics: data.control, data.swapped."""
+
+
+class SimbiconFamily:
+    """SimBiCon's FSM, trajectories and PD feedback (`simkit.control`)."""
+    name = "simbicon"
+
+    def compile(self, model, controllers):
+        from simkit.control import compile_controllers
+        return compile_controllers(model, controllers)
+
+    def init(self, spec, params, B: int):
+        from simkit.control import init_control
+        return init_control(spec, params, B)
+
+    def start(self, controller):
+        return controller.start
+
+    def stage(self, model, params, data, targets: bool = False):
+        from simkit.control import stage
+        return stage(model, params, data, targets=targets)
+
+    def phase_stage(self, model, params, data):
+        from simkit.control import phase_stage
+        return phase_stage(model, params, data)
+
+
+SIMBICON = SimbiconFamily()
+_FAMILIES: dict[type, ControllerFamily] = {Controller: SIMBICON}
+
+
+def register(controller_type: type, family: ControllerFamily) -> None:
+    """Run controllers of `controller_type` with `family`."""
+    _FAMILIES[controller_type] = family
+
+
+def family_of(controllers) -> ControllerFamily:
+    """The family of a batch's controllers (all of one family)."""
+    kinds = {type(c) for c in controllers}
+    families = {id(_family(k)): _family(k) for k in kinds}
+    if len(families) != 1:
+        raise MusclegaitError("a batch runs controllers of one family (got "
+                              f"{', '.join(sorted(f.name for f in families.values()))})")
+    return next(iter(families.values()))
+
+
+def _family(kind: type) -> ControllerFamily:
+    for base in kind.__mro__:
+        if base in _FAMILIES:
+            return _FAMILIES[base]
+    raise MusclegaitError(f"no controller family runs {kind.__name__} controllers (known: "
+                          f"{', '.join(sorted(k.__name__ for k in _FAMILIES))})")
