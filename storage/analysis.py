@@ -21,6 +21,15 @@ Events (sample indices into the gait's time axis, per side [left, right]):
   ignored). One maximum per excursion of x above its mean; excursions cut by the ends of the
   record are skipped.
 
+Coordinates (`COMPARED`): hip flexion, adduction, rotation, knee, ankle, subtalar per side, and
+the midline pelvis tilt, pelvis list (the pelvis against the ground) and lumbar extension (the
+torso against the pelvis). A midline coordinate is one curve; it is cut into the strides of
+each foot like the others, so it is reported per side too, "l" meaning over the left foot's
+strides (pelvis list, for one, mirrors between the two). A coordinate one of the records lacks
+(a biped without that joint axis, a reference file without the column) is listed as missing
+with the reason, not skipped silently; r of a constant curve (a coordinate locked in the
+reference's inverse kinematics, as subject01's subtalar angles) is undefined (nan).
+
 Gait cycles: each stride (a heel strike to the next heel strike of the same foot) that starts
 after `settle` seconds from the record's start is resampled to 101 points (0..100 % of the
 cycle), per coordinate; the mean and SD over strides are compared: Pearson r and RMS (deg)
@@ -44,23 +53,48 @@ MIN_STANCE = 0.1        # s: shorter contacts are touches, not stances
 MIN_GAP = 0.05          # s: shorter low-force dips within a stance are ignored
 SETTLE = 2.0            # s: strides of our rollout starting earlier are left out
 POINTS = 101            # 0, 1, ..., 100 % of the cycle
+FLAT = 0.01             # deg: a curve with a smaller range is constant (no correlation r)
 GRAVITY = 9.81
 SIDES = ("l", "r")      # the order of foot_force's foot axis: [left, right]
 
-# ours (storage.opensim_coords names, sides _l/_r) -> gait2392: value_2392 = sign * ours.
-# Ours: flexion, adduction, internal rotation, dorsiflexion, inversion, toes up > 0
-# (README, OpenSim section); gait2392 the same but for the knee (knee_angle < 0 is flexion).
+# ours (storage.opensim_coords names) -> gait2392: value_2392 = sign * ours. Both are rotations
+# about the same anatomical axes in the same order, checked against gait2392's joint definitions
+# (Delp et al. 1990; OpenSim's gait2392 model: ground_pelvis rotates pelvis_tilt, _list,
+# _rotation about z (right), x (forward), y (up), in that order; `back` lumbar_extension, _bending,
+# _rotation about the same; hip_r flexion, adduction, rotation about z, x, y, hip_l about z, -x,
+# -y; knee_angle about z) and tested on known poses (tests/test_compare.py). Ours: flexion,
+# adduction, internal rotation, dorsiflexion, inversion, toes up, posterior pelvic tilt, trunk
+# extension > 0 (README, OpenSim section; storage.opensim_coords.ANATOMY); gait2392 the same but
+# for the knee (knee_angle < 0 is flexion). gait2392's ankle and subtalar axes are oblique (the
+# ankle's 12 deg off the lateral axis, the subtalar's 38 deg off the forward one);
+# ours are the lateral and forward axes: the same motions, the same signs, not the same axes.
 MAPPING = (
     # ours stem, gait2392 stem, sign, meaning of gait2392 > 0
-    ("hip_flexion", "hip_flexion", 1.0, "hip flexion"),
-    ("hip_adduction", "hip_adduction", 1.0, "hip adduction"),
-    ("hip_rotation", "hip_rotation", 1.0, "hip internal rotation"),
-    ("knee_angle", "knee_angle", -1.0, "knee extension (< 0: flexion)"),
-    ("ankle_angle", "ankle_angle", 1.0, "ankle dorsiflexion"),
-    ("subtalar_angle", "subtalar_angle", 1.0, "subtalar inversion"),
+    ("hip_flexion", "hip_flexion", 1.0, "flexion"),
+    ("hip_adduction", "hip_adduction", 1.0, "adduction"),
+    ("hip_rotation", "hip_rotation", 1.0, "internal rotation"),
+    ("knee_angle", "knee_angle", -1.0, "extension (flexion < 0)"),
+    ("ankle_angle", "ankle_angle", 1.0, "dorsiflexion"),
+    ("subtalar_angle", "subtalar_angle", 1.0, "inversion"),
     ("mtp_angle", "mtp_angle", 1.0, "toes up"),
+    # midline coordinates (one column each, no side): the pelvis against the ground, the torso
+    # against the pelvis
+    ("pelvis_tilt", "pelvis_tilt", 1.0, "posterior tilt (anterior < 0)"),
+    ("pelvis_list", "pelvis_list", 1.0, "right side down"),
+    ("pelvis_rotation", "pelvis_rotation", 1.0, "rotation to the left"),
+    ("lumbar_extension", "lumbar_extension", 1.0, "trunk extension (flexion < 0)"),
+    ("lumbar_bending", "lumbar_bending", 1.0, "trunk bending to the right"),
+    ("lumbar_rotation", "lumbar_rotation", 1.0, "trunk rotation to the left"),
 )
-COMPARED = ("hip_flexion", "hip_adduction", "knee_angle", "ankle_angle")
+# the stems above without a side: one curve, cut into the strides of each foot (the side of a
+# midline curve, "pelvis_tilt_r", names the foot whose heel strikes cut it)
+MIDLINE = ("pelvis_tilt", "pelvis_list", "pelvis_rotation", "lumbar_extension", "lumbar_bending",
+           "lumbar_rotation")
+# what compare reports, per side (issue 20: hip flexion, adduction, rotation; knee; ankle;
+# subtalar; pelvis tilt, list; lumbar extension)
+COMPARED = ("hip_flexion", "hip_adduction", "hip_rotation", "knee_angle", "ankle_angle",
+            "subtalar_angle", "pelvis_tilt", "pelvis_list", "lumbar_extension")
+REQUIRED = ("hip_flexion", "knee_angle")   # a record without these is no gait to compare
 PLOTTED = ("hip_flexion", "knee_angle", "ankle_angle")
 # the reference GRF columns (vertical force, y up): [left, right]
 GRF_VERTICAL = ("1_ground_force_vy", "ground_force_vy")
@@ -174,14 +208,27 @@ def kinematic_events(coords: dict) -> Events:
 
 # ------------------------------------------------------------------ coordinates
 
+def column(stem: str, side: str) -> str:
+    """The gait2392 column of a coordinate stem on one side: "knee_angle_r"; a midline stem
+    (pelvis, lumbar) is its own column whatever the side."""
+    return stem if stem in MIDLINE else f"{stem}_{side}"
+
+
+def source_column(key: str) -> str:
+    """The gait2392 column a curve key ("<stem>_<side>", as `tracked_columns` names them)
+    reads: itself, or for a midline coordinate ("pelvis_tilt_r") the stem ("pelvis_tilt")."""
+    stem, _, side = key.rpartition("_")
+    return stem if stem in MIDLINE and side in SIDES else key
+
+
 def to_gait2392(ours: dict) -> dict:
     """Our coordinates {name: values} (storage.opensim_coords names, degrees) -> gait2392
-    names and signs, for the coordinates in MAPPING (both sides)."""
+    names and signs, for the coordinates in MAPPING (both sides; midline ones once)."""
     out = {}
     for mine, theirs, sign, _ in MAPPING:
         for side in SIDES:
-            if f"{mine}_{side}" in ours:
-                out[f"{theirs}_{side}"] = sign * np.asarray(ours[f"{mine}_{side}"], float)
+            if column(mine, side) in ours:
+                out[column(theirs, side)] = sign * np.asarray(ours[column(mine, side)], float)
     return out
 
 
@@ -205,14 +252,19 @@ def storage_coordinates(table, convention: str = "auto") -> dict:
         return to_gait2392(cols)
     if convention != "gait2392":
         raise MusclegaitError(f"unknown convention {convention!r} (gait2392, musclegait, auto)")
-    names = {f"{theirs}_{s}" for _, theirs, _, _ in MAPPING for s in SIDES}
+    names = {column(theirs, s) for _, theirs, _, _ in MAPPING for s in SIDES}
     return {c: v for c, v in cols.items() if c in names}
 
 
 def _need(coords: dict, what: str) -> None:
-    missing = [f"{c}_{s}" for c in COMPARED for s in SIDES if f"{c}_{s}" not in coords]
+    missing = [f"{c}_{s}" for c in REQUIRED for s in SIDES if f"{c}_{s}" not in coords]
     if missing:
         raise MusclegaitError(f"{what}: no column {', '.join(missing)}")
+
+
+def absent(coords: dict, stem: str) -> list[str]:
+    """The gait2392 columns of `stem` (both sides) that `coords` lacks."""
+    return sorted({column(stem, s) for s in SIDES} - set(coords))
 
 
 # ------------------------------------------------------------------ loading
@@ -354,11 +406,14 @@ def normalise(t, x, spans, points: int = POINTS) -> np.ndarray:
 
 
 def curve_measures(x, y) -> dict:
-    """Pearson r and RMS difference of two curves (same length)."""
+    """Pearson r and RMS difference of two curves (same length, deg); r is nan where a curve is
+    constant (range < FLAT: e.g. a coordinate locked in the reference's inverse kinematics, as
+    subject01's subtalar angles, 5.04 and 15.1 deg give or take 2e-5)."""
     x, y = np.asarray(x, float), np.asarray(y, float)
     dx, dy = x - x.mean(), y - y.mean()
     den = math.sqrt(float(dx @ dx) * float(dy @ dy))
-    return {"r": float(dx @ dy) / den if den > 0 else float("nan"),
+    flat = any(float(np.ptp(v)) < FLAT for v in (x, y))
+    return {"r": float(dx @ dy) / den if den > 0 and not flat else float("nan"),
             "rms": float(np.sqrt(np.mean((x - y) ** 2)))}
 
 
@@ -410,11 +465,20 @@ def _force_measures(g: Gait, settle: float) -> dict | None:
 
 def compare(ours: Gait, ref: Gait, settle: float = SETTLE, coordinates=COMPARED) -> dict:
     """Our gait against the reference (the module's measures). Strides of `ours` start after
-    `settle` s, the reference's anywhere. 'curves' holds the mean/SD curves for plots."""
+    `settle` s, the reference's anywhere. 'coordinates' and 'curves' hold {stem: {side: ...}}
+    (a midline stem per side too: its one curve cut at that foot's heel strikes; 'curves' the
+    mean/SD curves for plots); 'missing' {stem: why} the coordinates one of the records lacks."""
     result = {"ours": ours.name, "reference": ref.name, "settle": settle,
               "events": {"ours": ours.events.source, "reference": ref.events.source},
               "timing": {"ours": _timing(ours, settle), "reference": _timing(ref, 0.0)},
-              "coordinates": {}, "curves": {}}
+              "coordinates": {}, "curves": {}, "missing": {}}
+    for name in coordinates:                   # what either record lacks: said, not skipped
+        why = [f"{who} has no {' or '.join(cols)}" for who, cols in
+               (("ours", absent(ours.coords, name)), ("the reference", absent(ref.coords, name)))
+               if cols]
+        if why:
+            result["missing"][name] = "; ".join(why)
+    coordinates = [n for n in coordinates if n not in result["missing"]]
     for s, side in enumerate(SIDES):
         so, sr = strides(ours.events, s, ours.time, settle), strides(ref.events, s, ref.time, 0.0)
         if not so:
@@ -426,7 +490,7 @@ def compare(ours: Gait, ref: Gait, settle: float = SETTLE, coordinates=COMPARED)
         toe = {n: [100.0 * (g.time[o] - g.time[a]) / (g.time[b] - g.time[a]) for a, b, o in sp if o >= 0]
                for n, g, sp in (("ours", ours, so), ("reference", ref, sr))}
         for name in coordinates:
-            col = f"{name}_{side}"
+            col = column(name, side)            # midline: one column, cut at this foot's strikes
             co, cr = normalise(ours.time, ours.coords[col], so), normalise(ref.time, ref.coords[col], sr)
             mo, mr = co.mean(0), cr.mean(0)
             m = curve_measures(mo, mr)
@@ -472,20 +536,36 @@ def summary_lines(result: dict) -> list[str]:
              f"r {t_o['r']['stance_percent']:.1f} vs {t_r['r']['stance_percent']:.1f}",
              f"  {'coordinate':<16} {'side':<4} {'r':>6} {'RMS deg':>8} {'ROM ours':>9} {'ROM ref':>8} "
              f"{'max ours (%)':>14} {'max ref (%)':>13} {'min ours (%)':>14} {'min ref (%)':>13}"]
+    constant = []
     for name, per in result["coordinates"].items():
         for side, m in per.items():
             o, r = m["ours"], m["reference"]
-            lines.append(f"  {name:<16} {side:<4} {m['r']:6.2f} {m['rms']:8.1f} {o['rom']:9.1f} "
+            r_text = f"{m['r']:6.2f}" if math.isfinite(m["r"]) else f"{'n/a':>6}"
+            for who, x in (("ours", o), ("the reference's", r)):
+                said = f"{who} {name}_{side} ({x['max']:.1f} deg)"
+                if not math.isfinite(m["r"]) and x["rom"] < FLAT and said not in constant:
+                    constant.append(said)
+            lines.append(f"  {name:<16} {side:<4} {r_text} {m['rms']:8.1f} {o['rom']:9.1f} "
                          f"{r['rom']:8.1f} {o['max']:7.1f} ({o['max_percent']:3.0f}) "
                          f"{r['max']:6.1f} ({r['max_percent']:3.0f}) "
                          f"{o['min']:7.1f} ({o['min_percent']:3.0f}) {r['min']:6.1f} ({r['min_percent']:3.0f})")
+    midline = [n for n in result["coordinates"] if n in MIDLINE]
+    if midline:
+        lines.append(f"  ({', '.join(midline)}: one curve each, cut at each foot's heel strikes; "
+                     "side = that foot)")
+    if constant:
+        lines.append(f"  (r n/a where a curve is constant: {', '.join(constant)})")
+    for name, why in result.get("missing", {}).items():
+        lines.append(f"  not compared: {name} ({why})")
     vf = result.get("vertical_force")
     if vf:
         for side in SIDES:
             o, r = vf["ours"][side], vf["reference"][side]
             lines.append(f"  vertical force {side} (BW): peaks {o['peak1']:.2f}/{o['peak2']:.2f}, valley "
                          f"{o['valley']:.2f} vs {r['peak1']:.2f}/{r['peak2']:.2f}, {r['valley']:.2f}")
-    lines.append("  (gait2392 signs: knee_angle < 0 is flexion, ankle_angle > 0 dorsiflexion)")
+    shown = set(result["coordinates"]) | set(result.get("missing", {}))
+    lines.append("  (gait2392 signs, > 0 is: " + "; ".join(
+        f"{theirs} {meaning}" for _, theirs, _, meaning in MAPPING if theirs in shown) + ")")
     return lines
 
 
@@ -539,8 +619,10 @@ def known_coordinates() -> tuple[str, ...]:
 
 
 def tracked_columns(coordinates) -> list[str]:
-    """gait2392 columns ("knee_angle_r", ...) of coordinate names: a stem ("knee_angle") is both
-    sides [l, r], a sided name ("knee_angle_r") itself; MusclegaitError naming the known ones."""
+    """Curve keys ("knee_angle_r", ...: a gait2392 coordinate over one foot's strides) of
+    coordinate names: a stem ("knee_angle") is both sides [l, r], a sided name ("knee_angle_r")
+    itself; a midline stem ("pelvis_tilt", one column) the same: "pelvis_tilt_r" is its curve
+    over the right foot's strides (`source_column`); MusclegaitError naming the known ones."""
     stems = known_coordinates()
     out = []
     for name in coordinates:
@@ -561,17 +643,20 @@ def tracked_columns(coordinates) -> list[str]:
     return out
 
 
-def ours_of(column: str) -> tuple[str, float]:
-    """(our coordinate name, sign) of a gait2392 column: value_2392 = sign * ours."""
-    stem, _, side = column.rpartition("_")
+def ours_of(key: str) -> tuple[str, float]:
+    """(our coordinate name, sign) of a curve key or gait2392 column: value_2392 = sign * ours."""
+    stem, _, side = key.rpartition("_")
+    if key in MIDLINE:
+        stem, side = key, SIDES[0]
     mine, sign = next((m, sg) for m, theirs, sg, _ in MAPPING if theirs == stem)
-    return f"{mine}_{side}", sign
+    return column(mine, side), sign
 
 
 def mean_curves(time, coords: dict, events: Events, columns, settle: float = 0.0) -> dict | None:
-    """{column: mean (POINTS,) curve} over the strides (`strides`) of each column's side starting
-    `settle` s after the record's start, resampled by `normalise` (what `compare` compares);
-    None if a side some column needs has no whole stride."""
+    """{key: mean (POINTS,) curve} over the strides (`strides`) of each curve key's side
+    starting `settle` s after the record's start, resampled by `normalise` (what `compare`
+    compares); `coords` holds the keys themselves or their gait2392 columns (`source_column`).
+    None if a side some key needs has no whole stride."""
     t = np.asarray(time, float)
     spans, out = {}, {}
     for col in columns:
@@ -580,7 +665,8 @@ def mean_curves(time, coords: dict, events: Events, columns, settle: float = 0.0
             spans[s] = strides(events, s, t, settle)
             if not spans[s]:
                 return None
-        out[col] = normalise(t, np.asarray(coords[col], float), spans[s]).mean(0)
+        x = coords[col] if col in coords else coords[source_column(col)]
+        out[col] = normalise(t, np.asarray(x, float), spans[s]).mean(0)
     return out
 
 
@@ -590,9 +676,10 @@ def reference_curves(ik=None, grf=None, columns=None, convention: str = "auto") 
     lacks a column or has no whole stride of a side."""
     ref = reference_gait(ik, grf, convention)
     columns = tracked_columns(TRACKED) if columns is None else list(columns)
-    missing = [c for c in columns if c not in ref.coords]
+    missing = [c for c in columns if source_column(c) not in ref.coords]
     if missing:
-        raise MusclegaitError(f"{ref.name}: no column {', '.join(missing)}")
+        raise MusclegaitError(f"{ref.name}: no column "
+                              f"{', '.join(dict.fromkeys(source_column(c) for c in missing))}")
     curves = mean_curves(ref.time, ref.coords, ref.events, columns, 0.0)
     if curves is None:
         raise MusclegaitError(f"{ref.name}: no whole stride of each side in the reference "

@@ -1,5 +1,6 @@
 """`musclegait compare` and `storage.analysis`: the .mot reader against OpenSim, the reference
 trial's events, identities of the gait-cycle measures, the muscle gait's heel strikes, the CLI."""
+import dataclasses
 import json
 import math
 
@@ -90,8 +91,10 @@ def test_kinematic_heel_strikes_land_near_the_force_events():
 def test_mapping_table_signs():
     names = set(opensim_coords.layout(load_biped("bipV2")).names)
     for mine, theirs, sign, _ in analysis.MAPPING:
-        assert {f"{mine}_l", f"{mine}_r"} <= names
+        assert {analysis.column(mine, "l"), analysis.column(mine, "r")} <= names
         assert sign == (-1.0 if theirs == "knee_angle" else 1.0)
+    assert set(analysis.COMPARED) <= set(analysis.known_coordinates())
+    assert {"pelvis_tilt", "pelvis_list", "lumbar_extension"} <= set(analysis.MIDLINE)
     lay = opensim_coords.layout(load_biped("bipV2"))
     c = np.zeros((1, len(lay.names)))
     i = lay.names.index
@@ -106,15 +109,121 @@ def test_mapping_table_signs():
     assert g["ankle_angle_r"] == pytest.approx(10) and g["knee_angle_l"] == pytest.approx(0)
 
 
+# The rotation axes of gait2392's coordinates in their parent body's frame (x forward, y up,
+# z right), as OpenSim's gait2392 model defines them (Delp et al. 1990; joints ground_pelvis,
+# back, hip_r/_l, knee_r/_l, ankle_r/_l, subtalar_r/_l): a coordinate's value is the rotation
+# of the child about that axis (right-hand rule). gait2392's ankle and subtalar axes are oblique
+# (ankle_r (-0.105, -0.174, 0.979), subtalar_r (0.787, 0.605, -0.121); _l mirrored): here
+# their principal directions, dorsiflexion about the lateral axis and inversion about the
+# forward one.
+GAIT2392_AXES = {
+    "pelvis_tilt": (0, 0, 1), "pelvis_list": (1, 0, 0), "pelvis_rotation": (0, 1, 0),
+    "lumbar_extension": (0, 0, 1), "lumbar_bending": (1, 0, 0), "lumbar_rotation": (0, 1, 0),
+    "hip_flexion_r": (0, 0, 1), "hip_adduction_r": (1, 0, 0), "hip_rotation_r": (0, 1, 0),
+    "hip_flexion_l": (0, 0, 1), "hip_adduction_l": (-1, 0, 0), "hip_rotation_l": (0, -1, 0),
+    "knee_angle_r": (0, 0, 1), "knee_angle_l": (0, 0, 1),
+    "ankle_angle_r": (0, 0, 1), "ankle_angle_l": (0, 0, 1),
+    "subtalar_angle_r": (1, 0, 0), "subtalar_angle_l": (-1, 0, 0),
+}
+X, Y, Z = 0, 1, 2                                      # our frame: x left, y up, z forward
+
+
+def _ours(axis_opensim) -> np.ndarray:
+    """An OpenSim (x forward, y up, z right) direction in our frame (x left, y up, z forward)."""
+    fx, uy, rz = axis_opensim
+    return np.array([-rz, uy, fx], float)
+
+
+def _pose_coordinates(biped, relative: dict) -> dict:
+    """gait2392 coordinates (deg) of the pose whose bodies turn by relative[child] = (axis in our
+    parent frame, deg) against their parents (the pelvis against the ground): body
+    orientations built from the root out, then read as a logged rollout's body poses are
+    (opensim_coords.q_from_poses, as run_gait does)."""
+    from simkit import spatial
+    from gaits.schema import breadth_first
+    lay = opensim_coords.layout(biped)
+    names = [b.name for b in biped.bodies]
+
+    def rel(body):
+        axis, deg = relative.get(body, ((1.0, 0.0, 0.0), 0.0))
+        return spatial.axis_angle_quat(np.asarray(axis, float), math.radians(deg))
+
+    world = {biped.root: rel(biped.root)}
+    for j in breadth_first(biped.root, biped.joints):
+        world[j.child] = spatial.quat_mul(world[j.parent], rel(j.child))
+    quat = np.array([[world[n] for n in names]])
+    pos = np.zeros((1, len(names), 3))
+    pos[0, names.index(biped.root)] = biped.root_position
+    q = opensim_coords.q_from_poses(lay, names, pos, quat)
+    c = np.degrees(opensim_coords.coordinates(lay, q))[0]
+    return analysis.to_gait2392(dict(zip(lay.names, c)))
+
+
+def _child_of(biped, coordinate) -> str:
+    """The body a gait2392 coordinate turns, on our biped (via its joint's OpenSim layout)."""
+    mine, _ = analysis.ours_of(coordinate)
+    lay = opensim_coords.layout(biped)
+    return next(j.child for j in lay.joints if mine in [c.name for c in j.rotations])
+
+
+@pytest.mark.parametrize("coordinate", sorted(GAIT2392_AXES))
+def test_known_pose_gives_gait2392s_value_and_sign(coordinate):
+    """A body turned by 17 deg about gait2392's axis of `coordinate` (in our frame) reads as
+    coordinate = +17 deg after MAPPING, every other mapped coordinate 0: the same axes, signs and
+    names as gait2392's (the knee turned so is hyperextended: ours -17, gait2392's +17)."""
+    biped = load_biped("bipV2")
+    child = _child_of(biped, coordinate)
+    g = _pose_coordinates(biped, {child: (_ours(GAIT2392_AXES[coordinate]), 17.0)})
+    assert {analysis.column(c, s) for c in analysis.COMPARED for s in analysis.SIDES} <= set(g)
+    for k, v in g.items():
+        assert v == pytest.approx(17.0 if k == coordinate else 0.0, abs=1e-9), k
+
+
+def test_anterior_pelvic_tilt_and_trunk_extension():
+    """Pelvis tilted forward (its top toward +z, forward) by 12 deg, the torso extended (leaning
+    back) by 15 deg against the pelvis, the right pelvis side dropped by 5 deg, the left hip
+    flexed by 25 deg, the right knee flexed by 40 deg: gait2392's pelvis_tilt = -12 (anterior
+    < 0), lumbar_extension = +15, pelvis_list = +5 (right side down), hip_flexion_l = +25,
+    knee_angle_r = -40 (flexion < 0)."""
+    from simkit import spatial
+    biped = load_biped("bipV2")
+    left, up, forward = np.eye(3)
+    anterior = (left, 12.0)            # about +x (left): the up axis turns toward +z (forward)
+    R = spatial.quat_to_mat(spatial.axis_angle_quat(anterior[0], math.radians(anterior[1])))
+    assert (R @ up)[Z] > 0.2                               # the pelvis's top leans forward
+    extended = (-left, 15.0)           # about the right axis: the torso's up turns backward
+    assert (spatial.quat_to_mat(spatial.axis_angle_quat(extended[0], math.radians(15))) @ up)[Z] < -0.2
+    g = _pose_coordinates(biped, {"pelvis": anterior, "torso": extended})
+    assert g["pelvis_tilt"] == pytest.approx(-12.0) and g["lumbar_extension"] == pytest.approx(15.0)
+    assert g["pelvis_list"] == pytest.approx(0.0, abs=1e-9)
+    # right side down: about +z (forward) the pelvis's right (-x) turns down
+    down = (forward, 5.0)
+    assert (spatial.quat_to_mat(spatial.axis_angle_quat(forward, math.radians(5))) @ -left)[Y] < 0
+    flexed = {"lUpperleg": (-left, 25.0), "rLowerleg": (left, 40.0)}
+    turn = {b: spatial.quat_to_mat(spatial.axis_angle_quat(a, math.radians(d))) for b, (a, d) in flexed.items()}
+    assert (turn["lUpperleg"] @ -up)[Z] > 0.2 and (turn["rLowerleg"] @ -up)[Z] < -0.2   # knee forward, foot back
+    g = _pose_coordinates(biped, {"pelvis": down, **flexed})
+    assert g["pelvis_list"] == pytest.approx(5.0) and g["pelvis_tilt"] == pytest.approx(0.0, abs=1e-9)
+    assert g["hip_flexion_l"] == pytest.approx(25.0) and g["knee_angle_r"] == pytest.approx(-40.0)
+
+
 # ------------------------------------------------------------------ identities
 
 def test_reference_against_itself():
     ref = analysis.reference_gait()
     res = analysis.compare(ref, ref, settle=0.0)
+    assert list(res["coordinates"]) == list(analysis.COMPARED) and res["missing"] == {}
     for name, per in res["coordinates"].items():
+        assert list(per) == list(analysis.SIDES)
         for side, m in per.items():
-            assert m["r"] == pytest.approx(1.0, abs=1e-12) and m["rms"] == pytest.approx(0, abs=1e-12)
-            assert m["ours"] == m["reference"]
+            if name == "subtalar_angle":          # locked in subject01's IK: constant, no r
+                assert math.isnan(m["r"]) and m["reference"]["rom"] < analysis.FLAT
+            else:
+                assert m["r"] == pytest.approx(1.0, abs=1e-12)
+            assert m["rms"] == pytest.approx(0, abs=1e-12) and m["ours"] == m["reference"]
+    text = "\n".join(analysis.summary_lines(res))
+    assert "r n/a where a curve is constant: ours subtalar_angle_l (15.1 deg)" in text
+    assert "pelvis_tilt posterior tilt (anterior < 0)" in text
     assert res["coordinates"]["knee_angle"]["r"]["reference"]["rom"] == pytest.approx(71, abs=1.5)
     assert res["coordinates"]["hip_flexion"]["r"]["reference"]["rom"] == pytest.approx(43, abs=1.5)
     vf = res["vertical_force"]
@@ -128,7 +237,7 @@ def _sine_gait(name, phase, offset, period=1.0, amp=20.0):
     t = np.arange(0.0, 10.0 + 1e-9, 0.005)
     x = amp * np.sin(2 * np.pi * t / period + phase) + offset
     hs = np.flatnonzero(np.isclose(np.mod(t + 1e-9, period), 0.0, atol=1e-6))[1:]
-    coords = {f"{c}_{s}": x for c in analysis.COMPARED for s in analysis.SIDES}
+    coords = {analysis.column(c, s): x for c in analysis.COMPARED for s in analysis.SIDES}
     ev = analysis.Events((hs, hs), None, "synthetic")
     return analysis.Gait(name, t, coords, ev)
 
@@ -153,10 +262,71 @@ def test_run_against_its_own_exported_mot(muscle_run, tmp_path):
     mot_path = write_mot(Run(str(muscle_run)), 0, tmp_path / "own.mot")
     res = analysis.compare_run(muscle_run, 0, reference=mot_path, settle=0.0, events="kinematics")
     assert res["events"]["reference"].startswith("kinematics")
+    assert list(res["coordinates"]) == list(analysis.COMPARED) and res["missing"] == {}
     for per in res["coordinates"].values():
         for m in per.values():
             assert m["strides"] == m["reference_strides"] >= 8
             assert m["r"] == pytest.approx(1.0, abs=1e-9) and m["rms"] < 1e-4
+
+
+def test_midline_coordinates_are_cut_at_each_foots_strikes():
+    """pelvis_tilt is one column; its left and right curves are that column over the left and
+    the right foot's strides (the reference's pelvis list mirrors between them: r = -0.94)."""
+    ref = analysis.reference_gait()
+    res = analysis.compare(ref, ref, settle=0.0)
+    for s, side in enumerate(analysis.SIDES):
+        sp = analysis.strides(ref.events, s, ref.time)
+        want = analysis.normalise(ref.time, ref.coords["pelvis_tilt"], sp).mean(0)
+        np.testing.assert_array_equal(res["curves"]["pelvis_tilt"][side]["reference_mean"], want)
+    lst = res["curves"]["pelvis_list"]
+    assert analysis.curve_measures(lst["l"]["reference_mean"], lst["r"]["reference_mean"])["r"] < -0.9
+    assert analysis.tracked_columns(["pelvis_tilt", "lumbar_extension_r"]) == [
+        "pelvis_tilt_l", "pelvis_tilt_r", "lumbar_extension_r"]
+    assert analysis.source_column("pelvis_tilt_r") == "pelvis_tilt" == analysis.ours_of("pelvis_tilt_l")[0]
+    curves = analysis.reference_curves(columns=["pelvis_tilt_l", "pelvis_tilt_r"])
+    np.testing.assert_array_equal(curves["pelvis_tilt_r"], res["curves"]["pelvis_tilt"]["r"]["reference_mean"])
+
+
+def _hinge_ankle_biped():
+    """bipV2 with hinge ankles (dorsiflexion only): no subtalar coordinate."""
+    biped = load_biped("bipV2")
+    joints = tuple(dataclasses.replace(j, type="hinge", axes=(j.axes[0],), limits=j.limits[:2])
+                   if j.name.endswith("Ankle") else j for j in biped.joints)
+    return dataclasses.replace(biped, joints=joints)
+
+
+def test_a_coordinate_our_biped_lacks_is_reported_not_skipped():
+    biped = _hinge_ankle_biped()
+    lay = opensim_coords.layout(biped)
+    assert "subtalar_angle_l" not in lay.names and "ankle_angle_l" in lay.names
+    t = np.arange(0.0, 8.0, 0.01)
+    c = np.zeros((len(t), len(lay.names)))
+    c[:, lay.names.index("pelvis_ty")] = 1.0
+    for k, side in enumerate(analysis.SIDES):                # 1 s strides, the feet half apart
+        phase = 2 * np.pi * (t + 0.5 * k)
+        c[:, lay.names.index(f"hip_flexion_{side}")] = np.radians(20 * np.cos(phase))
+        c[:, lay.names.index(f"knee_angle_{side}")] = np.radians(30 + 30 * np.sin(phase))
+        c[:, lay.names.index(f"ankle_angle_{side}")] = np.radians(10 * np.sin(phase))
+    c[:, lay.names.index("pelvis_tilt")] = np.radians(3 * np.sin(4 * np.pi * t))
+    force = np.zeros((len(t), 2, 3))
+    for k in range(2):
+        force[:, k, 1] = np.where(np.mod(t + 0.5 * k, 1.0) < 0.6, 400.0, 0.0)
+    ours = analysis.trajectory_gait(biped, {"time": t, "q": opensim_coords.q_of(lay, c),
+                                            "foot_force": force}, "hinge ankles")
+    res = analysis.compare(ours, analysis.reference_gait(), settle=1.0)
+    assert res["missing"] == {"subtalar_angle": "ours has no subtalar_angle_l or subtalar_angle_r"}
+    assert list(res["coordinates"]) == [n for n in analysis.COMPARED if n != "subtalar_angle"]
+    m = res["coordinates"]["ankle_angle"]["l"]
+    assert m["strides"] >= 5 and m["ours"]["rom"] == pytest.approx(20, abs=0.1)
+    assert math.isnan(res["coordinates"]["hip_rotation"]["r"]["r"])   # ours constant (0): no r
+    text = "\n".join(analysis.summary_lines(res))
+    assert "not compared: subtalar_angle (ours has no subtalar_angle_l or subtalar_angle_r)" in text
+    assert "ours hip_rotation_r (0.0 deg)" in text
+    # a reference without a column: the same, the other way round
+    ref = analysis.reference_gait()
+    short = dataclasses.replace(ref, coords={k: v for k, v in ref.coords.items() if k != "lumbar_extension"})
+    res = analysis.compare(ref, short, settle=0.0)
+    assert res["missing"] == {"lumbar_extension": "the reference has no lumbar_extension"}
 
 
 # ------------------------------------------------------------------ our heel strikes
@@ -194,6 +364,10 @@ def test_cli_end_to_end(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert fig.stat().st_size > 10_000 and out["figure"] == str(fig)
     assert out["reference"] == "subject01_walk1_ik.mot" and out["rollout"] == 0
+    assert list(out["coordinates"]) == list(analysis.COMPARED) and out["missing"] == {}
+    for name in ("pelvis_tilt", "pelvis_list", "lumbar_extension", "hip_rotation", "subtalar_angle"):
+        assert set(out["coordinates"][name]) == {"l", "r"}
+    assert out["coordinates"]["subtalar_angle"]["l"]["r"] is None          # nan -> null
     knee = out["coordinates"]["knee_angle"]["r"]
     assert 0.5 < knee["r"] <= 1 and knee["rms"] > 0 and knee["reference"]["rom"] > 60
     assert out["vertical_force"]["reference"]["l"]["stances"] >= 1
@@ -201,6 +375,7 @@ def test_cli_end_to_end(tmp_path, capsys):
     assert main(["compare", str(path)]) == 0
     text = capsys.readouterr().out
     assert "knee_angle" in text and "stride time" in text
+    assert "lumbar_extension r" in text and "one curve each, cut at each foot's heel strikes" in text
 
 
 def test_cli_errors_are_one_line(tmp_path, capsys):

@@ -181,3 +181,25 @@ def test_example_experiment_loads():
     exp = load_experiment(analysis.REFERENCE_DIR.parents[1] / "experiments" / "fwalk_tracking_cma.toml")
     assert set(exp.objective) == {"tracking", "feedback_torque"}
     assert exp.objective["tracking"]["weight"] == 1.0 and exp.duration == 8.0
+
+
+def test_tracking_the_pelvis_trunk_and_other_coordinates_equals_compare(torque_model):
+    """The coordinates beyond hip flexion, knee and ankle, the midline ones included (one column,
+    cut at each foot's heel strikes: "pelvis_tilt" is its curves over the left and the right
+    strides): the term = the mean of compare's RMS over the same curves."""
+    gait, model = torque_model
+    names = ["pelvis_tilt", "pelvis_list", "lumbar_extension_r", "hip_rotation", "hip_adduction_l",
+             "subtalar_angle_r"]
+    keys = analysis.tracked_columns(names)
+    assert keys[:4] == ["pelvis_tilt_l", "pelvis_tilt_r", "pelvis_list_l", "pelvis_list_r"]
+    acc = Accumulator(tracking(coordinates=names), model, 1)
+    res, = simkit.rollout(model, [gait.controller], 8.0, accumulators=[acc],
+                          record=simkit.Record(groups=("q_qd", "contact"), rate_hz=100.0))
+    assert not res.failure
+    ours = analysis.trajectory_gait(gait.biped, res.trajectory, "fWalk")
+    stems = list(dict.fromkeys(k.rpartition("_")[0] for k in keys))
+    out = analysis.compare(ours, analysis.reference_gait(), settle=2.0, coordinates=stems)
+    rms = [out["coordinates"][k.rpartition("_")[0]][k.rpartition("_")[2]]["rms"] for k in keys]
+    assert out["missing"] == {} and min(m["strides"] for per in out["coordinates"].values()
+                                        for m in per.values()) >= 3
+    assert res.terms["tracking"] == pytest.approx(float(np.mean(rms)), rel=1e-9, abs=1e-9)

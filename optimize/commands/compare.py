@@ -1,6 +1,8 @@
 """`musclegait compare RUN.h5 [--rollout best|ID] [--reference IK.mot] [--reference-grf GRF.mot]
 [--json] [--out FIG.png]`: one rollout's gait cycles against recorded human walking (default: the
-shipped OpenSim example trial subject01, `gaits/reference/`; `storage.analysis`)."""
+shipped OpenSim example trial subject01, `gaits/reference/`; `storage.analysis`), per side: hip
+flexion, adduction, rotation, knee, ankle, subtalar, pelvis tilt and list, lumbar extension
+(`storage.analysis.COMPARED`; what either record lacks is listed as not compared)."""
 from __future__ import annotations
 
 from gaits.errors import MusclegaitError
