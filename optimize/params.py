@@ -8,13 +8,16 @@ read and write its parameters on a `Controller`:
     feedback.<trajectory>.<component>.cd|cv         balance feedback gains
     init.heading, init.<root_pos|root_vel|root_omega>.<x|y|z>   the start state
     muscle.<muscle>.fmax|l_opt|l_slack              a muscle's properties (muscle actuation)
+    reflex.<law>.<constant>                         a reflex controller's constants
+                                                    (gaits.reflex.CONSTANTS: SOL.gain, TA.offset, ...)
 
 `<trajectory>` is the trajectory's name (`SWING_Hip`, `root`, `pelvis_torso`) in FSM state 0, or
 `<name>@<state>` in another state. `<component>` is the axis letter (x, y, z) when the component
 turns about a coordinate axis that no other component of the trajectory uses, else its index.
 Groups are a registry (`GROUPS`): a group is one class with `levels`, `index`, `apply` and `on`,
-the object it reads and writes: "controller" (a `Controller`) or "muscles" (the experiment's
-`MuscleSet`; with torque actuation there is none and the group has no parameters).
+the object it reads and writes: "controller" (a SimBiCon `Controller`; of a reflex controller,
+its SimBiCon base), "reflex" (a `ReflexController`; none for a SimBiCon gait) or "muscles" (the
+experiment's `MuscleSet`; with torque actuation there is none and the group has no parameters).
 """
 from __future__ import annotations
 
@@ -26,6 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaits.errors import MusclegaitError
+from gaits.reflex import CONSTANTS as REFLEX_CONSTANTS
+from gaits.reflex import ReflexController
 from gaits.schema import Component, Controller, Feedback
 
 Address = tuple          # a group's private, picklable locator of one parameter
@@ -165,8 +170,31 @@ class MuscleGroup:
         return dataclasses.replace(mset, muscles=tuple(muscles))
 
 
+class ReflexGroup:
+    """`reflex.<law>.<constant>`: a constant of a reflex controller's laws (gaits.reflex)."""
+    levels = ("law", "constant")
+    on = "reflex"
+
+    def index(self, con):
+        if con is None:
+            return {}
+        return {f"reflex.{name}": (name, v) for name, v in zip(REFLEX_CONSTANTS, con.values)}
+
+    def apply(self, con, changes):
+        return con.with_values(dict(changes))
+
+
 GROUPS = {"pd": PDGroup(), "knot": KnotGroup(), "feedback": FeedbackGroup(), "init": InitGroup(),
-          "muscle": MuscleGroup()}
+          "muscle": MuscleGroup(), "reflex": ReflexGroup()}
+NEEDS = {"muscles": "muscle actuation (the experiment's is torque)",
+         "reflex": "a reflex controller (the gait's is SimBiCon's)"}
+
+
+def subjects_of(con, muscles=None) -> dict:
+    """What each group's `on` names: the SimBiCon controller (a reflex controller's base), the
+    reflex controller or None, the muscle set or None."""
+    reflex = con if isinstance(con, ReflexController) else None
+    return {"controller": con.base if reflex else con, "reflex": reflex, "muscles": muscles}
 
 
 @dataclass(frozen=True)
@@ -207,7 +235,7 @@ def _explain_no_match(subjects: dict, pattern: str) -> str:
         return f"unknown parameter group {group_name!r} (groups: {', '.join(GROUPS)})"
     group = GROUPS[group_name]
     if subjects[group.on] is None:
-        return f"the {group_name} parameters need muscle actuation (the experiment's is torque)"
+        return f"the {group_name} parameters need {NEEDS[group.on]}"
     names = [n.split(".")[1:] for n in group.index(subjects[group.on])]
     wanted = rest.split(".")
     for level, label in enumerate(group.levels):
@@ -264,7 +292,7 @@ class ParamSpace:
     def build(cls, con: Controller, specs: list[ParamSpec], muscles=None) -> ParamSpace:
         """Resolve the specs against a controller (and the muscle set, if muscle-actuated); a
         later spec overrides an earlier one's names."""
-        subjects = {"controller": con, "muscles": muscles}
+        subjects = subjects_of(con, muscles)
         available = {name: (group, addr, value) for group_name, group in GROUPS.items()
                      for name, (addr, value) in group.index(subjects[group.on]).items()}
         chosen: dict[str, Param] = {}
@@ -279,8 +307,12 @@ class ParamSpace:
             raise MusclegaitError("parameters: the experiment optimizes no parameter")
         return cls(list(chosen.values()))
 
-    def controller(self, base: Controller, x: np.ndarray) -> Controller:
-        """A copy of `base` with x (D,) written into the named controller parameters."""
+    def controller(self, base, x: np.ndarray):
+        """A copy of `base` (a Controller or ReflexController) with x (D,) written into the
+        named controller parameters."""
+        if isinstance(base, ReflexController):
+            out = self._apply("reflex", base, x)
+            return dataclasses.replace(out, base=self._apply("controller", out.base, x))
         return self._apply("controller", base, x)
 
     def muscles(self, base, x: np.ndarray):
@@ -297,9 +329,9 @@ class ParamSpace:
                 base = GROUPS[group_name].apply(base, changes)
         return base
 
-    def vector(self, con: Controller, muscles=None) -> np.ndarray:
+    def vector(self, con, muscles=None) -> np.ndarray:
         """The parameters' values in `con` (and `muscles`): (D,)."""
-        subjects = {"controller": con, "muscles": muscles}
+        subjects = subjects_of(con, muscles)
         values = {}
         for group_name in {p.name.partition(".")[0] for p in self.params}:
             group = GROUPS[group_name]

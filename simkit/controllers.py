@@ -17,6 +17,7 @@ A *controller* is one biped's configuration (a `gaits.schema.Controller` for Sim
                                                         #   (B, nm), data.targets (or None)
     family.phase_stage(model, params, data)             # after it: data.control (the new state),
                                                         #   data.swapped (B,) bool
+    family.with_heading(values, heading)                # the values with a new desired heading
 
 `Params.controller` holds the family, `Params.control_spec` and `Params.control` the compiled
 spec and values, `Data.control` the state. Monitors and phase pushes read only `stance` and
@@ -25,14 +26,17 @@ uses it as the neural excitation u, and skips its own torque-to-force conversion
 controller owns its delays); one that gives torques sets `data.torque`, which torque-driven
 joints take and the muscle stage converts (`simkit.muscle.stage`).
 
-Families: SimBiCon (`SIMBICON`, `simkit.control`). A new family registers its controller type
+Families: SimBiCon (`SIMBICON`, `simkit.control`) and the muscle reflexes of Geyer & Herr 2010
+on top of it (`REFLEX`, `simkit.reflex`, configured by `gaits.reflex.ReflexController`). A new family registers its controller type
 with `register(ControllerType, family)`. The compiled engine runs SimBiCon (its kernels inline
 the controller); other families run on the NumPy engine."""
 from __future__ import annotations
 
+import dataclasses
 from typing import Protocol
 
 from gaits.errors import MusclegaitError
+from gaits.reflex import ReflexController
 from gaits.schema import Controller
 
 
@@ -54,6 +58,9 @@ class ControllerFamily(Protocol):
 
     def phase_stage(self, model, params, data):
         """After the physics: data.control, data.swapped."""
+
+    def with_heading(self, values, heading):
+        """`values` with the desired heading (B,) replaced (a scheduled turn)."""
 
 
 class SimbiconFamily:
@@ -79,9 +86,18 @@ class SimbiconFamily:
         from simkit.control import phase_stage
         return phase_stage(model, params, data)
 
+    def with_heading(self, values, heading):
+        return dataclasses.replace(values, desired_heading=heading)
+
+
+def _reflex():
+    from simkit.reflex import ReflexFamily
+    return ReflexFamily()
+
 
 SIMBICON = SimbiconFamily()
-_FAMILIES: dict[type, ControllerFamily] = {Controller: SIMBICON}
+REFLEX = _reflex()
+_FAMILIES: dict[type, ControllerFamily] = {Controller: SIMBICON, ReflexController: REFLEX}
 
 
 def register(controller_type: type, family: ControllerFamily) -> None:

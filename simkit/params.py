@@ -68,7 +68,7 @@ def turned(params: Params, t: float) -> Params:
     if turns is None or not (due := turns.time <= t).any():
         return params
     heading = np.where(due, turns.heading, params.control.desired_heading)
-    return dataclasses.replace(params, control=dataclasses.replace(params.control, desired_heading=heading),
+    return dataclasses.replace(params, control=params.controller.with_heading(params.control, heading),
                                turns=Turns(np.where(due, np.inf, turns.time), turns.heading))
 
 

@@ -65,6 +65,9 @@ class ConstantFamily:
         data.swapped = np.zeros(data.B, bool)
         return data
 
+    def with_heading(self, values, heading):
+        return dataclasses.replace(values, desired_heading=heading)
+
 
 controllers.register(ConstantExcitation, ConstantFamily())
 
@@ -135,7 +138,8 @@ def test_through_the_worker_and_the_run_file(setup, tmp_path):
         writer.write_generation(0, [rec])
     writer.close()
     back = Run(path).rollout(0)
-    assert np.array_equal(back.trajectory["activation"], scored.trajectory["activation"])
+    stored = back.trajectory["activation"]                       # the run file keeps float32
+    assert np.array_equal(stored, scored.trajectory["activation"].astype(stored.dtype))
     assert back.trajectory["activation"][-1, 0] == pytest.approx(0.5, abs=0.02)
 
 

@@ -26,7 +26,8 @@ def m56():
 
 
 def test_every_group_offers_parameters_of_fwalk(fwalk, m56):
-    subjects = {"controller": fwalk, "muscles": m56}
+    from gaits.reflex import ReflexController
+    subjects = {"controller": fwalk, "muscles": m56, "reflex": ReflexController(fwalk)}
     for name, group in GROUPS.items():
         assert group.index(subjects[group.on]), name
 

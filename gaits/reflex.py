@@ -1,0 +1,125 @@
+"""A reflex controller's configuration: muscle reflexes after Geyer & Herr 2010 ("A muscle-reflex
+model that encodes principles of legged mechanics produces human walking dynamics and muscle
+activities", IEEE TNSRE 18(3)), driving a muscle set's sagittal leg muscles by excitations, on
+top of a SimBiCon controller that drives everything else (the torque-driven joints and DOFs:
+hip ab/adduction and rotation with SimBiCon's frontal balance feedback, the back, the arms).
+
+The laws (simkit.reflex computes them; S0 a pre-stimulation, F~ = F / Fmax and l~ = l_CE / l_opt
+of the muscle named, delayed by the law's delay; [x]+ = max(x, 0)):
+
+stance (the leg's foot carries more than 20 N):
+    SOL = S0 + SOL.gain F~_SOL
+    TA  = S0 + TA.gain [l~_TA - TA.offset]+ - SOL_TA.gain F~_SOL
+    GAS = S0 + GAS.gain F~_GAS
+    VAS = prestim.VAS + VAS.gain F~_VAS - knee.gain [phi - knee.offset]+ (only while phi' > 0:
+          the knee straightening past 170 deg; phi the knee's inner angle, pi = straight)
+    GLU, HAM = prestim.trunk + [PD]+ load,  HFL = prestim.trunk + [-PD]+ load,
+          PD = trunk.gain (theta - trunk.offset) + trunk.rate theta' (theta the trunk's forward
+          lean, delayed by trunk.delay), load = the leg's vertical ground force / body weight
+    in double support, the trailing leg (the one in stance longer): HFL += swing_init.gain,
+          GLU -= swing_init.gain (swing initiation)
+swing:
+    HFL = S0 + HFL.gain [l~_HFL - HFL.offset]+ - HAM_HFL.gain [l~_HAM - HAM_HFL.offset]+
+          + lean.gain (theta_takeoff - trunk.offset)
+    GLU = S0 + GLU.gain F~_GLU,  HAM = S0 + HAM.gain F~_HAM,  TA as in stance (no SOL term)
+    SOL, GAS, VAS = S0
+muscles of the set that no law names (wang2012's RF): S0 in both phases.
+
+The constants' values are those of the authors' published walking model (Geyer & Herr 2010;
+its control initialisation): delays 20 ms (ankle), 10 ms (knee), 5 ms (hip); the TA offset
+1 - 0.5 w with w = 0.56. Adapted to bipV2: the trunk is the pelvis (the segment the hip muscles
+move; SimBiCon's PD holds the torso to it), its lean measured in the pelvis' heading frame;
+the knee's inner angle is pi minus bipV2's knee flexion.
+
+A gait file names it as `[controller] kind = "reflex"`, with `[controller.reflex]` entries
+overriding constants by name ("SOL.gain" = 1.3); optimizer parameters `reflex.<law>.<constant>`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from gaits.errors import MusclegaitError
+from gaits.schema import Controller
+
+# The muscles the laws name, as the set names them per side (l/r prefix): wang2012's.
+REFLEX_MUSCLES = ("GLU", "HFL", "HAM", "VAS", "GAS", "SOL", "TA")
+
+# constant -> (default, unit, meaning)
+CONSTANTS = {
+    "prestim.base": (0.01, "", "S0 of every muscle where no other pre-stimulation applies"),
+    "prestim.VAS": (0.08, "", "stance S0 of VAS"),
+    "prestim.trunk": (0.05, "", "stance S0 of GLU, HAM, HFL (the trunk PD's muscles)"),
+    "SOL.gain": (1.2, "1/Fmax", "stance SOL positive force feedback"),
+    "SOL.delay": (0.020, "s", "ankle delay of the SOL force"),
+    "SOL_TA.gain": (0.4, "1/Fmax_SOL", "stance SOL force inhibiting TA"),
+    "SOL_TA.delay": (0.020, "s", ""),
+    "TA.gain": (1.1, "1/l_opt", "TA length feedback, stance and swing"),
+    "TA.offset": (0.72, "l_opt", "TA length offset (1 - 0.5 w, w = 0.56)"),
+    "TA.delay": (0.020, "s", ""),
+    "GAS.gain": (1.1, "1/Fmax", "stance GAS positive force feedback"),
+    "GAS.delay": (0.020, "s", ""),
+    "VAS.gain": (1.2, "1/Fmax", "stance VAS positive force feedback"),
+    "VAS.delay": (0.010, "s", "knee delay"),
+    "knee.gain": (2.0, "1/rad", "stance VAS inhibition by knee overextension"),
+    "knee.offset": (math.radians(170.0), "rad", "knee inner angle where it starts"),
+    "knee.delay": (0.010, "s", ""),
+    "trunk.gain": (1.0 / math.radians(30.0), "1/rad", "stance hip muscles: trunk lean P gain"),
+    "trunk.rate": (0.2, "s/rad", "stance hip muscles: trunk lean D gain"),
+    "trunk.offset": (math.radians(6.0), "rad", "reference forward lean of the trunk"),
+    "trunk.delay": (0.005, "s", "hip delay"),
+    "swing_init.gain": (0.25, "", "double support: trailing leg HFL up, GLU down"),
+    "HFL.gain": (0.5, "1/l_opt", "swing HFL length feedback"),
+    "HFL.offset": (0.65, "l_opt", ""),
+    "HFL.delay": (0.005, "s", ""),
+    "HAM_HFL.gain": (4.0, "1/l_opt", "swing HAM stretch inhibiting HFL"),
+    "HAM_HFL.offset": (0.85, "l_opt", ""),
+    "HAM_HFL.delay": (0.005, "s", ""),
+    "lean.gain": (2.0 / 100.0 * 180.0 / math.pi, "1/rad", "swing HFL from the lean at take-off"),
+    "GLU.gain": (0.5, "1/Fmax", "swing GLU positive force feedback"),
+    "GLU.delay": (0.005, "s", ""),
+    "HAM.gain": (0.65, "1/Fmax", "swing HAM positive force feedback"),
+    "HAM.delay": (0.005, "s", ""),
+}
+MAX_DELAY = 0.1          # s: longer than any neural loop of a walking person; bounds the buffers
+
+
+@dataclass(frozen=True)
+class ReflexController:
+    """SimBiCon `base` (its torques, FSM and start state) plus the reflex laws' constants
+    (`values`: every name of CONSTANTS, in its order)."""
+    base: Controller
+    values: tuple[float, ...] = field(default_factory=lambda: tuple(v for v, _, _ in CONSTANTS.values()))
+    name: str = "reflex"
+
+    @property
+    def start(self):
+        return self.base.start
+
+    def value(self, name: str) -> float:
+        return self.values[list(CONSTANTS).index(name)]
+
+    def with_values(self, changes: dict, where: str = "reflex") -> "ReflexController":
+        """A copy with the named constants replaced (checked; `where` names them in errors)."""
+        names = list(CONSTANTS)
+        values = list(self.values)
+        for name, v in changes.items():
+            check_constant(name, v, where)
+            values[names.index(name)] = float(v)
+        return ReflexController(self.base, tuple(values), self.name)
+
+
+def check_constant(name: str, value, where: str) -> None:
+    if name not in CONSTANTS:
+        raise MusclegaitError(f"{where}: unknown reflex constant {name!r} (known: {', '.join(CONSTANTS)})")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise MusclegaitError(f"{where}.{name}: must be a finite number (got {value!r})")
+    if name.endswith(".delay") and not 0 <= value <= MAX_DELAY:
+        raise MusclegaitError(f"{where}.{name}: a delay must be in [0, {MAX_DELAY}] s (got {value!r})")
+    if name.startswith("prestim.") and not 0 <= value <= 1:
+        raise MusclegaitError(f"{where}.{name}: a pre-stimulation must be in [0, 1] (got {value!r})")
+
+
+def reflex_controller(base: Controller, table: dict, where: str = "controller.reflex") -> ReflexController:
+    """A ReflexController from a gait file's `[controller.reflex]` table of constants."""
+    return ReflexController(base).with_values(dict(table), where)

@@ -1,0 +1,257 @@
+"""The reflex controller family (gaits.reflex has its laws and constants): SimBiCon's torques for
+the torque-driven joints and DOFs, and muscle excitations from delayed reflexes for the leg
+muscles the laws name (Geyer & Herr 2010).
+
+Sensors, sampled at every controller call into a ring buffer per biped (exact to the step):
+per side, each named muscle's F / Fmax and l_CE / l_opt (from the muscle stage of the previous
+step; the first call, before any, reads F = 0 and l_CE = l_opt), the knee's inner angle and
+rate, the leg's vertical ground force / body weight; the trunk's forward lean and its rate. A
+law reads its signals `delay` s old (round(delay / dt) steps, at least one; muscle signals one
+step fewer, as they are a step old when sampled). Stance / swing per leg: the foot's vertical
+ground force (of the last contact stage) above 20 N, switching at once; the trunk lean at the
+take-off (stance -> swing) is kept for the swing's `lean` law."""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from gaits.errors import MusclegaitError
+from gaits.reflex import CONSTANTS, REFLEX_MUSCLES, ReflexController
+from simkit import batch
+from simkit.control import ControlInputs, advance_control, compile_controllers, compute_torques, init_control
+from simkit.control.spec import MIN_SWING_FOOT_FORCE
+from simkit.spatial import heading_angle
+
+NAMES = list(CONSTANTS)
+C = {n: i for i, n in enumerate(NAMES)}               # constant -> column of `gains`
+SIDES = "lr"
+# signals per side: F~ and l~ of each named muscle, knee angle, knee rate, load; then lean, lean rate
+_NM = len(REFLEX_MUSCLES)
+_KNEE, _KNEE_RATE, _LOAD = 2 * _NM, 2 * _NM + 1, 2 * _NM + 2
+PER_SIDE = 2 * _NM + 3
+LEAN, LEAN_RATE = 2 * PER_SIDE, 2 * PER_SIDE + 1
+N_SIGNALS = 2 * PER_SIDE + 2
+
+
+def force(m: str) -> int:
+    return REFLEX_MUSCLES.index(m)
+
+
+def length(m: str) -> int:
+    return _NM + REFLEX_MUSCLES.index(m)
+
+
+@dataclass(frozen=True)
+class ReflexSpec:
+    """What the batch shares: SimBiCon's spec, each side's named muscles' indices (2, 7), the
+    knees' q / qd indices, the trunk body, body weight (N), the buffer length H (steps)."""
+    simbicon: object
+    muscles: np.ndarray
+    knee_q: np.ndarray
+    knee_v: np.ndarray
+    trunk: int
+    weight: float
+    history: int
+    dt: float
+
+
+@dataclass(frozen=True, eq=False)
+class ReflexValues:
+    """Per biped: SimBiCon's ControlParams and the reflex constants (B, len(CONSTANTS)), with
+    the delays as steps (B, len(CONSTANTS)) (0 where the constant is no delay)."""
+    simbicon: object
+    gains: np.ndarray
+    steps: np.ndarray
+
+    @property
+    def desired_heading(self) -> np.ndarray:
+        return self.simbicon.desired_heading
+
+    def take(self, rows) -> "ReflexValues":
+        return batch.take(self, rows)
+
+
+@dataclass(eq=False)
+class ReflexState:
+    """SimBiCon's ControlState and the reflexes' own: the sensor ring buffer (H, B, N_SIGNALS)
+    with the index of its newest row, the legs' stance (B, 2) bool and stance start time (B, 2),
+    the trunk lean at each leg's last take-off (B, 2), the time (s)."""
+    simbicon: object
+    history: np.ndarray
+    head: int
+    contact: np.ndarray
+    since: np.ndarray
+    takeoff_lean: np.ndarray
+    t: float
+    started: bool = False
+
+    @property
+    def stance(self) -> np.ndarray:
+        return self.simbicon.stance
+
+    @property
+    def phase(self) -> np.ndarray:
+        return self.simbicon.phase
+
+    def take(self, rows) -> "ReflexState":
+        return ReflexState(self.simbicon.take(rows), self.history[:, rows], self.head, self.contact[rows],
+                           self.since[rows], self.takeoff_lean[rows], self.t, self.started)
+
+
+class ReflexFamily:
+    name = "reflex"
+
+    def compile(self, model, controllers):
+        if model.muscles is None:
+            raise MusclegaitError("the reflex controller drives muscles: give the model a muscle set")
+        names = list(model.muscles.names)
+        missing = [f"{s}{m}" for s in SIDES for m in REFLEX_MUSCLES if f"{s}{m}" not in names]
+        if missing:
+            raise MusclegaitError(f"the reflex controller needs the muscles {', '.join(missing)} "
+                                  f"(the set has {', '.join(names)}; wang2012 has them all)")
+        spec, simbicon = compile_controllers(model, [c.base for c in controllers])
+        gains = np.array([c.values for c in controllers], float)
+        is_delay = np.array([n.endswith(".delay") for n in NAMES])
+        steps = np.where(is_delay, np.maximum(1, np.rint(gains / model.dt)), 0).astype(np.int64)
+        knees = [model.joint_index(f"{s}Knee") for s in SIDES]
+        slot = [int(np.flatnonzero(model.scalar_joint == j)[0]) for j in knees]
+        rspec = ReflexSpec(
+            simbicon=spec, muscles=np.array([[names.index(f"{s}{m}") for m in REFLEX_MUSCLES] for s in SIDES]),
+            knee_q=model.scalar_q[slot], knee_v=model.scalar_v[slot], trunk=model.body_index("pelvis"),
+            weight=float(model.total_mass * 9.81), history=int(steps.max()) + 1, dt=float(model.dt))
+        return rspec, ReflexValues(simbicon, gains, steps)
+
+    def init(self, spec: ReflexSpec, values: ReflexValues, B: int):
+        return ReflexState(init_control(spec.simbicon, values.simbicon, B),
+                           np.zeros((spec.history, B, N_SIGNALS)), 0, np.zeros((B, 2), bool),
+                           np.zeros((B, 2)), np.zeros((B, 2)), 0.0)
+
+    def start(self, controller: ReflexController):
+        return controller.start
+
+    def with_heading(self, values: ReflexValues, heading: np.ndarray) -> ReflexValues:
+        return dataclasses.replace(values, simbicon=dataclasses.replace(values.simbicon, desired_heading=heading))
+
+    def stage(self, model, params, data, targets: bool = False):
+        spec, values, state = params.control_spec, params.control, data.control
+        kin = data.kin
+        inputs = ControlInputs(kin.quat, kin.omega, kin.pos, data.com, data.com_vel, data.foot_force, kin.R)
+        data.torque, data.targets = compute_torques(spec.simbicon, values.simbicon, state.simbicon,
+                                                    inputs, targets=targets)
+        data.control = state = sense(spec, params, state, data)
+        data.excitation = excitations(spec, values, state, model.muscles.nm)
+        return data
+
+    def phase_stage(self, model, params, data):
+        state = data.control
+        cs, data.swapped = advance_control(params.control_spec.simbicon, params.control.simbicon,
+                                           state.simbicon, data.foot_force, model.dt)
+        data.control = dataclasses.replace(state, simbicon=cs, t=data.t)
+        return data
+
+
+def signals(spec: ReflexSpec, params, data) -> np.ndarray:
+    """(B, N_SIGNALS) of the current instant (see the module docstring)."""
+    out = np.zeros((data.B, N_SIGNALS))
+    mo = data.muscle_out
+    for s in range(2):
+        o, idx = s * PER_SIDE, spec.muscles[s]
+        if mo is None:
+            out[:, o + _NM:o + 2 * _NM] = 1.0
+        else:
+            out[:, o:o + _NM] = mo.force[:, idx] / params.muscle.fmax[:, idx]
+            out[:, o + _NM:o + 2 * _NM] = mo.fibre_length_norm[:, idx]
+        out[:, o + _KNEE] = np.pi - data.q[:, spec.knee_q[s]]          # inner angle: pi straight
+        out[:, o + _KNEE_RATE] = -data.qd[:, spec.knee_v[s]]
+        out[:, o + _LOAD] = data.foot_force[:, s, 1] / spec.weight
+    out[:, LEAN], out[:, LEAN_RATE] = trunk_lean(data.kin, spec.trunk)
+    return out
+
+
+def trunk_lean(kin, trunk: int):
+    """(B,) forward lean (rad) of body `trunk` in its heading frame and its rate (rad/s): the
+    angle of its y axis from the vertical toward the heading direction."""
+    h = heading_angle(kin.quat[:, trunk])
+    up = kin.R[:, trunk, :, 1]                                           # its y axis, world
+    forward = np.stack([np.sin(h), np.zeros_like(h), np.cos(h)], -1)
+    lean = np.arctan2((up * forward).sum(-1), up[:, 1])
+    lateral = np.stack([np.cos(h), np.zeros_like(h), -np.sin(h)], -1)   # y x forward
+    return lean, (kin.omega[:, trunk] * lateral).sum(-1)
+
+
+def sense(spec: ReflexSpec, params, state: ReflexState, data) -> ReflexState:
+    """The state after sampling the sensors at data.t: the buffer's new row, stance per leg
+    (with its start time), the lean at a take-off."""
+    now = signals(spec, params, data)
+    H = spec.history
+    if state.started:
+        history, head = state.history.copy(), (state.head + 1) % H
+        history[head] = now
+    else:
+        history, head = np.repeat(now[None], H, axis=0), 0
+    contact = data.foot_force[:, :, 1] > MIN_SWING_FOOT_FORCE
+    was = state.contact if state.started else contact
+    since = np.where(contact & ~was, data.t, state.since)
+    lean_now = read(history, head, params.control.steps[:, C["trunk.delay"]], LEAN)
+    takeoff = np.where(was & ~contact, lean_now[:, None], state.takeoff_lean)
+    if not state.started:
+        takeoff = np.repeat(lean_now[:, None], 2, axis=1)
+    return ReflexState(state.simbicon, history, head, contact, since, takeoff, data.t, True)
+
+
+def read(history: np.ndarray, head: int, steps: np.ndarray, column: int, muscle: bool = False) -> np.ndarray:
+    """(B,) signal `column` `steps` (B,) steps old (muscle signals: one fewer, they are a step
+    old when sampled)."""
+    age = steps - 1 if muscle else steps
+    rows = (head - age) % history.shape[0]
+    return history[rows, np.arange(history.shape[1]), column]
+
+
+def excitations(spec: ReflexSpec, values: ReflexValues, state: ReflexState, nm: int) -> np.ndarray:
+    """(B, nm) excitations of the laws (gaits.reflex), pre-stimulation for the muscles no law names."""
+    g, steps, hist, head = values.gains, values.steps, state.history, state.head
+    B = g.shape[0]
+    k = lambda name: g[:, C[name]]
+    pos = lambda x: np.maximum(x, 0.0)
+
+    def sig(column, law, muscle=False):
+        return read(hist, head, steps[:, C[f"{law}.delay"]], column, muscle)
+
+    u = np.repeat(k("prestim.base")[:, None], nm, axis=1)
+    lean, lean_rate = sig(LEAN, "trunk"), sig(LEAN_RATE, "trunk")
+    pd = k("trunk.gain") * (lean - k("trunk.offset")) + k("trunk.rate") * lean_rate
+    both = state.contact.all(axis=1)
+    s0 = k("prestim.base")
+    for s in range(2):
+        o, idx = s * PER_SIDE, spec.muscles[s]
+        F = lambda m, law: sig(o + force(m), law, True)
+        L = lambda m, law: sig(o + length(m), law, True)
+        stance = state.contact[:, s]
+        trailing = both & (state.since[:, s] < state.since[:, 1 - s])
+        load = read(hist, head, steps[:, C["trunk.delay"]], o + _LOAD)
+        phi = sig(o + _KNEE, "knee")
+        straightening = sig(o + _KNEE_RATE, "knee") > 0
+        ta = s0 + k("TA.gain") * pos(L("TA", "TA") - k("TA.offset"))
+        st = {
+            "SOL": s0 + k("SOL.gain") * F("SOL", "SOL"),
+            "TA": ta - k("SOL_TA.gain") * F("SOL", "SOL_TA"),
+            "GAS": s0 + k("GAS.gain") * F("GAS", "GAS"),
+            "VAS": k("prestim.VAS") + k("VAS.gain") * F("VAS", "VAS")
+                   - k("knee.gain") * pos(phi - k("knee.offset")) * straightening,
+            "GLU": k("prestim.trunk") + pos(pd) * load - k("swing_init.gain") * trailing,
+            "HAM": k("prestim.trunk") + pos(pd) * load,
+            "HFL": k("prestim.trunk") + pos(-pd) * load + k("swing_init.gain") * trailing,
+        }
+        sw = {
+            "HFL": s0 + k("HFL.gain") * pos(L("HFL", "HFL") - k("HFL.offset"))
+                   - k("HAM_HFL.gain") * pos(L("HAM", "HAM_HFL") - k("HAM_HFL.offset"))
+                   + k("lean.gain") * (state.takeoff_lean[:, s] - k("trunk.offset")),
+            "GLU": s0 + k("GLU.gain") * F("GLU", "GLU"),
+            "HAM": s0 + k("HAM.gain") * F("HAM", "HAM"),
+            "TA": ta, "SOL": s0, "GAS": s0, "VAS": s0,
+        }
+        for j, m in enumerate(REFLEX_MUSCLES):
+            u[:, idx[j]] = np.where(stance, st[m], sw[m])
+    return np.clip(u, 0.0, 1.0)

@@ -1,0 +1,194 @@
+"""The reflex controller (gaits.reflex, simkit.reflex): each law against Geyer & Herr 2010's
+formula written out by hand on a synthetic sensor history; delays exact to the step; stance and
+swing switched by the foot's contact; a batch with different gains equals its single runs bit
+for bit; the `reflex.*` parameter group reads and writes the constants."""
+import math
+
+import numpy as np
+import pytest
+
+import simkit
+from gaits.errors import MusclegaitError
+from gaits.library import load_gait
+from gaits.muscles import load_muscles
+from gaits.reflex import CONSTANTS, REFLEX_MUSCLES, ReflexController
+from simkit import reflex as R
+
+rng = np.random.default_rng(7)
+
+
+@pytest.fixture(scope="module")
+def wang():
+    gait = load_gait("fWalk")
+    mset = load_muscles("wang2012", gait.biped)
+    model = simkit.build(gait, muscles=mset, engine="numpy")
+    return gait, model
+
+
+def synthetic(spec, values, contact, since, takeoff):
+    """A ReflexState whose history holds random signals, with the given legs' state."""
+    B = values.gains.shape[0]
+    hist = rng.uniform(0.2, 1.4, (spec.history, B, R.N_SIGNALS))
+    hist[..., R.LEAN] = rng.uniform(-0.3, 0.3, (spec.history, B))
+    hist[..., R.LEAN_RATE] = rng.uniform(-1, 1, (spec.history, B))
+    for s in range(2):
+        o = s * R.PER_SIDE
+        hist[..., o + R._KNEE] = rng.uniform(2.8, 3.14, (spec.history, B))
+        hist[..., o + R._KNEE_RATE] = rng.uniform(-1, 1, (spec.history, B))
+    head = 5
+    cs = R.ReflexState(None, hist, head, np.array(contact), np.array(since), np.array(takeoff), 1.0, True)
+    return cs
+
+
+def by_hand(values, state, b, side, muscle):
+    """Geyer & Herr 2010's law of `muscle` on `side` for biped b, from the history directly."""
+    g = dict(zip(CONSTANTS, values.gains[b]))
+    H = state.history.shape[0]
+
+    def at(column, law, muscle_signal):
+        d = int(round(g[f"{law}.delay"] / 0.0005))
+        age = d - 1 if muscle_signal else d
+        return state.history[(state.head - age) % H, b, column]
+
+    o = side * R.PER_SIDE
+    F = lambda m, law: at(o + REFLEX_MUSCLES.index(m), law, True)
+    L = lambda m, law: at(o + len(REFLEX_MUSCLES) + REFLEX_MUSCLES.index(m), law, True)
+    pos = lambda x: max(x, 0.0)
+    s0 = g["prestim.base"]
+    lean = at(R.LEAN, "trunk", False)
+    pd = g["trunk.gain"] * (lean - g["trunk.offset"]) + g["trunk.rate"] * at(R.LEAN_RATE, "trunk", False)
+    load = at(o + R._LOAD, "trunk", False)
+    stance = state.contact[b, side]
+    trailing = state.contact[b].all() and state.since[b, side] < state.since[b, 1 - side]
+    phi, rate = at(o + R._KNEE, "knee", False), at(o + R._KNEE_RATE, "knee", False)
+    ta = s0 + g["TA.gain"] * pos(L("TA", "TA") - g["TA.offset"])
+    if stance:
+        u = {"SOL": s0 + g["SOL.gain"] * F("SOL", "SOL"),
+             "TA": ta - g["SOL_TA.gain"] * F("SOL", "SOL_TA"),
+             "GAS": s0 + g["GAS.gain"] * F("GAS", "GAS"),
+             "VAS": g["prestim.VAS"] + g["VAS.gain"] * F("VAS", "VAS")
+                    - (g["knee.gain"] * pos(phi - g["knee.offset"]) if rate > 0 else 0.0),
+             "GLU": g["prestim.trunk"] + pos(pd) * load - (g["swing_init.gain"] if trailing else 0.0),
+             "HAM": g["prestim.trunk"] + pos(pd) * load,
+             "HFL": g["prestim.trunk"] + pos(-pd) * load + (g["swing_init.gain"] if trailing else 0.0)}[muscle]
+    else:
+        u = {"HFL": s0 + g["HFL.gain"] * pos(L("HFL", "HFL") - g["HFL.offset"])
+                    - g["HAM_HFL.gain"] * pos(L("HAM", "HAM_HFL") - g["HAM_HFL.offset"])
+                    + g["lean.gain"] * (state.takeoff_lean[b, side] - g["trunk.offset"]),
+             "GLU": s0 + g["GLU.gain"] * F("GLU", "GLU"),
+             "HAM": s0 + g["HAM.gain"] * F("HAM", "HAM"),
+             "TA": ta}.get(muscle, s0)
+    return min(max(u, 0.0), 1.0)
+
+
+def test_every_law_equals_its_formula(wang):
+    gait, model = wang
+    cons = [ReflexController(gait.controller),
+            ReflexController(gait.controller).with_values({"SOL.gain": 0.7, "trunk.delay": 0.012,
+                                                           "TA.offset": 0.9, "knee.offset": 2.9,
+                                                           "HFL.delay": 0.0005, "prestim.VAS": 0.2})]
+    family = simkit.controllers.REFLEX
+    spec, values = family.compile(model, cons * 2)
+    # biped 0/1: left stance, right swing; 2: double support, left trailing; 3: both in swing
+    state = synthetic(spec, values, [[1, 0], [1, 0], [1, 1], [0, 0]],
+                      [[0.2, 0.0], [0.3, 0.0], [0.1, 0.6], [0.0, 0.0]], rng.uniform(-0.2, 0.2, (4, 2)))
+    u = R.excitations(spec, values, state, model.muscles.nm)
+    names = list(model.muscles.names)
+    checked = 0
+    for b in range(4):
+        for side in range(2):
+            for m in REFLEX_MUSCLES:
+                j = names.index("lr"[side] + m)
+                assert u[b, j] == pytest.approx(by_hand(values, state, b, side, m), abs=1e-13), (b, side, m)
+                checked += 1
+    rf = [names.index("lRF"), names.index("rRF")]           # no law names RF: pre-stimulation
+    assert (u[:, rf] == values.gains[:, [list(CONSTANTS).index("prestim.base")]]).all()
+    assert checked == 56
+
+
+def test_delays_are_exact_to_the_step(wang):
+    """A step in SOL's force that arrived d steps ago reaches SOL's excitation iff d >= the
+    law's delay in steps (20 ms = 40 steps; muscle signals are sampled one step old)."""
+    gait, model = wang
+    spec, values = simkit.controllers.REFLEX.compile(model, [ReflexController(gait.controller)])
+    sol = list(model.muscles.names).index("lSOL")
+    col = R.force("SOL")
+    for age in (38, 39, 40):
+        state = synthetic(spec, values, [[1, 0]], [[0.0, 0.0]], [[0.0, 0.0]])
+        state.history[..., col] = 0.0
+        head = state.head
+        for a in range(age + 1):                     # the force was 0.5 for the last age+1 samples
+            state.history[(head - a) % spec.history, 0, col] = 0.5
+        u = R.excitations(spec, values, state, model.muscles.nm)[0, sol]
+        seen = u == pytest.approx(0.01 + 1.2 * 0.5)
+        assert seen == (age >= 39), age            # 40 steps of delay, the sample a step old
+
+
+def test_stance_and_swing_switch_on_contact(wang):
+    """sense(): a foot above 20 N is in stance from that step; at take-off the lean is kept."""
+    gait, model = wang
+    family = simkit.controllers.REFLEX
+    params = simkit.make_params(model, [ReflexController(gait.controller)])
+    data = simkit.pipeline.init(model, params, *_start(model, gait))
+    data = simkit.pipeline.forward(model, params, data)
+    state = data.control
+    for fy, expect in (((30.0, 0.0), (True, False)), ((30.0, 19.0), (True, False)),
+                       ((30.0, 21.0), (True, True)), ((5.0, 40.0), (False, True))):
+        data.foot_force = np.zeros((1, 2, 3))
+        data.foot_force[0, :, 1] = fy
+        data.t += 0.0005
+        before = state
+        state = R.sense(params.control_spec, params, state, data)
+        assert tuple(state.contact[0]) == expect
+    assert state.since[0, 1] == pytest.approx(data.t - 0.0005)          # right touched down then
+    # the left foot lifted at the last step: its take-off lean is the trunk lean, trunk-delayed
+    delay = params.control.steps[:, list(CONSTANTS).index("trunk.delay")]
+    lean = R.read(state.history, state.head, delay, R.LEAN)
+    assert state.takeoff_lean[0, 0] == lean[0] and state.takeoff_lean[0, 1] == before.takeoff_lean[0, 1]
+
+
+def _start(model, gait):
+    from simkit.state import from_gait_state
+    s = from_gait_state(model, gait.controller.start)
+    return s.q, s.qd
+
+
+def test_a_batch_with_different_gains_equals_its_single_runs(wang):
+    gait, model = wang
+    cons = [ReflexController(gait.controller),
+            ReflexController(gait.controller).with_values({"SOL.gain": 1.5, "trunk.gain": 1.2,
+                                                           "VAS.delay": 0.015})]
+    rec = simkit.Record(("body_poses", "excitations", "activations"), 200.0)
+    both = simkit.rollout(model, cons, 0.4, record=rec)
+    for con, got in zip(cons, both):
+        one, = simkit.rollout(model, [con], 0.4, record=rec)
+        for k in ("body_pos", "excitation", "activation"):
+            assert np.array_equal(one.trajectory[k], got.trajectory[k]), k
+    assert not np.array_equal(both[0].trajectory["excitation"], both[1].trajectory["excitation"])
+
+
+def test_the_parameter_group_reads_and_writes_constants(wang):
+    from optimize.params import ParamSpace, ParamSpec
+    gait, model = wang
+    con = ReflexController(gait.controller)
+    space = ParamSpace.build(con, [ParamSpec("reflex.*.gain", (0.5, 2.0), "factor"),
+                                   ParamSpec("pd.lKnee.kp", (0.5, 2.0), "factor")])
+    assert "reflex.SOL.gain" in space.names and "pd.lKnee.kp" in space.names
+    x = space.x0 * 1.1
+    out = space.controller(con, x)
+    assert np.allclose(space.vector(out), x)
+    assert out.value("SOL.gain") == pytest.approx(1.2 * 1.1)
+    assert out.base.pd != con.base.pd and out.value("SOL.delay") == con.value("SOL.delay")
+    with pytest.raises(MusclegaitError, match="reflex parameters need a reflex controller"):
+        ParamSpace.build(gait.controller, [ParamSpec("reflex.*", (0.5, 2.0), "factor")])
+
+
+def test_bad_constants_and_muscle_sets_are_one_line(wang):
+    gait, model = wang
+    with pytest.raises(MusclegaitError, match="unknown reflex constant 'SOL.gian'"):
+        ReflexController(gait.controller).with_values({"SOL.gian": 1.0})
+    with pytest.raises(MusclegaitError, match=r"a delay must be in \[0, 0.1\] s"):
+        ReflexController(gait.controller).with_values({"SOL.delay": 1.0})
+    m56 = simkit.build(gait, muscles=load_muscles("muscle-56", gait.biped), engine="numpy")
+    with pytest.raises(MusclegaitError, match="reflex controller needs the muscles lGLU"):
+        simkit.rollout(m56, [ReflexController(gait.controller)], 0.01)
