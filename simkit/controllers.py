@@ -28,8 +28,8 @@ joints take and the muscle stage converts (`simkit.muscle.stage`).
 
 Families: SimBiCon (`SIMBICON`, `simkit.control`) and the muscle reflexes of Geyer & Herr 2010
 on top of it (`REFLEX`, `simkit.reflex`, configured by `gaits.reflex.ReflexController`). A new family registers its controller type
-with `register(ControllerType, family)`. The compiled engine runs SimBiCon (its kernels inline
-the controller); other families run on the NumPy engine."""
+with `register(ControllerType, family)`. The compiled engine runs SimBiCon and the reflexes (its
+kernels inline them); other families run on the NumPy engine."""
 from __future__ import annotations
 
 import dataclasses

@@ -156,7 +156,7 @@ def test_excitation_is_exactly_the_delayed_desired_activation(walk):
     desired, excitation = [], []
     for kin, com, com_vel, torque in walk:
         cm.muscle_step(mt, mb, 1, ms, kin_from_numpy(kin, com, com_vel, 1), torque[1], model.dt,
-                       f, out, W)
+                       f, out, W, False, out[0])
         desired.append(out[cm.O_DESIRED].copy()), excitation.append(out[cm.O_EXCITATION].copy())
     desired, excitation = np.array(desired), np.array(excitation)
     k = np.arange(len(walk))
@@ -309,7 +309,7 @@ def test_single_biped_calls_equal_the_batch_wrapper(walk):
         cm.muscle_step_batch(mt, mb, ms_b, _kin_batch(kin, com, com_vel), torque, model.dt, f_b, out_b, W)
         for b in (2, 0, 1):
             cm.muscle_step(mt, mb, b, ms_1, kin_from_numpy(kin, com, com_vel, b), torque[b], model.dt,
-                           f_1, out_1, W)
+                           f_1, out_1, W, False, out_1[0])
             assert np.array_equal(out_1, out_b[b]) and np.array_equal(f_1, f_b[b])
     for a, c in zip(ms_b, ms_1):
         assert np.array_equal(a, c)

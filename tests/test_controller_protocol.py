@@ -146,5 +146,5 @@ def test_through_the_worker_and_the_run_file(setup, tmp_path):
 def test_the_compiled_engine_refuses_it_in_one_line(setup):
     model, gait, start = setup
     compiled = simkit.build(load_gait("fWalk"), muscles=load_muscles("elbow-pair", gait.biped))
-    with pytest.raises(MusclegaitError, match="compiled engine runs SimBiCon controllers, not 'constant-excitation'"):
+    with pytest.raises(MusclegaitError, match="compiled engine runs SimBiCon and reflex controllers, not 'constant-excitation'"):
         simkit.rollout(compiled, [gait.controller], 0.1)

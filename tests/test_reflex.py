@@ -192,3 +192,22 @@ def test_bad_constants_and_muscle_sets_are_one_line(wang):
     m56 = simkit.build(gait, muscles=load_muscles("muscle-56", gait.biped), engine="numpy")
     with pytest.raises(MusclegaitError, match="reflex controller needs the muscles lGLU"):
         simkit.rollout(m56, [ReflexController(gait.controller)], 0.01)
+
+
+def test_both_engines_run_it_and_agree(wang):
+    """The compiled engine's reflexes (simkit/compiled/reflex.py) against the NumPy ones over
+    0.6 s of two bipeds with different constants: excitations to 1e-9, poses to 1e-9 m."""
+    gait, model = wang
+    compiled = simkit.build(gait, muscles=load_muscles("wang2012", gait.biped), engine="compiled")
+    cons = [ReflexController(gait.controller),
+            ReflexController(gait.controller).with_values({"SOL.gain": 1.5, "VAS.delay": 0.015,
+                                                           "HFL.offset": 0.5})]
+    rec = simkit.Record(("body_poses", "excitations", "controller"), 200.0)
+    ours = simkit.rollout(model, cons, 0.6, record=rec)
+    theirs = simkit.rollout(compiled, cons, 0.6, record=rec)
+    for a, b in zip(ours, theirs):
+        assert a.failure == b.failure == ""
+        np.testing.assert_allclose(b.trajectory["excitation"], a.trajectory["excitation"], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(b.trajectory["body_pos"], a.trajectory["body_pos"], rtol=0, atol=1e-9)
+        assert np.array_equal(a.trajectory["stance"], b.trajectory["stance"])
+    assert np.abs(ours[0].trajectory["excitation"] - ours[1].trajectory["excitation"]).max() > 0.01

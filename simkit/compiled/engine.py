@@ -28,11 +28,12 @@ def kernels() -> SimpleNamespace:
     loads or compiles on first use). A machine where Numba cannot run gets one line naming the
     NumPy engine."""
     try:
-        from simkit.compiled import aba, kin, muscles, physics, simbicon, step
+        from simkit.compiled import aba, kin, muscles, physics, reflex, simbicon, step
     except Exception as exc:       # no numba, no LLVM for this CPU, an unwritable cache...
         raise MusclegaitError(f"the compiled engine cannot be built here ({type(exc).__name__}: "
                               f"{exc}); use --engine numpy (engine = \"numpy\")") from None
-    return SimpleNamespace(kin=kin, physics=physics, aba=aba, simbicon=simbicon, muscles=muscles, step=step)
+    return SimpleNamespace(kin=kin, physics=physics, aba=aba, simbicon=simbicon, muscles=muscles,
+                           reflex=reflex, step=step)
 
 
 def warm() -> dict:
@@ -70,8 +71,8 @@ def tables_of(model):
 
 @functools.cache
 def _stand_ins() -> SimpleNamespace:
-    """Tables of the kinds a batch may lack (a controller, muscles), from fWalk and the elbow
-    pair: passed (never read, the flags say so) so that one compiled kernel serves every model.
+    """Tables of the kinds a batch may lack (a controller, muscles, reflexes), from fWalk and
+    the elbow pair: passed (never read, the flags say so) so that one compiled kernel serves every model.
     Also that model and controller (`warm` runs them)."""
     from gaits.library import load_gait
     from gaits.muscles import load_muscles
@@ -84,7 +85,12 @@ def _stand_ins() -> SimpleNamespace:
     spec, cparams = compile_controllers(model, [gait.controller])
     CT = k.simbicon.control_tables(spec)
     MT = k.muscles.muscle_tables(model.muscles)
+    from gaits.reflex import CONSTANTS
+    z = np.zeros
+    RT = k.reflex.ReflexTables(z((2, 7), np.int64), z(2, np.int64), z(2, np.int64), 0, 1.0, 1)
+    RB = k.reflex.ReflexBatch(z((1, len(CONSTANTS))), z((1, len(CONSTANTS)), np.int64))
     return SimpleNamespace(
+        RT=RT, RB=RB,
         model=model, controller=gait.controller, CT=CT, CB=k.simbicon.control_params(spec, cparams),
         CW=k.simbicon.make_control_work(CT), MT=MT, MW=k.muscles.make_muscle_work(MT),
         MB=k.muscles.muscle_batch(MuscleParams.defaults(model.muscles, 1)))
@@ -107,10 +113,14 @@ class CompiledSim:
         B = q.shape[0]
         self.M, MT = tables_of(model)
         si = _stand_ins()
-        cp = params.control
+        from simkit.controllers import REFLEX
+        reflex = params.controller is REFLEX
+        cp, cspec = params.control, params.control_spec
+        if reflex:                             # SimBiCon drives the torques under the reflexes
+            cp, cspec = cp.simbicon, cspec.simbicon
         if cp is not None:
-            self.CT = simbicon.control_tables(params.control_spec)
-            self.CB = simbicon.control_params(params.control_spec, cp)
+            self.CT = simbicon.control_tables(cspec)
+            self.CB = simbicon.control_params(cspec, cp)
             cwork = simbicon.make_control_work(self.CT)
         else:
             self.CT, self.CB, cwork = si.CT, _rows(si.CB, B), si.CW
@@ -123,6 +133,13 @@ class CompiledSim:
         else:
             self.MT, self.MB, mwork = si.MT, _rows(si.MB, B), si.MW
             self.MS = muscles.muscle_buffers(si.MT, B)
+        kr = k.reflex
+        if reflex:
+            self.RT = kr.reflex_tables(params.control_spec)
+            self.RB = kr.reflex_batch(params.control)
+            self.RS = kr.reflex_buffers(self.RT.H, B)
+        else:
+            self.RT, self.RB, self.RS = si.RT, _rows(si.RB, B), kr.reflex_buffers(1, B)
         self.PU = self._pushes(params.pushes, B)
         self.G = self._ground(params.ground, B)
         nv, nb, nj = model.nv, model.nb, model.nj
@@ -141,10 +158,10 @@ class CompiledSim:
         self.W = step.Work(K=k.kin.make_kin(model), aba=k.aba.make_aba_work(model), control=cwork,
                            muscle=mwork, f_contact=np.zeros((nb, 6)), f_applied=np.zeros((nb, 6)),
                            f_ext=np.zeros((nb, 6)), qfrc_passive=np.zeros(nv), tau=np.zeros(nv),
-                           qdd=np.zeros(nv))
+                           qdd=np.zeros(nv), excitation=np.zeros(self.MT.nm))
         self.flags = step.Flags(control=cp is not None, muscles=model.muscles is not None,
                                 springs=model.springs is not None, pushes=params.pushes is not None,
-                                ground=params.ground is not None)
+                                ground=params.ground is not None, reflex=reflex)
         self.t = t
         self.O = self._outputs()
         self._batch()
@@ -153,8 +170,9 @@ class CompiledSim:
 
     def _batch(self):
         """The kernels' one-object view of the records (made again when rows are dropped)."""
-        self.bt = self._k.step.make_batch(self.M, self.CT, self.CB, self.MT, self.MB, self.MS, self.PU,
-                                        self.G, self.S, self.O, self.W, self.flags)
+        self.bt = self._k.step.make_batch(self.M, self.CT, self.CB, self.MT, self.MB, self.MS, self.RT,
+                                          self.RB, self.RS, self.PU, self.G, self.S, self.O, self.W,
+                                          self.flags)
 
     # --- the batch's records -------------------------------------------------------------
 
@@ -196,6 +214,12 @@ class CompiledSim:
         if self.flags.control:
             control = ControlState(S.fsm_state.copy(), S.phase.copy(), S.stance.copy(), S.time.copy(),
                                    S.strength.copy())
+        if self.flags.reflex:
+            from simkit.reflex import ReflexState
+            RS = self.RS
+            control = ReflexState(control, RS.history.transpose(1, 0, 2).copy(),
+                                  int(RS.head[0]) if len(RS.head) else 0, RS.contact == 1.0,
+                                  RS.since.copy(), RS.takeoff.copy(), self.t, True)
         muscle_out = None
         if self.flags.muscles:
             from simkit.muscle import MuscleOutputs
@@ -232,5 +256,6 @@ class CompiledSim:
         self.S, self.MS, self.PU, self.G = take(self.S), take(self.MS), self.PU._replace(
             **{f: getattr(self.PU, f)[mask] for f in ("force", "start", "duration", "phase")}), take(self.G)
         self.CB, self.MB, self.O = take(self.CB), take(self.MB), take(self.O)
+        self.RB, self.RS = take(self.RB), take(self.RS)
         self._batch()
         self.data = self.data.take(mask)

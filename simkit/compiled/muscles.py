@@ -408,8 +408,56 @@ def force_velocity(v):
     return v                                           # NaN in, NaN out (as NumPy)
 
 
+@kernel(inline="always")
+def _contract(mt, mb, b, ms, dt, out, delayed):
+    """Steps 5-7 of biped b: u (delayed: a~(t - delay) from the buffer; else out's a~ row),
+    activation, fibre state, Hill force -> out."""
+    H = mt.H
+    hist, act = ms.history, ms.activation
+    fmax, l_opt, l_slack = mb.fmax, mb.l_opt, mb.l_slack
+    head = ms.head[b]
+    gain = min(mt.activation_rate * dt, 1.0)
+    for m in range(mt.nm):
+        if delayed:
+            row = head - mt.delay_steps[m]         # report §5.1 step 4: u = a~(t - delay)
+            if row < 0:
+                row += H
+            u = hist[b, row, m]
+        else:
+            u = out[O_DESIRED, m]
+        a = act[b, m]
+        if mt.thelen:                          # Thelen's rates
+            sa = 0.5 + 1.5 * a
+            rate = 1.0 / (mt.tau_act * sa) if u > a else sa / mt.tau_deact
+            a = a + min(rate * dt, 1.0) * (u - a)
+        else:
+            a = a + gain * (u - a)             # report eq. 10
+        act[b, m] = a
+        length, velocity = out[O_LENGTH, m], out[O_VELOCITY, m]
+        lo, ls, fm = l_opt[b, m], l_slack[b, m], fmax[b, m]
+        l_ce, v_ce = length - ls, velocity     # report §4.1.1: stiff tendon
+        if mt.tendon != RIGID and length - lo >= ls:
+            l_ce, v_ce = lo, 0.0               # compliant: the fibre stays at l_opt
+        ln = l_ce / lo                         # report eq. 1-6 (pennation 0)
+        dl = ln - 1.0
+        g = (dl * dl) / -_GAMMA
+        f_al = 1.0 if g == 0.0 else math.exp(g)
+        active = fm * a * f_al * force_velocity(v_ce / lo)
+        p = (max(dl, 0.0) * _K_PE) / _EPS0
+        passive = 0.0 if p == 0.0 else math.expm1(p) / _EXPM1_KPE * fm
+        out[O_EXCITATION, m] = u
+        out[O_ACTIVATION, m] = a
+        out[O_FORCE, m] = max(active + passive, 0.0)
+        out[O_FIBRE_LENGTH, m] = l_ce
+        out[O_FIBRE_VELOCITY, m] = v_ce
+        out[O_FORCE_LENGTH, m] = f_al
+        out[O_ACTIVE, m] = active
+        out[O_PASSIVE, m] = passive
+        out[O_LNORM, m] = ln
+
+
 @kernel
-def muscle_step(mt, mb, b, ms, K, torque, dt, f_muscle, out, W):
+def muscle_step(mt, mb, b, ms, K, torque, dt, f_muscle, out, W, excited, u_in):
     """One step of biped b's muscles (= simkit.muscle.stage.muscle_step; report §5 steps 1–8).
 
     mt MuscleTables; mb MuscleBatch (B, nm) and the row b; ms MuscleBuffers (B-leading: row b read
@@ -417,11 +465,23 @@ def muscle_step(mt, mb, b, ms, K, torque, dt, f_muscle, out, W):
     child); dt the step. Writes f_muscle (nb, 6) the spatial forces at the world origin (+T w on a
     segment's first body, -T w on its second), out (12, nm) the MuscleOutputs quantities in
     OUTPUT_FIELDS order; W MuscleWork scratch. direct (report §7.1): F = max(F~, 0), zero outputs
-    but force/length/velocity, the state untouched."""
+    but force/length/velocity, the state untouched. excited: u_in (nm,) are the controller's own
+    excitations, used as given (clipped to [0, 1]) in place of steps 2-4; the first step starts
+    a = u."""
     nm = mt.nm
     muscle_paths(mt, K, out, W)
-    desired_force(mt, K, torque, W)
-    if mt.direct:
+    if not excited:
+        desired_force(mt, K, torque, W)
+    if excited:
+        act = ms.activation
+        for m in range(nm):
+            out[O_DESIRED, m] = min(max(u_in[m], 0.0), 1.0)
+        if not ms.started[b]:
+            for m in range(nm):
+                act[b, m] = out[O_DESIRED, m]
+            ms.started[b] = True
+        _contract(mt, mb, b, ms, dt, out, False)
+    elif mt.direct:
         for m in range(nm):
             for k in range(12):
                 if k != O_LENGTH and k != O_VELOCITY:
@@ -430,7 +490,7 @@ def muscle_step(mt, mb, b, ms, K, torque, dt, f_muscle, out, W):
     else:
         H = mt.H                                   # (2-D indexing, no row views: a view is
         hist, act = ms.history, ms.activation      # a reference count)
-        fmax, l_opt, l_slack = mb.fmax, mb.l_opt, mb.l_slack
+        fmax = mb.fmax
         for m in range(nm):                        # report §5.1 step 3: a~ = clamp(F~/Fmax, 0, 1)
             out[O_DESIRED, m] = min(max(W.f_desired[m] / fmax[b, m], 0.0), 1.0)
         if not ms.started[b]:                      # start: buffer full of a~, a = a~
@@ -446,41 +506,7 @@ def muscle_step(mt, mb, b, ms, K, torque, dt, f_muscle, out, W):
         ms.head[b] = head
         for m in range(nm):
             hist[b, head, m] = out[O_DESIRED, m]
-        gain = min(mt.activation_rate * dt, 1.0)
-        for m in range(nm):
-            row = head - mt.delay_steps[m]         # report §5.1 step 4: u = a~(t - delay)
-            if row < 0:
-                row += H
-            u = hist[b, row, m]
-            a = act[b, m]
-            if mt.thelen:                          # Thelen's rates
-                sa = 0.5 + 1.5 * a
-                rate = 1.0 / (mt.tau_act * sa) if u > a else sa / mt.tau_deact
-                a = a + min(rate * dt, 1.0) * (u - a)
-            else:
-                a = a + gain * (u - a)             # report eq. 10
-            act[b, m] = a
-            length, velocity = out[O_LENGTH, m], out[O_VELOCITY, m]
-            lo, ls, fm = l_opt[b, m], l_slack[b, m], fmax[b, m]
-            l_ce, v_ce = length - ls, velocity     # report §4.1.1: stiff tendon
-            if mt.tendon != RIGID and length - lo >= ls:
-                l_ce, v_ce = lo, 0.0               # compliant: the fibre stays at l_opt
-            ln = l_ce / lo                         # report eq. 1-6 (pennation 0)
-            dl = ln - 1.0
-            g = (dl * dl) / -_GAMMA
-            f_al = 1.0 if g == 0.0 else math.exp(g)
-            active = fm * a * f_al * force_velocity(v_ce / lo)
-            p = (max(dl, 0.0) * _K_PE) / _EPS0
-            passive = 0.0 if p == 0.0 else math.expm1(p) / _EXPM1_KPE * fm
-            out[O_EXCITATION, m] = u
-            out[O_ACTIVATION, m] = a
-            out[O_FORCE, m] = max(active + passive, 0.0)
-            out[O_FIBRE_LENGTH, m] = l_ce
-            out[O_FIBRE_VELOCITY, m] = v_ce
-            out[O_FORCE_LENGTH, m] = f_al
-            out[O_ACTIVE, m] = active
-            out[O_PASSIVE, m] = passive
-            out[O_LNORM, m] = ln
+        _contract(mt, mb, b, ms, dt, out, True)
     for i in range(f_muscle.shape[0]):             # report §5 step 8 (= paths.path_wrenches)
         for k in range(6):
             f_muscle[i, k] = 0.0
@@ -502,4 +528,4 @@ def muscle_step_batch(mt, mb, ms, KB, torque, dt, f_muscle, out, W):
     for b in range(torque.shape[0]):
         K = Kin(KB.R[b], KB.quat[b], KB.pos[b], KB.anchor[b], KB.S[b], KB.S_root[b], KB.s[b],
                 KB.V[b], KB.vel[b], KB.qd_pad[b], KB.joint_quat[b], KB.com[b], KB.com_vel[b])
-        muscle_step(mt, mb, b, ms, K, torque[b], dt, f_muscle[b], out[b], W)
+        muscle_step(mt, mb, b, ms, K, torque[b], dt, f_muscle[b], out[b], W, False, out[b, 0])

@@ -5,7 +5,8 @@ would take. In order, as `simkit.pipeline` (its docstring gives SimBiCon's reaso
 
     advance:  contact -> pushes -> limits + damping -> ABA -> integration -> FSM phase advance
     then the turns due at the new time, and
-    forward:  kinematics -> controller torques -> torque / spring / muscle actuation
+    forward:  kinematics -> controller torques -> torque / spring actuation -> the reflexes'
+              excitations (a reflex controller) -> muscle actuation
 
 The forward stage's outputs that the next advance reads (qfrc_control, qfrc_spring, f_muscle)
 are state (`SimState`), so a call may end after any forward and the next one go on; the
@@ -24,6 +25,7 @@ from simkit.compiled.kin import forward_kinematics
 from simkit.compiled.muscles import muscle_step
 from simkit.compiled.physics import (contact_forces, init_push_state, integrate, passive_forces,
                                      push_forces, spring_forces, torque_forces)
+from simkit.compiled.reflex import reflex_step
 from simkit.compiled.simbicon import advance_control, compute_torques, init_control
 
 ModelTables = namedtuple("ModelTables", [
@@ -71,13 +73,14 @@ Work = namedtuple("Work", [
     "K", "aba", "control", "muscle",                # the modules' scratch
     "f_contact", "f_applied", "f_ext",              # (nb, 6)
     "qfrc_passive", "tau", "qdd",                   # (nv,)
+    "excitation",                                   # (nm,) the reflexes' excitations
 ])
 
-Flags = namedtuple("Flags", ["control", "muscles", "springs", "pushes", "ground"])
+Flags = namedtuple("Flags", ["control", "muscles", "springs", "pushes", "ground", "reflex"])
 
 
 @kernel(inline="always")
-def _biped(M, CT, CB, MT, MB, MS, PU, G, S, O, W, b, t, k, targets, fl, first):
+def _biped(M, CT, CB, MT, MB, MS, RT, RB, RS, PU, G, S, O, W, b, t, k, targets, fl, first):
     """Biped b: k steps from time t (first: its start instead, k = 0)."""
     K = W.K
     q, qd = S.q[b], S.qd[b]
@@ -138,8 +141,10 @@ def _biped(M, CT, CB, MT, MB, MS, PU, G, S, O, W, b, t, k, targets, fl, first):
             torque_forces(M.torque, K, torque, qc)
         if fl.springs:
             spring_forces(M.springs, q, qd, K, qs)
+        if fl.reflex:                         # the muscle outputs still are the last step's
+            reflex_step(RT, RB, RS, b, K, q, qd, foot_force, mout, MB.fmax[b], tb, W.excitation)
         if fl.muscles:
-            muscle_step(MT, MB, b, MS, K, torque, dt, fm, mout, W.muscle)
+            muscle_step(MT, MB, b, MS, K, torque, dt, fm, mout, W.muscle, fl.reflex, W.excitation)
     S.fsm_state[b], S.phase[b], S.stance[b], S.time[b] = st, ph, sn, tm
     S.swaps[b] = swaps
     _frame(W, O, b)
@@ -169,14 +174,14 @@ class Batch(structref.StructRefProxy):
     instead of unpacking every table's arrays (~0.25 µs an array)."""
 
 
-BATCH_FIELDS = ("M", "CT", "CB", "MT", "MB", "MS", "PU", "G", "S", "O", "W", "fl")
+BATCH_FIELDS = ("M", "CT", "CB", "MT", "MB", "MS", "RT", "RB", "RS", "PU", "G", "S", "O", "W", "fl")
 structref.define_proxy(Batch, BatchType, list(BATCH_FIELDS))
 
 
 @kernel
-def make_batch(M, CT, CB, MT, MB, MS, PU, G, S, O, W, fl):
+def make_batch(M, CT, CB, MT, MB, MS, RT, RB, RS, PU, G, S, O, W, fl):
     """The Batch of these records (they stay shared with the caller's namedtuples)."""
-    return Batch(M, CT, CB, MT, MB, MS, PU, G, S, O, W, fl)
+    return Batch(M, CT, CB, MT, MB, MS, RT, RB, RS, PU, G, S, O, W, fl)
 
 
 @kernel
@@ -185,7 +190,7 @@ def run(bt, t, k, targets, first=False):
     stance swaps; targets: the controller's targets at the last instant. first: instead, every
     biped's start (= pipeline.init, then the turns due at t and pipeline.forward: the
     controller's start state, the start state's ground forces, the push triggers)."""
-    M, CT, CB, MT, MB, MS, PU, G, S, O, W, fl = (bt.M, bt.CT, bt.CB, bt.MT, bt.MB, bt.MS, bt.PU, bt.G,
-                                                 bt.S, bt.O, bt.W, bt.fl)   # loaded once
+    M, CT, CB, MT, MB, MS, RT, RB, RS = bt.M, bt.CT, bt.CB, bt.MT, bt.MB, bt.MS, bt.RT, bt.RB, bt.RS
+    PU, G, S, O, W, fl = bt.PU, bt.G, bt.S, bt.O, bt.W, bt.fl          # loaded once
     for b in range(S.q.shape[0]):
-        _biped(M, CT, CB, MT, MB, MS, PU, G, S, O, W, b, t, k, targets, fl, first)
+        _biped(M, CT, CB, MT, MB, MS, RT, RB, RS, PU, G, S, O, W, b, t, k, targets, fl, first)

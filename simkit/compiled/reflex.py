@@ -1,0 +1,180 @@
+"""The reflex controller's excitations for one biped, compiled (= simkit.reflex: `sense` then
+`excitations`; the laws in gaits.reflex). Same signals, buffer and laws; the buffer is
+B-leading, (B, H, N_SIGNALS), with one head per biped (every row steps together, so the heads
+agree with NumPy's one).
+
+    reflex_tables(spec) -> ReflexTables       the batch's static indices
+    reflex_batch(values) -> ReflexBatch       per-biped constants and delays in steps
+    reflex_buffers(spec, B) -> ReflexBuffers  per-biped sensor history and leg state
+    reflex_step(RT, RB, RS, b, K, q, qd, foot_force, mout, fmax, t, u)   u (nm,) written
+"""
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+import numpy as np
+
+from simkit.compiled.cache import kernel
+from simkit.compiled.muscles import O_FORCE, O_LNORM
+from simkit.control.spec import MIN_SWING_FOOT_FORCE
+from simkit.reflex import C, LEAN, LEAN_RATE, N_SIGNALS, PER_SIDE, _KNEE, _KNEE_RATE, _LOAD, _NM
+
+ReflexTables = namedtuple("ReflexTables", [
+    "muscles",         # (2, 7) int64 the named muscles per side (REFLEX_MUSCLES order)
+    "knee_q", "knee_v",  # (2,) int64 the knees' q / qd index
+    "trunk",           # int the trunk body
+    "weight",          # float body weight (N)
+    "H",               # int buffer rows
+])
+ReflexBatch = namedtuple("ReflexBatch", ["gains", "steps"])    # (B, n_constants) float / int64
+ReflexBuffers = namedtuple("ReflexBuffers", [
+    "history",         # (B, H, N_SIGNALS)
+    "head",            # (B,) int64 newest row
+    "contact",         # (B, 2) float64 1 = stance
+    "since",           # (B, 2) stance start time (s)
+    "takeoff",         # (B, 2) trunk lean at the last take-off
+    "started",         # (B,) bool
+])
+
+# constant columns (numba reads module globals as compile-time constants)
+P_BASE, P_VAS, P_TRUNK = C["prestim.base"], C["prestim.VAS"], C["prestim.trunk"]
+SOL_G, SOL_D, SOLTA_G, SOLTA_D = C["SOL.gain"], C["SOL.delay"], C["SOL_TA.gain"], C["SOL_TA.delay"]
+TA_G, TA_O, TA_D = C["TA.gain"], C["TA.offset"], C["TA.delay"]
+GAS_G, GAS_D, VAS_G, VAS_D = C["GAS.gain"], C["GAS.delay"], C["VAS.gain"], C["VAS.delay"]
+KN_G, KN_O, KN_D = C["knee.gain"], C["knee.offset"], C["knee.delay"]
+TR_G, TR_R, TR_O, TR_D = C["trunk.gain"], C["trunk.rate"], C["trunk.offset"], C["trunk.delay"]
+SI_G = C["swing_init.gain"]
+HFL_G, HFL_O, HFL_D = C["HFL.gain"], C["HFL.offset"], C["HFL.delay"]
+HH_G, HH_O, HH_D = C["HAM_HFL.gain"], C["HAM_HFL.offset"], C["HAM_HFL.delay"]
+LEAN_G = C["lean.gain"]
+GLU_G, GLU_D, HAM_G, HAM_D = C["GLU.gain"], C["GLU.delay"], C["HAM.gain"], C["HAM.delay"]
+# muscles in REFLEX_MUSCLES order
+GLU, HFL, HAM, VAS, GAS, SOL, TA = 0, 1, 2, 3, 4, 5, 6
+
+
+def reflex_tables(spec) -> ReflexTables:
+    i64 = lambda a: np.ascontiguousarray(a, dtype=np.int64)
+    return ReflexTables(i64(spec.muscles), i64(spec.knee_q), i64(spec.knee_v), int(spec.trunk),
+                        float(spec.weight), int(spec.history))
+
+
+def reflex_batch(values) -> ReflexBatch:
+    return ReflexBatch(np.ascontiguousarray(values.gains, dtype=np.float64),
+                       np.ascontiguousarray(values.steps, dtype=np.int64))
+
+
+def reflex_buffers(H: int, B: int) -> ReflexBuffers:
+    return ReflexBuffers(np.zeros((B, H, N_SIGNALS)), np.zeros(B, np.int64), np.zeros((B, 2)),
+                         np.zeros((B, 2)), np.zeros((B, 2)), np.zeros(B, np.bool_))
+
+
+@kernel(inline="always")
+def _read(RS, b, H, head, steps, column, muscle):
+    """The signal `column` of biped b `steps` steps old (muscle signals one fewer)."""
+    age = steps - 1 if muscle else steps
+    row = head - age
+    while row < 0:
+        row += H
+    return RS.history[b, row, column]
+
+
+@kernel(inline="always")
+def _sample(RT, RS, b, row, K, q, qd, foot_force, mout, fmax, started):
+    """Write the current signals into biped b's buffer row `row` (= simkit.reflex.signals)."""
+    h = RS.history
+    for s in range(2):
+        o = s * PER_SIDE
+        for j in range(_NM):
+            m = RT.muscles[s, j]
+            if started:
+                h[b, row, o + j] = mout[O_FORCE, m] / fmax[m]
+                h[b, row, o + _NM + j] = mout[O_LNORM, m]
+            else:
+                h[b, row, o + j] = 0.0
+                h[b, row, o + _NM + j] = 1.0
+        h[b, row, o + _KNEE] = math.pi - q[RT.knee_q[s]]
+        h[b, row, o + _KNEE_RATE] = -qd[RT.knee_v[s]]
+        h[b, row, o + _LOAD] = foot_force[s, 1] / RT.weight
+    t = RT.trunk                                # lean of its y axis toward its heading
+    hd = 2.0 * math.atan2(K.quat[t, 2], K.quat[t, 0])
+    fx, fz = math.sin(hd), math.cos(hd)
+    ux, uy, uz = K.R[t, 0, 1], K.R[t, 1, 1], K.R[t, 2, 1]
+    h[b, row, LEAN] = math.atan2(ux * fx + uz * fz, uy)
+    w = K.V[t]                                  # [omega; v]: the rate about y x forward
+    h[b, row, LEAN_RATE] = w[0] * fz + w[2] * -fx
+
+
+@kernel(inline="always")
+def _pos(x):
+    return x if x > 0.0 else 0.0
+
+
+@kernel
+def reflex_step(RT, RB, RS, b, K, q, qd, foot_force, mout, fmax, t, u):
+    """Sense at time t, then biped b's excitations u (nm,) (= simkit.reflex.sense, excitations);
+    mout (12, nm) the previous muscle step's outputs, fmax (nm,) biped b's Fmax."""
+    H = RT.H
+    started = RS.started[b]
+    if started:
+        head = RS.head[b] + 1
+        if head >= H:
+            head = 0
+    else:
+        head = 0
+    _sample(RT, RS, b, head, K, q, qd, foot_force, mout, fmax, started)
+    if not started:
+        for r in range(1, H):
+            for c in range(N_SIGNALS):
+                RS.history[b, r, c] = RS.history[b, 0, c]
+    RS.head[b] = head
+    g, st = RB.gains[b], RB.steps[b]
+    lean_now = _read(RS, b, H, head, st[TR_D], LEAN, False)
+    for s in range(2):
+        c = 1.0 if foot_force[s, 1] > MIN_SWING_FOOT_FORCE else 0.0
+        was = RS.contact[b, s] if started else c
+        if c == 1.0 and was == 0.0:
+            RS.since[b, s] = t
+        if started:
+            if was == 1.0 and c == 0.0:
+                RS.takeoff[b, s] = lean_now
+        else:
+            RS.takeoff[b, s] = lean_now
+        RS.contact[b, s] = c
+    RS.started[b] = True
+    s0 = g[P_BASE]
+    for m in range(u.shape[0]):
+        u[m] = s0
+    lean = _read(RS, b, H, head, st[TR_D], LEAN, False)
+    pd = g[TR_G] * (lean - g[TR_O]) + g[TR_R] * _read(RS, b, H, head, st[TR_D], LEAN_RATE, False)
+    both = RS.contact[b, 0] == 1.0 and RS.contact[b, 1] == 1.0
+    for s in range(2):
+        o = s * PER_SIDE
+        mu = RT.muscles[s]
+        ta = s0 + g[TA_G] * _pos(_read(RS, b, H, head, st[TA_D], o + _NM + TA, True) - g[TA_O])
+        if RS.contact[b, s] == 1.0:
+            trailing = 1.0 if (both and RS.since[b, s] < RS.since[b, 1 - s]) else 0.0
+            load = _read(RS, b, H, head, st[TR_D], o + _LOAD, False)
+            phi = _read(RS, b, H, head, st[KN_D], o + _KNEE, False)
+            rising = 1.0 if _read(RS, b, H, head, st[KN_D], o + _KNEE_RATE, False) > 0 else 0.0
+            sol = _read(RS, b, H, head, st[SOL_D], o + SOL, True)
+            u[mu[SOL]] = s0 + g[SOL_G] * sol
+            u[mu[TA]] = ta - g[SOLTA_G] * _read(RS, b, H, head, st[SOLTA_D], o + SOL, True)
+            u[mu[GAS]] = s0 + g[GAS_G] * _read(RS, b, H, head, st[GAS_D], o + GAS, True)
+            u[mu[VAS]] = (g[P_VAS] + g[VAS_G] * _read(RS, b, H, head, st[VAS_D], o + VAS, True)
+                          - g[KN_G] * _pos(phi - g[KN_O]) * rising)
+            u[mu[GLU]] = g[P_TRUNK] + _pos(pd) * load - g[SI_G] * trailing
+            u[mu[HAM]] = g[P_TRUNK] + _pos(pd) * load
+            u[mu[HFL]] = g[P_TRUNK] + _pos(-pd) * load + g[SI_G] * trailing
+        else:
+            u[mu[HFL]] = (s0 + g[HFL_G] * _pos(_read(RS, b, H, head, st[HFL_D], o + _NM + HFL, True) - g[HFL_O])
+                          - g[HH_G] * _pos(_read(RS, b, H, head, st[HH_D], o + _NM + HAM, True) - g[HH_O])
+                          + g[LEAN_G] * (RS.takeoff[b, s] - g[TR_O]))
+            u[mu[GLU]] = s0 + g[GLU_G] * _read(RS, b, H, head, st[GLU_D], o + GLU, True)
+            u[mu[HAM]] = s0 + g[HAM_G] * _read(RS, b, H, head, st[HAM_D], o + HAM, True)
+            u[mu[TA]] = ta
+            u[mu[SOL]] = s0
+            u[mu[GAS]] = s0
+            u[mu[VAS]] = s0
+    for m in range(u.shape[0]):
+        u[m] = min(max(u[m], 0.0), 1.0)
