@@ -10,13 +10,19 @@ import importlib
 import os
 import sys
 
-# One BLAS thread per process, set before numpy loads: worker processes are one per core, and a
-# multi-threaded BLAS spinning on a busy core costs more than the muscle stage's small products
-# gain from it (measured: 3x the CPU time of the muscle stage at B = 256 on 2 loaded cores).
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+from gaits.errors import MusclegaitError
 
-from gaits.errors import MusclegaitError  # noqa: E402
+# One BLAS thread per process: worker processes are one per core, and a multi-threaded BLAS
+# spinning on a busy core costs more than the NumPy engine's small products gain from it
+# (measured: 3x the CPU time of the muscle stage at B = 256 on 2 loaded cores). `main` sets them
+# (the command line's process and the workers it starts inherit them), not the import.
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def one_blas_thread() -> None:
+    """Before numpy loads (its BLAS reads these once): one thread, unless the user set one."""
+    for var in BLAS_THREADS:
+        os.environ.setdefault(var, "1")
 
 # subcommand -> (module under optimize.commands, one-line help)
 COMMANDS = {
@@ -61,6 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:                    # --help, or a usage error (printed, one line)

@@ -18,10 +18,7 @@ import os
 import sys
 import time
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):   # as optimize.cli
-    os.environ.setdefault(_var, "1")
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 DEFAULT = "experiments/fwalk_robust_cma.toml"
 
@@ -86,4 +83,9 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from threadpoolctl import threadpool_limits
+
+    from optimize.cli import one_blas_thread
+    one_blas_thread()                 # for the workers it starts, as the CLI
+    with threadpool_limits(1):        # numpy is loaded already: limit its BLAS here
+        sys.exit(main())

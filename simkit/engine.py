@@ -25,6 +25,7 @@ import numpy as np
 from gaits.errors import MusclegaitError
 from simkit import pipeline
 from simkit.data import Data
+from simkit.memory import keep_freed_memory
 from simkit.params import Params, turned
 
 from simkit.types import DEFAULT_ENGINE, ENGINES, check_engine  # noqa: F401  (re-exported)
@@ -50,6 +51,7 @@ class NumpySim:
 
     def __init__(self, model, params: Params, q: np.ndarray, qd: np.ndarray, t: float = 0.0,
                  targets: bool = False):
+        keep_freed_memory()                   # its batched temporaries: simkit.memory
         self.model = model
         self.data = pipeline.init(model, params, q, qd, t)
         self.params = turned(params, t)
