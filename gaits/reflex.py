@@ -123,3 +123,33 @@ def check_constant(name: str, value, where: str) -> None:
 def reflex_controller(base: Controller, table: dict, where: str = "controller.reflex") -> ReflexController:
     """A ReflexController from a gait file's `[controller.reflex]` table of constants."""
     return ReflexController(base).with_values(dict(table), where)
+
+
+def split_controller(data: dict, where: str = "controller") -> tuple[dict, dict | None]:
+    """A gait file's `[controller]` table without `kind` and `[controller.reflex]`, and the
+    reflex constants (None for a SimBiCon controller: kind absent or "simbicon")."""
+    data = dict(data)
+    kind = data.pop("kind", "simbicon")
+    table = data.pop("reflex", None)
+    if kind not in ("simbicon", "reflex"):
+        raise MusclegaitError(f"{where}.kind: must be simbicon or reflex (got {kind!r})")
+    if kind == "simbicon":
+        if table is not None:
+            raise MusclegaitError(f"{where}.reflex: constants of a reflex controller; set {where}.kind = \"reflex\"")
+        return data, None
+    if table is not None and not isinstance(table, dict):
+        raise MusclegaitError(f"{where}.reflex: must be a table of constants (got {table!r})")
+    flat = {}                                 # SOL.gain = 1.2 parses as {"SOL": {"gain": 1.2}}
+    for law, v in (table or {}).items():
+        if isinstance(v, dict):
+            flat.update({f"{law}.{k}": x for k, x in v.items()})
+        else:
+            flat[law] = v
+    return data, flat
+
+
+def controller_table(con: ReflexController) -> dict:
+    """What a gait file's `[controller]` gets beside the SimBiCon keys: kind and the constants
+    that differ from the defaults."""
+    changed = {n: v for (n, (d, _, _)), v in zip(CONSTANTS.items(), con.values) if v != d}
+    return {"kind": "reflex", **({"reflex": changed} if changed else {})}

@@ -12,11 +12,16 @@ ACTUATIONS = (TORQUE,) + MUSCLE_SETS
 
 def muscle_set(gait, actuation: str = TORQUE, joint_damping: float | None = None):
     """The muscle set of `actuation` on the gait's biped, None for torque actuation;
-    joint_damping (N m s/rad) replaces the set's passive viscosity of its muscle-driven joints."""
+    joint_damping (N m s/rad) replaces the set's passive viscosity of every muscle-driven joint
+    (the set's joint_damping and the entries that give their own)."""
     if actuation == TORQUE:
         return None
     mset = load_muscles(actuation, gait.biped)
-    return mset if joint_damping is None else dataclasses.replace(mset, joint_damping=joint_damping)
+    if joint_damping is None:
+        return mset
+    own = tuple(dataclasses.replace(a, damping=joint_damping) if a.mode == "muscle" and a.damping > 0 else a
+                for a in mset.actuation)              # entries with their own damping too
+    return dataclasses.replace(mset, joint_damping=joint_damping, actuation=own)
 
 
 def build_model(gait, muscles=None, dt: float = 0.0005, engine: str | None = None):

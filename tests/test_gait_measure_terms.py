@@ -76,3 +76,9 @@ def test_joint_damping_replaces_the_sets_in_every_model_the_run_builds():
     changed = model.damping != plain.damping
     assert changed.any() and (model.damping[changed] == 2.5).all()
     assert (plain.damping[changed] == 10.0).all()
+    # wang2012 gives each muscle-driven joint its own damping (10): replaced as well
+    setup = prepare(parse_experiment(text.replace("muscle-56-but-hips", "wang2012")))
+    _, model, mset = model_for(setup.spec)
+    assert {a.damping for a in mset.actuation if a.mode == "muscle"} == {2.5}
+    knees = [int(model.dof_index[model.joint_index(k), 0]) for k in ("lKnee", "rKnee")]
+    assert list(model.damping[knees]) == [2.5, 2.5]

@@ -211,3 +211,26 @@ def test_both_engines_run_it_and_agree(wang):
         np.testing.assert_allclose(b.trajectory["body_pos"], a.trajectory["body_pos"], rtol=0, atol=1e-9)
         assert np.array_equal(a.trajectory["stance"], b.trajectory["stance"])
     assert np.abs(ours[0].trajectory["excitation"] - ours[1].trajectory["excitation"]).max() > 0.01
+
+
+def test_a_gait_file_names_it_and_round_trips(tmp_path):
+    """`[controller] kind = "reflex"` with `[controller.reflex]` constants (quoted or as
+    sub-tables) reads as a ReflexController around the SimBiCon controller, and writes back."""
+    from gaits import toml_io
+    from gaits.schema import Gait
+    shipped = load_gait("gaits/bipv2/reflex-geyer2010.toml")
+    assert isinstance(shipped.controller, ReflexController)
+    assert shipped.controller.values == ReflexController(shipped.controller.base).values
+    text = (tmp_path / "g.toml")
+    g = Gait("x", shipped.biped, shipped.controller.with_values({"SOL.gain": 1.3, "TA.offset": 0.6}))
+    toml_io.write(g, text, biped_ref="bipV2")
+    assert toml_io.read_gait(text) == g
+    nested = text.read_text().replace('"SOL.gain" = 1.3', "SOL = { gain = 1.4 }")
+    text.write_text(nested)
+    assert toml_io.read_gait(text).controller.value("SOL.gain") == 1.4
+    text.write_text(nested.replace('kind = "reflex"', 'kind = "reflexes"'))
+    with pytest.raises(MusclegaitError, match="controller.kind: must be simbicon or reflex"):
+        toml_io.read_gait(text)
+    text.write_text(nested.replace("SOL = { gain = 1.4 }", "SOL = { gain = 1.4, delay = 3.0 }"))
+    with pytest.raises(MusclegaitError, match=r"SOL.delay: a delay must be in \[0, 0.1\] s"):
+        toml_io.read_gait(text)
