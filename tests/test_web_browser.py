@@ -1,10 +1,18 @@
 """`musclegait serve` in a real browser: Debian's headless Chromium driven by Playwright.
 
-One server process serves three files the test makes: a run with every channel group (muscles
-included), a run that logged no trajectories, and a run another process is still writing.
-Screenshots go to /tmp/web11-*.png.
+One server process serves four files the test makes: a run with every channel group (muscles
+included), a run that logged no trajectories, a run another process is still writing and a
+simulation (`musclegait simulate --out`'s file). Besides what the page shows, who may talk to
+it: a page from another origin, a foreign Host header, a websocket client with the wrong
+secret or writing server state. Screenshots go to /tmp/web11-*.png.
 """
+import asyncio
+import functools
+import http.client
+import http.server
 import io
+import json
+import threading
 import os
 import shutil
 import socket
@@ -17,6 +25,7 @@ import urllib.request
 import numpy as np
 import pytest
 
+from gaits.errors import MusclegaitError
 from storage import synthetic
 from storage.export import rotation_vectors
 from storage.reader import Run
@@ -30,6 +39,7 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not 
 LIVE_GROUPS = ["body_poses", "com", "contact"]
 WRITER = f"""
 import sys
+from gaits.errors import MusclegaitError
 from storage import synthetic
 from storage.writer import RunWriter
 g = synthetic.fake_geometry()
@@ -52,11 +62,25 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def write_simulation(path):
+    """A run file as `musclegait simulate --out` writes it: one rollout, fitness 0."""
+    from storage.writer import RunWriter
+    g, groups = synthetic.fake_geometry(), ["body_poses", "com", "contact"]
+    with RunWriter.create(path, experiment_text="# musclegait simulate fWalk\n", seed=0,
+                          geometry=g, param_names=[], term_names=[], groups=groups, rate_hz=50.0,
+                          meta={"command": "simulate", "gait": "fWalk"}) as w:
+        recs = synthetic.records(0, 1, g, groups, 50.0, n_params=0, term_names=[])
+        for r in recs:
+            r.fitness = 0.0
+        w.write_generation(0, recs)
+
+
 @pytest.fixture(scope="module")
 def served(tmp_path_factory):
     d = tmp_path_factory.mktemp("serve")
     synthetic.write_run(d / "muscles.h5", generations=2, per_generation=3)
     synthetic.write_run(d / "bare.h5", generations=1, per_generation=2, groups=[])
+    write_simulation(d / "sim.h5")
     live = d / "live.h5"
     writer = subprocess.Popen([sys.executable, "-c", WRITER, str(live)], text=True,
                               stdin=subprocess.PIPE, stdout=subprocess.PIPE)
@@ -66,14 +90,14 @@ def served(tmp_path_factory):
     log = open(d / "server.log", "w")
     server = subprocess.Popen(
         [sys.executable, "-m", "optimize.cli", "serve", str(d / "muscles.h5"), str(d / "bare.h5"),
-         str(live), "--port", str(port), "--poll", "0.3"],
+         str(live), str(d / "sim.h5"), "--port", str(port), "--poll", "0.3"],
         stdout=subprocess.PIPE, stderr=log, text=True, env=env)
     try:
         line = server.stdout.readline()
-        assert line.startswith("serving 3 run file(s) at http://127.0.0.1:"), \
+        assert line.startswith("serving 4 run file(s) at http://127.0.0.1:"), \
             line + (d / "server.log").read_text()
-        yield {"url": f"http://127.0.0.1:{port}/", "dir": d, "writer": writer,
-               "runs": [Run(d / "muscles.h5"), Run(d / "bare.h5"), Run(live)]}
+        yield {"url": f"http://127.0.0.1:{port}/", "port": port, "dir": d, "writer": writer,
+               "runs": [Run(d / "muscles.h5"), Run(d / "bare.h5"), Run(live), Run(d / "sim.h5")]}
     finally:
         server.terminate()
         writer.kill()
@@ -83,14 +107,25 @@ def served(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def page(served):
+def browser(served):
     with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
-        pg = browser.new_page(viewport={"width": 1600, "height": 1300})
-        pg.goto(served["url"])
-        pg.wait_for_selector("[data-testid=run_card]")
-        yield pg
-        browser.close()
+        b = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        yield b
+        b.close()
+
+
+def open_page(browser, url, width=1600, height=1300):
+    pg = browser.new_page(viewport={"width": width, "height": height})
+    pg.goto(url)
+    pg.wait_for_selector("[data-testid=run_card]")
+    return pg
+
+
+@pytest.fixture(scope="module")
+def page(served, browser):
+    pg = open_page(browser, served["url"])
+    yield pg
+    pg.close()
 
 
 def row_keys(page) -> set:
@@ -121,18 +156,35 @@ def card(page, name):
     return page.locator("[data-testid=run_card]", has_text=name)
 
 
+def readable(served):
+    """(position, run) of the served runs that still read (one test spoils bare.h5)."""
+    for n, run in enumerate(served["runs"]):
+        try:
+            run.meta
+        except MusclegaitError:
+            continue
+        yield n, run
+
+
 def expected_keys(served, failure=None) -> set:
-    return {f"{n}:{i}" for n, run in enumerate(served["runs"])
+    return {f"{n}:{i}" for n, run in readable(served)
             for i in run.rollouts(failure=failure)["id"]}
+
+
+def selected_key(page):
+    return page.eval_on_selector_all(
+        "[data-testid=rollouts] tr.bg-light-blue-lighten-4[data-key]",
+        "rows => rows.map(r => r.dataset.key)")
 
 
 def test_table_shows_every_rollout_sorted_and_filtered(served, page):
     want = expected_keys(served)
     wait_for(lambda: row_keys(page) == want, what=f"rows {sorted(want)}")
-    fitness = {f"{n}:{r['id']}": r["fitness"] for n, run in enumerate(served["runs"])
-               for r in run.rollouts()}
+    optimized = {f"{n}:{r['id']}": r["fitness"] for n, run in enumerate(served["runs"][:3])
+                 for r in run.rollouts()}
     first = page.locator("[data-testid=rollouts] tbody tr").first.get_attribute("data-key")
-    assert fitness[first] == min(fitness.values())
+    assert optimized[first] == min(optimized.values())       # not the simulation's fitness 0
+    assert shown_keys(page)[-1] == "3:0"                        # the simulation sorts last
     assert "no trajectories" in card(page, "bare.h5").inner_text()
     page.click("[data-testid=filter_fail]")
     page.locator(".v-overlay .v-list-item", has_text="com_drop").click()
@@ -197,6 +249,10 @@ def test_3d_view_is_not_blank_and_plays(served, page):
 def test_a_file_being_written_gains_a_generation(served, page):
     generations = card(page, "live.h5").locator("[data-testid=generations]")
     assert generations.inner_text() == "1"
+    # "live" only where a writer has the file open
+    assert page.inner_text("[data-testid=updated]").startswith("live: 1 being written")
+    assert card(page, "live.h5").locator("[data-testid=card_live]").count() == 1
+    assert page.locator("[data-testid=card_live]").count() == 1
     before = row_keys(page)
     served["writer"].stdin.write("\n")
     served["writer"].stdin.flush()
@@ -226,3 +282,274 @@ def test_a_run_without_trajectories_says_so_and_no_path_reaches_the_files(served
     page.wait_for_selector("[data-testid=run_error]:has-text('bare.h5: not an HDF5 file')")
     assert card(page, "muscles.h5").locator("[data-testid=run_error]").count() == 0
     assert not any(k.startswith("1:") for k in row_keys(page)) and "0:0" in row_keys(page)
+
+
+# ---- each tab its own view ---------------------------------------------------------------
+def test_each_tab_has_its_own_view(served, browser):
+    """A selection, filter, sort or play in one tab moves no other; a new tab opens on the
+    default rollout (the best of the first run), not where another tab is."""
+    default = f"0:{served['runs'][0].best_id()}"
+    a = open_page(browser, served["url"])
+    b = open_page(browser, served["url"])
+    try:
+        for pg in (a, b):
+            wait_for(lambda: selected_key(pg) == [default], what="the default selection")
+        other = next(k for k in sorted(expected_keys(served, failure="com_drop"))
+                     if k.startswith("0:") and k != default)     # still shown once a filters
+        a.click(f"[data-testid=rollouts] tr[data-key='{other}']")
+        a.wait_for_selector(f"text=Rollout muscles.h5 #{other.split(':')[1]}")
+        a.click("[data-testid=filter_fail]")
+        a.locator(".v-overlay .v-list-item", has_text="com_drop").click()
+        a.keyboard.press("Escape")
+        wait_for(lambda: row_keys(a) == expected_keys(served, failure="com_drop"),
+                 what="tab a filtered")
+        a.locator("[data-testid=rollouts] th", has_text="id").first.click()
+        a.get_by_role("tab", name="grf").click()
+        a.click("[data-testid=play]")
+        time.sleep(1.0)
+        assert selected_key(b) == [default] and row_keys(b) == expected_keys(served)
+        assert b.locator("[data-testid=plot_tabs] .v-tab--selected").inner_text() == "JOINTS"
+        assert "t = 0.00 s" in b.inner_text("[data-testid=frame_label]")
+        shown = shown_keys(b)                        # b still sorted by fitness
+        fitness = {f"{n}:{r['id']}": r["fitness"] for n, run in readable(served)
+                   for r in run.rollouts()}
+        assert [fitness[k] for k in shown[:-1]] == sorted(fitness[k] for k in shown[:-1])
+        b.click("[data-testid=rollouts] tr[data-key='3:0']")
+        b.wait_for_selector("text=Rollout sim.h5 #0")
+        c = open_page(browser, served["url"])
+        wait_for(lambda: selected_key(c) == [default], what="a new tab on the default")
+        assert selected_key(a) == [other]
+        assert a.locator(f"text=Rollout muscles.h5 #{other.split(':')[1]}").count() == 1
+        assert a.locator("[data-testid=plot_tabs] .v-tab--selected").inner_text() == "GRF"
+        c.close()
+    finally:
+        a.close()
+        b.close()
+
+
+# ---- the page itself: title, requests, compression, simulations, narrow screens -----------
+def test_title_no_failed_request_and_compressed_scripts(served, browser):
+    pg = browser.new_page(viewport={"width": 1600, "height": 1300})
+    responses = []
+    pg.on("response", lambda r: responses.append(r))
+    try:
+        pg.goto(served["url"])
+        pg.wait_for_selector("[data-testid=run_card]")
+        pg.wait_for_selector("[data-testid=scene] img")
+        assert pg.title().startswith("musclegait: muscles.h5, bare.h5")
+        failed = [(r.request.method, r.url, r.status) for r in responses if r.status >= 400]
+        assert failed == []                                  # no 405 POST /paraview/
+        scripts = [r for r in responses if r.url.endswith(".js")]
+        assert scripts and all(r.headers.get("content-encoding") == "gzip" for r in scripts), [
+            (r.url, r.headers.get("content-encoding")) for r in scripts]
+        big = max(scripts, key=lambda r: len(r.body()))        # plotly, 4.6 MB unpacked
+        assert int(big.headers["content-length"]) < 0.4 * len(big.body())
+    finally:
+        pg.close()
+
+
+def test_a_simulation_is_shown_apart(served, page):
+    sim = card(page, "sim.h5")
+    assert sim.locator("[data-testid=card_simulation]").count() == 1
+    assert "musclegait simulate fWalk: 1.00 s simulated" in sim.inner_text()
+    assert "best fitness" not in sim.inner_text()
+    names = page.evaluate("() => document.querySelector('[data-testid=convergence] "
+                          ".js-plotly-plot').data.map(t => t.name)")
+    assert not any(n.startswith("sim") for n in names) and "muscles best" in names
+    page.click("[data-testid=rollouts] tr[data-key='3:0']")
+    page.wait_for_selector("text=Rollout sim.h5 #0")
+    details = page.locator("[data-testid=details]")
+    assert "generation 1, index 0; fitness -" in details.inner_text()
+    assert details.locator("[data-testid=details_params]").count() == 0
+    assert details.locator("[data-testid=details_terms]").count() == 0
+
+
+OVERLAPS = """() => {
+  const g = document.querySelector('[data-testid=rollout_plot] .js-plotly-plot');
+  const plots = [...g.querySelectorAll('.draglayer .nsewdrag')].map(r => r.getBoundingClientRect());
+  const hit = (a, b) => a.left < b.right - 1 && b.left < a.right - 1 && a.top < b.bottom - 1
+    && b.top < a.bottom - 1;
+  const out = [];
+  g.querySelectorAll('.subplot').forEach((sp, i) => {
+    const own = [...sp.querySelectorAll('.ytick text')];
+    const m = /x(\\d*)y(\\d*)/.exec([...sp.classList].find(c => /^x\\d*y\\d*$/.test(c)));
+    const title = g.querySelector(`.g-y${m[2]}title text`);
+    for (const t of title ? [...own, title] : own) {
+      const box = t.getBoundingClientRect();
+      plots.forEach((p, j) => { if (j !== i && hit(box, p)) out.push([i, j, t.textContent]); });
+    }
+  });
+  return {panels: plots.length, overlaps: out};
+}"""
+
+
+def test_no_axis_label_overlaps_the_next_panel_at_800px(served, browser):
+    pg = open_page(browser, served["url"], width=800, height=1000)
+    try:
+        run = served["runs"][0]
+        pg.click(f"[data-testid=rollouts] tr[data-key='0:{run.best_id()}']")
+        for kind in ("torques", "joints", "grf"):
+            pg.get_by_role("tab", name=kind).click()
+            pg.wait_for_function("(k) => { const g = document.querySelector("
+                                 "'[data-testid=rollout_plot] .js-plotly-plot'); return g && "
+                                 "g.layout && g.layout.title && "
+                                 "String(g.layout.title.text).includes(k) }",
+                                 arg={"torques": "torques", "joints": "joint angles",
+                                      "grf": "ground reaction"}[kind])
+            time.sleep(0.3)
+            result = pg.evaluate(OVERLAPS)
+            assert result["panels"] >= 3 and result["overlaps"] == [], (kind, result)
+        pg.screenshot(path=SHOTS.format("800px"), full_page=True)
+    finally:
+        pg.close()
+
+
+# ---- who may talk to the server ----------------------------------------------------------
+WWW = os.path.join(os.path.dirname(__import__("trame_client").__file__), "module", "vue3-www")
+
+
+def test_a_cross_origin_page_can_neither_read_the_state_nor_change_the_template(served, page,
+                                                                                  browser):
+    """A page from another origin (here another port of 127.0.0.1) runs trame's own client
+    pointed at the served websocket: before, it read the whole state (146 kB) and set
+    trame__template_main to a template with script, for this tab and every fresh load."""
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=WWW)
+    handler.log_message = lambda *a: None
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    evil = browser.new_page()
+    try:
+        evil.goto(f"http://127.0.0.1:{httpd.server_address[1]}/index.html?sessionURL="
+                  f"ws://127.0.0.1:{served['port']}/ws")
+        time.sleep(3)
+        read = evil.evaluate("() => { const s = window.trame && window.trame.state; return "
+                             "s && s.get('cards') ? JSON.stringify(s.get('cards')) : null }")
+        assert read is None
+        evil.evaluate("""() => { const s = window.trame && window.trame.state; if (s) {
+            s.set('trame__template_main', "<div data-testid='pwned'>pwned</div>"); } }""")
+        # and a bare websocket from that origin never opens
+        opened = evil.evaluate(f"""() => new Promise(done => {{
+            const ws = new WebSocket('ws://127.0.0.1:{served['port']}/ws');
+            ws.onopen = () => done('open'); ws.onerror = () => done('refused');
+            setTimeout(() => done('timeout'), 5000); }})""")
+        assert opened == "refused"
+        time.sleep(1)
+        assert page.locator("[data-testid=pwned]").count() == 0
+        fresh = open_page(browser, served["url"])
+        assert fresh.locator("[data-testid=pwned]").count() == 0
+        fresh.close()
+    finally:
+        evil.close()
+        httpd.shutdown()
+
+
+def request(served, path, method="GET", body=None, **headers):
+    conn = http.client.HTTPConnection("127.0.0.1", served["port"], timeout=10)
+    conn.putrequest(method, path, skip_host=True, skip_accept_encoding=True)
+    for k, v in headers.items():
+        conn.putheader(k.replace("_", "-"), v)
+    conn.putheader("Content-Length", str(len(body or b"")))
+    conn.endheaders(body)
+    r = conn.getresponse()
+    out = (r.status, dict(r.getheaders()), r.read())
+    conn.close()
+    return out
+
+
+WS_UPGRADE = {"Upgrade": "websocket", "Connection": "Upgrade", "Sec-WebSocket-Version": "13",
+              "Sec-WebSocket-Key": "dGhlIHNhbXBsZSBub25jZQ=="}
+
+
+def test_a_foreign_host_is_refused_and_a_bare_ws_get_is_one_answer(served):
+    host = f"127.0.0.1:{served['port']}"
+    status, headers, _ = request(served, "/index.html", Host=host)
+    assert status == 200 and headers["X-Content-Type-Options"] == "nosniff"
+    assert "connect-src 'self'" in headers["Content-Security-Policy"]
+    # DNS rebinding: attacker.example resolved to 127.0.0.1; its page is same-origin to itself
+    evil = f"attacker.example:{served['port']}"
+    assert request(served, "/index.html", Host=evil)[0] == 403
+    assert request(served, "/ws", Host=evil, Origin=f"http://{evil}", **WS_UPGRADE)[0] == 403
+    assert request(served, "/paraview/", "POST", b"{}", Host=evil, Origin=f"http://{evil}")[
+        0] == 403
+    # the right host but another origin, or none
+    assert request(served, "/ws", Host=host, Origin="http://127.0.0.1:9000", **WS_UPGRADE)[
+        0] == 403
+    assert request(served, "/ws", Host=host, **WS_UPGRADE)[0] == 403
+    assert request(served, "/ws", Host=host, Origin=f"http://{host}", **WS_UPGRADE)[0] == 101
+    # a page URL that would point the trame client at another server
+    assert request(served, "/index.html?sessionURL=ws://attacker.example/ws", Host=host)[0] == 400
+    # GET /ws without an upgrade: one answer, no traceback in the log
+    status, _, body = request(served, "/ws", Host=host)
+    assert status == 400 and b"websocket" in body
+    time.sleep(0.3)
+    assert "Traceback" not in (served["dir"] / "server.log").read_text()
+
+
+def wslink(served, secret, calls, origin=None):
+    """Connect as a websocket client (wslink's protocol: msgpack, chunked), say hello with
+    `secret`, then make `calls` [(method, args)]; the replies (result or error), hello first."""
+    import aiohttp
+    import msgpack
+    from wslink.chunking import UnChunker, generate_chunks
+    origin = origin or f"http://127.0.0.1:{served['port']}"
+
+    async def run():
+        replies, unchunk = [], UnChunker()
+        unchunk.set_max_message_size(1 << 30)
+        async with aiohttp.ClientSession() as session:
+            async with session.ws_connect(f"ws://127.0.0.1:{served['port']}/ws",
+                                          origin=origin) as ws:
+                messages = [("system:c0:0", "wslink.hello", [{"secret": secret}])] + [
+                    (f"rpc:c0:{i + 1}", m, a) for i, (m, a) in enumerate(calls)]
+                for rpcid, method, args in messages:
+                    msg = msgpack.packb({"wslink": "1.0", "id": rpcid, "method": method,
+                                         "args": args, "kwargs": {}})
+                    for chunk in generate_chunks(msg, 0):
+                        await ws.send_bytes(chunk)
+                    while True:
+                        raw = await asyncio.wait_for(ws.receive(), 10)
+                        if raw.type != aiohttp.WSMsgType.BINARY:
+                            replies.append({"closed": raw.type.name})
+                            return replies
+                        reply = unchunk.process_chunk(raw.data)      # unpacked
+                        if reply is None:
+                            continue
+                        if reply.get("id") == rpcid:
+                            replies.append(reply.get("result", reply.get("error")))
+                            break
+                    if "error" in reply and method == "wslink.hello":
+                        return replies
+        return replies
+    out = {}                       # in a thread: Playwright's sync API runs a loop in this one
+    t = threading.Thread(target=lambda: out.setdefault("replies", asyncio.run(run())))
+    t.start()
+    t.join(60)
+    return out["replies"]
+
+
+def test_the_websocket_needs_the_servers_secret_and_may_not_write_state(served, browser):
+    host = f"127.0.0.1:{served['port']}"
+    status, headers, body = request(served, "/paraview/", "POST", b"{}", Host=host,
+                                    Origin=f"http://{host}")
+    session = json.loads(body)
+    assert status == 200 and headers["Cache-Control"] == "no-store"
+    assert session["sessionURL"] == "ws://USE_HOST/ws"
+    secret = session["secret"]
+    assert secret != "wslink-secret" and len(secret) >= 40
+    (hello,) = wslink(served, "wslink-secret", [("trame.state.get", [])])
+    assert hello["message"] == "Authentication failed"
+    template = "<div data-testid='pwned'><img src=x onerror=\"window.pwned=1\"></div>"
+    hello, write, life, exit_, got = wslink(served, secret, [
+        ("trame.state.update", [[{"key": "trame__template_main", "value": template}]]),
+        ("trame.lifecycle.update", ["server_ready"]),
+        ("application.exit", []),
+        ("trame.state.get", [])])
+    assert "clientID" in hello
+    assert write == {"refused": ["trame__template_main"]}
+    assert life == {"refused": "server_ready"}
+    assert exit_["message"] == "Unregistered method called"
+    assert "pwned" not in got["state"]["trame__template_main"]
+    fresh = open_page(browser, served["url"])
+    assert fresh.locator("[data-testid=pwned]").count() == 0
+    assert fresh.evaluate("() => window.pwned") is None
+    fresh.close()

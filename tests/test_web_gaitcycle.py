@@ -58,7 +58,7 @@ def test_missing_channels_give_a_one_line_message(tmp_path):
     synthetic.write_run(tmp_path / "poses.h5", generations=1, per_generation=2,
                         groups=["body_poses", "com"])
     run = Run(tmp_path / "poses.h5")
-    assert views.card(run)["tabs"] == ["gaitcycle"]
+    assert views.card(run)["tabs"] == ["joints", "gaitcycle"]     # joints from the body poses
     fig = views.rollout_figure(run, 0, "gaitcycle")
     message = fig["layout"]["meta"]["message"]
     assert fig["data"] == [] and "\n" not in message

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import errno
+import os
 import socket
 import sys
 
@@ -14,27 +15,40 @@ def add_arguments(parser) -> None:
     parser.add_argument("--host", default="127.0.0.1",
                         help="address to bind (default 127.0.0.1: this machine only; "
                              "reach it from elsewhere through an SSH tunnel)")
+    parser.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                        help="another name the page is reached by (a proxy's, a DNS name); "
+                             "requests naming any other Host are refused; repeatable")
     parser.add_argument("--poll", type=float, default=1.0, metavar="SECONDS",
                         help="how often live files are checked for new generations (default 1)")
 
 
 def run(args) -> int:
     from storage.reader import Run
+    from storage.web.guard import is_loopback
     if not args.poll > 0:
         raise MusclegaitError(f"--poll must be positive, got {args.poll}")
+    for p in args.runs:
+        if os.path.isdir(p):
+            raise MusclegaitError(f"{p} is a directory; serve takes run files (e.g. "
+                                  f"{os.path.join(p, '*.h5')})")
     runs = [Run(p) for p in args.runs]              # missing or foreign files: exit 2 here
     for r in runs:
         if "body_pos" not in r.meta["channels"]:
             what = "no trajectories" if not r.meta["channels"] else "no body poses"
             print(f"musclegait serve: note: {r.path} logged {what}; the page shows its "
                   "tables, convergence and what was logged", file=sys.stderr)
+    if not is_loopback(args.host):
+        print(f"musclegait serve: warning: --host {args.host} serves the page to the network: "
+              f"anyone who can reach port {args.port} can read these run files (there is no "
+              "login); prefer the default 127.0.0.1 and an SSH tunnel", file=sys.stderr)
     check_port(args.host, args.port)
     try:
         from storage.web.app import build
     except ModuleNotFoundError as exc:
         raise MusclegaitError(f"musclegait serve needs the web extra ({exc.name} is missing): "
                               "pip install 'musclegait[web]'") from None
-    server, _ = build([r.path for r in runs], poll_s=args.poll)
+    server, _ = build([r.path for r in runs], poll_s=args.poll, host=args.host,
+                      allow_hosts=args.allow_host)
     server.controller.on_server_ready.add(lambda **_: print(
         f"serving {len(runs)} run file(s) at http://{_url_host(args.host)}:{server.port}/ "
         "(Ctrl-C stops)", flush=True))
@@ -67,4 +81,7 @@ def check_port(host: str, port: int) -> None:
 
 
 def _url_host(host: str) -> str:
+    """The host of the page's address: a wildcard bind is reached by this machine's name."""
+    if host in ("0.0.0.0", "::", ""):
+        host = socket.gethostname()
     return f"[{host}]" if ":" in host else host

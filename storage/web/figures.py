@@ -2,7 +2,9 @@
 
 Panels become subplots on one grid whose x axes are linked (zooming one zooms all); curves of
 the same label share a legend entry (clicking it toggles them in every panel). plotly.js gives
-zoom, pan and hover values in the page.
+zoom, pan and hover values in the page. Only the first column carries y-axis titles (a panel
+whose unit differs from its row's first says it in its title): between columns there is room
+for tick labels only, even on an 800 px wide page.
 
 Besides `storage.plots.ROLLOUT_FIGURES`, the page has the "gaitcycle" panel (`gaitcycle_figure`):
 hip, knee and ankle over 0-100 % of the gait cycle, both sides, our strides' mean ± SD against
@@ -28,6 +30,7 @@ TAB10 = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e37
          "#7f7f7f", "#bcbd22", "#17becf")
 DASH = {"solid": "solid", "dashed": "dash", "dotted": "dot"}
 PANEL_HEIGHT, TITLE_PX, GAP_PX, BOTTOM_PX, XGAP = 230, 60, 58, 90, 0.06
+MAX_INTEGER_TICKS = 15
 
 
 def plotly_figure(figure: Figure) -> dict:
@@ -43,8 +46,14 @@ def plotly_figure(figure: Figure) -> dict:
               "legend": {"orientation": "h", "y": -55 / area, "yanchor": "top"},
               "annotations": [], "plot_bgcolor": "white"}
     data, in_legend = [], set()
+    row_unit = ""
     for p, panel in enumerate(figure.panels):
         row, col = divmod(p, ncols)
+        if col == 0:
+            row_unit = panel.ylabel
+        title = panel.title
+        if col and panel.ylabel and panel.ylabel != row_unit:
+            title = f"{title} ({panel.ylabel})" if title else panel.ylabel
         suffix = "" if p == 0 else str(p + 1)
         width = (1 - XGAP * (ncols - 1)) / ncols
         x0 = col * (width + XGAP)
@@ -53,16 +62,18 @@ def plotly_figure(figure: Figure) -> dict:
         layout[f"xaxis{suffix}"] = {
             "domain": [x0, x0 + width], "anchor": f"y{suffix}", "showgrid": True,
             "gridcolor": "#e5e5e5", "zeroline": False,
-            **({"matches": "x"} if p else {}), **({"dtick": 1} if figure.integer_x else {}),
+            **({"matches": "x"} if p else {}), **(_integer_ticks(panel) if figure.integer_x
+                                                   else {}),
             **({"title": {"text": figure.xlabel}} if p >= n - ncols else {})}
         layout[f"yaxis{suffix}"] = {
             "domain": [max(bottom, 0.0), min(top, 1.0)], "anchor": f"x{suffix}",
-            "title": {"text": panel.ylabel}, "gridcolor": "#e5e5e5", "zeroline": False,
+            **({"title": {"text": panel.ylabel}} if col == 0 else {}),
+            "gridcolor": "#e5e5e5", "zeroline": False,
             **({"type": "log"} if figure.log_y else {}),
             **({"range": list(panel.ylim)} if panel.ylim else {})}
-        if panel.title:
+        if title:
             layout["annotations"].append({
-                "text": f"<b>{panel.title}</b>", "showarrow": False, "xref": "paper",
+                "text": f"<b>{title}</b>", "showarrow": False, "xref": "paper",
                 "yref": "paper", "x": x0 + width / 2, "y": min(top, 1.0), "xanchor": "center",
                 "yanchor": "bottom"})
         for line in panel.lines:
@@ -160,6 +171,13 @@ def message_figure(title: str, message: str) -> dict:
         "plot_bgcolor": "white", "showlegend": False, "meta": {"message": message},
         "annotations": [{"text": message, "showarrow": False, "xref": "paper", "yref": "paper",
                          "x": 0.5, "y": 0.5, "xanchor": "center", "yanchor": "middle"}]}}
+
+
+def _integer_ticks(panel: Panel) -> dict:
+    """Whole-number ticks: every one up to MAX_INTEGER_TICKS values (generations), else
+    plotly's spacing (60 generations labelled one by one overlap), never a fraction."""
+    xs = {float(x) for line in panel.lines for x in np.asarray(line.x, float).ravel()}
+    return {"dtick": 1} if len(xs) <= MAX_INTEGER_TICKS else {"tickformat": "d"}
 
 
 def _rgba(hex_color: str, alpha: float) -> str:

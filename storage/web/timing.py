@@ -20,6 +20,9 @@ CHROMIUM = "/usr/bin/chromium"
 COUNT_IMAGES = """() => { window.__images = 0;
   const img = document.querySelector('[data-testid=scene] img'); new MutationObserver(() => window.__images++).observe(img,
   {attributes: true, attributeFilter: ['src']}); }"""
+ANY_PLOT_DRAWN = """() => {
+  const g = document.querySelector('[data-testid=rollout_plot] .js-plotly-plot');
+  return !!(g && g.querySelector('.scatterlayer path')) }"""
 PLOT_DRAWN = """(title) => {
   const g = document.querySelector('[data-testid=rollout_plot] .js-plotly-plot'); return !!(g && g.layout && g.layout.title && g.layout.title.text === title
   && g.querySelector('.scatterlayer path')) }"""
@@ -65,6 +68,8 @@ def in_browser(path: str, rollout_key: str, titles: dict, seconds: float = 3.0) 
             page.goto(f"http://127.0.0.1:{port}/")
             page.wait_for_selector("[data-testid=run_card]")
             out["page to run cards (s)"] = time.perf_counter() - t
+            page.wait_for_function(ANY_PLOT_DRAWN, timeout=60_000)     # the default rollout's
+            out["page to first plot (s)"] = time.perf_counter() - t
             page.click(f"[data-testid=rollouts] tr[data-key='{rollout_key}']")
             for kind, title in [*list(titles.items())[1:], *list(titles.items())[:1]]:
                 t = time.perf_counter()
