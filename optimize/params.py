@@ -6,6 +6,7 @@ read and write its parameters on a `Controller`:
     pd.<joint>.kp|kd                                PD gains (joint name or `root`)
     knot.<trajectory>.<component>.<k>               value of knot k of a target spline
     feedback.<trajectory>.<component>.cd|cv         balance feedback gains
+    state.<i>.duration                              FSM state i's duration T (s): the step time
     init.heading, init.<root_pos|root_vel|root_omega>.<x|y|z>   the start state
     muscle.<muscle>.fmax|l_opt|l_slack              a muscle's properties (muscle actuation)
     reflex.<law>.<constant>                         a reflex controller's constants
@@ -124,6 +125,22 @@ class FeedbackGroup:
         return _replace_components(con, new)
 
 
+class StateGroup:
+    """`state.<i>.duration`: FSM state i's duration T (s; the phase is t / T, so T sets the
+    step time and the cadence)."""
+    levels = ("state", "field")
+    on = "controller"
+
+    def index(self, con):
+        return {f"state.{st.index}.duration": ((i,), st.duration) for i, st in enumerate(con.states)}
+
+    def apply(self, con, changes):
+        states = list(con.states)
+        for (i,), value in changes:
+            states[i] = dataclasses.replace(states[i], duration=value)
+        return dataclasses.replace(con, states=tuple(states))
+
+
 class InitGroup:
     """`init.heading`, `init.<root_pos|root_vel|root_omega>.<x|y|z>`: the controller's start state."""
     levels = ("field", "axis")
@@ -184,8 +201,8 @@ class ReflexGroup:
         return con.with_values(dict(changes))
 
 
-GROUPS = {"pd": PDGroup(), "knot": KnotGroup(), "feedback": FeedbackGroup(), "init": InitGroup(),
-          "muscle": MuscleGroup(), "reflex": ReflexGroup()}
+GROUPS = {"pd": PDGroup(), "knot": KnotGroup(), "feedback": FeedbackGroup(), "state": StateGroup(),
+          "init": InitGroup(), "muscle": MuscleGroup(), "reflex": ReflexGroup()}
 NEEDS = {"muscles": "muscle actuation (the experiment's is torque)",
          "reflex": "a reflex controller (the gait's is SimBiCon's)"}
 

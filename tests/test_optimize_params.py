@@ -122,3 +122,20 @@ def test_other_states_and_ambiguous_axes_by_index(fwalk):
     twin = dataclasses.replace(traj, components=(traj.components[1], traj.components[1]))
     odd = dataclasses.replace(fwalk, states=(dataclasses.replace(fwalk.states[0], trajectories=(twin,)),))
     assert sorted(GROUPS["knot"].index(odd))[:2] == ["knot.SWING_Hip.0.0", "knot.SWING_Hip.0.1"]
+
+
+def test_state_durations_set_the_phase_rate(fwalk):
+    """`state.<i>.duration` writes the FSM state's T: in the first step the phase is t / T."""
+    import simkit
+    from gaits.library import load_gait
+    space = ParamSpace.build(fwalk, [ParamSpec("state.*.duration", (0.8, 1.3), "factor")])
+    assert space.names == [f"state.{s.index}.duration" for s in fwalk.states]
+    slow = space.controller(fwalk, space.x0 * 1.25)
+    assert [s.duration for s in slow.states] == [1.25 * s.duration for s in fwalk.states]
+    assert np.allclose(space.vector(slow), space.x0 * 1.25)
+    model = simkit.build(load_gait("fWalk"))
+    rec = simkit.Record(("controller",), 100.0)
+    for con in (fwalk, slow):
+        r, = simkit.rollout(model, [con], 0.1, record=rec)
+        T = con.states[con.start_state].duration
+        assert r.trajectory["phase"][-1] == pytest.approx(0.1 / T, rel=1e-6)
