@@ -1,13 +1,12 @@
 """The built-in bipeds and gaits, by name (case-insensitive) or by path to one of our TOML files."""
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 from gaits.builtin import BIPEDS, GAIT_DIR, GAITS, biped_path, gait_path
 from gaits.errors import FormatError, MusclegaitError
 from gaits.schema import Biped, Gait
-from gaits.toml_io import FORMATS, read_biped, read_gait
+from gaits.toml_io import FORMATS, load_toml, read_biped, read_gait
 
 __all__ = ["load_biped", "load_gait", "biped_of", "BIPEDS", "GAITS", "GAIT_DIR"]
 
@@ -32,13 +31,11 @@ def biped_of(name_or_path) -> Biped:
         return load_gait(text).biped
     path = Path(name_or_path)
     try:
-        with path.open("rb") as f:
-            kind = tomllib.load(f).get("format")
+        path.stat()
     except OSError as exc:
         raise MusclegaitError(f"{path}: not a built-in biped or gait ({', '.join(BIPEDS + GAITS)}), "
                               f"and cannot read it as a file: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise FormatError(path, None, None, f"not valid TOML: {exc}") from None
+    kind = load_toml(path).get("format")     # FormatError: unreadable, not UTF-8, not TOML
     if kind == FORMATS[Gait]:
         return read_gait(path).biped
     if kind == FORMATS[Biped]:

@@ -121,6 +121,17 @@ def check_against(mset: MuscleSet, biped: Biped, source) -> None:
     for a in mset.actuation:
         if a.joint not in joints:
             raise MusclegaitError(f"{source}: actuation: biped {biped.name!r} has no joint {a.joint!r}")
+    crossed = {j for m in mset.muscles for j in crossed_joints(biped, m)}
+    dofs = {"ball": 3, "universal": 2, "hinge": 1}
+    for j in biped.joints:
+        act = joint_actuation(mset, j.name)
+        if act.mode == "muscle" and j.name not in crossed and \
+                len(set(act.torque_dofs)) < dofs.get(j.type, 3):
+            why = "actuation" if any(a.joint == j.name for a in mset.actuation) else \
+                f'default = "{mset.default}"'
+            has = "the set has no muscles" if not mset.muscles else "no muscle of the set crosses it"
+            raise MusclegaitError(f"{source}: joint {j.name!r} is muscle-driven ({why}) but {has}: "
+                                  f"it would have no actuator; drive it by torque or add muscles")
 
 
 def joint_actuation(mset: MuscleSet, joint: str) -> JointActuation:

@@ -242,6 +242,12 @@ TENDON_MODELS = ("switching", "rigid")              # report §4.1.1 (Thelen-sty
 DISTRIBUTIONS = ("report", "static")   # how desired torques become desired muscle forces
 
 
+# s: the longest neural delay a muscle may have. A person's longest loop while walking, the
+# transcortical reflex, takes about 0.1 s (the shipped sets: 5-20 ms); and each muscle keeps a
+# ring buffer of delay/dt excitations per biped (0.1 s: 200 rows at dt 0.5 ms; 1e6 s: 2e9 rows)
+MAX_MUSCLE_DELAY = 0.1
+
+
 @dataclass(frozen=True)
 class ViaPoint:
     body: str

@@ -16,9 +16,11 @@ import warnings
 from pathlib import Path
 
 from gaits.errors import FormatError
-from gaits.schema import (STANCES, Biped, Body, Component, ConState, Controller, Feedback,
-                          GaitState, Joint, JointActuation, JointState, Muscle, MuscleSet, PDGain,
-                          Shape, Trajectory, ViaPoint, breadth_first, resolve_joint)
+from gaits.schema import (MAX_MUSCLE_DELAY, STANCES, Biped, Body, Component, ConState, Controller,
+                          Feedback, GaitState, Joint, JointActuation, JointState, Muscle,
+                          MuscleSet, PDGain, Shape, Trajectory, ViaPoint, breadth_first,
+                          resolve_joint)
+from gaits.toml_io import limits_problem, via_problem
 
 MAX_LINE = 195
 
@@ -305,8 +307,9 @@ def _read_muscle(r: _Lines, bodies: dict) -> Muscle:
             f[keys[kw]] = r.positive(kw, r.number(kw, args), kw)
         elif kw == "delay":
             f["delay"] = r.number(kw, args)
-            if f["delay"] < 0:
-                raise r.error(kw, "the delay must be >= 0")
+            if not 0 <= f["delay"] <= MAX_MUSCLE_DELAY:
+                raise r.error(kw, f"the delay must be in [0, {MAX_MUSCLE_DELAY:g}] s (longer than "
+                                  f"any neural loop of a walking person), got {f['delay']:g}")
         elif kw == "A_RigidBody":
             if body is not None:
                 raise r.error(kw, f"the via point on {body!r} has no position")
@@ -316,6 +319,9 @@ def _read_muscle(r: _Lines, bodies: dict) -> Muscle:
                 raise r.error(kw, "a via point position needs an A_RigidBody line before it")
             via.append(ViaPoint(body, r.numbers(kw, args, 3)))
             body = None
+            problem = via_problem(via[-2:], len(via) - 2)
+            if problem:
+                raise r.error(kw, problem)
         elif kw:
             raise r.unexpected(kw, "Muscle")
         else:
@@ -366,6 +372,9 @@ def _read_joint(r: _Lines, kw, args, bodies, parents) -> Joint:
             f["parent_pos" if k == "jointPPos" else "child_pos"] = r.numbers(k, a, 3)
         elif k == "jointLimits":
             f["limits"] = r.numbers(k, a, LIMIT_COUNTS[jtype])
+            problem = limits_problem(f["limits"])
+            if problem:
+                raise r.error(k, problem)
         elif k == "actuationType":
             mode = r.word(k, a, ACTUATION_TYPES)
         elif k:
@@ -415,6 +424,8 @@ def read_sbc(path, biped: Biped) -> Controller:
             states.append(_read_state(r, index, biped))
         elif kw in SETTINGS:
             settings[SETTINGS[kw]] = r.number(kw, args)
+            if kw == "stanceHipMaxVelocity" and settings[SETTINGS[kw]] < 0:
+                raise r.error(kw, f"must be >= 0 rad/s, got {args}")
         elif kw == "startAtState":                   # enters the state: applies its stance
             index = r.number(kw, args, kind=int)
             if not 0 <= index < len(states):
@@ -463,6 +474,9 @@ def _read_gains(r: _Lines, biped: Biped, gains: dict):
         v = r.numbers(name, rest, *((6,) if name == "root" else (1, 6)))
         if name != "root" and name not in {j.name for j in biped.joints}:
             raise r.error(name, f"biped {biped.name!r} has no joint named {name!r}")
+        if min(v) < 0:
+            raise r.error(name, f"gains, the torque limit and the scales must be >= 0, got {rest!r} "
+                                f"(a negative gain pushes away from the target)")
         if len(v) == 1:
             moi = biped.body(biped.joint(name).child).inertia
             gains[name] = PDGain(name, v[0], v[0] / 10, 10000.0, tuple(m / max(moi) for m in moi))
@@ -514,6 +528,9 @@ def _read_trajectory(r: _Lines, kw, args, biped: Biped) -> Trajectory:
         elif k == "strengthTrajectory":
             r.once(k, f, "strength")
             f["strength"] = _read_knots(r, k)
+            if any(v < 0 for _, v in f["strength"]):
+                raise r.error(k, "strengths must be >= 0 (a negative one turns the joint's "
+                                 "torque around)")
         elif k == "component":
             components.append(_read_component(r, k))
         elif k:
@@ -560,6 +577,10 @@ def _read_feedback(r: _Lines, kw) -> Feedback:
             r.skip(a)
     if "axis" not in f:
         raise r.error(kw, "the feedback has no feedbackProjectionAxis")
+    for lo, hi in (("dMin", "dMax"), ("vMin", "vMax")):
+        a, b = f.get(FEEDBACK_NUMBERS[lo], -math.inf), f.get(FEEDBACK_NUMBERS[hi], math.inf)
+        if a > b:
+            raise FormatError(r.path, r.n, kw, f"{lo} > {hi} ({a:g} > {b:g})")
     return Feedback(**f)
 
 
@@ -588,7 +609,11 @@ def read_rs(path, biped: Biped) -> GaitState:
               ("root velocity", 3), ("root angular velocity", 3)]
     layout += [(f"{name} {what}", k) for name in names
                for what, k in (("orientation", 4), ("angular velocity", 3))]
-    v = [r.numbers(what, args, k) for (what, k), (n, _, args) in zip(layout, r)]
+    v = []
+    for (what, k), (n, _, args) in zip(layout, r):
+        v.append(r.numbers(what, args, k))
+        if k == 4 and not any(v[-1]):
+            raise r.error(what, "a zero quaternion is no orientation")
     if len(v) < len(layout):
         found = max(0, (len(v) - 5) // 2)
         raise FormatError(r.path, r.n or None, None, f"the file ends after {found} joints; "

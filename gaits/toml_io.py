@@ -25,9 +25,10 @@ import tomli_w
 
 from gaits import builtin
 from gaits.errors import FormatError, MusclegaitError
-from gaits.schema import (ACTUATION_MODES, BIARTICULAR_MODES, DISTRIBUTIONS, JOINT_TYPES, SHAPE_KINDS, STANCES,
-                          TENDON_MODELS, Biped, Body, Component, ConState, Controller, Gait,
-                          GaitState, Joint, JointActuation, Muscle, MuscleSet, Shape, Trajectory,
+from gaits.schema import (ACTUATION_MODES, BIARTICULAR_MODES, DISTRIBUTIONS, JOINT_TYPES,
+                          MAX_MUSCLE_DELAY, SHAPE_KINDS, STANCES, TENDON_MODELS, Biped, Body,
+                          Component, ConState, Controller, Feedback, Gait, GaitState, Joint,
+                          JointActuation, Muscle, MuscleSet, PDGain, Shape, Trajectory,
                           breadth_first, resolve_joint)
 
 FORMATS = {Biped: "musclegait-biped/1", GaitState: "musclegait-state/1",
@@ -60,24 +61,54 @@ def read(path, cls):
 
 
 def load_toml(path) -> dict:
-    """The parsed TOML of `path`; FormatError when it cannot be read or is not TOML."""
+    """The parsed TOML of `path`; FormatError when it cannot be read, is not UTF-8 text or is
+    not TOML."""
     path = Path(path)
     try:
-        with path.open("rb") as f:
-            return tomllib.load(f)
-    except OSError as exc:
-        raise FormatError(path, None, None, f"cannot read the file: {exc.strerror}") from None
+        return tomllib.loads(read_text(path))
     except tomllib.TOMLDecodeError as exc:
         raise FormatError(path, None, None, f"not valid TOML: {exc}") from None
 
 
+def read_text(path) -> str:
+    """The text of a UTF-8 file (TOML files are UTF-8); FormatError when it cannot be read or
+    is not UTF-8 text, naming the first bad byte's line."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise FormatError(path, None, None, f"cannot read the file: {exc.strerror}") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise FormatError(path, line, None, f"not UTF-8 text (byte 0x{data[exc.start]:02x}); "
+                                            f"save the file as UTF-8") from None
+
+
 def parse(data: dict, cls, path):
-    """A `cls` document from parsed TOML `data` of file `path` (its `format` key checked)."""
+    """A `cls` document from parsed TOML `data` of file `path` (its `format` key checked). A
+    gait whose `[controller]` has kind = "reflex" gets a gaits.reflex.ReflexController around
+    the SimBiCon controller the rest of the table describes."""
     data = dict(data)
     kind = data.pop("format", None)
     if kind != FORMATS[cls]:
         raise FormatError(path, None, "format", f"expected {FORMATS[cls]!r}, got {kind!r}")
-    return _from_toml(cls, data, "", Path(path))
+    reflex = None
+    if cls is Gait and isinstance(data.get("controller"), dict):
+        from gaits.reflex import split_controller
+        try:
+            data["controller"], reflex = split_controller(data["controller"])
+        except MusclegaitError as exc:
+            raise FormatError(path, None, None, str(exc)) from None
+    out = _from_toml(cls, data, "", Path(path))
+    if reflex is not None:
+        from gaits.reflex import reflex_controller
+        try:
+            out = dataclasses.replace(out, controller=reflex_controller(out.controller, reflex))
+        except MusclegaitError as exc:
+            raise FormatError(path, None, None, str(exc)) from None
+    return out
 
 
 def from_toml(cls, data: dict, path) -> object:
@@ -88,7 +119,12 @@ def from_toml(cls, data: dict, path) -> object:
 def dumps(obj, *, header: str = "", biped_ref: str | None = None) -> str:
     """TOML text of a Biped, GaitState, Controller or Gait, after `header` as comment lines.
     A gait's biped is written as the reference `biped_ref` if given, else inline."""
-    data = {"format": FORMATS[type(obj)], **_to_toml(type(obj), obj)}
+    from gaits.reflex import ReflexController, controller_table
+    reflex = isinstance(obj, Gait) and isinstance(obj.controller, ReflexController)
+    plain = dataclasses.replace(obj, controller=obj.controller.base) if reflex else obj
+    data = {"format": FORMATS[type(obj)], **_to_toml(type(obj), plain)}
+    if reflex:
+        data["controller"] = {**controller_table(obj.controller), **data["controller"]}
     if biped_ref is not None:
         data["biped"] = biped_ref
     comments = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines())
@@ -241,13 +277,58 @@ def _check_body(b: Body):
         return "restitution", "must be in [0, 1]"
 
 
+def _zero(v) -> bool:
+    return not any(v)
+
+
 def _check_joint(j: Joint):
     if j.type not in JOINT_TYPES:
         return "type", f"expected one of {', '.join(JOINT_TYPES)}, got {j.type!r}"
     if len(j.axes) != AXIS_COUNT[j.type]:
         return "axes", f"a {j.type} joint has {AXIS_COUNT[j.type]} axes"
+    for i, axis in enumerate(j.axes):
+        if _zero(axis):
+            return f"axes[{i}]", f"joint {j.name!r}: a zero axis has no direction"
     if len(j.limits) not in (0, LIMIT_COUNT[j.type]):
         return "limits", f"a {j.type} joint has {LIMIT_COUNT[j.type]} limits (or none)"
+    problem = limits_problem(j.limits)
+    if problem:
+        return "limits", f"joint {j.name!r}: {problem}"
+
+
+def limits_problem(limits) -> str | None:
+    """The first (lo, hi) pair of joint limits with lo > hi, said in one line; else None."""
+    for i in range(0, len(limits) - 1, 2):
+        lo, hi = limits[i], limits[i + 1]
+        if lo > hi:
+            return f"the lower limit is above the upper one in pair {i // 2 + 1} ({lo:g} > {hi:g})"
+    return None
+
+
+def _check_state_value(g: GaitState):
+    if _zero(g.root_quat):
+        return "root_quat", "a zero quaternion is no orientation"
+    for name, js in g.joints:
+        if _zero(js.quat):
+            return f"joints.{name}.quat", "a zero quaternion is no orientation"
+
+
+def _check_pd(g: PDGain):
+    for key in ("kp", "kd", "max_torque"):
+        if getattr(g, key) < 0:
+            return key, f"joint {g.joint!r}: must be >= 0 (got {getattr(g, key):g}): a negative " \
+                        f"gain pushes away from the target"
+    if min(g.scale) < 0:
+        return "scale", f"joint {g.joint!r}: must be >= 0 per axis (got {list(g.scale)})"
+
+
+def _check_feedback(f: Feedback):
+    if _zero(f.axis):
+        return "axis", "a zero projection axis has no direction"
+    if f.d_min > f.d_max:
+        return "d_min", f"d_min > d_max ({f.d_min:g} > {f.d_max:g})"
+    if f.v_min > f.v_max:
+        return "v_min", f"v_min > v_max ({f.v_min:g} > {f.v_max:g})"
 
 
 def _check_biped(b: Biped):
@@ -280,6 +361,8 @@ def _check_knots(knots):
 
 
 def _check_component(c: Component):
+    if _zero(c.axis):
+        return "axis", "a zero rotation axis has no direction"
     if _check_knots(c.knots):
         return "knots", "phases must increase"
     if c.reverse_on not in (None, *STANCES):
@@ -289,6 +372,9 @@ def _check_component(c: Component):
 def _check_trajectory(t: Trajectory):
     if _check_knots(t.strength):
         return "strength", "phases must increase"
+    if any(v < 0 for _, v in t.strength):
+        return "strength", f"trajectory {t.joint!r}: strengths must be >= 0 (a negative one " \
+                           f"turns the joint's torque around)"
 
 
 def _check_state(s: ConState):
@@ -310,6 +396,8 @@ def _check_controller(c: Controller):
         return "start_state", f"no state {c.start_state}"
     if c.starting_stance not in STANCES:
         return "starting_stance", f"expected left or right, got {c.starting_stance!r}"
+    if c.stance_hip_max_velocity < 0:
+        return "stance_hip_max_velocity", f"must be >= 0 rad/s (got {c.stance_hip_max_velocity:g})"
 
 
 def _check_gait(g: Gait):
@@ -337,10 +425,25 @@ def _check_muscle(m: Muscle):
     for key in ("fmax", "l_opt", "l_slack"):
         if not getattr(m, key) > 0:
             return key, f"muscle {m.name!r}: must be > 0 (got {getattr(m, key)!r})"
-    if m.delay is not None and not m.delay >= 0:
-        return "delay", f"muscle {m.name!r}: must be >= 0"
+    if m.delay is not None and not 0 <= m.delay <= MAX_MUSCLE_DELAY:
+        return "delay", f"muscle {m.name!r}: must be in [0, {MAX_MUSCLE_DELAY:g}] s (got " \
+                        f"{m.delay:g}): longer than any neural loop of a walking person, and " \
+                        f"each muscle buffers delay/dt steps of excitation"
+    problem = via_problem(m.via)
+    if problem:
+        return "via", f"muscle {m.name!r}: {problem}"
     if m.fast_twitch is not None and not 0 <= m.fast_twitch <= 1:
         return "fast_twitch", f"muscle {m.name!r}: must be in [0, 1]"
+
+
+def via_problem(via, first: int = 0) -> str | None:
+    """Two consecutive via points at one place of one body (a segment of no length has no
+    direction: the path's force would be NaN), said in one line; else None. `first`: the
+    index of via[0] in its muscle."""
+    for i, (a, b) in enumerate(zip(via, via[1:]), first):
+        if a.body == b.body and a.pos == b.pos:
+            return f"via points {i} and {i + 1} coincide (on {a.body!r} at {list(a.pos)})"
+    return None
 
 
 def _check_actuation(a: JointActuation):
@@ -374,6 +477,7 @@ def _check_muscle_set(s: MuscleSet):
 
 
 CHECKS = {Shape: _check_shape, Body: _check_body, Joint: _check_joint, Biped: _check_biped,
+          GaitState: _check_state_value, PDGain: _check_pd, Feedback: _check_feedback,
           Component: _check_component, Trajectory: _check_trajectory, ConState: _check_state,
           Controller: _check_controller, Gait: _check_gait, Muscle: _check_muscle,
           JointActuation: _check_actuation, MuscleSet: _check_muscle_set}

@@ -18,7 +18,10 @@
 `load_experiment(path, overrides)` parses, applies `--set key.path=value` overrides (values are
 TOML: `--set driver.popsize=8`, `--set 'logging.groups=["com"]'`, bare words are strings) and
 validates everything that needs no gait; `ParamSpace.build` then checks the parameter names
-against the gait. Every problem is one `MusclegaitError` line naming the key.
+against the gait. Every problem is one `MusclegaitError` line naming the key. Sizes past which
+a run only wastes the machine are refused with their reason: popsize <= 10 000 (also after the
+restarts' doublings), at most 1 000 scenarios and 100 000 rollouts a generation, duration <=
+600 s, dt in [1e-5, 0.001] s (`simkit.build.MAX_DT`: the explicit step against the contact).
 """
 from __future__ import annotations
 
@@ -30,6 +33,7 @@ from pathlib import Path
 from gaits.errors import FormatError, MusclegaitError
 from optimize.failures import FAILURES, REQUIRED_FAILURES
 from optimize.objectives import OBJECTIVES
+from simkit.build import MAX_DT, MIN_DT
 from simkit.types import DEFAULT_ENGINE, ENGINES, check_engine
 from gaits.muscles import MUSCLE_SETS
 from optimize.params import ParamSpec
@@ -146,6 +150,22 @@ class _Table:
 
 # N m s/rad: the muscle sets ship 10; far beyond it the damper, not the muscles, moves the joints
 MAX_JOINT_DAMPING = 100.0
+# Sizes past which an experiment only wastes the machine. The driver holds a generation's
+# candidates and their rollouts' results in memory (popsize 10^7 took 7.7 GB before the first
+# rollout); CMA-ES's own default is 4 + 3 ln D (13 for 20 parameters), and IPOP/BIPOP restarts
+# double it per restart, up to popsize * 2^restarts.
+MAX_POPSIZE = 10_000
+# Every candidate runs under every scenario (at most optimize.scenarios.MAX_SCENARIOS of them)
+MAX_ROLLOUTS_PER_GENERATION = 100_000
+# s: a rollout is simulated and its log held in memory until its generation is written: ten
+# minutes of walking is 1.2 million steps at dt 0.5 ms (1e9 s would never end).
+MAX_DURATION = 600.0
+
+
+def _run_name(v: str) -> bool:
+    """A name that makes runs/<name>-<time>.h5 a file in runs/ (not elsewhere, not hidden)."""
+    return (0 < len(v) <= 200 and v.strip() == v and not v.startswith(".")
+            and not any(c in v for c in "/\\") and all(c.isprintable() for c in v))
 
 
 def _actuation(v: str) -> bool:
@@ -240,11 +260,17 @@ def _driver(t: _Table) -> DriverSettings:
     if stop.generations is None and stop.evaluations is None:
         raise s.error("generations", "give generations or evaluations (a limit on the run)")
     least = 2 if kind == "cma" else 1
-    settings = dict(kind=kind, stop=stop,
-                    popsize=t.get("popsize", int, 16, lambda v: v >= least, f"must be >= {least}"))
+    settings = dict(kind=kind, stop=stop, popsize=t.get(
+        "popsize", int, 16, lambda v: least <= v <= MAX_POPSIZE,
+        f"must be >= {least} and <= {MAX_POPSIZE} (a generation's candidates and rollouts are "
+        f"held in memory; CMA-ES's default is 4 + 3 ln D)"))
     if kind == "cma":
+        popsize = settings["popsize"]
+        grows = lambda v: 0 <= v < 64 and popsize * 2 ** v <= MAX_POPSIZE   # noqa: E731
         settings.update(sigma0=t.get("sigma0", float, 0.2, _positive, "must be positive"),
-                        restarts=t.get("restarts", int, 0, lambda v: v >= 0, "must be >= 0"),
+                        restarts=t.get("restarts", int, 0, grows,
+                                       f"must be >= 0, and each restart doubles the population: "
+                                       f"popsize {popsize} x 2^restarts must stay <= {MAX_POPSIZE}"),
                         restart_strategy=t.choice("restart_strategy", RESTART_STRATEGIES, "ipop"))
     t.finish()
     return DriverSettings(**settings)
@@ -314,12 +340,18 @@ def parse_experiment(text: str, source: str = "<experiment>", overrides=()) -> E
         text = header + tomli_w.dumps(data)
     t = _Table(data, "", source)
     fields = dict(
-        name=t.get("name", str, Path(source).stem),
+        name=t.get("name", str, Path(source).stem, _run_name,
+                   "must be a plain file name (not empty, no / or \\, no leading '.' or "
+                   "space): it names the run file, runs/<name>-<UTC time>.h5"),
         gait=t.get("gait", str),
         actuation=t.get("actuation", str, "torque", _actuation,
                         f"must be torque, a muscle set ({', '.join(MUSCLE_SETS)}) or a .toml file"),
-        duration=t.get("duration", float, 10.0, _positive, "must be positive"),
-        dt=t.get("dt", float, 0.0005, _positive, "must be positive"),
+        duration=t.get("duration", float, 10.0, lambda v: 0 < v <= MAX_DURATION,
+                       f"must be in (0, {MAX_DURATION:g}] s (ten minutes of walking: each rollout's "
+                       f"log is held in memory)"),
+        dt=t.get("dt", float, 0.0005, lambda v: MIN_DT <= v <= MAX_DT,
+                 f"must be in [{MIN_DT:g}, {MAX_DT:g}] s: the step is explicit, and against the "
+                 f"contact's stiffness the gaits diverge from 1 ms on (they walk up to 0.7 ms)"),
         engine=t.get("engine", str, DEFAULT_ENGINE, lambda v: v in ENGINES,
                      f"must be one of {', '.join(ENGINES)}"),
         joint_damping=t.get("joint_damping", float, None, lambda v: 0 <= v <= MAX_JOINT_DAMPING,
@@ -348,6 +380,11 @@ def _scenarios(t: _Table, fields: dict, source: str) -> tuple[tuple[Scenario, ..
             raise t.error("aggregate", "aggregates over scenarios: give [[scenarios]]")
         return (), Aggregate()
     scenarios = parse_scenarios(raw, source, fields["duration"], fields["seed"])
+    rollouts = fields["driver"].popsize * len(scenarios)
+    if rollouts > MAX_ROLLOUTS_PER_GENERATION:
+        raise t.error("scenarios", f"{fields['driver'].popsize} candidates x {len(scenarios)} "
+                                   f"scenarios = {rollouts} rollouts a generation, more than "
+                                   f"{MAX_ROLLOUTS_PER_GENERATION}: lower driver.popsize or the scenarios")
     if "target_speed" not in fields["objective"]:
         for s in scenarios:
             if s.target_speed is not None:
@@ -371,9 +408,15 @@ def load_experiment(path: str | Path | None, overrides=()) -> Experiment:
         return parse_experiment(DEFAULT_EXPERIMENT, "<default experiment: quickstart>", overrides)
     path = Path(path)
     try:
-        text = path.read_text()
+        data = path.read_bytes()
     except OSError as exc:
         raise MusclegaitError(f"{path}: cannot read the experiment file ({exc.strerror})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise FormatError(path, data.count(b"\n", 0, exc.start) + 1, None,
+                          f"not UTF-8 text (byte 0x{data[exc.start]:02x}); save the experiment "
+                          f"file as UTF-8") from None
     return parse_experiment(text, str(path), overrides)
 
 

@@ -39,6 +39,11 @@ from simkit.conditions import Conditions
 from simkit.forces import Push
 
 MAX_SLOPE_DEG = 30.0
+# Every candidate runs under every scenario (a generation is popsize x scenarios rollouts), and
+# every scenario is drawn and kept when the experiment is read: a `random` count of 10^7 took
+# 2 GB and never started. A thousand is far more than a robust optimization needs.
+MAX_SCENARIOS = 1_000
+SEED_LIMIT = 2**32             # seeds in [0, 2**32): NumPy's generators take no negative seed
 SCENARIO_KEYS = ("name", "pushes", "heading_deg", "turn", "slope_deg", "slope_direction_deg",
                  "friction", "target_speed", "noise")
 PUSH_KEYS = ("body", "force", "start", "duration", "phase")
@@ -143,9 +148,11 @@ class _Fixed:
             raise self.r.error(key, f"must be a body name (got {value!r})")
         return value
 
-    def integer(self, value, key):
+    def integer(self, value, key, check=None, why=""):
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.r.error(key, f"must be an integer (got {value!r})")
+        if check is not None and not check(value):
+            raise self.r.error(key, f"{why} (got {value!r})")
         return value
 
 
@@ -220,7 +227,9 @@ def _scenario(values: _Fixed, entry: dict, name: str, duration: float, seed_of_n
         std = (lambda v: v >= 0, "must be >= 0")
         noise = (values.number(n.get("q", 0.0), "noise.q", *std),
                  values.number(n.get("qd", 0.0), "noise.qd", *std),
-                 values.integer(n["seed"], "noise.seed") if "seed" in n else seed_of_noise())
+                 values.integer(n["seed"], "noise.seed", lambda v: 0 <= v < SEED_LIMIT,
+                                "must be in [0, 2**32) (it seeds NumPy's generator)")
+                 if "seed" in n else seed_of_noise())
     return Scenario(name, Conditions(tuple(pushes), heading, turn, math.radians(slope),
                                      math.radians(direction), friction, noise), speed)
 
@@ -240,13 +249,17 @@ def parse_scenarios(raw, source: str, duration: float, seed: int) -> tuple[Scena
         if not isinstance(name, str) or not name:
             raise r.error("name", f"must be a non-empty string (got {name!r})")
         if "random" not in entry:
+            if len(out) == MAX_SCENARIOS:
+                raise FormatError(source, None, "scenarios", f"more than {MAX_SCENARIOS} scenarios: "
+                                  f"every candidate runs under every one")
             noise_seed = np.random.SeedSequence([seed, i]).generate_state(1)[0]
             out.append(_scenario(_Fixed(r), entry, name, duration, lambda: int(noise_seed)))
             continue
         extra = sorted(set(entry) - {"name", "random"})
         if extra:
             raise r.error(extra[0], "put the conditions of generated scenarios in its `random` table")
-        out.extend(_generated(entry["random"], name, source, i, duration, seed))
+        out.extend(_generated(entry["random"], name, source, i, duration, seed,
+                              MAX_SCENARIOS - len(out)))
     if not out:
         raise FormatError(source, None, "scenarios", "an empty scenario set (give at least one)")
     names = [s.name for s in out]
@@ -256,15 +269,21 @@ def parse_scenarios(raw, source: str, duration: float, seed: int) -> tuple[Scena
     return tuple(out)
 
 
-def _generated(table, name: str, source: str, i: int, duration: float, seed: int) -> list[Scenario]:
+def _generated(table, name: str, source: str, i: int, duration: float, seed: int,
+               room: int = MAX_SCENARIOS) -> list[Scenario]:
+    """The `count` scenarios of a `random` table; `room`: how many more the set may take."""
     r = _Reader(source, f"scenarios[{i}].random.")
     table = r.table(table, "", SCENARIO_KEYS[1:] + ("count", "seed"))
     count = table.get("count")
-    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
-        raise r.error("count", f"must be an integer >= 1 (got {count!r})")
+    if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= MAX_SCENARIOS:
+        raise r.error("count", f"must be an integer in [1, {MAX_SCENARIOS}] (got {count!r}): every "
+                               f"candidate runs under every scenario")
+    if count > room:
+        raise r.error("count", f"{count} more scenarios make more than {MAX_SCENARIOS} in all: "
+                               f"every candidate runs under every scenario")
     own = table.get("seed", seed)
-    if isinstance(own, bool) or not isinstance(own, int) or own < 0:
-        raise r.error("seed", f"must be an integer >= 0 (got {own!r})")
+    if isinstance(own, bool) or not isinstance(own, int) or not 0 <= own < SEED_LIMIT:
+        raise r.error("seed", f"must be an integer in [0, 2**32) (got {own!r})")
     rng = np.random.default_rng([own, i])
     draw = _Drawn(r, rng)
     width = len(str(count - 1))

@@ -13,6 +13,13 @@ from simkit.types import (ACTUATION_CODES, BALL, HINGE, JOINT_CODES, MUSCLE, NQ_
                           ROOT_NQ, ROOT_NV, UNIVERSAL, JointSprings, Model, DEFAULT_ENGINE, check_engine)
 
 CORNER_RADIUS = 0.01        # radius of the spheres placed at the foot boxes' bottom corners
+# s: the time steps `build` takes. The step is explicit (semi-implicit Euler), so it must resolve
+# the stiffest motion: the foot's contact spheres (Hunt-Crossley, ~1.5e5 N/m and up to 3000 N s/m
+# of friction damping each) under the 0.2 kg toes, and SimBiCon's PD damping on light bodies.
+# Measured on the seven bipV2 gaits (10 s, compiled engine): all walk up to dt = 0.7 ms, three
+# fail at 0.8 ms, fWalk and fJog diverge within 0.2 s from 1 ms on. Below 10 us a 10 s
+# rollout is a million steps for no gain in accuracy.
+MIN_DT, MAX_DT = 1e-5, 0.001
 
 
 def _unit(v) -> np.ndarray:
@@ -66,6 +73,9 @@ def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float | None = 
     `simkit.engine.DEFAULT_ENGINE`).
     """
     engine = check_engine(DEFAULT_ENGINE if engine is None else engine)
+    if not MIN_DT <= dt <= MAX_DT:
+        raise MusclegaitError(f"dt = {dt:g} s: must be in [{MIN_DT:g}, {MAX_DT:g}] s (the explicit "
+                              f"step against the contact's stiffness: the gaits diverge from 1 ms on)")
     biped = source.biped if isinstance(source, Gait) else source
     for b in biped.bodies:
         if not (b.mass > 0 and all(i > 0 for i in b.inertia)):
@@ -136,6 +146,11 @@ def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float | None = 
         iq += NQ_OF[t]
         iv += NV_OF[t]
     nq, nv = iq, iv
+    bad = np.argwhere(limit_lo > limit_hi)
+    if len(bad):                    # a ball's second stop pair is (minSwing2, maxSwing1), §8.1
+        k, slot = bad[0]
+        raise MusclegaitError(f"joint {joints[k].name!r}: its lower limit is above its upper one "
+                              f"on DOF {slot} ({limit_lo[k, slot]:g} > {limit_hi[k, slot]:g})")
 
     q_ref = np.zeros(nq)
     q_ref[:3] = biped.root_position
@@ -178,6 +193,10 @@ def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float | None = 
         joint_mode=joint_mode, springs=springs, engine=engine,
     )
     if muscles is None or not muscles.muscles:     # a set may only assign joint modes
+        driven = [n for n, mode in zip(model.joint_names, joint_mode) if mode == MUSCLE]
+        if driven:
+            raise MusclegaitError(f"muscle set {muscles.name!r} has no muscles, but joint "
+                                  f"{driven[0]!r} is muscle-driven: it would have no actuator")
         return model
     return _with_muscles(model, muscles, muscle_options or {})
 
@@ -215,6 +234,16 @@ def _check_dofs_covered(model: Model, set_name: str) -> None:
     from simkit.muscle import crossing_arms, generalized_arms, muscle_paths
     kin = forward_kinematics(model, model.q_ref[None], np.zeros((1, model.nv)))
     mm = model.muscles
+    world = kin.pos[0, mm.point_body] + np.einsum("pij,pj->pi", kin.R[0, mm.point_body],
+                                                  mm.point_pos)
+    short = np.linalg.norm(world[mm.seg_b] - world[mm.seg_a], axis=1) < 1e-9
+    if short.any():                 # e.g. both at one joint centre: no length at any pose
+        s = int(np.flatnonzero(short)[0])
+        m = mm.names[mm.seg_muscle[s]]
+        i = s - int(mm.seg_start[mm.seg_muscle[s]])
+        raise MusclegaitError(f"muscle set {set_name!r}: muscle {m!r}: via points {i} and {i + 1} "
+                              f"coincide at the reference pose (a segment of no length has no "
+                              f"direction)")
     reach = np.abs(generalized_arms(model, mm, kin, crossing_arms(mm, kin, muscle_paths(mm, kin)))[0]).max(0)
     for k, name in enumerate(model.joint_names):
         if model.joint_mode[k] != MUSCLE:

@@ -120,6 +120,7 @@ def test_rbs_ball_joint_nine_number_form(tmp_path):
     ("\tposition 0 1 0", "\troot pelvis", "root", "unexpected inside A_RigidBody"),
     ("\tposition 0 1 0", "\torientation 1 0 1 0", "orientation", "not supported"),
     ("\tname lLeg\n", "\tname lLeg\n\tsoftBody\n", "softBody", "unexpected"),
+    ("jointLimits -1 1", "jointLimits 1 -1", "jointLimits", "lower limit is above the upper one"),
 ])
 def test_rbs_errors_name_line_and_keyword(tmp_path, old, new, item, problem):
     assert old in MINI_RBS
@@ -302,6 +303,10 @@ def test_sbc_finds_the_state_relative_to_itself(tmp_path, bip):
     ("time0.6", "time -1", "time", "must be > 0"),
     ("loadCharacterState ../somewhere/else/state.rs", "loadCharacterState nowhere.rs",
      "loadCharacterState", "cannot find 'nowhere.rs'"),
+    ("lHip\t300 30 10000 1 0.66 1", "lHip\t-300 30 10000 1 0.66 1", "lHip", "must be >= 0"),
+    ("lHip\t300 30 10000 1 0.66 1", "lHip\t300 -30 10000 1 0.66 1", "lHip", "must be >= 0"),
+    ("lKnee 100", "lKnee -100", "lKnee", "must be >= 0"),
+    ("stanceHipMaxVelocity 3", "stanceHipMaxVelocity -3", "stanceHipMaxVelocity", "must be >= 0"),
 ])
 def test_sbc_errors_name_line_and_keyword(sbc_dir, bip, old, new, item, problem):
     assert old in MINI_SBC
@@ -350,3 +355,53 @@ def test_rs_errors(tmp_path, bip):
     assert "more lines than the 14 joints" in e.problem and e.line == 6 + 2 * 14 + 1
     e = fails(read_rs, write(tmp_path, "bad.rs", rs_text(14).replace("0 0 1\n", "0 0\n")), bip)
     assert (e.line, e.item) == (5, "root velocity") and "expected 3 numbers, got 2" in e.problem
+
+
+def test_sbc_feedback_bounds_in_order(sbc_dir, bip):
+    text = MINI_SBC.replace("\t\t\t\tdMax 0.5", "\t\t\t\tdMin 1\n\t\t\t\tdMax 0.5")
+    e = fails(read_sbc, write(sbc_dir, "bad.sbc", text), bip)
+    assert (e.line, e.item) == (line_of(text, "/feedback"), "feedback")
+    assert "dMin > dMax (1 > 0.5)" in e.problem
+
+
+def test_sbc_negative_strengths_are_refused(sbc_dir, bip):
+    text = MINI_SBC.replace("\t\t\t0 1\n", "\t\t\t0 -1\n", 1)
+    e = fails(read_sbc, write(sbc_dir, "bad.sbc", text), bip)
+    assert (e.line, e.item) == (line_of(text, "/strengthTrajectory"), "strengthTrajectory")
+    assert "strengths must be >= 0" in e.problem
+
+
+def test_rs_zero_quaternions_are_refused(tmp_path, bip):
+    e = fails(read_rs, write(tmp_path, "root.rs", rs_text(14).replace("1 0 0 0\n", "0 0 0 0\n", 1)), bip)
+    assert (e.line, e.item) == (4, "root orientation") and "zero quaternion" in e.problem
+    text = rs_text(14).replace("0 0 0\n1 0 0 0\n0 0 0\n1 0 0 0", "0 0 0\n1 0 0 0\n0 0 0\n0 0 0 0", 1)
+    e = fails(read_rs, write(tmp_path, "joint.rs", text), bip)
+    assert (e.line, e.item) == (9, "lHip orientation") and "zero quaternion" in e.problem
+
+
+MUSCLE = """\tMuscle
+\t\tname lHam
+\t\tmaxForce 1000
+\t\toptimalLength 0.1
+\t\tslackLength 0.2
+\t\tA_RigidBody pelvis
+\t\tposition 0.1 -0.1 -0.05
+\t\tA_RigidBody lLeg
+\t\tposition 0 0.1 -0.05
+\t\tdelay 0.005
+\t/Muscle
+/ArticulatedFigure
+"""
+
+
+@pytest.mark.parametrize("old, new, item, problem", [
+    ("delay 0.005", "delay 1e6", "delay", "must be in [0, 0.1] s"),
+    ("\t\tA_RigidBody lLeg\n", "\t\tA_RigidBody pelvis\n\t\tposition 0.1 -0.1 -0.05\n\t\tA_RigidBody lLeg\n",
+     "position", "via points 0 and 1 coincide (on 'pelvis'"),
+])
+def test_rbs_muscle_blocks_refuse_what_cannot_run(tmp_path, old, new, item, problem):
+    from gaits.simbicon import read_rbs_muscles
+    good = MINI_RBS.replace("/ArticulatedFigure\n", MUSCLE)
+    assert read_rbs_muscles(write(tmp_path, "ok.rbs", good)).muscles[0].delay == 0.005
+    e = fails(read_rbs_muscles, write(tmp_path, "bad.rbs", good.replace(old, new, 1)))
+    assert e.item == item and problem in e.problem

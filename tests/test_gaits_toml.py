@@ -130,6 +130,25 @@ C, S0, T = "controller", ("controller", "states", 0), ("controller", "states", 0
      "controller.states[0].trajectories[0].components[1].knots[0][1]", "finite"),
     (lambda d: put(d, (C, "start", "root_vel", 2), float("nan")), "controller.start.root_vel[2]",
      "finite"),
+    # values that read but make no controller (issue 24 §3)
+    (lambda d: put(d, (C, "pd", 2, "kp"), -300.0), "controller.pd[2].kp", "must be >= 0"),
+    (lambda d: put(d, (C, "pd", 2, "kd"), -30.0), "controller.pd[2].kd", "must be >= 0"),
+    (lambda d: put(d, (C, "pd", 2, "max_torque"), -1.0), "controller.pd[2].max_torque", "must be >= 0"),
+    (lambda d: put(d, (C, "pd", 2, "scale"), [1.0, -0.66, 1.0]), "controller.pd[2].scale", "must be >= 0"),
+    (lambda d: put(d, (C, "start", "root_quat"), [0.0, 0.0, 0.0, 0.0]), "controller.start.root_quat",
+     "a zero quaternion"),
+    (lambda d: put(d, (C, "start", "joints", "lKnee", "quat"), [0.0, 0.0, 0.0, 0.0]),
+     "controller.start.joints.lKnee.quat", "a zero quaternion"),
+    (lambda d: put(d, (*T, 0, "components", 1, "axis"), [0.0, 0.0, 0.0]),
+     "controller.states[0].trajectories[0].components[1].axis", "a zero rotation axis"),
+    (lambda d: put(d, (*T, 1, "components", 1, "feedback", "axis"), [0.0, 0.0, 0.0]),
+     "controller.states[0].trajectories[1].components[1].feedback.axis", "a zero projection axis"),
+    (lambda d: put(d, (*T, 1, "components", 1, "feedback", "d_min"), 2000.0),
+     "controller.states[0].trajectories[1].components[1].feedback.d_min", "d_min > d_max"),
+    (lambda d: put(d, (C, "stance_hip_max_velocity"), -4.0), "controller.stance_hip_max_velocity",
+     "must be >= 0"),
+    (lambda d: put(d, (*T, 5, "strength"), [[0.0, 1.0], [0.5, -0.2]]),
+     "controller.states[0].trajectories[5].strength", "strengths must be >= 0"),
 ])
 def test_bad_gait_documents(tmp_path, change, key, problem):
     data = fwalk_doc()
@@ -159,6 +178,10 @@ def test_bad_gait_documents(tmp_path, change, key, problem):
     (lambda d: put(d, ("root_position", 1), float("nan")), "root_position[1]", "finite"),
     (lambda d: d.update(armature=-0.005), "armature", "must be >= 0"),
     (lambda d: d.update(armature=float("inf")), "armature", "finite"),
+    (lambda d: put(d, ("joints", 1, "limits", 0), 2.0), "joints[1].limits",
+     "lower limit is above the upper one in pair 1 (2 > 1.9)"),
+    (lambda d: put(d, ("joints", 6, "limits"), [2.5, 0.0]), "joints[6].limits", "(2.5 > 0)"),
+    (lambda d: put(d, ("joints", 6, "axes", 0), [0.0, 0.0, 0.0]), "joints[6].axes[0]", "a zero axis"),
 ])
 def test_bad_biped_documents(tmp_path, change, key, problem):
     data = biped_doc()

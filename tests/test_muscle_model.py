@@ -162,6 +162,37 @@ def test_shipped_sets_equal_a_fresh_design(tmp_path, monkeypatch):
                                  / "muscles" / f.name).read_text(), f.name
 
 
+@pytest.mark.skipif(__import__("platform").machine() not in ("x86_64", "AMD64"),
+                    reason="OPENBLAS_CORETYPE names x86-64 kernels")
+@pytest.mark.parametrize("coretype", ["Sandybridge", "Prescott"])
+def test_the_design_does_not_depend_on_the_cpus_blas_kernel(tmp_path, coretype):
+    """A fresh design under another OpenBLAS kernel (as another CPU gets) writes the shipped
+    files byte for byte: before, Prescott's kernel rounded the start state's dot products
+    otherwise and the 10 s walk amplified that into 6 Fmax 10 N off."""
+    import os
+    import subprocess
+    import sys
+    from simkit.muscle import design
+    code = ("import sys; from pathlib import Path; from simkit.muscle import design; "
+            "design.OUT = Path(sys.argv[1]); design.main()")
+    env = dict(os.environ, OPENBLAS_CORETYPE=coretype)
+    subprocess.run([sys.executable, "-c", code, str(tmp_path)], check=True, env=env,
+                   capture_output=True, cwd=design.Path(design.__file__).parents[2])
+    shipped = design.Path(design.__file__).parents[2] / "gaits" / "bipv2" / "muscles"
+    written = sorted(tmp_path.glob("*.toml"))
+    assert len(written) == 6
+    for f in written:
+        assert f.read_text() == (shipped / f.name).read_text(), f"{coretype}: {f.name}"
+
+
+def test_the_designs_start_state_is_the_rollouts_to_rounding():
+    from simkit.muscle.design import _start_state
+    from simkit.state import from_gait_state
+    model = simkit.build(GAIT)
+    ours, theirs = _start_state(model, GAIT), from_gait_state(model, GAIT.controller.start)
+    assert np.abs(ours.q - theirs.q).max() < 1e-15 and np.abs(ours.qd - theirs.qd).max() < 1e-15
+
+
 def test_muscle_params_from_sets_follow_the_model_order():
     mset = load_muscles("elbow-pair", GAIT.biped)
     model = simkit.build(GAIT, muscles=mset)

@@ -92,7 +92,8 @@ NOT_FINITE = [            # TOML has nan and inf: every number read from an expe
     ["failures.com_drop.ratio=nan"], ["failures.heading.max_deviation_deg=inf"],
     ["logging.rate_hz=inf"],
 ]
-NEGATIVE = [(["duration=-1.0"], "duration: must be positive"), (["dt=-0.0005"], "dt: must be positive"),
+NEGATIVE = [(["duration=-1.0"], r"duration: must be in \(0, 600\] s"),
+            (["dt=-0.0005"], r"dt: must be in \[1e-05, 0.001\] s"),
             (["logging.rate_hz=-50.0"], "logging.rate_hz: must be positive"),
             (["parameters.0.precision=-1.0"], "precision: must be >= 0")]
 

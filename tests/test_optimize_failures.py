@@ -198,3 +198,43 @@ def test_a_nan_rollout_fails_as_diverged():
     fine = SimpleNamespace(terms={"feedback_torque": 12.5}, failure="", failure_time=np.nan,
                            duration=10.0, trajectory=None)
     assert score(fine, s, 0.1).fitness == 12.5 and score(fine, s, 0.1).failure == ""
+
+
+def test_fwalks_early_leg_crossing_is_its_swing_leg_passing_through_the_stance_leg():
+    """Issue 24 §5: on a 3° slope falling to its left (or under 0.02 rad of start-state noise)
+    fWalk's own gains fail `leg_crossing` about 0.3 s in. That is the gait, not the criterion:
+    the feet start 10.6 cm apart (CoM to CoM, lateral), and on flat ground the swing foot
+    passes the stance foot at 0.32 s only 7 cm apart (the boxes are 5 cm wide: 2 cm of
+    clearance). The slope's sideways drift makes SIMBICON's coronal feedback place the swing
+    foot further in, so it passes through the stance foot: the leg capsules interpenetrate
+    more than self_collision's 2 cm before the feet's order flips (and by 6 cm when it does).
+    Without leg-leg contact in the simulator the biped walks on, but not physically."""
+    import math
+    import simkit
+    from gaits.library import load_gait
+    from simkit.conditions import Conditions
+    gait = load_gait("fWalk")
+    model = build(gait)
+    (left, _), (right, _) = model.foot_bodies
+    record = simkit.Record(groups=("body_poses",), rate_hz=200)
+
+    def run(failure, conditions):
+        monitors = make_monitors({failure: FAILURES[failure].settings}, model)
+        r = simkit.rollout(model, [gait.controller], 0.5, monitors=monitors, record=record,
+                           conditions=[conditions])[0]
+        tr = r.trajectory
+        heading = 2 * np.arctan2(tr["body_quat"][:, 0, 2], tr["body_quat"][:, 0, 0])
+        offset = tr["body_pos"][:, left] - tr["body_pos"][:, right]
+        lateral = offset[:, 0] * np.cos(heading) - offset[:, 2] * np.sin(heading)
+        return r, tr["time"], lateral
+
+    flat, t, lateral = run("leg_crossing", Conditions())
+    assert not flat.failure and lateral[0] == pytest.approx(0.106, abs=1e-3)
+    k = int(np.argmin(lateral))
+    assert t[k] == pytest.approx(0.325, abs=0.02) and lateral[k] == pytest.approx(0.070, abs=3e-3)
+    side = Conditions(slope=math.radians(3.0), slope_direction=math.radians(270.0))
+    crossed, t, lateral = run("leg_crossing", side)
+    assert lateral[0] > 0.1                                     # not feet that start close
+    assert crossed.failure == "leg_crossing" and 0.28 <= crossed.failure_time <= 0.35
+    collided, _, _ = run("self_collision", side)
+    assert collided.failure == "self_collision" and collided.failure_time < crossed.failure_time

@@ -284,7 +284,7 @@ def test_bad_scenarios_are_one_line_exit_2_and_write_nothing(tmp_path, capsys, l
 @pytest.mark.parametrize("edit, message", [
     (lambda t: t.split("[[scenarios]]")[0] + "scenarios = []\n", "an empty scenario set"),
     (lambda t: t.replace('{ kind = "cvar", fraction = 0.5 }', '"median"'), "unknown aggregator 'median'"),
-    (lambda t: t.replace("count = 2", "count = 0"), "count: must be an integer >= 1"),
+    (lambda t: t.replace("count = 2", "count = 0"), "count: must be an integer in [1, 1000]"),
     (lambda t: t.replace("slope_deg = [-3, 3]", "slope_deg = [3, -3]"), "lo > hi"),
     (lambda t: t.replace("slope_deg = [-3, 3]", "slope_deg = [-3, 45]"), "must be within ±30°"),
 ])

@@ -147,10 +147,16 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     tau = mat_t_vec(r[1], np.minimum(np.maximum(tau, val_t.neg_lim), val_t.lim))   # (3, B, R) world
 
     # 6. root make-up torque M = -τ_root - Σ τ_(children of the root) through the hips
-    # (SimBiCon notes §4.7), in hip-first layout (2, 3, B) [lHip, rHip]
-    g = tau.reshape(-1).take(bat.make_up)                            # (6, 3, B), hips last
-    m = g[0:2] + g[2:4]
-    m = m[0] + m[1]                                                   # -M
+    # (SimBiCon notes §4.7), for any number of root children; the hips are the last two rows
+    g = tau.reshape(-1).take(bat.make_up)                            # (1 + nrc + 2, 3, B)
+    n = len(g) - 2                                                    # the root row + its children
+    if n == 4:                            # bipV2's three children: the compiled engine's order
+        m = g[0:2] + g[2:4]
+        m = m[0] + m[1]                                               # -M
+    else:                                 # the root row, then each child in turn (as compiled)
+        m = g[0]
+        for i in range(1, n):
+            m = m + g[i]
     if val_t.predictive:
         pred = np.zeros((3, B))
         pred[2] = params.root_predictive_torque_scale * GRAVITY * dv[0, :, 0]
@@ -161,7 +167,7 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     has = np.abs(total) >= ZERO_TOL              # else no contact: no make-up torque
     ratio = np.where(st[0], fy[:, 0], fy[:, 1]) / np.where(has, total, 1.0)
     s_root = np.where(has & (ratio >= 0.0), np.minimum(np.maximum(s_root, 0.0), 1.0), 0.0)
-    tau_h = g[4:] - m * (np.where(st, ratio, 1.0 - ratio) * s_root)[:, None]
+    tau_h = g[n:] - m * (np.where(st, ratio, 1.0 - ratio) * s_root)[:, None]
     if val_t.damping is not None:           # stance-hip yaw damping, |w| <= maxVelocity
         wy = w[0, 1, :, nj] - np.where(st[0], w[0, 1, :, spec.hips[0]], w[0, 1, :, spec.hips[1]])
         wy = np.minimum(np.maximum(wy, val_t.neg_max_velocity), params.stance_hip_max_velocity)

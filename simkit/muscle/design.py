@@ -24,6 +24,8 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from gaits.schema import Joint, JointActuation, Muscle, MuscleSet, ViaPoint
 
 OUT = Path(__file__).parents[2] / "gaits" / "bipv2" / "muscles"
@@ -181,31 +183,109 @@ def muscle_56(biped, torque_p99: dict, mean_length) -> MuscleSet:
 
 
 def _gait_statistics(biped_gait, seconds=10.0):
-    """(torque percentiles per DOF, MTU-length function) from a torque-driven rollout."""
-    import numpy as np
+    """(torque percentiles per DOF, MTU-length function) from a torque-driven rollout.
 
+    The files this writes are data shipped with the project, so every number here must have the
+    same bits on every CPU. A 10 s walk is chaotic: a last-bit difference in its start grows to
+    1e-3 rad and moves a percentile by a few N m (measured: OpenBLAS's Prescott kernel against
+    its Haswell one moved 6 of the 56 Fmax by 10 N). So nothing here goes through BLAS, whose
+    kernels (chosen per CPU) sum in their own order: the start state is `_start_state`'s, the
+    rollout the compiled engine's, the kinematics after it the compiled engine's, and the sums
+    over components are written out elementwise."""
     import simkit
-    from simkit import kinematics
-    from simkit.muscle import build_muscles, muscle_paths
+    from simkit.compiled.engine import kernels
     gait = biped_gait
-    model = simkit.build(gait, engine="compiled")    # no BLAS: the same bits on every CPU
-    res = simkit.rollout(model, [gait.controller], seconds,
+    model = simkit.build(gait, engine="compiled")
+    res = simkit.rollout(model, [gait.controller], seconds, initial=_start_state(model, gait),
                          record=simkit.Record(groups=("feedback_torques", "q_qd"), rate_hz=100))
     tr = res[0].trajectory
-    kin = kinematics.forward_kinematics(model, tr["q"], tr["qd"])
-    per = np.einsum("tjk,tjkd->tjd", tr["torque"], kin.S[:, :, :3, :])
+    kin = kernels().kin
+    K = kin.make_kin_batch(model, len(tr["q"]))
+    kin.forward_kinematics_batch(kin.kin_tables(model), np.ascontiguousarray(tr["q"]),
+                                 np.ascontiguousarray(tr["qd"]), K)
+    tau, S = tr["torque"], K.S[:, :, :3, :]             # (T, nj, 3) world; (T, nj, 3, 3) DOF axes
+    per = (tau[:, :, 0, None] * S[:, :, 0] + tau[:, :, 1, None] * S[:, :, 1]) \
+        + tau[:, :, 2, None] * S[:, :, 2]                # (T, nj, 3) per DOF slot, elementwise
     p99 = {}
     for k, name in enumerate(model.joint_names):
         for slot in range(3):
             if model.dof_index[k, slot] >= 0:
                 x = per[:, k, slot]
                 p99[(name, slot)] = (float(np.percentile(x, 99)), float(-np.percentile(x, 1)))
+    index = {n: i for i, n in enumerate(model.body_names)}
+
+    def point(v):                                        # (T, 3) world position of a via point
+        R, p = K.R[:, index[v.body]], K.pos[:, index[v.body]]
+        r = v.pos
+        return p + (R[:, :, 0] * r[0] + R[:, :, 1] * r[1] + R[:, :, 2] * r[2])
 
     def mean_length(m):
-        mm = build_muscles(model, MuscleSet("one", (m,), default="muscle"))
-        return float(muscle_paths(mm, kin).length.mean())
+        """Mean l_MTU (the via-point segments' lengths summed) over the rollout; math.fsum: the
+        correctly rounded sum, whatever the order."""
+        ends = [point(v) for v in m.via]
+        length = 0.0
+        for a, b in zip(ends, ends[1:]):
+            d = b - a
+            length = length + np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+        return math.fsum(length) / len(length)
 
     return p99, mean_length
+
+
+def _dot3(a, b) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _mat_t_vec(q, v):
+    """R(q)^T v for a unit quaternion q (w, x, y, z), written out."""
+    from simkit.spatial import quat_to_mat
+    R = quat_to_mat(np.asarray(q, float))
+    return tuple(_dot3(R[:, i], v) for i in range(3))
+
+
+def _start_state(model, gait):
+    """`simkit.state.from_gait_state` of the gait's start state, with the dot products and
+    norms written out (that function's `@` and `np.linalg.norm` go through BLAS); the design's
+    test checks the two agree to rounding."""
+    from simkit import spatial
+    from simkit.state import from_gait_state
+    from simkit.types import BALL, HINGE, State
+    gs = gait.controller.start
+    ref = from_gait_state(model, gs)                     # checks the joints; q_ref for the rest
+    q, qd = ref.q[0].copy(), np.zeros(model.nv)
+    joints = dict(gs.joints)
+    unit = lambda v: np.asarray(v, float) / math.sqrt(sum(c * c for c in v))
+    root_q = np.array(gs.root_quat, float)
+    h_old = spatial.heading_angle(root_q)
+    turn = spatial.axis_angle_quat(np.array([0.0, 1.0, 0.0]), gs.heading - h_old)
+    root_q = unit(spatial.quat_mul(turn, root_q))
+    q[:3], q[3:7] = gs.root_pos, root_q
+    qd[:3] = spatial.quat_rotate(turn, np.array(gs.root_vel, float))
+    qd[3:6] = _mat_t_vec(root_q, spatial.quat_rotate(turn, np.array(gs.root_omega, float)))
+    for k, name in enumerate(model.joint_names):
+        js = joints[name]
+        qr, w_par = unit(js.quat), np.array(js.omega, float)
+        sl, dof = model.q_index[k], model.dof_index[k]
+        if model.joint_type[k] == BALL:
+            q[sl] = qr
+            qd[dof] = _mat_t_vec(qr, w_par)
+        elif model.joint_type[k] == HINGE:
+            axis = model.axes_child[k][:, 0]
+            q[sl] = 2.0 * np.arctan2(_dot3(qr[1:], axis), qr[0])
+            qd[dof[0]] = _dot3(w_par, axis)
+        else:                                       # q_rel = R_b(beta) R_a(alpha), SimBiCon notes §8.2
+            b, a = model.axes_parent[k][:, 0], model.axes_child[k][:, 1]
+            R = spatial.quat_to_mat(qr)
+            Ra = np.array([_dot3(R[i], a) for i in range(3)])
+            beta = np.arctan2(_dot3(np.cross(b, a), Ra), _dot3(a, Ra))
+            Rm = spatial.quat_to_mat(spatial.axis_angle_quat(b, -beta))
+            M = np.array([[_dot3(Rm[i], R[:, j]) for j in range(3)] for i in range(3)])
+            Mb = np.array([_dot3(M[i], b) for i in range(3)])
+            alpha = np.arctan2(_dot3(np.cross(a, b), Mb), _dot3(b, Mb))
+            q[sl] = beta, alpha
+            a_now = spatial.quat_rotate(spatial.axis_angle_quat(b, beta), a)
+            qd[dof[0]], qd[dof[1]] = _dot3(w_par, b), _dot3(w_par, a_now)
+    return State(q=q[None], qd=qd[None])
 
 
 def main():

@@ -13,7 +13,7 @@ import numpy as np
 
 from gaits.errors import MusclegaitError
 from gaits.muscles import crossed_joints, joint_actuation, path_joints
-from gaits.schema import MuscleSet
+from gaits.schema import MAX_MUSCLE_DELAY, MuscleSet
 
 DELAY_FOOT, DELAY_SHANK, DELAY_OTHER = 0.020, 0.010, 0.005   # Geijtenbeek et al. 2013
 BIARTICULAR = {"mean": 0, "positive": 1, "clip": 2}
@@ -127,8 +127,12 @@ def build_muscles(model, mset: MuscleSet, *, delay_scale: float = 1.0,
         if not any(xact[i] for i in range(len(xm)) if xm[i] == m_i):
             raise MusclegaitError(f"muscle set {mset.name!r}: muscle {m.name!r} crosses no "
                                   f"muscle-driven joint ({', '.join(crossed_joints(biped, m))})")
-        d = default_delay(biped, m) if m.delay is None else m.delay
-        delays.append(int(round(d * delay_scale / model.dt)))
+        d = (default_delay(biped, m) if m.delay is None else m.delay) * delay_scale
+        if not 0 <= d <= MAX_MUSCLE_DELAY:          # the ring buffer holds d / dt rows per muscle
+            raise MusclegaitError(f"muscle set {mset.name!r}: muscle {m.name!r}: a neural delay of "
+                                  f"{d:g} s (delay_scale {delay_scale:g}); it must be in "
+                                  f"[0, {MAX_MUSCLE_DELAY:g}] s")
+        delays.append(int(round(d / model.dt)))
     nm, nP = len(mset.muscles), len(pb)
     sa, sb, sm = np.array(sa, int), np.array(sb, int), np.array(sm, int)
     point_body = np.array(pb, int)
