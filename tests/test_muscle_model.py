@@ -268,5 +268,6 @@ def test_static_distribution_equals_the_report_rule_for_aligned_pairs():
     arms = crossing_arms(mm, kin, muscle_paths(mm, kin))
     torque = np.random.default_rng(1).normal(0, 30, (4, model.nj, 3))
     report = np.maximum(desired_force(mm, arms, torque), 0.0)
-    # up to the regularization STATIC_EPS = 1e-8 m^2 against |r|^2 >= 4e-4 m^2 (the toes)
-    assert np.allclose(static_forces(mm, arms, torque, kin), report, rtol=1e-4, atol=1e-6)
+    # up to the regularization STATIC_EPS = 1e-8 m^2 against |r|^2 >= 2.7e-5 m^2 (the shoulders'
+    # ab/adductors, designed around the hanging arm, at the T-pose)
+    assert np.allclose(static_forces(mm, arms, torque, kin), report, rtol=1e-3, atol=1e-6)

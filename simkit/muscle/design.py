@@ -11,9 +11,12 @@ sign while phi_C - phi_P stays within (-pi, 0) (agonist of +e) or (0, pi) (antag
 segment passes to the wrong side of the joint (report §7.1). Rotating the DOF by theta turns
 phi_C by theta, so the route holds over a DOF range [lo, hi] narrower than pi; phi_C - phi_P is
 set at the middle of its admissible interval at the reference pose, P at distance r_p a little
-off -u towards the muscle's side, and |C| so that the arm at the reference pose is rho. Ranges
+off -u towards the muscle's side, and |C| so that the arm at the reference pose (at the held pose
+for the DOFs `POSE` lists) is rho. Ranges
 wider than pi (hips, shoulders) are designed over [-1.3, 1.3] rad of their range, the span of
-gait and far beyond; a via-point route cannot hold over more than pi.
+gait and far beyond; a via-point route cannot hold over more than pi. The shoulders' ab/adduction
+is designed around the hanging arm instead (`POSE`): bipV2's arms are horizontal at the reference
+pose.
 Fmax gives each muscle twice the 99th-percentile feedback torque of torque-actuated fWalk about
 its DOF (10 s) at its arm, with OpenSim-like floors (gait2392 / Rajagopal; bipV2M.rbs); l_opt
 is OpenSim-like; l_slack = mean l_MTU over that gait − l_opt, so the fibre sits near l_opt.
@@ -48,6 +51,15 @@ ROUTES = {
 # 10, 15 and 20 walk (1.05, 1.08, 1.11 m/s)
 JOINT_DAMPING = 10.0
 DESIGN_SPAN = 1.3           # ranges wider than pi are designed over [-1.3, 1.3]
+# DOFs whose gait pose is far from the reference pose, (joint, slot) -> left-side angle (rad;
+# the right side mirrors): bipV2's arms are modelled horizontal (a T-pose) and hang at -pi/2
+# about the shoulder's z axis in every gait; a route designed around the T-pose has no moment
+# arm there (0.1 mm), so its muscles saturate to hold the arm (measured: lShoulder_add 0.70 and
+# lShoulder_abd 0.40 mean activation in the muscle-56 fWalk). Designed over [pose +- 1.3], the
+# pose 1.4 rad rather than pi / 2: then the route still holds, with a small arm, at the T-pose
+# (every muscle must act at the reference pose, simkit.build checks), and has 0.99 of its arm
+# where the arm hangs.
+POSE = {("Shoulder", 2): -1.4}
 MARGIN = 0.05               # rad kept from the admissible interval's ends
 
 # Fmax floors (N) per joint, from OpenSim-like values
@@ -100,8 +112,15 @@ def _unit(a):
     return tuple(x / n for x in a)
 
 
+def _pose(j: Joint, slot: int) -> float:
+    """The gait's pose of the DOF where `POSE` lists it (mirrored on the right), else 0."""
+    return POSE.get((_base(j.name), slot), 0.0) * (-1.0 if j.name[0] == "r" else 1.0)
+
+
 def _design_range(j: Joint, slot: int):
     lo, hi = _limits(j)[slot]
+    if _pose(j, slot):                             # centred on the pose the gait holds
+        return _pose(j, slot) - DESIGN_SPAN, _pose(j, slot) + DESIGN_SPAN
     if hi - lo > math.pi - 2 * MARGIN:
         lo, hi = max(lo, -DESIGN_SPAN), min(hi, DESIGN_SPAN)
     return lo, hi
@@ -142,7 +161,8 @@ def _route(j: Joint, slot: int, e, sign: float, r: dict, side: str):
     phi_p = math.pi - r["beta"] if sign > 0 else math.pi + r["beta"]
     phi_c = phi_p + delta
     r_p = r["r_p"]
-    s, c = abs(math.sin(delta)), math.cos(delta)
+    at = delta + _pose(j, slot)                    # the angle between them at the sized pose
+    s, c = abs(math.sin(at)), math.cos(at)
     arm = lambda rc: r_p * rc * s / math.sqrt(r_p * r_p + rc * rc - 2 * r_p * rc * c)
     rho = min(r["rho"], 0.9 * r_p * s)
     lo_c, hi_c = 1e-4, 2.0
