@@ -220,7 +220,8 @@ def test_a_gait_file_names_it_and_round_trips(tmp_path):
     from gaits.schema import Gait
     shipped = load_gait("gaits/bipv2/reflex-geyer2010.toml")
     assert isinstance(shipped.controller, ReflexController)
-    assert shipped.controller.values == ReflexController(shipped.controller.base).values
+    paper = ReflexController(shipped.controller.base)      # the authors' constants but one, adapted
+    assert shipped.controller == paper.with_values({"HAM_HFL.offset": 0.98})
     text = (tmp_path / "g.toml")
     g = Gait("x", shipped.biped, shipped.controller.with_values({"SOL.gain": 1.3, "TA.offset": 0.6}))
     toml_io.write(g, text, biped_ref="bipV2")
