@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simkit import batch, kinematics, spatial
+from simkit import batch, spatial
 from simkit.kinematics import Kinematics
 from simkit.types import Model
 
@@ -133,10 +133,11 @@ def contact_forces(model: Model, kin: Kinematics, ground: Ground | None = None):
 def ground_touch(model: Model, kin: Kinematics, ground: Ground | None = None) -> np.ndarray:
     """(B, nb) bool: some collision shape of the body reaches below the ground (the plane
     y = 0, or each biped's `ground`)."""
-    if ground is None:
-        return kinematics.ground_touch(model, kin)
     b = model.probe_body
-    point = kin.pos[:, b] + (kin.R[:, b] * model.probe_pos[:, None, :]).sum(-1)   # as kinematics
+    if ground is None:                        # the plane y = 0: the probes' heights alone
+        y = kin.pos[:, b, 1] + (kin.R[:, b, 1, :] * model.probe_pos).sum(-1) - model.probe_radius
+        return (y < 0.0).astype(float) @ model.probe_to_body > 0.0
+    point = kin.pos[:, b] + (kin.R[:, b] * model.probe_pos[:, None, :]).sum(-1)
     below = ground.height(point) - model.probe_radius < 0.0
     return below.astype(float) @ model.probe_to_body > 0.0
 

@@ -141,13 +141,6 @@ def center_of_mass(model: Model, kin: Kinematics) -> tuple[np.ndarray, np.ndarra
     return w @ kin.pos, w @ kin.vel
 
 
-def ground_touch(model: Model, kin: Kinematics) -> np.ndarray:
-    """(B, nb) bool: some collision shape of the body reaches below the ground plane."""
-    b = model.probe_body
-    y = kin.pos[:, b, 1] + (kin.R[:, b, 1, :] * model.probe_pos).sum(-1) - model.probe_radius
-    return (y < 0.0).astype(float) @ model.probe_to_body > 0.0
-
-
 def stage(model: Model, data):
     """Pipeline stage: data.kin, data.com, data.com_vel of data.q, data.qd."""
     data.kin = forward_kinematics(model, data.q, data.qd)

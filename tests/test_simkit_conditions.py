@@ -42,7 +42,7 @@ def test_a_flat_ground_plane_gives_the_default_contact_forces(fwalk):
     for a, b in zip(default, plane):
         assert np.array_equal(a, b)
     assert np.abs(default[1][..., 1]).max() > 100.0             # the states do touch the ground
-    touch = kinematics.ground_touch(model, kin)
+    touch = contact.ground_touch(model, kin)
     assert np.array_equal(contact.ground_touch(model, kin, flat(len(q), model)), touch) and touch.any()
 
 

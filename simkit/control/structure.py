@@ -9,9 +9,10 @@ from dataclasses import replace
 import numpy as np
 
 from gaits.errors import MusclegaitError
-from gaits.schema import Controller
+from gaits.schema import STANCES, Controller, resolve_joint
 from simkit.control.spec import LEFT, RIGHT, STANCE_CODES, TRANSITIONS, ControlSpec, StateSpec
 from simkit.control.splines import SplineTable, controller_splines
+from simkit.spatial import quat_mul
 
 
 def _unit(v, what: str) -> np.ndarray:
@@ -23,15 +24,10 @@ def _unit(v, what: str) -> np.ndarray:
 
 
 def _resolve(name: str, stance: int, jindex: dict) -> int:
-    """Trajectory name -> joint index (-1 for root), SimBiCon notes §2.2."""
+    """Trajectory name -> joint index (-1 for root), SimBiCon notes §2.2 (gaits.schema.resolve_joint)."""
     if name == "root":
         return -1
-    if name.startswith("SWING_"):
-        res = ("r" if stance == LEFT else "l") + name[len("SWING_"):]
-    elif name.startswith("STANCE_"):
-        res = ("l" if stance == LEFT else "r") + name[len("STANCE_"):]
-    else:
-        res = name
+    res = resolve_joint(name, STANCES[stance])
     if res not in jindex:
         raise MusclegaitError(f"trajectory {name!r}: the biped has no joint {res!r}")
     return jindex[res]
@@ -211,13 +207,8 @@ def _monomials(axes: np.ndarray) -> np.ndarray:
             q = np.array([1.0, 0.0, 0.0, 0.0])
             for c in range(C):
                 if m >> (C - 1 - c) & 1:
-                    q = _qmul(np.concatenate([[0.0], axes[t, c]]), q)
+                    q = quat_mul(np.concatenate([[0.0], axes[t, c]]), q)
             out[m, :, t] = q
     return out
 
 
-def _qmul(a, b):
-    a0, a1, a2, a3 = a
-    b0, b1, b2, b3 = b
-    return np.array([a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3, a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
-                     a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1, a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0])
