@@ -14,7 +14,6 @@ for bit (checked). Prints rollouts and biped-steps per CPU second, and their rat
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 

@@ -212,7 +212,6 @@ def read(history: np.ndarray, head: int, steps: np.ndarray, column: int, muscle:
 def excitations(spec: ReflexSpec, values: ReflexValues, state: ReflexState, nm: int) -> np.ndarray:
     """(B, nm) excitations of the laws (gaits.reflex), pre-stimulation for the muscles no law names."""
     g, steps, hist, head = values.gains, values.steps, state.history, state.head
-    B = g.shape[0]
     k = lambda name: g[:, C[name]]
     pos = lambda x: np.maximum(x, 0.0)
 
