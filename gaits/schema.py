@@ -18,6 +18,7 @@ Knot = tuple[float, float]          # (phase, value)
 JOINT_TYPES = ("ball", "hinge", "universal")
 SHAPE_KINDS = ("sphere", "capsule", "box")
 STANCES = ("left", "right")
+STATE_STANCES = STANCES + ("reverse", "same")      # an FSM state's stance rule (SimBiCon's stateStance)
 
 
 @dataclass(frozen=True)

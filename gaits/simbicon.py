@@ -16,10 +16,10 @@ import warnings
 from pathlib import Path
 
 from gaits.errors import FormatError
-from gaits.schema import (MAX_MUSCLE_DELAY, STANCES, Biped, Body, Component, ConState, Controller,
-                          Feedback, GaitState, Joint, JointActuation, JointState, Muscle,
-                          MuscleSet, PDGain, Shape, Trajectory, ViaPoint, breadth_first,
-                          resolve_joint)
+from gaits.schema import (MAX_MUSCLE_DELAY, STANCES, STATE_STANCES, Biped, Body, Component,
+                          ConState, Controller, Feedback, GaitState, Joint, JointActuation,
+                          JointState, Muscle, MuscleSet, PDGain, Shape, Trajectory, ViaPoint,
+                          breadth_first, resolve_joint)
 from gaits.toml_io import limits_problem, via_problem
 
 MAX_LINE = 195
@@ -401,7 +401,6 @@ SETTINGS = {"stanceHipDamping": "stance_hip_damping",
 PROFILES = {"dTrajX": "d_traj_x", "dTrajZ": "d_traj_z", "vTrajX": "v_traj_x", "vTrajZ": "v_traj_z"}
 FEEDBACK_NUMBERS = {"cd": "cd", "cv": "cv", "dMin": "d_min", "dMax": "d_max", "vMin": "v_min",
                     "vMax": "v_max"}
-STATE_STANCES = ("left", "right", "reverse", "same")
 
 
 def read_sbc(path, biped: Biped) -> Controller:

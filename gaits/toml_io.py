@@ -26,9 +26,9 @@ import tomli_w
 from gaits import builtin
 from gaits.errors import FormatError, MusclegaitError
 from gaits.schema import (ACTUATION_MODES, BIARTICULAR_MODES, DISTRIBUTIONS, JOINT_TYPES,
-                          MAX_MUSCLE_DELAY, SHAPE_KINDS, STANCES, TENDON_MODELS, Biped, Body,
-                          Component, ConState, Controller, Feedback, Gait, GaitState, Joint,
-                          JointActuation, Muscle, MuscleSet, PDGain, Shape, Trajectory,
+                          MAX_MUSCLE_DELAY, SHAPE_KINDS, STANCES, STATE_STANCES, TENDON_MODELS,
+                          Biped, Body, Component, ConState, Controller, Feedback, Gait, GaitState,
+                          Joint, JointActuation, Muscle, MuscleSet, PDGain, Shape, Trajectory,
                           breadth_first, resolve_joint)
 
 FORMATS = {Biped: "musclegait-biped/1", GaitState: "musclegait-state/1",
@@ -382,7 +382,7 @@ def _check_state(s: ConState):
         return "duration", "must be > 0"
     if s.transition not in ("footDown", "timeUp"):
         return "transition", f"expected footDown or timeUp, got {s.transition!r}"
-    if s.stance not in ("left", "right", "reverse", "same"):
+    if s.stance not in STATE_STANCES:
         return "stance", f"expected left, right, reverse or same, got {s.stance!r}"
     for name in ("d_traj_x", "d_traj_z", "v_traj_x", "v_traj_z"):
         if _check_knots(getattr(s, name)):

@@ -6,10 +6,10 @@ from functools import cached_property
 
 import numpy as np
 
-from gaits.schema import Biped
+from gaits.schema import ACTUATION_MODES, JOINT_TYPES, Biped
 
-BALL, HINGE, UNIVERSAL = 0, 1, 2
-JOINT_CODES = {"ball": BALL, "hinge": HINGE, "universal": UNIVERSAL}
+JOINT_CODES = {kind: i for i, kind in enumerate(JOINT_TYPES)}     # gaits.schema's names, in order
+BALL, HINGE, UNIVERSAL = (JOINT_CODES[k] for k in ("ball", "hinge", "universal"))
 NQ_OF = {BALL: 4, HINGE: 1, UNIVERSAL: 2}     # coordinates: ball quaternion, hinge/universal angles
 NV_OF = {BALL: 3, HINGE: 1, UNIVERSAL: 2}     # velocities
 ROOT_NQ, ROOT_NV = 7, 6                       # free root: position + quaternion; linear + angular velocity
@@ -31,8 +31,8 @@ def check_engine(name: str) -> str:
     return name
 
 
-TORQUE, MUSCLE, PASSIVE = 0, 1, 2           # joint actuation modes (gaits.schema.ACTUATION_MODES)
-ACTUATION_CODES = {"torque": TORQUE, "muscle": MUSCLE, "passive": PASSIVE}
+ACTUATION_CODES = {mode: i for i, mode in enumerate(ACTUATION_MODES)}   # joint actuation modes
+TORQUE, MUSCLE, PASSIVE = (ACTUATION_CODES[m] for m in ("torque", "muscle", "passive"))
 
 
 @dataclass(frozen=True, eq=False)

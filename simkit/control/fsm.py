@@ -6,9 +6,9 @@ import numpy as np
 
 from simkit.control.derived import values_of
 from simkit.control.params import ControlParams, ControlState
-from simkit.control.spec import LEFT, MIN_PHASE_FOOT_DOWN, MIN_SWING_FOOT_FORCE, ControlSpec
+from simkit.control.spec import LEFT, MIN_PHASE_FOOT_DOWN, MIN_SWING_FOOT_FORCE, STANCE_CODES, ControlSpec
 
-_STANCE_LEFT, _STANCE_RIGHT, _STANCE_REVERSE, _STANCE_SAME = 0, 1, 2, 3
+_STANCE_REVERSE, _STANCE_SAME = STANCE_CODES["reverse"], STANCE_CODES["same"]
 
 
 def _state_stance(rule: np.ndarray, old: np.ndarray) -> np.ndarray:

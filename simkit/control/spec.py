@@ -7,10 +7,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gaits.schema import STATE_STANCES
 from simkit.control.splines import SplineTable
 
 LEFT, RIGHT = 0, 1
-STANCE_CODES = {"left": 0, "right": 1, "reverse": 2, "same": 3}
+STANCE_CODES = {rule: i for i, rule in enumerate(STATE_STANCES)}   # left 0, right 1 (= LEFT, RIGHT)
 TRANSITIONS = ("footDown", "timeUp")
 
 # Constants fixed in SimBiCon's code (SimBiCon notes §2.2, §4.7; mathLib.h).

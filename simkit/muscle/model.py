@@ -13,11 +13,14 @@ import numpy as np
 
 from gaits.errors import MusclegaitError
 from gaits.muscles import crossed_joints, joint_actuation, path_joints
-from gaits.schema import MAX_MUSCLE_DELAY, MuscleSet
+from gaits.schema import BIARTICULAR_MODES, MAX_MUSCLE_DELAY, TENDON_MODELS, MuscleSet
 
 DELAY_FOOT, DELAY_SHANK, DELAY_OTHER = 0.020, 0.010, 0.005   # Geijtenbeek et al. 2013
-BIARTICULAR = {"mean": 0, "positive": 1, "clip": 2}
-TENDON = {"switching": 0, "rigid": 1}
+# the codes of gaits.schema's names, in their order (one definition: the schema's tuples)
+BIARTICULAR = {mode: i for i, mode in enumerate(BIARTICULAR_MODES)}
+TENDON = {model: i for i, model in enumerate(TENDON_MODELS)}
+MEAN, POSITIVE, CLIP = (BIARTICULAR[m] for m in ("mean", "positive", "clip"))
+SWITCHING, RIGID = (TENDON[m] for m in ("switching", "rigid"))
 
 
 @dataclass(frozen=True, eq=False)

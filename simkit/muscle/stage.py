@@ -18,10 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from simkit.muscle import curves
+from simkit.muscle.model import CLIP, MEAN, POSITIVE, RIGID  # noqa: F401 (the compiled stage reads them here)
 from simkit.muscle.paths import component_dot, crossing_arms, muscle_paths, path_wrenches
 
-MEAN, POSITIVE, CLIP = 0, 1, 2
-SWITCHING, RIGID = 0, 1
 
 
 @dataclass
