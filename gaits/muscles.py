@@ -67,7 +67,8 @@ def _load(path: Path, biped: Biped, depth: int) -> MuscleSet:
     overrides = _parse_overrides(own, path)
     actuation = {a.joint: a for a in base.actuation}
     actuation.update({a.joint: a for a in overrides.actuation})
-    fields = {k: getattr(overrides, k) for k in ("name", "default", "biarticular", "tendon") if k in own}
+    settings = [f.name for f in dataclasses.fields(MuscleSet) if f.name not in ("muscles", "actuation")]
+    fields = {k: getattr(overrides, k) for k in settings if k in own}     # every setting it gives
     derived = dataclasses.replace(base, actuation=tuple(actuation.values()), **fields)
     kept = tuple(m for m in derived.muscles
                  if any(derived.mode(j) == "muscle" for j in crossed_joints(biped, m)))

@@ -8,6 +8,7 @@ The laws (simkit.reflex computes them; S0 a pre-stimulation, F~ = F / Fmax and l
 of the muscle named, delayed by the law's delay; [x]+ = max(x, 0)):
 
 stance (the leg's foot carries more than 20 N):
+
     SOL = S0 + SOL.gain F~_SOL
     TA  = S0 + TA.gain [l~_TA - TA.offset]+ - SOL_TA.gain F~_SOL
     GAS = S0 + GAS.gain F~_GAS
@@ -19,6 +20,7 @@ stance (the leg's foot carries more than 20 N):
     in double support, the trailing leg (the one in stance longer): HFL += swing_init.gain,
           GLU -= swing_init.gain (swing initiation)
 swing:
+
     HFL = S0 + HFL.gain [l~_HFL - HFL.offset]+ - HAM_HFL.gain [l~_HAM - HAM_HFL.offset]+
           + lean.gain (theta_takeoff - trunk.offset)
     GLU = S0 + GLU.gain F~_GLU,  HAM = S0 + HAM.gain F~_HAM,  TA as in stance (no SOL term)

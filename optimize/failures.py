@@ -1,9 +1,11 @@
 """Failure criteria of a rollout as monitors the simulator calls every control step.
 
 Monitor protocol (what `simkit.rollout(..., monitors=[...])` calls):
+
     monitor = FAILURES[name](model, **settings)      # fresh for every rollout batch (may keep state)
     monitor.name                                     # the failure reason recorded
     monitor(model, obs) -> (n,) bool                 # True where a row fails at this observation
+
 `obs` holds the n rows still running (`obs.rows` (n,): their indices in the batch; the first
 observation holds every row). The simulator records (name, obs.t) and drops a failed row.
 

@@ -1,11 +1,13 @@
 """Objective terms of a rollout, accumulated per control step, and the fitness.
 
 Accumulator protocol (what `simkit.rollout(..., accumulators=[acc])` calls):
+
     acc = Accumulator(objective, model, B)    one per rollout batch of B rows
     acc.update(model, obs) -> None            at every observation, with the Observation the
                                               monitors see: the n rows still running, obs.rows
                                               (n,) their batch indices, arrays leading with n
     acc.result() -> dict[str, (B,) float64]   once at the end: each term's value per row
+
 The simulator stores row b's `{name: float(values[b])}` as `RolloutResult.terms`.
 
 A term averages a per-observation quantity over the row's observations until it stops

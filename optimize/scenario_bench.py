@@ -1,4 +1,4 @@
-"""What batching across scenarios does to rollouts per second per core (issue 13.6).
+"""What batching across scenarios does to rollouts per second per core.
 
     python -m optimize.scenario_bench [EXPERIMENT.toml] [--popsize 16] [--workers 2]
                                       [--repeat 3] [--set key=value ...]

@@ -64,7 +64,7 @@ SIDES = ("l", "r")      # the order of foot_force's foot axis: [left, right]
 # _rotation about the same; hip_r flexion, adduction, rotation about z, x, y, hip_l about z, -x,
 # -y; knee_angle about z) and tested on known poses (tests/test_compare.py). Ours: flexion,
 # adduction, internal rotation, dorsiflexion, inversion, toes up, posterior pelvic tilt, trunk
-# extension > 0 (README, OpenSim section; storage.opensim_coords.ANATOMY); gait2392 the same but
+# extension > 0 (docs/opensim.md; storage.opensim_coords.ANATOMY); gait2392 the same but
 # for the knee (knee_angle < 0 is flexion). gait2392's ankle and subtalar axes are oblique (the
 # ankle's 12 deg off the lateral axis, the subtalar's 38 deg off the forward one);
 # ours are the lateral and forward axes: the same motions, the same signs, not the same axes.
@@ -105,8 +105,8 @@ REFERENCE_GRF = REFERENCE_DIR / "subject01_walk1_grf.mot"
 
 @dataclass(frozen=True)
 class Events:
-    """Sample indices per side [left, right]; toe_offs[s][k] belongs to heel_strikes[s][k]
-    (-1: none), or toe_offs is None where the source gives none."""
+    """Sample indices per side [left, right]; `toe_offs[s][k]` belongs to `heel_strikes[s][k]`
+    (-1: none), or `toe_offs` is None where the source gives none."""
     heel_strikes: tuple[np.ndarray, np.ndarray]
     toe_offs: tuple[np.ndarray, np.ndarray] | None
     source: str

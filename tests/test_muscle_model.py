@@ -271,3 +271,14 @@ def test_static_distribution_equals_the_report_rule_for_aligned_pairs():
     # up to the regularization STATIC_EPS = 1e-8 m^2 against |r|^2 >= 2.7e-5 m^2 (the shoulders'
     # ab/adductors, designed around the hanging arm, at the T-pose)
     assert np.allclose(static_forces(mm, arms, torque, kin), report, rtol=1e-3, atol=1e-6)
+
+
+def test_a_derived_set_takes_every_setting_it_gives(tmp_path):
+    """`extends`: the derived file's own joint_damping, distribution, tendon... replace the base's."""
+    from gaits.muscles import load_muscles
+    path = tmp_path / "soft.toml"
+    path.write_text('format = "musclegait-muscles/1"\nextends = "muscle-56"\nname = "soft"\n'
+                    'joint_damping = 3.0\ndistribution = "static"\ntendon = "rigid"\n')
+    base, soft = load_muscles("muscle-56", GAIT.biped), load_muscles(path, GAIT.biped)
+    assert (soft.name, soft.joint_damping, soft.distribution, soft.tendon) == ("soft", 3.0, "static", "rigid")
+    assert soft.muscles == base.muscles and base.joint_damping == 10.0

@@ -79,7 +79,7 @@ def test_gait_runs_10_seconds_and_does_what_its_name_says(name):
 
 
 def test_fwalk_recovers_from_a_sideways_push(fwalk):
-    """150 N on the torso for 0.1 s (the walker survives up to ~250 N, see the README)."""
+    """150 N on the torso for 0.1 s (the walker survives up to ~225-250 N: docs/simulate.md)."""
     gait, model = fwalk
     push = simkit.Push("torso", (150.0, 0.0, 0.0), start=2.0, duration=0.1)
     res = simkit.rollout(model, [gait.controller], 6.0, monitors=monitors(model), pushes=(push,))[0]
