@@ -76,6 +76,10 @@ def main(argv: list[str] | None = None) -> int:
         return int(args._run(args) or 0)
     except MusclegaitError as exc:
         print(f"musclegait {args.command}: error: {exc}", file=sys.stderr)
+        if getattr(exc, "hard_exit", False):     # HDF5 failed a write half-way (disk full):
+            sys.stdout.flush()                   # the run file is as a killed writer leaves
+            sys.stderr.flush()                   # it; finalizing HDF5 now could crash
+            os._exit(2)
         return 2
     except BrokenPipeError:                      # e.g. `musclegait show ... | head`
         sys.stderr.close()

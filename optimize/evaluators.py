@@ -15,13 +15,21 @@ down: they are re-run, up to MAX_ATTEMPTS times in all, then the run stops with 
 death is kept in `evaluator.lost` (which worker, how many rollouts were re-run) for the caller
 to report. In a process pool one death breaks the whole pool, so the chunks other workers were
 still running are re-run too.
+
+Pool workers die with their driver (a watchdog on its PID: after a `kill -9` of the driver no
+worker, and so no forkserver or resource tracker, is left behind) and ignore SIGINT: Ctrl-C is
+the driver's to handle (it stops the workers), not a traceback in every worker.
 """
 from __future__ import annotations
 
 import multiprocessing
 import os
+import select
 import signal
 import socket
+import sys
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -47,8 +55,18 @@ def _chunks(n: int, workers: int) -> list[np.ndarray]:
 
 
 def _call(fn, spec, X):
-    """A Ray task: the worker function on one chunk (fn may be any picklable callable)."""
+    """A Ray task: the worker function on one chunk (fn may be any picklable callable). Its
+    worker process exits when its raylet (the parent that started it) dies, rather than stay
+    behind as an orphan."""
+    global _WATCHED
+    if _WATCHED is None:
+        _WATCHED = os.getppid()
+        threading.Thread(target=_exit_with, args=(_WATCHED,), name="musclegait raylet watch",
+                         daemon=True).start()
     return fn(spec, X)
+
+
+_WATCHED: int | None = None             # in a Ray worker: the raylet's PID, once watched
 
 
 @dataclass(frozen=True)
@@ -90,15 +108,19 @@ class ProcessEvaluator:
         self.workers = workers or cores()
         self.pool = self._new_pool()
         self.lost: list[LostWorker] = []
+        self._busy = False                             # an evaluation is under way
 
     def _new_pool(self) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context(START_METHOD))
+        return ProcessPoolExecutor(self.workers,
+                                   mp_context=multiprocessing.get_context(START_METHOD),
+                                   initializer=worker_init, initargs=(os.getpid(),))
 
     def evaluate(self, X) -> list:
         X = np.asarray(X, float)
         chunks = _chunks(len(X), self.workers)
         done: dict[int, list] = {}
         self.lost = []
+        self._busy = True                              # until the population is done
         for _ in range(MAX_ATTEMPTS):
             futures = {self.pool.submit(self.fn, self.spec, X[chunks[c]]): c
                        for c in range(len(chunks)) if c not in done}
@@ -110,6 +132,7 @@ class ProcessEvaluator:
                 except BrokenProcessPool:                  # a worker died: this chunk re-runs
                     broken = True
             if not broken:
+                self._busy = False
                 return [r for c in range(len(chunks)) for r in done[c]]
             self.pool.shutdown(wait=True)                  # joins them: exit codes are known
             rerun = sum(len(chunks[c]) for c in futures.values() if c not in done)
@@ -118,7 +141,44 @@ class ProcessEvaluator:
         raise _too_many_attempts("a worker process")
 
     def close(self) -> None:
+        """Shut the pool down; workers still running rollouts (the evaluation was interrupted:
+        Ctrl-C, an error) are stopped first, as they ignore SIGINT."""
+        if self._busy:
+            for p in list(self.pool._processes.values()):   # private, as in evaluate
+                p.terminate()
         self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+def worker_init(driver_pid: int) -> None:
+    """Initializer of a pool worker: ignore SIGINT (the driver handles Ctrl-C and stops the
+    workers), and exit as soon as the driver process is gone (a `kill -9` of it leaves no
+    worker behind: the forkserver and resource tracker then end on their own)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_exit_with, args=(driver_pid,), name="musclegait driver watch",
+                     daemon=True).start()
+
+
+def _exit_with(pid: int, poll_s: float = 1.0) -> None:
+    """Block until process `pid` ends (a pidfd where the kernel has them, else polling),
+    then end this process."""
+    try:
+        fd = os.pidfd_open(pid)
+    except ProcessLookupError:
+        os._exit(1)
+    except (AttributeError, OSError):             # no pidfd (Linux < 5.3, another OS)
+        fd = None
+    if fd is not None:
+        select.select([fd], [], [])
+    else:
+        while True:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                break
+            except OSError:
+                pass
+            time.sleep(poll_s)
+    os._exit(1)
 
 
 def _dead_workers(processes) -> str:
@@ -148,6 +208,7 @@ class RayEvaluator:
         except ImportError:
             raise MusclegaitError("the ray backend needs the `ray` package (pip install ray)") from None
         self.ray = ray
+        _ray_logs_to_stderr()
         if address and address != "auto":
             _check_reachable(address)
         try:
@@ -189,6 +250,34 @@ class RayEvaluator:
 
     def close(self) -> None:
         self.ray.shutdown()
+
+
+def _ray_logs_to_stderr() -> None:
+    """What Ray forwards to the driver (its workers' output, the raylet's error messages) goes
+    to stderr, never stdout, which is the command's (`--json`); of a raylet message only its
+    first line (not the raylet log's tail Ray appends). Ray has no public switch for either:
+    this wraps its private printer where it has one."""
+    try:
+        from ray._private import worker as ray_worker
+        original = ray_worker.print_worker_logs
+    except (ImportError, AttributeError):
+        return
+    if getattr(original, "_musclegait", False):
+        return
+
+    said = set()
+
+    def to_stderr(data, print_file, *args, **kwargs):
+        if data.get("pid") == "raylet":
+            lines = [str(line).splitlines()[0] for line in data.get("lines", []) if str(line).strip()]
+            lines = [line for line in lines if line[:80] not in said]   # said once
+            said.update(line[:80] for line in lines)
+            if not lines:
+                return None
+            data = {**data, "lines": lines}
+        return original(data, sys.stderr, *args, **kwargs)
+    to_stderr._musclegait = True
+    ray_worker.print_worker_logs = to_stderr
 
 
 def _ray_worker(exc, rows: np.ndarray) -> str:

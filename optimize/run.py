@@ -114,9 +114,9 @@ def optimize(experiment: Experiment, out=None, *, backend=None, workers=None, ad
              fn=simulate_chunk, progress=None) -> RunSummary:
     """Run an experiment into a new run file `out` (default: runs/<name>-<UTC time>.h5).
     backend/workers/address override the experiment's evaluator; fn is the worker function
-    (see evaluators); progress(GenerationReport) is called after each generation (the writer
-    commits it in a background thread meanwhile)."""
-    from storage.writer import RunWriter
+    (see evaluators); progress(GenerationReport) is called once each generation is committed
+    (by the writer's background thread, while the next generation runs)."""
+    from storage.writer import DiskFull, RunFileExists, RunWriter
     setup = prepare(experiment)
     settings = evaluator_settings(experiment.evaluator, backend, workers, address)
     if out is None:
@@ -124,17 +124,33 @@ def optimize(experiment: Experiment, out=None, *, backend=None, workers=None, ad
     out = Path(out)
     if out.exists():
         raise MusclegaitError(_existing_out(out))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    writer = RunWriter.create(
-        out, experiment_text=experiment.text, seed=experiment.seed, geometry=setup.geometry,
-        param_names=setup.space.names, term_names=list(experiment.objective),
-        groups=setup.spec.record[0] if setup.spec.record else [],
-        rate_hz=experiment.logging.rate_hz, meta={"source": experiment.source, "engine": experiment.engine},
-        scenarios=[(s.name, s.describe()) for s in experiment.scenarios],
-        aggregate=experiment.aggregate.describe())
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise MusclegaitError(f"{out}: cannot create its folder {out.parent} "
+                              f"({exc.strerror})") from None
+    try:                                 # exclusive: of two runs given one --out, one gets it
+        writer = RunWriter.create(
+            out, experiment_text=experiment.text, seed=experiment.seed, geometry=setup.geometry,
+            param_names=setup.space.names, term_names=list(experiment.objective),
+            groups=setup.spec.record[0] if setup.spec.record else [],
+            rate_hz=experiment.logging.rate_hz,
+            meta={"source": experiment.source, "engine": experiment.engine},
+            scenarios=[(s.name, s.describe()) for s in experiment.scenarios],
+            aggregate=experiment.aggregate.describe())
+    except RunFileExists:
+        raise MusclegaitError(_existing_out(out)) from None
     try:
         driver = drivers.DRIVERS[experiment.driver.kind](setup.space, experiment.driver, experiment.seed)
         return _run(setup, driver, writer, settings, fn, progress)
+    except DiskFull as exc:
+        writer.close()
+        if writer.generations:
+            raise
+        full = DiskFull(exc.where, "no generation was committed (the run file is removed); "
+                                   "free space and run it again")
+        full.hard_exit = exc.hard_exit
+        raise full from None
     finally:
         writer.close()
         if writer.generations == 0:
@@ -159,7 +175,7 @@ def resume(path, generations: int | None = None, *, backend=None, workers=None, 
     setup = prepare(experiment)
     settings = evaluator_settings(experiment.evaluator, backend, workers, address)
     if meta["committed_generations"]:
-        driver = drivers.loads(run.checkpoint(-1))
+        driver = _checkpoint(run, meta["committed_generations"])
     else:                                # killed in its first generation: start it afresh
         driver = drivers.DRIVERS[experiment.driver.kind](setup.space, experiment.driver, experiment.seed)
     if generations is not None:
@@ -172,11 +188,26 @@ def resume(path, generations: int | None = None, *, backend=None, workers=None, 
         return _run(setup, driver, writer, settings, fn, progress)
 
 
+def _checkpoint(run, committed: int):
+    """The driver stored with the last committed generation; one line when it cannot be read."""
+    data = run.checkpoint(-1)
+    try:
+        return drivers.loads(data)
+    except Exception as exc:             # a damaged or edited file: pickle raises anything
+        raise MusclegaitError(f"{run.path}: the checkpoint of its last committed generation (of "
+                              f"{committed}) cannot be read ({type(exc).__name__}: {exc}); the "
+                              "file is damaged") from None
+
+
 def _existing_out(path: Path) -> str:
     """Why `optimize --out` refuses an existing file, in words that agree with `resume`."""
     from storage.reader import Run
+    from storage.writer import locked_by_a_writer
     if not path.is_file():
         return f"{path}: already exists and is not a file; choose another --out"
+    if locked_by_a_writer(path):
+        return (f"{path}: already exists, and another process is writing it (an optimization "
+                "running into it now); choose another --out")
     try:
         meta = Run(path).meta
     except MusclegaitError as exc:
@@ -204,11 +235,10 @@ def _run(setup: Setup, driver, writer, settings: EvaluatorSettings, fn, progress
     rerun = 0
     try:
         while not (stop := driver.stop()):
-            report = _generation(setup, driver, evaluator, writer)
+            report = _generation(setup, driver, evaluator, writer, progress)
             failures.update(report.failures)
             rerun += sum(lost.rerun for lost in report.lost)
-            if progress:
-                progress(report)
+        writer.wait()                    # the last generation's commit (and its progress)
     except KeyboardInterrupt:
         stop = "interrupted"
     finally:
@@ -218,7 +248,10 @@ def _run(setup: Setup, driver, writer, settings: EvaluatorSettings, fn, progress
                     writer.generations - first, failures, time.perf_counter() - start, rerun)
 
 
-def _generation(setup: Setup, driver, evaluator, writer) -> GenerationReport:
+def _generation(setup: Setup, driver, evaluator, writer, progress=None) -> GenerationReport:
+    """One generation: ask, evaluate, tell, then hand it to the writer; progress(report) is
+    called once it is committed (in the writer's thread: a progress line never names a
+    generation that a kill right after it would lose)."""
     from storage.schema import RolloutRecord
     generation, first = driver.generation, driver.evaluations
     S = len(setup.spec.scenarios)
@@ -240,16 +273,19 @@ def _generation(setup: Setup, driver, evaluator, writer) -> GenerationReport:
             failure_time=o.failure_time, duration=o.duration, wall_time=o.wall_time,
             trajectory=o.trajectory if keep[i] else None, candidate=first + i, scenario=s,
             rollout_fitness=o.fitness))
-    writer.write_generation(generation, records, driver.dumps(),
-                            rerun_rollouts=sum(w.rerun for w in lost))
+    writer.wait()                        # the previous generation's commit, overlapped
     seconds = time.perf_counter() - t0
     failures = Counter(o.failure for o in outcomes if o.failure)
-    return GenerationReport(
+    report = GenerationReport(
         generation=generation, generations=driver.stop_rules.generations,
         evaluations=driver.evaluations, best=driver.best_f,
         median=float(np.median(F)), failures=failures,
         rollouts_per_s=len(outcomes) / seconds, eta_s=_eta(driver, seconds, len(F)), lost=lost,
         survived=(len(outcomes) - sum(failures.values()), len(outcomes)) if S else None)
+    writer.write_generation(generation, records, driver.dumps(),
+                            rerun_rollouts=sum(w.rerun for w in lost),
+                            on_commit=(lambda: progress(report)) if progress else None)
+    return report
 
 
 def _trajectory_kept(subset: str, F: np.ndarray) -> np.ndarray:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 
 from gaits.errors import MusclegaitError
 
@@ -45,43 +46,49 @@ def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushe
     if unknown:
         raise MusclegaitError(f"--failures: unknown {unknown[0]!r} (known: {', '.join(FAILURES)})")
     writer = _open_writer(out, gait, model, record, actuation, mset) if out else None
-    run_record = record
-    if metrics:                 # the metrics need these groups; the run file keeps the user's own
-        need = ("body_poses", "com", "controller", "contact")
-        run_record = simkit.Record(tuple(dict.fromkeys((record.groups if record else ()) + need)),
-                                   record.rate_hz if record else 100.0)
-    from optimize.objectives import Accumulator
-    objective = Accumulator({"feedback_torque": {"weight": 1.0}}, model, 1)
-    t0 = time.perf_counter()
-    result = simkit.rollout(model, [gait.controller], duration,
-                            monitors=make_monitors({n: FAILURES[n].settings for n in failures}, model),
-                            accumulators=[objective], record=run_record, pushes=tuple(pushes),
-                            desired_heading=heading)[0]
-    wall = time.perf_counter() - t0
-    outcome = {
-        "gait": gait.name, "actuation": actuation, "engine": model.engine,
-        "calibrated": calibrated.name if calibrated else None,      # the shipped gains used
-        "duration": duration, "simulated": result.duration,
-        "survived": not result.failure, "failure": result.failure or None,
-        "failure_time": None if math.isnan(result.failure_time) else result.failure_time,
-        "steps": result.steps, **result.stats,
-        "feedback_torque": result.terms["feedback_torque"],   # the report's objective, N m
-        "wall_time": wall,
-        "realtime_factor": result.duration / wall if wall > 0 else None,
-    }
-    if metrics:
-        from storage.gait_metrics import gait_metrics
-        from storage.geometry import from_biped
-        geometry = from_biped(gait.biped, body_names=model.body_names)
-        outcome["metrics"] = gait_metrics(result.trajectory, geometry, heading)
-        if record is None:
-            result.trajectory = None
-        else:
-            keep = {"time"} | {c for g in record.groups for c in simkit.channels.GROUPS[g]}
-            result.trajectory = {k: v for k, v in result.trajectory.items() if k in keep}
-    if writer is not None:
-        _write(writer, result, wall)
-        outcome["out"] = out
+    try:
+        run_record = record
+        if metrics:                 # the metrics need these groups; the run file keeps the user's own
+            need = ("body_poses", "com", "controller", "contact")
+            run_record = simkit.Record(tuple(dict.fromkeys((record.groups if record else ()) + need)),
+                                       record.rate_hz if record else 100.0)
+        from optimize.objectives import Accumulator
+        objective = Accumulator({"feedback_torque": {"weight": 1.0}}, model, 1)
+        t0 = time.perf_counter()
+        result = simkit.rollout(model, [gait.controller], duration,
+                                monitors=make_monitors({n: FAILURES[n].settings for n in failures}, model),
+                                accumulators=[objective], record=run_record, pushes=tuple(pushes),
+                                desired_heading=heading)[0]
+        wall = time.perf_counter() - t0
+        outcome = {
+            "gait": gait.name, "actuation": actuation, "engine": model.engine,
+            "calibrated": calibrated.name if calibrated else None,      # the shipped gains used
+            "duration": duration, "simulated": result.duration,
+            "survived": not result.failure, "failure": result.failure or None,
+            "failure_time": None if math.isnan(result.failure_time) else result.failure_time,
+            "steps": result.steps, **result.stats,
+            "feedback_torque": result.terms["feedback_torque"],   # the report's objective, N m
+            "wall_time": wall,
+            "realtime_factor": result.duration / wall if wall > 0 else None,
+        }
+        if metrics:
+            from storage.gait_metrics import gait_metrics
+            from storage.geometry import from_biped
+            geometry = from_biped(gait.biped, body_names=model.body_names)
+            outcome["metrics"] = gait_metrics(result.trajectory, geometry, heading)
+            if record is None:
+                result.trajectory = None
+            else:
+                keep = {"time"} | {c for g in record.groups for c in simkit.channels.GROUPS[g]}
+                result.trajectory = {k: v for k, v in result.trajectory.items() if k in keep}
+        if writer is not None:
+            _write(writer, result, wall)
+            outcome["out"] = out
+    except BaseException:
+        if writer is not None:           # the file this call created: no empty run file
+            writer.close()               # left behind to refuse the next try
+            Path(out).unlink(missing_ok=True)
+        raise
     return outcome
 
 

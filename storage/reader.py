@@ -17,11 +17,15 @@ import numpy as np
 from gaits.errors import MusclegaitError
 from storage import geometry as geom
 from storage.schema import (CHANNELS, COMMITTED, GENERATIONS, GEOMETRY, ROLLOUTS, SCENARIOS,
-                            TRAJECTORY, RolloutRecord, check_format, committed_extents)
+                            TRAJECTORY, DamagedRunFile, RolloutRecord, check_format,
+                            committed_extents)
 
-JSON_ATTRS = ("software", "param_names", "term_names", "groups", "channels", "dims", "meta")
+JSON_ATTRS = {"software": dict, "param_names": list, "term_names": list, "groups": list,
+              "channels": list, "dims": dict, "meta": dict}     # attribute -> its JSON's type
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 LOCK_RETRIES = 20
+READ_RETRIES = 6                    # reads of a live file before it is called damaged
+RETRY_S = 0.03                      # the first wait between them (then 2x, 3x, ...)
 SCALAR_COLUMNS = ("id", "generation", "index", "fitness", "failure_time", "duration", "wall_time",
                   "traj_length")
 
@@ -35,8 +39,7 @@ class Run:
         open (create, resume) makes the writer fail, while SWMR reads need no lock."""
         self.path = os.fspath(path)
         self.locking = locking
-        with self._open():                            # fail early on a bad file
-            pass
+        self._read(lambda f: None)                    # fail early on a bad file
 
     def __repr__(self):
         return f"Run({self.path!r})"
@@ -46,21 +49,21 @@ class Run:
         """Self-description: format, version, created, software, platform, host, seed,
         experiment_text, param_names, term_names, groups, channels, rate_hz, dims, meta;
         plus committed_generations and n_rollouts so far."""
-        with self._open() as f:
-            return _meta(f)
+        return self._read(_meta)
 
     def generations(self) -> np.ndarray:
         """One row per committed generation: generation, n_rollouts, n_failed, best_fitness,
         best_id, median_fitness, committed_at (unix s), checkpoint_bytes, rerun_rollouts
         (re-run after a worker died)."""
-        with self._open() as f:
+        def read(f):
             n = committed_extents(f)[GENERATIONS]
             g = {k: f[GENERATIONS][k][:n] for k in ("generation", "first_rollout", "n_rollouts",
                                                    "committed_at")}
             sizes = [len(c) for c in f[GENERATIONS]["checkpoint"][:n]]
             rerun = (f[GENERATIONS]["rerun_rollouts"][:n] if "rerun_rollouts" in f[GENERATIONS]
                      else np.zeros(n, np.int64))     # written before the column existed
-            roll = _rollouts(f)
+            return n, g, sizes, rerun, _rollouts(f)
+        n, g, sizes, rerun, roll = self._read(read)
         out = np.zeros(n, dtype=[("generation", "i8"), ("n_rollouts", "i8"), ("n_failed", "i8"),
                                  ("best_fitness", "f8"), ("best_id", "i8"),
                                  ("median_fitness", "f8"), ("committed_at", "f8"),
@@ -79,17 +82,19 @@ class Run:
     def scenarios(self) -> list[dict]:
         """The scenarios of a robust optimization, in index order: {"name", "conditions"} (the
         experiment file's keys); [] for a run without scenarios."""
-        with self._open() as f:
+        def read(f):
             if SCENARIOS not in f:
                 return []
             g = f[SCENARIOS]
-            return [{"name": _text(n), "conditions": json.loads(_text(c))}
+            return [{"name": _text(n),
+                     "conditions": _json(_text(c), "scenario conditions", self.path)}
                     for n, c in zip(g["name"][()], g["conditions"][()])]
+        return self._read(read)
 
     def aggregate(self) -> str:
         """How a candidate's per-scenario fitness was aggregated ("" without scenarios)."""
-        with self._open() as f:
-            return _text(f[SCENARIOS].attrs["aggregate"]) if SCENARIOS in f else ""
+        return self._read(lambda f: _text(f[SCENARIOS].attrs["aggregate"]) if SCENARIOS in f
+                          else "")
 
     def rollouts(self, generation: int | None = None, failure: str | None = None) -> np.ndarray:
         """Committed rollouts in logging order, optionally of one generation and/or one failure
@@ -97,8 +102,7 @@ class Run:
         failure_time, duration, wall_time, traj_length, candidate, scenario, rollout_fitness,
         params (D,), terms (K,). Without scenarios candidate = id, scenario = -1 and
         rollout_fitness = fitness; with them fitness is the candidate's (storage.schema)."""
-        with self._open() as f:
-            out = _rollouts(f)
+        out = self._read(_rollouts)
         keep = np.ones(len(out), dtype=bool)
         if generation is not None:
             keep &= out["generation"] == generation
@@ -109,7 +113,7 @@ class Run:
     def rollout(self, id: int, channels=None) -> RolloutRecord:
         """One rollout with its trajectory: `channels` (default: all logged) plus "time",
         or trajectory None when it logged none."""
-        with self._open() as f:
+        def read(f):
             meta = _meta(f)
             logged = meta["channels"]
             wanted = logged if channels is None else list(channels)
@@ -139,6 +143,7 @@ class Run:
                 failure=_text(t["failure"][i]), failure_time=float(t["failure_time"][i]),
                 duration=float(t["duration"][i]),
                 wall_time=float(t["wall_time"][i]), trajectory=traj, **scenario)
+        return self._read(read)
 
     def best(self, channels=None) -> RolloutRecord:
         """The rollout of lowest finite fitness (the first on ties), with its trajectory."""
@@ -154,22 +159,44 @@ class Run:
     def checkpoint(self, generation: int = -1) -> bytes:
         """The optimizer state stored with a generation (by number; negative counts from the
         last committed generation)."""
-        with self._open() as f:
+        def read(f):
             n = committed_extents(f)[GENERATIONS]
             gens = f[GENERATIONS]["generation"][:n]
             rows = np.flatnonzero(gens == generation) if generation >= 0 else (
                 [n + generation] if n + generation >= 0 else [])
             if len(rows) == 0:
                 raise MusclegaitError(f"{self.path}: no committed generation {generation}")
-            data = bytes(f[GENERATIONS]["checkpoint"][rows[0]])
+            return gens, rows, bytes(f[GENERATIONS]["checkpoint"][rows[0]])
+        gens, rows, data = self._read(read)
         if not data:
             raise MusclegaitError(f"{self.path}: generation {int(gens[rows[0]])} has no checkpoint")
         return data
 
     def geometry(self) -> dict:
         """The stored model geometry (see storage.geometry)."""
-        with self._open() as f:
-            return geom.read(f[GEOMETRY])
+        return self._read(lambda f: geom.read(f[GEOMETRY]))
+
+    def _read(self, fn):
+        """fn(open file). A read that fails on a file a writer has open (or that changed while
+        it was read) is tried again, READ_RETRIES times, before the file is called damaged: a
+        read without HDF5's lock can meet a writer's open or flush half-way."""
+        for attempt in range(READ_RETRIES):
+            before = _stamp(self.path)
+            try:
+                with self._open() as f:
+                    return fn(f)
+            except MusclegaitError as exc:
+                if not isinstance(exc, DamagedRunFile):
+                    raise
+                problem = exc
+            except (OSError, KeyError, ValueError, IndexError, TypeError, RuntimeError) as exc:
+                if not isinstance(exc, (OSError, KeyError)) and not _from_h5py(exc):
+                    raise                             # ours: a bug, not the file's
+                problem = DamagedRunFile(f"{self.path}: damaged run file ({_reason(exc)})")
+            if attempt + 1 == READ_RETRIES or not (
+                    _being_written(self.path) or _stamp(self.path) != before):
+                raise problem from None
+            time.sleep(RETRY_S * (attempt + 1))
 
     @contextmanager
     def _open(self):
@@ -180,12 +207,38 @@ class Run:
         try:
             check_format(f.attrs, p)
             if COMMITTED not in f:
-                raise MusclegaitError(f"{p}: damaged run file (no {COMMITTED})")
+                raise DamagedRunFile(f"{p}: damaged run file (no {COMMITTED})")
             yield f
         except KeyError as exc:
-            raise MusclegaitError(f"{p}: damaged run file ({exc})") from None
+            raise DamagedRunFile(f"{p}: damaged run file ({exc})") from None
         finally:
             f.close()
+
+
+def _stamp(path: str):
+    """What changes when a file is written: inode, size, modification time."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_ino, st.st_size, st.st_mtime_ns
+
+
+def _from_h5py(exc: BaseException) -> bool:
+    """The error was raised inside h5py (reading the file), not by our own code."""
+    tb, where = exc.__traceback__, ""
+    while tb is not None:
+        where, tb = tb.tb_frame.f_code.co_filename, tb.tb_next
+    return "h5py" in where
+
+
+def _reason(exc: BaseException) -> str:
+    """An error met reading a file, in a few words: h5py's reason in parentheses, else the
+    exception's type and text."""
+    text = str(exc)
+    if isinstance(exc, OSError) and "(" in text:
+        return text.split("(", 1)[-1].rstrip(")")
+    return f"{type(exc).__name__}: {text}"
 
 
 def _open_file(path: str, locking: bool = True) -> h5py.File:
@@ -202,7 +255,7 @@ def _open_file(path: str, locking: bool = True) -> h5py.File:
                 raise MusclegaitError(f"{path}: not an HDF5 file (truncated or another "
                                       "format)") from None
             reason = str(exc).split("(", 1)[-1].rstrip(")")
-            raise MusclegaitError(f"{path}: damaged or truncated HDF5 file ({reason})") from None
+            raise DamagedRunFile(f"{path}: damaged or truncated HDF5 file ({reason})") from None
     raise MusclegaitError(f"{path}: locked by another process (HDF5 file locking)")
 
 
@@ -217,11 +270,32 @@ def _being_written(path: str) -> bool:
 
 def _meta(f) -> dict:
     m = {k: _text(v) for k, v in f.attrs.items()}
-    m.update({k: json.loads(m[k]) for k in JSON_ATTRS})
-    m["version"], m["seed"], m["rate_hz"] = int(m["version"]), int(m["seed"]), float(m["rate_hz"])
+    path = f.filename
+    for k, kind in JSON_ATTRS.items():
+        if k not in m:
+            raise DamagedRunFile(f"{path}: damaged run file (no attribute {k!r})")
+        m[k] = _json(m[k], f"attribute {k!r}", path)
+        if not isinstance(m[k], kind) or (kind is list and not all(isinstance(x, str)
+                                                                   for x in m[k])):
+            what = "a list of names" if kind is list else "a JSON object"
+            raise DamagedRunFile(f"{path}: damaged run file (attribute {k!r} is not {what})")
+    m["version"] = check_format(f.attrs, path)
+    try:
+        m["seed"], m["rate_hz"] = int(m["seed"]), float(m["rate_hz"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DamagedRunFile(f"{path}: damaged run file (attribute seed or rate_hz: "
+                             f"{_reason(exc)})") from None
     ext = committed_extents(f)
     m["committed_generations"], m["n_rollouts"] = ext[GENERATIONS], ext[ROLLOUTS]
     return m
+
+
+def _json(text, what: str, path: str = ""):
+    try:
+        return json.loads(text)
+    except (TypeError, ValueError):
+        raise DamagedRunFile(f"{path + ': ' if path else ''}damaged run file ({what} is not "
+                             "valid JSON)") from None
 
 
 def _rollouts(f) -> np.ndarray:

@@ -160,29 +160,68 @@ def dim_labels(dim: str, geometry: dict) -> list[str]:
     return [f"{dim[1]}{i}" for i in range(int(geometry[dim]))]    # nq -> q0.., nv -> v0..
 
 
+class DamagedRunFile(MusclegaitError):
+    """A run file whose structure contradicts itself (or that was read while it changed)."""
+
+
 def committed_extents(f) -> dict:
     """Committed rows per table group of an open run file: {GENERATIONS: n, ROLLOUTS: n,
-    TRAJECTORY: n}. Rows past these belong to a generation that was being written."""
-    n_gen = int(f[COMMITTED][()])
+    TRAJECTORY: n}. Rows past these belong to a generation that was being written.
+    DamagedRunFile when the counter and the tables disagree."""
+    raw = f[COMMITTED][()]
+    if not _is_integer(raw):
+        raise DamagedRunFile(f"{f.filename}: damaged run file ({COMMITTED} is {shown(raw)!r}, "
+                             "not an integer)")
+    n_gen = int(raw)
+    keys = ("first_rollout", "n_rollouts", "traj_start", "traj_rows")
+    rows = min(len(f[GENERATIONS][k]) for k in keys)
+    if not 0 <= n_gen <= rows:
+        raise DamagedRunFile(f"{f.filename}: damaged run file ({COMMITTED} is {n_gen}, but it "
+                             f"holds {rows} generation row{'s' * (rows != 1)})")
     if n_gen == 0:
         return {GENERATIONS: 0, ROLLOUTS: 0, TRAJECTORY: 0}
-    g = {k: int(f[GENERATIONS][k][n_gen - 1])
-         for k in ("first_rollout", "n_rollouts", "traj_start", "traj_rows")}
-    return {GENERATIONS: n_gen, ROLLOUTS: g["first_rollout"] + g["n_rollouts"],
-            TRAJECTORY: g["traj_start"] + g["traj_rows"]}
+    g = {k: int(f[GENERATIONS][k][n_gen - 1]) for k in keys}
+    ext = {GENERATIONS: n_gen, ROLLOUTS: g["first_rollout"] + g["n_rollouts"],
+           TRAJECTORY: g["traj_start"] + g["traj_rows"]}
+    for group, column in ((ROLLOUTS, "id"), (TRAJECTORY, "time")):
+        if column in f[group] and not 0 <= ext[group] <= len(f[group][column]):
+            raise DamagedRunFile(f"{f.filename}: damaged run file (generation {n_gen - 1} ends "
+                                 f"at row {ext[group]} of {group}, which has "
+                                 f"{len(f[group][column])})")
+    return ext
+
+
+def shown(v):
+    """An HDF5 attribute or dataset value as plain Python, for a message."""
+    if isinstance(v, bytes):
+        return v.decode(errors="replace")
+    return v.tolist() if isinstance(v, (np.ndarray, np.generic)) else v
+
+
+def _is_integer(v) -> bool:
+    v = v[()] if isinstance(v, np.ndarray) and v.shape == () else v
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
 def check_format(attrs, path) -> int:
-    """The file's format version; MusclegaitError when it is not ours or is newer than VERSION."""
+    """The file's format version; MusclegaitError when it is not ours, is newer than VERSION or
+    is not a whole number (a tampered or damaged file)."""
     fmt = attrs.get("format")
     if isinstance(fmt, bytes):
         fmt = fmt.decode()
-    if fmt != FORMAT:
+    if not isinstance(fmt, str) or fmt != FORMAT:
         raise MusclegaitError(f"{path}: not a musclegait run file (an HDF5 file without "
                               f"format={FORMAT!r})")
-    version = int(attrs.get("version", 0))
+    version = attrs.get("version")
+    if version is None:
+        raise MusclegaitError(f"{path}: {FORMAT} file without a format version")
+    if not _is_integer(version):
+        raise MusclegaitError(f"{path}: {FORMAT} file with format version {shown(version)!r}, "
+                              "not a whole number (a damaged or edited file)")
+    version = int(version)
     if version < 1:
-        raise MusclegaitError(f"{path}: {FORMAT} file without a valid format version")
+        raise MusclegaitError(f"{path}: {FORMAT} file without a valid format version "
+                              f"({version})")
     if version > VERSION:
         raise MusclegaitError(f"{path}: written in {FORMAT} format version {version}, newer than "
                               f"this musclegait reads ({VERSION}); upgrade musclegait")

@@ -8,16 +8,24 @@ Crash safety (measured on h5py 3.16 / HDF5 2.0):
   generation is never rewritten;
 - a SIGKILLed writer leaves the SWMR flag set (no read-write open possible); `open_append`
   then copies the committed part into a fresh file and atomically replaces the old one;
-- an OFD lock on the file (Linux; it does not block HDF5's own locks) keeps a second writer out.
+- an OFD lock on the file (Linux; it does not block HDF5's own locks) keeps a second writer out;
+- a new file is built under a temporary name and published by a hard link, which fails when the
+  name exists: of two writers creating the same file, exactly one gets it (RunFileExists);
+- before a generation is written its size is checked against the free space of the file's
+  disk: a full disk stops the run with one line (DiskFull), the committed generations intact
+  and the file closed cleanly (HDF5 cannot recover from a write that fails half-way);
+- temporary files that a killed writer left (`.NAME.PID.tmp`) are removed by the next writer.
 By default a generation is committed in a background thread (compression is the main cost), so
 logging overlaps the next generation's evaluation; `wait()` blocks until it is on disk.
 """
 from __future__ import annotations
 
+import errno
 import fcntl
 import json
 import os
 import platform
+import re
 import struct
 import sys
 import threading
@@ -37,6 +45,32 @@ from storage.schema import (COMMITTED, COMPRESSION, FORMAT, GENERATION_COLUMNS, 
                             RolloutRecord, channels_of, committed_extents, resolve_shape)
 
 COPY_ROWS = 1 << 16                 # rows per block when rebuilding a file
+_BROKEN: list = []                  # h5py files a failed write left open (see RunWriter.close)
+# Free space kept beyond a write's own bytes (HDF5 metadata, the close): a write that HDF5 starts
+# and the disk cannot take leaves its library in a state it cannot close (it then segfaults).
+SPACE_MARGIN = 1 << 20
+NEW_FILE_BYTES = 1 << 20            # an empty run file, with margin
+OPEN_RETRY_S = 10.0                 # how long to wait out a reader's HDF5 lock (its open is short)
+
+
+class RunFileExists(MusclegaitError):
+    """The run file to create exists already (or another writer created it meanwhile)."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        super().__init__(f"{path}: already exists; choose another --out")
+
+
+class DiskFull(MusclegaitError):
+    """No space left for the next write: `where` ("no space left on DIR (...)"), then what to do
+    (`hint`). The file's committed part is intact. An error of the writer with `hard_exit` set:
+    HDF5 failed a write half-way (the disk filled from elsewhere) and could not close the file,
+    so the process should exit without finalizing HDF5 (it may crash doing so)."""
+    hard_exit = False
+
+    def __init__(self, where: str, hint: str):
+        self.where, self.hint = where, hint
+        super().__init__(f"{where}: {hint}")
 
 
 class RunWriter:
@@ -46,7 +80,11 @@ class RunWriter:
         self.path, self._f, self._lock, self.background = path, f, lock_fd, background
         self._job: threading.Thread | None = None
         self._error: BaseException | None = None
+        self._failed = False                          # a write failed (maybe half-way)
+        self._broken = False                          # ... and HDF5 could not close the file
+        _quiet_failed_writes()
         a = f.attrs
+        self.meta = json.loads(a["meta"])
         self.param_names = json.loads(a["param_names"])
         self.term_names = json.loads(a["term_names"])
         self.dims = json.loads(a["dims"])
@@ -78,12 +116,12 @@ class RunWriter:
         `aggregate` (its records then carry candidate, scenario and rollout_fitness)."""
         path = Path(path)
         if path.exists() and not overwrite:
-            raise MusclegaitError(f"{path}: already exists (resume it, or choose another --out)")
+            raise RunFileExists(path)
         if not path.parent.is_dir():
             raise MusclegaitError(f"{path.parent}: no such directory")
         g = geom.check(geometry)
         dims = geom.dims(g)
-        groups = list(groups)
+        groups = _names(groups, "channel group")
         channels = channels_of(groups)
         if dims["nm"] == 0 and set(groups) & set(MUSCLE_GROUPS):
             raise MusclegaitError(f"channel groups {', '.join(MUSCLE_GROUPS)} need muscles "
@@ -106,40 +144,59 @@ class RunWriter:
             "groups": json.dumps(groups), "channels": json.dumps([c.name for c in channels]),
             "rate_hz": float(rate_hz), "dims": json.dumps(dims), "meta": meta_json,
         }
-        old = _lock(path) if path.exists() else None  # overwrite: not under a live writer
+        _remove_stale_tmp(path)
+        old = _lock(path) if overwrite and path.exists() else None  # not under a live writer
         tmp = _tmp_path(path)
         try:
-            with h5py.File(tmp, "w", libver="latest") as f:
-                f.attrs.update(attrs)
-                geom.write(f.create_group(GEOMETRY), g)
-                f.create_dataset(COMMITTED, data=np.int64(0))
-                sizes = {"D": len(param_names), "K": len(term_names)}
-                t = f.create_group(ROLLOUTS)
-                columns = {**ROLLOUT_COLUMNS, **(SCENARIO_COLUMNS if scenarios else {})}
-                for name, (dt, shape) in columns.items():
-                    _table(t, name, dt, tuple(sizes[s] for s in shape), TABLE_CHUNK_ROWS)
-                if scenarios:
-                    g = f.create_group(SCENARIOS)
-                    g.attrs["aggregate"] = str(aggregate)
-                    for k, col in enumerate(("name", "conditions")):
-                        g.create_dataset(col, data=_objects(s[k] for s in scenarios),
-                                         dtype=h5py.string_dtype())
-                t = f.create_group(GENERATIONS)
-                for name, (dt, shape) in GENERATION_COLUMNS.items():
-                    _table(t, name, dt, shape, TABLE_CHUNK_ROWS)
-                t = f.create_group(TRAJECTORY)
-                for c in channels:
-                    ds = _table(t, c.name, c.dtype, resolve_shape(c.shape, dims),
-                                TRAJ_CHUNK_ROWS, **COMPRESSION)
-                    ds.attrs.update(dims=json.dumps(c.shape), unit=c.unit, doc=c.doc)
-            lock = _lock(tmp)
-            os.replace(tmp, path)
+            lock = _new_locked(tmp, path)             # a folder we cannot write to: one line
+        except BaseException:
+            if old is not None:
+                os.close(old)
+            raise
+        try:
+            need = NEW_FILE_BYTES + len(attrs["experiment_text"]) + _nbytes(g)
+            _check_space(path, need, lambda free: (f"no space left on {path.parent}{free} for "
+                                                   "a new run file", "free space and run it again"))
+            try:
+                with h5py.File(tmp, "w", libver="latest") as f:
+                    f.attrs.update(attrs)
+                    geom.write(f.create_group(GEOMETRY), g)
+                    f.create_dataset(COMMITTED, data=np.int64(0))
+                    sizes = {"D": len(param_names), "K": len(term_names)}
+                    t = f.create_group(ROLLOUTS)
+                    columns = {**ROLLOUT_COLUMNS, **(SCENARIO_COLUMNS if scenarios else {})}
+                    for name, (dt, shape) in columns.items():
+                        _table(t, name, dt, tuple(sizes[s] for s in shape), TABLE_CHUNK_ROWS)
+                    if scenarios:
+                        g = f.create_group(SCENARIOS)
+                        g.attrs["aggregate"] = str(aggregate)
+                        for k, col in enumerate(("name", "conditions")):
+                            g.create_dataset(col, data=_objects(s[k] for s in scenarios),
+                                             dtype=h5py.string_dtype())
+                    t = f.create_group(GENERATIONS)
+                    for name, (dt, shape) in GENERATION_COLUMNS.items():
+                        _table(t, name, dt, shape, TABLE_CHUNK_ROWS)
+                    t = f.create_group(TRAJECTORY)
+                    for c in channels:
+                        ds = _table(t, c.name, c.dtype, resolve_shape(c.shape, dims),
+                                    TRAJ_CHUNK_ROWS, **COMPRESSION)
+                        ds.attrs.update(dims=json.dumps(c.shape), unit=c.unit, doc=c.doc)
+            except OSError as exc:
+                raise MusclegaitError(f"{path}: cannot create the run file "
+                                      f"({_hdf5_reason(exc)})") from None
+            if overwrite:
+                os.replace(tmp, path)
+            else:
+                _publish(tmp, path)
+        except BaseException:
+            os.close(lock)
+            raise
         finally:
             tmp.unlink(missing_ok=True)
             if old is not None:
                 os.close(old)
         try:
-            return cls(path, h5py.File(path, "a", libver="latest"), lock, background)
+            return cls(path, _open_rw(path), lock, background)
         except BaseException:
             os.close(lock)
             raise
@@ -149,21 +206,25 @@ class RunWriter:
         """Continue a run file after its last committed generation, also one left by a killed
         writer (whose uncommitted tail is dropped)."""
         from storage.reader import Run
-        run = Run(path)                               # clear errors for bad files
-        if run.meta["version"] != VERSION:
-            raise MusclegaitError(f"{path}: format version {run.meta['version']} cannot be "
+        meta = Run(path).meta                         # clear errors for bad files
+        if meta["version"] != VERSION:
+            raise MusclegaitError(f"{path}: format version {meta['version']} cannot be "
                                   f"appended to by this musclegait (version {VERSION})")
         path = Path(path)
         lock = _lock(path)
         try:
+            _remove_stale_tmp(path)
+            hint = _resume_hint(path, meta["committed_generations"], meta["meta"])
+            _check_space(path, SPACE_MARGIN, lambda free: (f"no space left on {path.parent}"
+                                                           f"{free}", hint))
             try:
-                f = h5py.File(path, "a", libver="latest")
-            except BlockingIOError:
-                raise MusclegaitError(f"{path}: open in another process (HDF5 file "
-                                      "locking); try again") from None
-            except OSError:                           # SWMR flag left by a killed writer
+                f = _open_rw(path)
+            except _SwmrFlagSet:                      # left by a killed writer
+                _check_space(path, path.stat().st_size + SPACE_MARGIN,
+                             lambda free: (f"no space left on {path.parent}{free} to "
+                                           f"rebuild {path.name} (left by a killed writer)", hint))
                 lock = _rebuild(path, lock)
-                f = h5py.File(path, "a", libver="latest")
+                f = _open_rw(path)
             return cls(path, f, lock, background)
         except BaseException:
             os.close(lock)
@@ -182,27 +243,36 @@ class RunWriter:
         return self._last
 
     def write_generation(self, generation: int, records, checkpoint: bytes | None = None, *,
-                         rerun_rollouts: int = 0) -> None:
+                         rerun_rollouts: int = 0, on_commit=None) -> None:
         """Append one whole generation (its RolloutRecords) and the optimizer's checkpoint, then
         commit it: rows, trajectories and checkpoint, a flush, then committed_generations, a
         flush. rerun_rollouts: how many were re-run after a worker died. Everything is
-        validated and copied first; with `background` the writing runs in a thread while the
-        caller goes on (the next call, `wait()` or `close()` waits for it)."""
+        validated and copied first, and its size checked against the disk's free space
+        (DiskFull); with `background` the writing runs in a thread while the caller goes on
+        (the next call, `wait()` or `close()` waits for it). on_commit(): called once the
+        generation is committed (in the writer's thread with `background`; what it raises is
+        re-raised like a failed commit, by the next call, `wait()` or `close()`)."""
         self.wait()
         if self._f is None:
             raise MusclegaitError(f"{self.path}: run writer is closed")
         batch = self._prepare(int(generation), list(records), checkpoint)
         batch["gen_row"]["rerun_rollouts"] = np.array([int(rerun_rollouts)])
+        hint = _resume_hint(self.path, self._generations, self.meta)
+        _check_space(self.path, _batch_bytes(batch) + SPACE_MARGIN,
+                     lambda free: (f"no space left on {self.path.parent}{free} for "
+                                   f"generation {batch['generation']}", hint))
         if self.background:
-            self._job = threading.Thread(target=self._commit_in_thread, args=(batch,),
+            self._job = threading.Thread(target=self._commit_in_thread, args=(batch, on_commit),
                                          name=f"RunWriter generation {batch['generation']}")
             self._job.start()
         else:
             try:
                 self._commit(batch)
-            except BaseException:
+            except BaseException as exc:
                 self.close()
-                raise
+                raise self._hard(exc)
+            if on_commit is not None:
+                on_commit()
 
     def wait(self) -> None:
         """Block until every generation given to write_generation is committed; re-raise (and
@@ -213,16 +283,30 @@ class RunWriter:
         if self._error is not None:
             error, self._error = self._error, None
             self.close()
-            raise error
+            raise self._hard(error)
 
     def close(self) -> None:
-        """Commit what is pending, then close the file (idempotent)."""
+        """Commit what is pending, then close the file (idempotent). After a write that HDF5
+        failed half-way the file is left as a killed writer leaves it (DiskFull.hard_exit)."""
         if self._job is not None:
             self.wait()
         if self._f is not None:
-            self._f.close()
-            os.close(self._lock)
-            self._f = None
+            f, self._f = self._f, None
+            try:
+                f.close()
+            except Exception:
+                if not self._failed:
+                    raise
+                self._broken = True                   # HDF5 could not close it: see DiskFull
+                _BROKEN.append(f)
+            finally:
+                os.close(self._lock)
+
+    def _hard(self, error: BaseException) -> BaseException:
+        """error, marked hard_exit when HDF5 could not close the file after it."""
+        if self._broken and isinstance(error, MusclegaitError):
+            error.hard_exit = True
+        return error
 
     def _prepare(self, generation: int, records: list, checkpoint) -> dict:
         """Validate a generation and lay it out as the arrays to append."""
@@ -268,21 +352,36 @@ class RunWriter:
 
     def _commit(self, b: dict) -> None:
         f = self._f
-        _append(f[ROLLOUTS], self._rows, b["cols"])
-        _append(f[GENERATIONS], self._generations, b["gen_row"])
-        _append(f[TRAJECTORY], b["start"], b["traj"])
-        f.flush()
-        f[COMMITTED][()] = self._generations + 1
-        f.flush()
+        try:
+            _append(f[ROLLOUTS], self._rows, b["cols"])
+            _append(f[GENERATIONS], self._generations, b["gen_row"])
+            _append(f[TRAJECTORY], b["start"], b["traj"])
+            f.flush()
+            f[COMMITTED][()] = self._generations + 1
+            f.flush()
+        except (OSError, RuntimeError) as exc:        # HDF5's state may be broken after this
+            self._failed = True
+            if _is_enospc(exc):
+                error = DiskFull(f"no space left on {self.path.parent} writing generation "
+                                 f"{b['generation']}",
+                                 _resume_hint(self.path, self._generations, self.meta))
+            else:
+                hint = _resume_hint(self.path, self._generations, self.meta, "fix the cause")
+                error = MusclegaitError(f"writing generation {b['generation']} failed "
+                                        f"({_hdf5_reason(exc)}): {hint}")
+            raise error from None
         self._generations += 1
         self._last = b["generation"]
         self._rows += len(b["ids"])
         self._traj_end = b["start"] + b["total"]
         self._ids.update(b["ids"])
 
-    def _commit_in_thread(self, b: dict) -> None:
+    def _commit_in_thread(self, b: dict, on_commit) -> None:
+        _silence_hdf5()
         try:
             self._commit(b)
+            if on_commit is not None:
+                on_commit()
         except BaseException as exc:                  # re-raised by wait() in the caller
             self._error = exc
 
@@ -378,6 +477,9 @@ def _tmp_path(path: Path) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}.tmp")
 
 
+_LOCK = struct.Struct("hhqqi4x")                     # struct flock: type, whence, start, len, pid
+
+
 def _lock(path: Path) -> int:
     """An exclusive OFD lock on `path`, the fd holding it. It is released when the fd closes or
     the process dies (children forked while it is open share it; forkserver/spawn ones do not)."""
@@ -386,30 +488,244 @@ def _lock(path: Path) -> int:
     except OSError as exc:
         raise MusclegaitError(f"{path}: cannot open for writing: {exc.strerror}") from None
     try:
-        fcntl.fcntl(fd, fcntl.F_OFD_SETLK, struct.pack("hhqqi4x", fcntl.F_WRLCK, 0, 0, 0, 0))
+        fcntl.fcntl(fd, fcntl.F_OFD_SETLK, _LOCK.pack(fcntl.F_WRLCK, 0, 0, 0, 0))
     except OSError:
         os.close(fd)
         raise MusclegaitError(f"{path}: another process is writing this run file") from None
     return fd
 
 
+def locked_by_a_writer(path) -> bool:
+    """Another process holds the writer's lock on `path` (an optimization or resume writing
+    it, or one creating it); False for a missing or unreadable file."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        got = fcntl.fcntl(fd, fcntl.F_OFD_GETLK, _LOCK.pack(fcntl.F_WRLCK, 0, 0, 0, 0))
+        return _LOCK.unpack(got)[0] != fcntl.F_UNLCK
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
+
+
+def _new_locked(tmp: Path, path: Path) -> int:
+    """Create `tmp` (exclusively) and lock it; the fd holding the lock. The lock tells a later
+    writer that the temporary file is in use (see _remove_stale_tmp)."""
+    try:
+        tmp.unlink(missing_ok=True)                   # this PID's own, left by a killed writer
+    except OSError:
+        pass
+    try:
+        fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o666)
+    except OSError as exc:
+        raise MusclegaitError(f"{path}: cannot create the run file in {path.parent} "
+                              f"({exc.strerror})") from None
+    try:
+        fcntl.fcntl(fd, fcntl.F_OFD_SETLK, _LOCK.pack(fcntl.F_WRLCK, 0, 0, 0, 0))
+    except OSError as exc:
+        os.close(fd)
+        tmp.unlink(missing_ok=True)
+        raise MusclegaitError(f"{path}: cannot lock {tmp.name} ({exc.strerror})") from None
+    return fd
+
+
+def _publish(tmp: Path, path: Path) -> None:
+    """Give the finished file `tmp` the name `path`, atomically and only if no file has it: a
+    hard link fails on an existing name, where a rename would replace it."""
+    try:
+        os.link(tmp, path)
+        return
+    except FileExistsError:
+        raise RunFileExists(path) from None
+    except OSError as exc:
+        if exc.errno not in (errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EMLINK,
+                             errno.ENOSYS, errno.EXDEV):
+            raise MusclegaitError(f"{path}: cannot create the run file ({exc.strerror})") from None
+    try:                                              # no hard links there: claim the name first
+        os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+    except FileExistsError:
+        raise RunFileExists(path) from None
+    os.replace(tmp, path)
+
+
+def _remove_stale_tmp(path: Path) -> None:
+    """Remove the temporary files of `path` that writers killed while building or rebuilding it
+    left: named `.NAME.PID.tmp` with PID no live process here, and not locked."""
+    pattern = re.compile(rf"\.{re.escape(path.name)}\.(\d+)\.tmp")
+    try:
+        names = os.listdir(path.parent)
+    except OSError:
+        return
+    for name in names:
+        m = pattern.fullmatch(name)
+        if not m or int(m[1]) == os.getpid() or _alive(int(m[1])):
+            continue
+        tmp = path.parent / name
+        if locked_by_a_writer(tmp):
+            continue
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:                                   # someone else's process
+        return True
+    return True
+
+
+class _SwmrFlagSet(Exception):
+    """The file's superblock still says a writer has it open: a killed writer's file."""
+
+
+def _open_rw(path: Path) -> h5py.File:
+    """h5py's read-write open, waiting out readers that hold HDF5's file lock for a moment (a
+    `browse` or a web page poll: each holds it only while it reads)."""
+    from storage.reader import _being_written
+    deadline = time.monotonic() + OPEN_RETRY_S
+    while True:
+        try:
+            return h5py.File(path, "a", libver="latest")
+        except BlockingIOError:
+            if time.monotonic() > deadline:
+                raise MusclegaitError(f"{path}: open in another process for {OPEN_RETRY_S:g} s "
+                                      "(HDF5 file locking); try again") from None
+            time.sleep(0.01)
+        except OSError as exc:
+            if _being_written(os.fspath(path)):
+                raise _SwmrFlagSet() from None
+            raise MusclegaitError(f"{path}: cannot open for writing "
+                                  f"({_hdf5_reason(exc)})") from None
+
+
+def _check_space(path: Path, need: int, message) -> None:
+    """DiskFull(*message(" (X MB free, Y MB needed)")) unless `need` bytes are free on the disk
+    of `path`'s folder (for an unprivileged user)."""
+    try:
+        st = os.statvfs(path.parent)
+    except OSError:
+        return
+    free = st.f_bavail * st.f_frsize
+    if free < need:
+        raise DiskFull(*message(f" ({_mb(free)} free, {_mb(need)} needed)"))
+
+
+def _mb(n: int) -> str:
+    return f"{n / 1e6:.1f} MB"
+
+
+def _batch_bytes(b: dict) -> int:
+    """An upper bound of the bytes a batch (RunWriter._prepare) adds to the file: its arrays
+    uncompressed, the trajectory padded to whole chunks, a fresh chunk for each table column
+    (variable-length values: a 16-byte reference in the chunk, the bytes in HDF5's heap)."""
+    def row_bytes(a):
+        return 16 * int(np.prod(a.shape[1:])) if a.dtype == object else a.nbytes // max(len(a), 1)
+
+    def heap_bytes(a):
+        return sum(len(x) if isinstance(x, (bytes, str, np.ndarray)) else 8
+                   for x in a.flat) + 16 * a.size if a.dtype == object else 0
+    rows = -(-b["total"] // TRAJ_CHUNK_ROWS) * TRAJ_CHUNK_ROWS
+    traj = sum(row_bytes(v) * rows for v in b["traj"].values())
+    tables = [np.asarray(v) for v in (*b["cols"].values(), *b["gen_row"].values())]
+    return (int(1.1 * traj) + sum(a.nbytes + heap_bytes(a) for a in tables)
+            + sum(row_bytes(a) for a in tables) * TABLE_CHUNK_ROWS)
+
+
+def _nbytes(d: dict) -> int:
+    return sum(np.asarray(v).nbytes for v in d.values() if not isinstance(v, str))
+
+
+def _resume_hint(path: Path, committed: int, meta: dict, fix: str = "free space") -> str:
+    """What to do after a failed write, in words: e.g. "RUN.h5 has 3 generations committed;
+    free space and `musclegait resume RUN.h5`"."""
+    if meta.get("command") == "simulate":
+        return f"{fix} and run it again"
+    n = f"{committed} generation{'s' * (committed != 1)}" if committed else "no generation"
+    return f"{path} has {n} committed; {fix} and `musclegait resume {path}`"
+
+
+def _is_enospc(exc: BaseException) -> bool:
+    return (getattr(exc, "errno", None) == errno.ENOSPC or os.strerror(errno.ENOSPC) in str(exc)
+            or re.search(rf"errno = {errno.ENOSPC}\b", str(exc)) is not None)
+
+
+def _hdf5_reason(exc: BaseException) -> str:
+    """An h5py error in words: the OS error it reports, else HDF5's own reason."""
+    m = re.search(r"errno = (\d+)", str(exc))
+    if m:
+        return os.strerror(int(m[1]))
+    return getattr(exc, "strerror", None) or str(exc).split("(", 1)[-1].rstrip(")")
+
+
+def _silence_hdf5() -> None:
+    """HDF5 prints its error stack from threads other than the one h5py silenced; its errors
+    reach us as exceptions anyway."""
+    try:
+        from h5py import _errors
+        _errors.silence_errors()
+    except (ImportError, AttributeError):
+        pass
+
+
+def _quiet_failed_writes() -> None:
+    """Drop the traceback and "Exception ignored in ObjectID.__dealloc__" that h5py prints for
+    each of its objects freed after a failed write (the write's own error says what happened)."""
+    if getattr(sys.unraisablehook, "_musclegait", False):
+        return
+
+    def noise(exc, where) -> bool:
+        return isinstance(exc, (OSError, RuntimeError)) and "write failed" in str(exc) and \
+            "h5py" in where
+
+    unraisable_hook, excepthook = sys.unraisablehook, sys.excepthook
+
+    def quiet_unraisable(u):
+        if not noise(u.exc_value, repr(u.object)):
+            unraisable_hook(u)
+
+    def quiet_excepthook(kind, exc, tb):
+        where, t = "", tb
+        while t is not None:
+            where, t = t.tb_frame.f_code.co_filename, t.tb_next
+        if not noise(exc, where):
+            excepthook(kind, exc, tb)
+    quiet_unraisable._musclegait = quiet_excepthook._musclegait = True
+    sys.unraisablehook, sys.excepthook = quiet_unraisable, quiet_excepthook
+
+
 def _rebuild(path: Path, lock: int) -> int:
     """Copy the committed part of a run file into a fresh one and atomically replace it;
     the fd holding the lock on the new file."""
     tmp = _tmp_path(path)
+    new_lock = _new_locked(tmp, path)
     try:
-        with h5py.File(path, "r", swmr=True) as src, h5py.File(tmp, "w", libver="latest") as dst:
-            dst.attrs.update(src.attrs)
-            src.copy(src[GEOMETRY], dst, GEOMETRY)
-            if SCENARIOS in src:
-                src.copy(src[SCENARIOS], dst, SCENARIOS)
-            dst.create_dataset(COMMITTED, data=src[COMMITTED][()])
-            for group, n in committed_extents(src).items():
-                out = dst.create_group(group)
-                for name, ds in src[group].items():
-                    _copy_rows(ds, out, name, n)
-        new_lock = _lock(tmp)
+        try:
+            with h5py.File(path, "r", swmr=True) as src, \
+                    h5py.File(tmp, "w", libver="latest") as dst:
+                dst.attrs.update(src.attrs)
+                src.copy(src[GEOMETRY], dst, GEOMETRY)
+                if SCENARIOS in src:
+                    src.copy(src[SCENARIOS], dst, SCENARIOS)
+                dst.create_dataset(COMMITTED, data=src[COMMITTED][()])
+                for group, n in committed_extents(src).items():
+                    out = dst.create_group(group)
+                    for name, ds in src[group].items():
+                        _copy_rows(ds, out, name, n)
+        except OSError as exc:
+            raise MusclegaitError(f"{path}: cannot rebuild the file left by a killed writer "
+                                  f"({_hdf5_reason(exc)})") from None
         os.replace(tmp, path)
+    except BaseException:
+        os.close(new_lock)
+        raise
     finally:
         tmp.unlink(missing_ok=True)
     os.close(lock)

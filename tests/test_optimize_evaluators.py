@@ -4,6 +4,7 @@ import functools
 import os
 import signal
 import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -178,3 +179,109 @@ def test_a_ray_address_that_does_not_answer_is_one_clear_error(address):
         RayEvaluator(cheap, SPEC, address=address.format(port=port))
     assert "\n" not in str(err.value) and time.monotonic() - start < 10
     assert "Ray" in str(err.value)
+
+
+# --- workers and their driver ----------------------------------------------------------------
+
+def slow(seconds, X):
+    time.sleep(seconds)
+    return [0.0] * len(X)
+
+
+# A driver evaluating `slow` on a pool of two; it prints its workers' PIDs, and on Ctrl-C how
+# long closing the pool took.
+DRIVER = """
+import signal, sys, time
+import numpy as np
+signal.signal(signal.SIGINT, signal.default_int_handler)
+sys.path.insert(0, {tests!r})
+from optimize.evaluators import ProcessEvaluator
+from test_optimize_evaluators import slow
+evaluator = ProcessEvaluator(slow, 0.0, workers=2)
+evaluator.evaluate(np.zeros((2, 3)))
+print(" ".join(map(str, evaluator.pool._processes)), flush=True)
+evaluator.spec = {seconds!r}
+try:
+    while True:
+        evaluator.evaluate(np.zeros((2, 3)))
+except KeyboardInterrupt:
+    start = time.monotonic()
+    evaluator.close()
+    print(f"closed in {{time.monotonic() - start:.2f}} s", flush=True)
+"""
+
+
+def start_driver(seconds: float):
+    proc = subprocess.Popen([sys.executable, "-c", DRIVER.format(tests=os.path.dirname(__file__),
+                                                                seconds=seconds)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return proc, set(map(int, proc.stdout.readline().split()))
+
+
+def descendants(pid: int) -> set:
+    """The processes below pid now (from /proc)."""
+    children: dict = {}
+    for d in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            ppid = int(Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+        children.setdefault(ppid, []).append(int(d))
+    out, todo = set(), [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            out.add(child)
+            todo.append(child)
+    return out
+
+
+def running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+needs_proc = pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="reads /proc")
+
+
+@needs_proc
+def test_pool_workers_forkserver_and_resource_tracker_end_with_a_sigkilled_driver():
+    proc, workers = start_driver(0.2)
+    family = descendants(proc.pid)
+    assert workers <= family and len(family) >= len(workers) + 2    # forkserver, tracker
+    proc.kill()
+    proc.wait()                                         # (its pipes: the orphans hold them)
+    proc.stdout.close()
+    proc.stderr.close()
+    deadline = time.monotonic() + 15
+    while any(map(running, family)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = sorted(p for p in family if running(p))
+    for pid in left:                                    # leave none behind, either way
+        os.kill(pid, signal.SIGKILL)
+    assert left == []
+
+
+@needs_proc
+def test_pool_workers_ignore_sigint_it_is_the_driver_s():
+    evaluator = ProcessEvaluator(cheap, SPEC, workers=2)
+    try:
+        assert evaluator.evaluate(X) == cheap(SPEC, X)
+        workers = list(evaluator.pool._processes)
+        for pid in workers:                             # idle, as between two generations
+            os.kill(pid, signal.SIGINT)
+        time.sleep(1.0)
+        assert all(map(running, workers))
+        assert evaluator.evaluate(X) == cheap(SPEC, X) and evaluator.lost == []
+    finally:
+        evaluator.close()
+
+
+def test_ctrl_c_stops_the_workers_of_an_interrupted_evaluation_at_once():
+    proc, _ = start_driver(60.0)                        # rollouts of a minute each
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    seconds = float(out.split("closed in ")[1].split()[0])
+    assert seconds < 10 and "Traceback" not in err, err

@@ -292,6 +292,22 @@ def test_a_lost_pool_worker_is_said_in_one_line_and_counted_in_the_run_file(tmp_
     assert capsys.readouterr().err == ""
 
 
+def test_the_progress_of_a_generation_comes_once_it_is_committed(tmp_path, monkeypatch):
+    """A progress line never names a generation that a kill right after it would lose (the
+    commit made slow, so that the line would otherwise come first)."""
+    from storage.writer import RunWriter
+    commit, committed, seen = RunWriter._commit, [], []
+
+    def slow_commit(self, batch):
+        time.sleep(0.3)
+        commit(self, batch)
+        committed.append(batch["generation"])
+    monkeypatch.setattr(RunWriter, "_commit", slow_commit)
+    optimize(experiment("driver.stop.generations=3"), tmp_path / "run.h5", fn=cheap_rollouts,
+             progress=lambda report: seen.append((report.generation, list(committed))))
+    assert seen == [(0, [0]), (1, [0, 1]), (2, [0, 1, 2])]
+
+
 def test_no_run_file_is_left_when_the_first_generation_never_completes(tmp_path):
     out = tmp_path / "run.h5"
     assert optimize(experiment(), out, fn=interrupt).stop == "interrupted"

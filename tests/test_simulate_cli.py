@@ -51,3 +51,19 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, message):
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
     assert not (tmp_path / "missing").exists()
+
+
+def test_a_simulate_that_fails_leaves_no_run_file_and_the_retry_writes_it(tmp_path, monkeypatch):
+    import simkit
+    path = tmp_path / "run.h5"
+    rollout = simkit.rollout
+
+    def broken(*args, **kwargs):
+        raise ValueError("the simulator failed")
+    monkeypatch.setattr(simkit, "rollout", broken)
+    with pytest.raises(ValueError, match="the simulator failed"):
+        main(["simulate", "fWalk", "--duration", "0.05", "--out", str(path)])
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.setattr(simkit, "rollout", rollout)
+    assert main(["simulate", "fWalk", "--duration", "0.05", "--out", str(path)]) == 0
+    assert Run(path).meta["n_rollouts"] == 1

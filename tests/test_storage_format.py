@@ -248,7 +248,9 @@ def test_a_failed_background_write_is_raised_and_loses_nothing_committed(tmp_pat
     monkeypatch.setattr(writer, "_append", disk_full)
     w.write_generation(2, synthetic.records(2, 2, geometry, list(GROUPS), 100.0, n_params=2,
                                             term_names=["effort", "tracking"], first_id=50))
-    with pytest.raises(OSError, match="No space left"):
+    with pytest.raises(writer.DiskFull, match=f"no space left on {tmp_path} writing generation 2: "
+                                              f"{p} has 2 generations committed; free space and "
+                                              f"`musclegait resume {p}`"):
         w.wait()
     with pytest.raises(MusclegaitError, match="closed"):
         w.write_generation(3, [])

@@ -1,5 +1,7 @@
 """A reader follows a live writer; a SIGKILLed writer loses nothing committed and can be resumed."""
 import dataclasses
+import json
+import os
 import subprocess
 import sys
 import time
@@ -101,3 +103,92 @@ def test_sigkilled_writer_keeps_every_committed_generation(tmp_path, delay):
         w.write_generation(committed, generation(committed), checkpoint=b"gen %d" % committed)
     check_intact(Run(path), committed + 1)
     assert [p.name for p in tmp_path.iterdir()] == ["killed.h5"]
+
+
+# A reader polling a file as `serve` (locking off) or a `browse` loop (locking on) does, until
+# the file `stop` exists; it prints {"reads": n, "errors": [...]}.
+POLLER = """
+import json, os, sys
+from storage.reader import Run
+path, stop, locking = sys.argv[1], sys.argv[2], sys.argv[3] == "locking"
+reads, errors = 0, []
+print("ready", flush=True)
+while not os.path.exists(stop):
+    try:
+        run = Run(path, locking=locking)
+        run.meta, run.generations(), run.rollouts()
+        reads += 1
+    except Exception as exc:
+        errors.append(f"{type(exc).__name__}: {exc}")
+print(json.dumps({"reads": reads, "errors": errors}))
+"""
+
+
+def start_poller(path, stop, locking: bool):
+    proc = subprocess.Popen([sys.executable, "-c", POLLER, str(path), str(stop),
+                             "locking" if locking else "lockless"], text=True,
+                            stdout=subprocess.PIPE)
+    assert proc.stdout.readline() == "ready\n"
+    return proc
+
+
+def poll_result(proc, stop) -> dict:
+    stop.touch()
+    out, _ = proc.communicate(timeout=60)
+    return json.loads(out)
+
+
+@pytest.mark.parametrize("locking", [True, False], ids=["locking", "lockless"])
+def test_resume_while_a_reader_polls_the_file(tmp_path, locking):
+    """Each resume (open_append) waits out the locking reader's brief hold of HDF5's lock
+    instead of failing "open in another process"; the lockless reader never takes a healthy
+    live file for a damaged one."""
+    path, stop = tmp_path / "polled.h5", tmp_path / "stop"
+    g = synthetic.fake_geometry()
+    with RunWriter.create(path, experiment_text="", seed=0, geometry=g, param_names=["a", "b"],
+                          term_names=["t"], groups=list(GROUPS), rate_hz=RATE) as w:
+        w.write_generation(0, generation(0), checkpoint=b"gen 0")
+    proc = start_poller(path, stop, locking)
+    try:
+        for gen in range(1, 7):
+            with RunWriter.open_append(path) as w:
+                w.write_generation(gen, generation(gen), checkpoint=b"gen %d" % gen)
+    finally:
+        polled = poll_result(proc, stop)
+    assert polled["errors"] == [] and polled["reads"] > 5
+    check_intact(Run(path), 7)
+
+
+def test_a_reader_retries_a_live_file_that_reads_as_damaged_once(tmp_path, monkeypatch):
+    import storage.reader as reader
+    path = tmp_path / "r.h5"
+    synthetic.write_run(path, generations=1)
+    run, real, failures = Run(path), reader._rollouts, []
+
+    def flaky(f):                       # what a read meeting a writer's flush half-way sees
+        if not failures:
+            failures.append(1)
+            raise OSError("Can't read data (wrong B-tree signature)")
+        return real(f)
+    monkeypatch.setattr(reader, "_rollouts", flaky)
+    monkeypatch.setattr(reader, "_being_written", lambda p: True)
+    assert len(run.rollouts()) == 3 and failures == [1]
+    monkeypatch.setattr(reader, "_being_written", lambda p: False)
+    failures.clear()                    # a file no writer has: damaged at once, in one line
+    with pytest.raises(MusclegaitError, match="damaged run file .*wrong B-tree signature"):
+        run.rollouts()
+
+
+def test_resume_removes_temporary_files_that_killed_writers_left(tmp_path):
+    path = tmp_path / "run.h5"
+    synthetic.write_run(path, generations=1)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / f".run.h5.{dead.pid}.tmp"             # its writer is gone
+    live = tmp_path / f".run.h5.{os.getppid()}.tmp"          # a live process's: kept
+    other = tmp_path / f".other.h5.{dead.pid}.tmp"           # another run file's: kept
+    for p in (stale, live, other):
+        p.write_bytes(b"half a file")
+    with RunWriter.open_append(path):
+        pass
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([path.name, live.name, other.name])

@@ -31,6 +31,9 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from gaits import toml_io
     from gaits.simbicon import ReadNote
+    if args.output is not None and _same_file(args.file, args.output):
+        raise MusclegaitError(f"-o {args.output}: is the SimBiCon file being converted; "
+                              "write the TOML elsewhere")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("error" if args.strict else "always", ReadNote)
         try:
@@ -52,6 +55,14 @@ def run(args) -> int:
         raise MusclegaitError(f"cannot write {args.output}: {exc.strerror}") from None
     print(f"wrote {args.output}", file=sys.stderr)
     return 0
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """a and b name one file (also through links or another spelling of the path)."""
+    try:
+        return a.resolve() == b.resolve() or (b.exists() and os.path.samefile(a, b))
+    except OSError:
+        return False
 
 
 def _read(args):
