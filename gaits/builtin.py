@@ -30,6 +30,14 @@ def calibrated_gait_path(gait: str, actuation: str) -> Path | None:
     return path if path.is_file() else None
 
 
+def gait_for(gait: str, actuation: str) -> tuple[str, Path | None]:
+    """What `simulate` and `evaluate` load for `gait` driven by `actuation`: the shipped
+    calibration of a built-in gait for that muscle set when there is one, else the gait itself;
+    and that calibration's path (None when there is none)."""
+    calibrated = None if actuation == "torque" else calibrated_gait_path(gait, actuation)
+    return str(calibrated or gait), calibrated
+
+
 def _find(name_or_path, names, kind, file_of) -> Path:
     text = str(name_or_path)
     for name in names:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from gaits.errors import MusclegaitError
 
 
 def write_candidate(path, rollout: int, out) -> list[Path]:
@@ -17,15 +16,11 @@ def write_candidate(path, rollout: int, out) -> list[Path]:
     from gaits import toml_io
     from gaits.builtin import BIPEDS
     from gaits.schema import Gait
-    from optimize.experiment import stored_experiment
-    from optimize.run import _is_simulation, prepare
+    from optimize.run import stored_setup
     from storage.reader import Run
     run = Run(path)
-    if _is_simulation(run.meta):
-        raise MusclegaitError(f"{path}: holds a simulation, not an optimization: its rollout has no "
-                              "parameters to write as a gait")
-    experiment = stored_experiment(run.meta, path)
-    setup = prepare(experiment)
+    setup = stored_setup(run.meta, path, "write as a gait (its rollout has no parameters)")
+    experiment = setup.experiment
     x = run.rollout(rollout, []).params
     con = dataclasses.replace(setup.space.controller(setup.gait.controller, x),
                               name=f"{setup.gait.controller.name} ({Path(path).stem} rollout {rollout})")

@@ -61,9 +61,8 @@ def _gait_spec(name: str, actuation: str):
     from optimize.failures import FAILURES
     from optimize.params import ParamSpace
     from optimize.worker import RolloutSpec
-    from gaits.builtin import calibrated_gait_path
-    calibrated = None if actuation == "torque" else calibrated_gait_path(name, actuation)
-    name = str(calibrated or name)              # a shipped calibration, as `simulate` uses
+    from gaits.builtin import gait_for
+    name, _ = gait_for(name, actuation)         # a shipped calibration, as `simulate` uses
     gait = load_gait(name)
     failures = {n: dict(c.settings) for n, c in FAILURES.items() if c.default_enabled}
     spec = RolloutSpec(name, actuation, 0.0005, 10.0, ParamSpace([]),
@@ -72,16 +71,11 @@ def _gait_spec(name: str, actuation: str):
 
 
 def _run_spec(path: str, rollout: str):
-    from optimize.experiment import stored_experiment
-    from optimize.run import prepare
+    from optimize.run import stored_setup
     from storage.browse import resolve_rollout
     from storage.reader import Run
     run = Run(path)
-    meta = run.meta
-    if meta["meta"].get("command") == "simulate":
-        raise MusclegaitError(f"{path}: holds a simulation (`musclegait simulate --out`), not an "
-                              f"optimization: evaluate the gait itself ({meta['meta'].get('gait', '?')})")
-    setup = prepare(stored_experiment(meta, path))
+    setup = stored_setup(run.meta, path, "evaluate (evaluate the gait itself)")
     rec = run.rollout(resolve_rollout(run, rollout), channels=[])
     spec = dataclasses.replace(setup.spec, record=None)
     return spec, np.asarray(rec.params, float), rec.id, setup.gait
@@ -90,7 +84,7 @@ def _run_spec(path: str, rollout: str):
 def _with_scenarios(spec, text: str, path: str, gait):
     """The spec under the file's scenarios (and duration, failures), and its aggregator."""
     from gaits.schema import body_order
-    from optimize.experiment import _failures, _Table
+    from optimize.experiment import Table, parse_failures
     from optimize.scenarios import Aggregate, check_bodies, parse_aggregate, parse_scenarios
     try:
         data = tomllib.loads(text)
@@ -104,7 +98,7 @@ def _with_scenarios(spec, text: str, path: str, gait):
         check_bodies(e.scenarios, body_order(gait.biped), path)
         return dataclasses.replace(spec, duration=e.duration, scenarios=e.scenarios,
                                    failures=e.failures, penalty=e.penalty), e.aggregate
-    t = _Table(data, "", path)
+    t = Table(data, "", path)
     duration = t.get("duration", float, spec.duration, lambda v: 0 < v < math.inf, "must be positive")
     seed = t.get("seed", int, 1, lambda v: v >= 0, "must be >= 0")
     raw = t.get("scenarios", (list, dict), None)
@@ -114,7 +108,7 @@ def _with_scenarios(spec, text: str, path: str, gait):
     aggregate = t.get("aggregate", (str, dict), None)
     aggregate = Aggregate() if aggregate is None else parse_aggregate(aggregate, path)
     failures, penalty = (spec.failures, spec.penalty) if "failures" not in data else \
-        _failures(t.table("failures"))
+        parse_failures(t.table("failures"))
     t.finish()
     check_bodies(scenarios, body_order(gait.biped), path)
     if "target_speed" not in spec.objective and any(s.target_speed is not None for s in scenarios):

@@ -69,6 +69,10 @@ def _call(fn, spec, X):
 _WATCHED: int | None = None             # in a Ray worker: the raylet's PID, once watched
 
 
+# the evaluators, by the experiment's `evaluator.backend` (make_evaluator builds them)
+BACKENDS = ("serial", "process", "ray")
+
+
 @dataclass(frozen=True)
 class LostWorker:
     """A worker that died during an evaluation: who ("worker process 4242 (killed by SIGKILL)"),
@@ -310,4 +314,4 @@ def make_evaluator(backend: str, fn, spec, workers: int = 0, address: str | None
         return ProcessEvaluator(fn, spec, workers)
     if backend == "ray":
         return RayEvaluator(fn, spec, workers, address)
-    raise MusclegaitError(f"unknown backend {backend!r} (backends: serial, process, ray)")
+    raise MusclegaitError(f"unknown backend {backend!r} (backends: {', '.join(BACKENDS)})")

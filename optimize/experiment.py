@@ -36,11 +36,11 @@ from optimize.objectives import OBJECTIVES
 from simkit.build import MAX_DT, MIN_DT
 from simkit.types import DEFAULT_ENGINE, ENGINES, check_engine
 from gaits.muscles import MUSCLE_SETS
+from optimize.evaluators import BACKENDS
 from optimize.params import ParamSpec
 from optimize.scenarios import Aggregate, Scenario, parse_aggregate, parse_scenarios
 from storage.schema import GROUPS
 
-BACKENDS = ("serial", "process", "ray")
 SUBSETS = ("all", "best", "none")   # whose trajectories are kept: every rollout, each generation's best, none
 LOG_GROUPS = tuple(GROUPS)
 RESTART_STRATEGIES = ("ipop", "bipop")
@@ -106,7 +106,7 @@ class Experiment:
     joint_damping: float | None = None       # N m s/rad: the muscle set's joint_damping, replaced
 
 
-class _Table:
+class Table:
     """Typed reads from one TOML table; `finish()` rejects the keys nobody read."""
 
     def __init__(self, data: dict, prefix: str, source: str):
@@ -138,8 +138,8 @@ class _Table:
     def choice(self, key: str, options, default=_REQUIRED):
         return self.get(key, str, default, lambda v: v in options, f"must be one of {', '.join(options)}")
 
-    def table(self, key: str) -> _Table:
-        return _Table(self.get(key, dict, {}), f"{self.prefix}{key}.", self.source)
+    def table(self, key: str) -> Table:
+        return Table(self.get(key, dict, {}), f"{self.prefix}{key}.", self.source)
 
     def finish(self) -> None:
         unknown = sorted(set(self.data) - self.read)
@@ -176,11 +176,11 @@ def _positive(v) -> bool:
     return v > 0 and math.isfinite(v)
 
 
-def _settings(t: _Table, defaults: dict) -> dict:
+def _settings(t: Table, defaults: dict) -> dict:
     return {k: t.get(k, type(d), d) for k, d in defaults.items()}
 
 
-def _objective(t: _Table) -> dict:
+def _objective(t: Table) -> dict:
     terms = {}
     for name in list(t.data):
         if name not in OBJECTIVES:
@@ -202,7 +202,7 @@ def _objective(t: _Table) -> dict:
     return terms
 
 
-def _failures(t: _Table) -> tuple[dict, float]:
+def parse_failures(t: Table) -> tuple[dict, float]:
     penalty = t.get("penalty", float, 1e6, _positive, "must be positive")
     enabled = {}
     for name, cls in FAILURES.items():
@@ -226,7 +226,7 @@ def _parameters(entries, source: str) -> tuple[ParamSpec, ...]:
     for i, entry in enumerate(entries):
         if not isinstance(entry, dict):
             raise FormatError(source, None, f"parameters[{i}]", "must be a table")
-        t = _Table(entry, f"parameters[{i}].", source)
+        t = Table(entry, f"parameters[{i}].", source)
         select = t.get("select", str)
         bounds = t.get("bounds", list, check=lambda b: len(b) == 2 and all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in b), why="must be [lo, hi]")
@@ -248,8 +248,9 @@ def _parameters(entries, source: str) -> tuple[ParamSpec, ...]:
     return tuple(specs)
 
 
-def _driver(t: _Table) -> DriverSettings:
-    kind = t.choice("kind", ("cma", "random"))
+def _driver(t: Table) -> DriverSettings:
+    from optimize.drivers import DRIVERS
+    kind = t.choice("kind", tuple(DRIVERS))
     s = t.table("stop")
     count = (lambda v: v >= 1, "must be >= 1")
     stop = StopRules(generations=s.get("generations", int, None, *count),
@@ -276,7 +277,7 @@ def _driver(t: _Table) -> DriverSettings:
     return DriverSettings(**settings)
 
 
-def _evaluator(t: _Table) -> EvaluatorSettings:
+def _evaluator(t: Table) -> EvaluatorSettings:
     e = EvaluatorSettings(backend=t.choice("backend", BACKENDS, "process"),
                           workers=t.get("workers", int, 0, lambda v: v >= 0, "must be >= 0"),
                           address=t.get("address", str, None))
@@ -286,7 +287,7 @@ def _evaluator(t: _Table) -> EvaluatorSettings:
     return e
 
 
-def _logging(t: _Table) -> LoggingSettings:
+def _logging(t: Table) -> LoggingSettings:
     groups = t.get("groups", list, list(LoggingSettings.groups))
     for g in groups:
         if g not in LOG_GROUPS:
@@ -338,7 +339,7 @@ def parse_experiment(text: str, source: str = "<experiment>", overrides=()) -> E
         import tomli_w
         header = f"# {source} with --set " + " --set ".join(overrides) + "\n"
         text = header + tomli_w.dumps(data)
-    t = _Table(data, "", source)
+    t = Table(data, "", source)
     fields = dict(
         name=t.get("name", str, Path(source).stem, _run_name,
                    "must be a plain file name (not empty, no / or \\, no leading '.' or "
@@ -363,7 +364,7 @@ def parse_experiment(text: str, source: str = "<experiment>", overrides=()) -> E
         driver=_driver(t.table("driver")),
         evaluator=_evaluator(t.table("evaluator")),
         logging=_logging(t.table("logging")))
-    fields["failures"], fields["penalty"] = _failures(t.table("failures"))
+    fields["failures"], fields["penalty"] = parse_failures(t.table("failures"))
     if fields["joint_damping"] is not None and fields["actuation"] == "torque":
         raise t.error("joint_damping", "is the passive viscosity of muscle-driven joints (actuation is torque)")
     fields["scenarios"], fields["aggregate"] = _scenarios(t, fields, source)
@@ -371,7 +372,7 @@ def parse_experiment(text: str, source: str = "<experiment>", overrides=()) -> E
     return Experiment(**fields, text=text, source=source)
 
 
-def _scenarios(t: _Table, fields: dict, source: str) -> tuple[tuple[Scenario, ...], Aggregate]:
+def _scenarios(t: Table, fields: dict, source: str) -> tuple[tuple[Scenario, ...], Aggregate]:
     """The scenario set and its aggregator; a target speed needs the target_speed term."""
     raw = t.get("scenarios", (list, dict), None)
     aggregate = t.get("aggregate", (str, dict), None)

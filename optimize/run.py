@@ -167,12 +167,8 @@ def resume(path, generations: int | None = None, *, backend=None, workers=None, 
     from storage.writer import RunWriter
     run = Run(path)
     meta = run.meta
-    if _is_simulation(meta):
-        raise MusclegaitError(f"{path}: holds a simulation (`musclegait simulate --out`, gait "
-                              f"{meta['meta'].get('gait', '?')}), not an optimization: nothing to "
-                              "resume (browse, plot, replay or export it)")
-    experiment = stored_experiment(meta, path)
-    setup = prepare(experiment)
+    setup = stored_setup(meta, path, "resume (browse, plot, replay or export it)")
+    experiment = setup.experiment
     settings = evaluator_settings(experiment.evaluator, backend, workers, address)
     if meta["committed_generations"]:
         driver = _checkpoint(run, meta["committed_generations"])
@@ -227,6 +223,17 @@ def _existing_out(path: Path) -> str:
 def _is_simulation(meta: dict) -> bool:
     """A run file written by `musclegait simulate --out` (one rollout, no experiment)."""
     return meta["meta"].get("command") == "simulate"
+
+
+def stored_setup(meta: dict, path, nothing_to: str) -> Setup:
+    """The Setup of the experiment a run file holds (`storage.reader.Run(path).meta`), as it ran
+    (its engine: optimize.experiment.stored_experiment); one line for a simulation's file, which
+    holds no experiment: "... nothing to `nothing_to`"."""
+    if _is_simulation(meta):
+        raise MusclegaitError(f"{path}: holds a simulation (`musclegait simulate --out`, gait "
+                              f"{meta['meta'].get('gait', '?')}), not an optimization: nothing to "
+                              f"{nothing_to}")
+    return prepare(stored_experiment(meta, path))
 
 
 def _run(setup: Setup, driver, writer, settings: EvaluatorSettings, fn, progress) -> RunSummary:

@@ -27,9 +27,9 @@ def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushe
     if out and not 0 < rate_hz < math.inf:
         raise MusclegaitError(f"--rate must be positive and finite, got {rate_hz}")
     from optimize.actuation import build_model, muscle_set
-    from gaits.builtin import calibrated_gait_path
-    calibrated = None if actuation == "torque" else calibrated_gait_path(gait_name, actuation)
-    gait = load_gait(calibrated or gait_name)
+    from gaits.builtin import gait_for
+    source, calibrated = gait_for(gait_name, actuation)
+    gait = load_gait(source)
     mset = muscle_set(gait, actuation)
     model = build_model(gait, mset, engine=engine)
     for p in pushes:

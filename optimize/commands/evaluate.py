@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from optimize.cli_values import add_engine_argument, at_least, dumps
 
-BACKENDS = ("serial", "process", "ray")
+from optimize.evaluators import BACKENDS
 
 
 def add_arguments(p) -> None:

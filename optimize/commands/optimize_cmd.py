@@ -12,7 +12,7 @@ import sys
 
 from optimize.cli_values import add_engine_argument, at_least, dumps
 
-BACKENDS = ("serial", "process", "ray")
+from optimize.evaluators import BACKENDS
 
 
 def add_evaluator_arguments(p) -> None:

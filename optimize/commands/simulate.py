@@ -4,17 +4,18 @@ from __future__ import annotations
 
 import math
 
+from gaits.builtin import GAITS
 from gaits.errors import MusclegaitError
+from gaits.muscles import MUSCLE_SETS
 from optimize.cli_values import add_engine_argument, dumps, finite, positive
 from optimize.simulation import SIMULATE_FAILURES
 
 
 def add_arguments(p):
-    p.add_argument("gait", help="a built-in gait (fWalk, iWalk, bWalk, fJog, fJollyJog, sadWalk, "
-                                "stylizedWalk) or a gait TOML file")
+    p.add_argument("gait", help=f"a built-in gait ({', '.join(GAITS)}) or a gait TOML file")
     p.add_argument("--actuation", default="torque",
-                   help="torque (default), a built-in muscle set (muscle-56, muscle-56-but-hips, "
-                        "muscle-56-but-back, wang2012, elbow-pair, elbow-6) or a muscle-set TOML")
+                   help=f"torque (default), a built-in muscle set ({', '.join(MUSCLE_SETS)}) or a "
+                        "muscle-set TOML")
     p.add_argument("--duration", type=positive, default=10.0, help="seconds to simulate (default 10)")
     p.add_argument("--heading", type=finite, default=0.0, help="target heading, rad about +y (0 = +z)")
     p.add_argument("--push", action="append", default=[], metavar="BODY,FX,FY,FZ,T0,DT",
