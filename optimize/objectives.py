@@ -206,7 +206,7 @@ class Tracking(Term):
     `musclegait compare`: a stem such as "knee_angle" is both sides, "knee_angle_r" one side).
 
     The rollout's own states, sampled at 100 Hz (every other 5 ms observation): our OpenSim
-    coordinates (storage.opensim_coords, unwrapped, degrees, mapped by storage.analysis.MAPPING)
+    coordinates (storage.interop.opensim_coords, unwrapped, degrees, mapped by storage.analysis.MAPPING)
     and the vertical foot forces; heel strikes by compare's rule (storage.analysis.force_events);
     the strides starting `settle` s or later after the start, each resampled to 0..100 % and
     averaged (storage.analysis.mean_curves); the same per column of the reference, over all its
@@ -239,7 +239,7 @@ class Tracking(Term):
         return None
 
     def __init__(self, model, reference: str, reference_grf: str, coordinates, settle: float):
-        from storage import opensim_coords
+        from storage.interop import opensim_coords
         from storage.analysis import ours_of, tracked_columns
         self.columns = tracked_columns(coordinates)
         self.reference = _reference_curves(reference, reference_grf, tuple(self.columns))
@@ -252,7 +252,7 @@ class Tracking(Term):
 
     def value(self, model, obs):
         """Gathers the observation (every 1 / rate_hz s); the term's value comes from `finish`."""
-        from storage import opensim_coords
+        from storage.interop import opensim_coords
         if self.frames.due(model, obs):
             self.frames.add(obs, q=opensim_coords.coordinates(self.layout, obs.q)[:, self.index],
                             fy=np.array(obs.foot_force[:, :, 1], float))

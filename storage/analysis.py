@@ -57,14 +57,14 @@ FLAT = 0.01             # deg: a curve with a smaller range is constant (no corr
 GRAVITY = 9.81
 SIDES = ("l", "r")      # the order of foot_force's foot axis: [left, right]
 
-# ours (storage.opensim_coords names) -> gait2392: value_2392 = sign * ours. Both are rotations
+# ours (storage.interop.opensim_coords names) -> gait2392: value_2392 = sign * ours. Both are rotations
 # about the same anatomical axes in the same order, checked against gait2392's joint definitions
 # (Delp et al. 1990; OpenSim's gait2392 model: ground_pelvis rotates pelvis_tilt, _list,
 # _rotation about z (right), x (forward), y (up), in that order; `back` lumbar_extension, _bending,
 # _rotation about the same; hip_r flexion, adduction, rotation about z, x, y, hip_l about z, -x,
 # -y; knee_angle about z) and tested on known poses (tests/test_compare.py). Ours: flexion,
 # adduction, internal rotation, dorsiflexion, inversion, toes up, posterior pelvic tilt, trunk
-# extension > 0 (docs/opensim.md; storage.opensim_coords.ANATOMY); gait2392 the same but
+# extension > 0 (docs/opensim.md; storage.interop.opensim_coords.ANATOMY); gait2392 the same but
 # for the knee (knee_angle < 0 is flexion). gait2392's ankle and subtalar axes are oblique (the
 # ankle's 12 deg off the lateral axis, the subtalar's 38 deg off the forward one);
 # ours are the lateral and forward axes: the same motions, the same signs, not the same axes.
@@ -222,7 +222,7 @@ def source_column(key: str) -> str:
 
 
 def to_gait2392(ours: dict) -> dict:
-    """Our coordinates {name: values} (storage.opensim_coords names, degrees) -> gait2392
+    """Our coordinates {name: values} (storage.interop.opensim_coords names, degrees) -> gait2392
     names and signs, for the coordinates in MAPPING (both sides; midline ones once)."""
     out = {}
     for mine, theirs, sign, _ in MAPPING:
@@ -323,8 +323,8 @@ def _map_events(ev: Events, t_from, t_to) -> Events:
 def run_gait(run, rollout: int, events: str = "contact") -> Gait:
     """A logged rollout (storage.reader.Run) as a Gait. events: 'contact' (foot_force),
     'stance' (the controller's swaps) or 'kinematics' (Zeni, from the coordinates)."""
-    from storage import opensim_coords
-    from storage.export import run_biped
+    from storage.interop import opensim_coords
+    from storage.interop.export import run_biped
     logged = run.meta["channels"]
     needs = []
     if "q" not in logged and "body_pos" not in logged:
@@ -695,7 +695,7 @@ def tracking_rms(ours: dict, reference: dict) -> float:
 def trajectory_gait(biped, trajectory: dict, name: str = "rollout") -> Gait:
     """An in-memory rollout trajectory (simkit's {time, q, foot_force}, e.g. Record groups q_qd
     and contact) as a Gait with contact events: what `run_gait` makes of the logged rollout."""
-    from storage import opensim_coords
+    from storage.interop import opensim_coords
     lay = opensim_coords.layout(biped)
     t = np.asarray(trajectory["time"], float)
     c = opensim_coords.coordinates(lay, np.asarray(trajectory["q"], float))

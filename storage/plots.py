@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from gaits.errors import MusclegaitError
-from storage.export import rotation_vectors, with_joint_orientations
+from storage.interop.export import rotation_vectors, with_joint_orientations
 from storage.outputs import atomic_output
 from storage.reader import Run
 

@@ -43,7 +43,7 @@ FIXED_DIMS = {"xyz": ("x", "y", "z"), "wxyz": ("w", "x", "y", "z"), "foot": ("le
 # committed (compressed) chunk is never rewritten by a later generation (crash safety).
 TRAJ_CHUNK_ROWS = 512
 TABLE_CHUNK_ROWS = 256              # rollout/generation tables: uncompressed, rewritten in place
-COMPRESSION = {"compression": "lzf", "shuffle": True}   # chosen by `python -m storage.sizes`
+COMPRESSION = {"compression": "lzf", "shuffle": True}   # chosen by `python -m optimize.bench.sizes`
 
 
 @dataclass(frozen=True)

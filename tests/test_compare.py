@@ -10,7 +10,8 @@ import pytest
 from gaits.errors import MusclegaitError
 from gaits.library import load_biped
 from optimize.cli import main
-from storage import analysis, opensim_coords
+from storage import analysis
+from storage.interop import opensim_coords
 from storage.interop import mot
 
 SHIPPED = [analysis.REFERENCE_IK, analysis.REFERENCE_GRF]
@@ -257,7 +258,7 @@ def test_shifted_sine_gives_the_known_r_and_rms(phase, offset):
 
 
 def test_run_against_its_own_exported_mot(muscle_run, tmp_path):
-    from storage.export import write_mot
+    from storage.interop.export import write_mot
     from storage.reader import Run
     mot_path = write_mot(Run(str(muscle_run)), 0, tmp_path / "own.mot")
     res = analysis.compare_run(muscle_run, 0, reference=mot_path, settle=0.0, events="kinematics")

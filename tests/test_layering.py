@@ -64,3 +64,10 @@ def test_no_import_cycles_between_modules():
         if module not in state:
             visit(module, [])
     assert cycles == []
+
+
+def test_the_benchmark_tools_stay_out_of_the_library():
+    """optimize/bench (MuJoCo peer, overhead, scenario batching, run-file sizes) is imported only
+    by the `bench` command and by itself: no library module depends on a benchmark."""
+    users = {m for m, deps in module_graph().items() if any(d.startswith("optimize.bench") for d in deps)}
+    assert users and all(m.startswith("optimize.bench.") or m == "optimize.commands.bench" for m in users), users

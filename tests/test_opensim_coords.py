@@ -12,8 +12,8 @@ from gaits.library import load_biped
 from gaits.schema import Muscle, MuscleSet, ViaPoint
 from optimize.cli import main
 from simkit.kinematics import forward_kinematics
-from storage import opensim_coords
-from storage.opensim_model import model_xml
+from storage.interop import opensim_coords
+from storage.interop.opensim_model import model_xml
 
 BIPED = load_biped("bipV2")
 LAYOUT = opensim_coords.layout(BIPED)

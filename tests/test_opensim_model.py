@@ -22,8 +22,8 @@ from simkit.kinematics import center_of_mass, forward_kinematics  # noqa: E402
 from simkit.muscle import curves  # noqa: E402
 from simkit.muscle.model import TENDON  # noqa: E402
 from simkit.muscle.stage import MuscleParams, fibre, hill_force  # noqa: E402
-from storage import opensim_coords  # noqa: E402
-from storage.opensim_model import write_osim  # noqa: E402
+from storage.interop import opensim_coords  # noqa: E402
+from storage.interop.opensim_model import write_osim  # noqa: E402
 from storage.reader import Run  # noqa: E402
 
 
@@ -396,7 +396,7 @@ def test_sto_of_a_muscle_driven_fwalk_names_the_exported_muscles(tmp_path):
 
 def test_snapshot_draws_the_motion_as_opensim_decorates_it(exported, fwalk_run, tmp_path, capsys):
     import imageio.v3 as iio
-    from storage import opensim_snapshot
+    from storage.interop import opensim_snapshot
     mot, png = tmp_path / "f.mot", tmp_path / "f.png"
     assert main(["export", str(fwalk_run), "--format", "mot", "--out", str(mot)]) == 0
     assert opensim_snapshot.main([str(exported[4]), str(mot), str(png), "--frames", "3"]) == 0

@@ -10,7 +10,7 @@ from simkit.build import build
 from simkit.mjcf import to_mjcf
 
 mujoco = pytest.importorskip("mujoco", reason="MuJoCo is the speed peer (bench extra)")
-from optimize.mujoco_peer import coordinate_maps  # noqa: E402
+from optimize.bench.mujoco_peer import coordinate_maps  # noqa: E402
 
 
 def test_exported_model_has_our_accelerations_on_random_states():
@@ -51,7 +51,7 @@ def test_mujoco_walks_the_exported_biped_under_our_controller():
     """The bench's MyoAssist-style peer: MuJoCo steps fWalk's biped, our SimBiCon controller
     computes its torques every step; over its first second it walks forward as ours does."""
     from gaits.library import load_gait
-    from optimize.mujoco_peer import with_controller
+    from optimize.bench.mujoco_peer import with_controller
     row = with_controller(load_gait("fWalk"), 2000, 1)
     assert row["steps_per_s"] > 0 and row["contacts"] >= 2
     assert 0.5 < row["distance"] < 1.5

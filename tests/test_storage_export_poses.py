@@ -6,7 +6,7 @@ import pytest
 
 from gaits.library import load_biped
 from optimize.cli import main
-from storage import export, opensim_coords
+from storage.interop import export, opensim_coords
 from storage.reader import Run
 
 

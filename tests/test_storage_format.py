@@ -258,7 +258,7 @@ def test_a_failed_background_write_is_raised_and_loses_nothing_committed(tmp_pat
 
 
 def test_sizes_measure_every_group():
-    from storage.sizes import CODECS, measure
+    from optimize.bench.sizes import CODECS, measure
     g = synthetic.fake_geometry()
     trajs = [synthetic.trajectory(g, list(GROUPS), 2.0, 100.0, seed=i) for i in range(2)]
     rows = measure(trajs, 100.0)

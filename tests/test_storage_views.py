@@ -7,7 +7,7 @@ import pytest
 
 from optimize.cli import main
 from storage import synthetic
-from storage.export import read_storage, rotation_vectors
+from storage.interop.export import read_storage, rotation_vectors
 from storage.reader import Run
 
 

@@ -27,7 +27,7 @@ import pytest
 
 from gaits.errors import MusclegaitError
 from storage import synthetic
-from storage.export import rotation_vectors
+from storage.interop.export import rotation_vectors
 from storage.reader import Run
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"

@@ -12,7 +12,7 @@ import pytest
 from gaits.errors import MusclegaitError
 from optimize.cli import main
 from storage import plots, synthetic
-from storage.export import rotation_vectors
+from storage.interop.export import rotation_vectors
 from storage.reader import Run, _open_file
 
 pytest.importorskip("trame", reason="the web extra (trame) is not installed")

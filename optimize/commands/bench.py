@@ -1,6 +1,6 @@
 """`musclegait bench`: biped-steps per second per core of each engine (compiled and NumPy,
 `simkit.engine`), side by side with MuJoCo (one thread) on the same biped exported to MJCF
-(`optimize.mujoco_peer`).
+(`optimize.bench.mujoco_peer`).
 
 Rows: `passive` (the biped standing on its contact spheres, joints held by passive springs),
 `fwalk` (torque-actuated SimBiCon fWalk, controller included) and `muscle56` (fWalk with all 28
@@ -133,7 +133,7 @@ def bench_mujoco(repeat: int, walking: bool) -> dict | None:
     except ImportError:
         return None
     from gaits.library import load_gait
-    from optimize import mujoco_peer
+    from optimize.bench import mujoco_peer
     from simkit.state import reference_state
     model = passive_model()
     out = {"bare": mujoco_peer.bare(model, reference_state(model).q[0], MUJOCO_STEPS, repeat,

@@ -28,7 +28,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from storage import export
+    from storage.interop import export
     from storage.browse import resolve_rollout
     from storage.reader import Run
     run_ = Run(args.run)

@@ -1,5 +1,5 @@
 """`musclegait export-osim GAIT|BIPED.toml [--muscles SET] -o MODEL.osim`: the biped (and a
-muscle set) as an OpenSim model with named coordinates (see `storage.opensim_coords`)."""
+muscle set) as an OpenSim model with named coordinates (see `storage.interop.opensim_coords`)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -17,7 +17,7 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from gaits.library import biped_of
     from gaits.muscles import load_muscles
-    from storage.opensim_model import write_osim
+    from storage.interop.opensim_model import write_osim
     biped = biped_of(args.model)
     muscles = load_muscles(args.muscles, biped) if args.muscles else None
     out = write_osim(biped, args.out, muscles)

@@ -1,7 +1,7 @@
 """Export one rollout: CSV of chosen channels, OpenSim `.mot` coordinates, `.sto` activations.
 
 The `.mot` columns are the named coordinates of the model `musclegait export-osim` writes
-(`storage.opensim_coords`: pelvis_tilt ... pelvis_tz, lumbar_extension, hip_flexion_l, ...), so
+(`storage.interop.opensim_coords`: pelvis_tilt ... pelvis_tz, lumbar_extension, hip_flexion_l, ...), so
 the motion loads onto that model; the `.sto` columns are the muscle names, as in that model.
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ from gaits.errors import MusclegaitError
 from gaits.library import biped_of
 from gaits.schema import Biped
 from simkit import spatial
-from storage import opensim_coords
+from storage.interop import opensim_coords
 from storage.geometry import from_biped
 from storage.outputs import atomic_output
 from storage.reader import Run

@@ -2,7 +2,7 @@
 
 Bodies keep our names, frames and numbers: each body frame is its CoM frame on the principal
 axes (mass_center 0, diagonal inertia). Joints are CustomJoints whose named coordinates are
-`storage.opensim_coords.layout(biped)`; the free root is a CustomJoint to the ground with three
+`storage.interop.opensim_coords.layout(biped)`; the free root is a CustomJoint to the ground with three
 rotations and three translations. Shapes become display geometry (a capsule is a cylinder and two
 spheres), simkit's contact spheres ContactSpheres, the ground plane a ContactHalfSpace (geometry
 only: no contact forces are exported).
@@ -28,7 +28,7 @@ from gaits.muscles import check_against
 from gaits.schema import Biped, Muscle, MuscleSet
 from gaits.toml_io import CHECKS
 from simkit.muscle import curves
-from storage.opensim_coords import NAME, euler_angles, layout
+from storage.interop.opensim_coords import NAME, euler_angles, layout
 from storage.outputs import atomic_output
 
 FORMAT_VERSION = "40000"

@@ -4,7 +4,7 @@ OpenSim's own visualizer needs a window, so this asks the model for its decorati
 geometry its GUI draws: body shapes, contact spheres, muscle paths) at a few frames of a `.mot`
 and renders them offscreen with PyVista, the poses side by side in one image, on a ground plane.
 
-    python -m storage.opensim_snapshot MODEL.osim MOTION.mot OUT.png [--frames 5]
+    python -m storage.interop.opensim_snapshot MODEL.osim MOTION.mot OUT.png [--frames 5]
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """What batching across scenarios does to rollouts per second per core.
 
-    python -m optimize.scenario_bench [EXPERIMENT.toml] [--popsize 16] [--workers 2]
+    python -m optimize.bench.scenarios [EXPERIMENT.toml] [--popsize 16] [--workers 2]
                                       [--repeat 3] [--set key=value ...]
 
 One worker's share of a generation of popsize candidates x S scenarios, simulated in this
@@ -61,7 +61,7 @@ def measure(experiment, popsize: int, workers: int, repeat: int) -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m optimize.scenario_bench", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m optimize.bench.scenarios", description=__doc__.splitlines()[0])
     p.add_argument("experiment", nargs="?", default=DEFAULT)
     p.add_argument("--popsize", type=int, default=16)
     p.add_argument("--workers", type=int, default=2, help="workers the generation is split across")

@@ -1,7 +1,7 @@
 """Share of an optimization's wall time not spent simulating (driver, transfer, logging), and
 its simulation throughput per core, to compare with `musclegait bench` at the same batch.
 
-    python -m optimize.overhead RUN.h5 --workers 2
+    python -m optimize.bench.overhead RUN.h5 --workers 2
 
 Per generation after the first (which includes starting the workers): wall = time between
 generation commits; simulating = sum of the rollouts' own simulation wall times / workers.

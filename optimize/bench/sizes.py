@@ -1,6 +1,6 @@
 """Measure stored bytes per rollout-second of each channel group, per codec, and logging cost.
 
-    python -m storage.sizes [RUN.h5] [--rollouts 16] [--seconds 10] [--rate 100]
+    python -m optimize.bench.sizes [RUN.h5] [--rollouts 16] [--seconds 10] [--rate 100]
 
 With RUN.h5, its logged trajectories are re-encoded; without, synthetic bipV2-sized data
 (15 bodies, 14 joints, 56 muscles) is used. Each group is written as the writer writes it
@@ -87,7 +87,7 @@ def _load(path: str) -> tuple[list[dict], float]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m storage.sizes", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m optimize.bench.sizes", description=__doc__.splitlines()[0])
     p.add_argument("run", nargs="?", help="measure this run file's trajectories")
     p.add_argument("--rollouts", type=int, default=16)
     p.add_argument("--seconds", type=float, default=10.0)
