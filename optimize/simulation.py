@@ -16,71 +16,17 @@ def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushe
              engine: str | None = None) -> dict:
     """Run one rollout; returns the outcome dict printed by the command. engine: what runs it
     (simkit.engine.ENGINES; None: the default)."""
-    import simkit
-    from gaits.library import load_gait
-    from optimize.failures import FAILURES, make_monitors
-
-    if not 0 < duration < math.inf:
-        raise MusclegaitError(f"--duration must be positive and finite, got {duration}")
-    if not math.isfinite(heading):
-        raise MusclegaitError(f"--heading must be finite, got {heading}")
-    if out and not 0 < rate_hz < math.inf:
-        raise MusclegaitError(f"--rate must be positive and finite, got {rate_hz}")
-    from optimize.actuation import build_model, muscle_set
-    from gaits.builtin import gait_for
-    source, calibrated = gait_for(gait_name, actuation)
-    gait = load_gait(source)
-    mset = muscle_set(gait, actuation)
-    model = build_model(gait, mset, engine=engine)
-    for p in pushes:
-        if p.body not in model.body_names:
-            raise MusclegaitError(f"--push: no body {p.body!r}; bodies: {', '.join(model.body_names)}")
-    record = None
-    if out:
-        record = simkit.Record(rate_hz=rate_hz) if groups is None else simkit.Record(tuple(groups), rate_hz)
-        unknown = set(record.groups) - set(simkit.rollout_channel_groups(model))
-        if unknown:
-            raise MusclegaitError(f"--groups: unknown or not simulated: {', '.join(sorted(unknown))} "
-                                  f"(available: {', '.join(simkit.rollout_channel_groups(model))})")
-    unknown = [f for f in failures if f not in FAILURES]
-    if unknown:
-        raise MusclegaitError(f"--failures: unknown {unknown[0]!r} (known: {', '.join(FAILURES)})")
+    _check_options(duration, heading, out, rate_hz, failures)
+    gait, model, mset, calibrated = _prepared(gait_name, actuation, engine, pushes)
+    record = _user_record(model, groups, rate_hz) if out else None
     writer = _open_writer(out, gait, model, record, actuation, mset) if out else None
     try:
-        run_record = record
-        if metrics:                 # the metrics need these groups; the run file keeps the user's own
-            need = ("body_poses", "com", "controller", "contact")
-            run_record = simkit.Record(tuple(dict.fromkeys((record.groups if record else ()) + need)),
-                                       record.rate_hz if record else 100.0)
-        from optimize.objectives import Accumulator
-        objective = Accumulator({"feedback_torque": {"weight": 1.0}}, model, 1)
-        t0 = time.perf_counter()
-        result = simkit.rollout(model, [gait.controller], duration,
-                                monitors=make_monitors({n: FAILURES[n].settings for n in failures}, model),
-                                accumulators=[objective], record=run_record, pushes=tuple(pushes),
-                                desired_heading=heading)[0]
-        wall = time.perf_counter() - t0
-        outcome = {
-            "gait": gait.name, "actuation": actuation, "engine": model.engine,
-            "calibrated": calibrated.name if calibrated else None,      # the shipped gains used
-            "duration": duration, "simulated": result.duration,
-            "survived": not result.failure, "failure": result.failure or None,
-            "failure_time": None if math.isnan(result.failure_time) else result.failure_time,
-            "steps": result.steps, **result.stats,
-            "feedback_torque": result.terms["feedback_torque"],   # the report's objective, N m
-            "wall_time": wall,
-            "realtime_factor": result.duration / wall if wall > 0 else None,
-        }
+        result, wall = _run(gait, model, duration, heading, pushes, failures,
+                            _with_metric_groups(record) if metrics else record)
+        outcome = _outcome(gait, model, actuation, calibrated, duration, result, wall)
         if metrics:
-            from storage.gait_metrics import gait_metrics
-            from storage.geometry import from_biped
-            geometry = from_biped(gait.biped, body_names=model.body_names)
-            outcome["metrics"] = gait_metrics(result.trajectory, geometry, heading)
-            if record is None:
-                result.trajectory = None
-            else:
-                keep = {"time"} | {c for g in record.groups for c in simkit.channels.GROUPS[g]}
-                result.trajectory = {k: v for k, v in result.trajectory.items() if k in keep}
+            outcome["metrics"] = _metrics(gait, model, result, heading)
+            result.trajectory = _kept(result.trajectory, record)
         if writer is not None:
             _write(writer, result, wall)
             outcome["out"] = out
@@ -90,6 +36,99 @@ def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushe
             Path(out).unlink(missing_ok=True)
         raise
     return outcome
+
+
+def _check_options(duration, heading, out, rate_hz, failures) -> None:
+    from optimize.failures import FAILURES
+    if not 0 < duration < math.inf:
+        raise MusclegaitError(f"--duration must be positive and finite, got {duration}")
+    if not math.isfinite(heading):
+        raise MusclegaitError(f"--heading must be finite, got {heading}")
+    if out and not 0 < rate_hz < math.inf:
+        raise MusclegaitError(f"--rate must be positive and finite, got {rate_hz}")
+    unknown = [f for f in failures if f not in FAILURES]
+    if unknown:
+        raise MusclegaitError(f"--failures: unknown {unknown[0]!r} (known: {', '.join(FAILURES)})")
+
+
+def _prepared(gait_name, actuation, engine, pushes):
+    """(Gait, Model, MuscleSet or None, the shipped calibration used or None)."""
+    from gaits.builtin import gait_for
+    from gaits.library import load_gait
+    from optimize.actuation import build_model, muscle_set
+    source, calibrated = gait_for(gait_name, actuation)
+    gait = load_gait(source)
+    mset = muscle_set(gait, actuation)
+    model = build_model(gait, mset, engine=engine)
+    for p in pushes:
+        if p.body not in model.body_names:
+            raise MusclegaitError(f"--push: no body {p.body!r}; bodies: {', '.join(model.body_names)}")
+    return gait, model, mset, calibrated
+
+
+def _user_record(model, groups, rate_hz):
+    """The simkit.Record of --groups (default groups when None), checked against the model."""
+    import simkit
+    record = simkit.Record(rate_hz=rate_hz) if groups is None else simkit.Record(tuple(groups), rate_hz)
+    available = simkit.rollout_channel_groups(model)
+    unknown = set(record.groups) - set(available)
+    if unknown:
+        raise MusclegaitError(f"--groups: unknown or not simulated: {', '.join(sorted(unknown))} "
+                              f"(available: {', '.join(available)})")
+    return record
+
+
+METRIC_GROUPS = ("body_poses", "com", "controller", "contact")     # what gait_metrics reads
+
+
+def _with_metric_groups(record):
+    """The record the rollout needs for --metrics: the user's groups and METRIC_GROUPS."""
+    import simkit
+    groups = tuple(dict.fromkeys((record.groups if record else ()) + METRIC_GROUPS))
+    return simkit.Record(groups, record.rate_hz if record else 100.0)
+
+
+def _run(gait, model, duration, heading, pushes, failures, record):
+    """(RolloutResult, wall seconds) of the one rollout, with the report's objective."""
+    import simkit
+    from optimize.failures import FAILURES, make_monitors
+    from optimize.objectives import Accumulator
+    objective = Accumulator({"feedback_torque": {"weight": 1.0}}, model, 1)
+    t0 = time.perf_counter()
+    result = simkit.rollout(model, [gait.controller], duration,
+                            monitors=make_monitors({n: FAILURES[n].settings for n in failures}, model),
+                            accumulators=[objective], record=record, pushes=tuple(pushes),
+                            desired_heading=heading)[0]
+    return result, time.perf_counter() - t0
+
+
+def _outcome(gait, model, actuation, calibrated, duration, result, wall) -> dict:
+    return {
+        "gait": gait.name, "actuation": actuation, "engine": model.engine,
+        "calibrated": calibrated.name if calibrated else None,      # the shipped gains used
+        "duration": duration, "simulated": result.duration,
+        "survived": not result.failure, "failure": result.failure or None,
+        "failure_time": None if math.isnan(result.failure_time) else result.failure_time,
+        "steps": result.steps, **result.stats,
+        "feedback_torque": result.terms["feedback_torque"],   # the report's objective, N m
+        "wall_time": wall,
+        "realtime_factor": result.duration / wall if wall > 0 else None,
+    }
+
+
+def _metrics(gait, model, result, heading) -> dict:
+    from storage.gait_metrics import gait_metrics
+    from storage.geometry import from_biped
+    return gait_metrics(result.trajectory, from_biped(gait.biped, body_names=model.body_names), heading)
+
+
+def _kept(trajectory, record):
+    """The trajectory as the user's record asked for it (the metrics' extra groups dropped)."""
+    import simkit
+    if record is None:
+        return None
+    keep = {"time"} | {c for g in record.groups for c in simkit.channels.GROUPS[g]}
+    return {k: v for k, v in trajectory.items() if k in keep}
 
 
 def _open_writer(out, gait, model, record, actuation, mset):
