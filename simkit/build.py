@@ -2,6 +2,8 @@
 padded DOF table, and places contact spheres on the foot boxes' bottom corners and the toes."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from gaits.errors import MusclegaitError
@@ -73,19 +75,67 @@ def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float | None = 
     `simkit.engine.DEFAULT_ENGINE`).
     """
     engine = check_engine(DEFAULT_ENGINE if engine is None else engine)
-    if not MIN_DT <= dt <= MAX_DT:
-        raise MusclegaitError(f"dt = {dt:g} s: must be in [{MIN_DT:g}, {MAX_DT:g}] s (the explicit "
-                              f"step against the contact's stiffness: the gaits diverge from 1 ms on)")
     biped = source.biped if isinstance(source, Gait) else source
-    for b in biped.bodies:
-        if not (b.mass > 0 and all(i > 0 for i in b.inertia)):
-            raise MusclegaitError(f"body {b.name!r}: mass and inertia must be positive")
+    _check(biped, dt)
     joints, depth = _bfs_joints(biped)
     body_names = body_order(biped)
     index = {n: i for i, n in enumerate(body_names)}
     bodies = [biped.body(n) for n in body_names]
-    nb, nj = len(bodies), len(joints)
+    body_parent, levels, ancestors = _tree(joints, body_names, depth, index)
+    d = _dofs(joints)
+    nv = d.nv
+    arm = np.full(nv, biped.armature if armature is None else armature)
+    arm[:6] = 0.0
+    damp = np.full(nv, damping)
+    damp[:6] = 0.0
+    jtype = d.jtype
+    univ, hinge = np.flatnonzero(jtype == UNIVERSAL), np.flatnonzero(jtype == HINGE)
+    first_scalar = {k: int(np.flatnonzero(d.scalar_joint == k)[0]) for k in np.concatenate((univ, hinge))}
+    joint_mode, springs = _actuation(biped, joints, jtype, d.scalar_joint, np.flatnonzero(jtype == BALL), muscles)
+    model = Model(
+        biped=biped, dt=dt, body_names=body_names, joint_names=tuple(j.name for j in joints),
+        joint_type=jtype, body_parent=body_parent,
+        joint_parent=body_parent[1:].copy(), joint_child=np.arange(1, len(bodies)),
+        levels=levels, ancestors=ancestors,
+        body_mass=np.array([b.mass for b in bodies], float),
+        body_inertia=np.array([b.inertia for b in bodies], float),
+        parent_pos=np.array([j.parent_pos for j in joints], float),
+        child_pos=np.array([j.child_pos for j in joints], float),
+        axes_child=d.axes_child, axes_parent=d.axes_parent, dof_index=d.dof_index,
+        q_index=d.q_index, ball_q=d.ball_q, ball_v=d.ball_v,
+        scalar_q=d.scalar_q, scalar_v=d.scalar_v, scalar_joint=d.scalar_joint,
+        scalar_slot=d.scalar_slot, scalar_axis=d.scalar_axis,
+        ball_joint=np.flatnonzero(jtype == BALL), hinge_joint=hinge,
+        hinge_scalar=np.array([first_scalar[k] for k in hinge], int), univ_joint=univ,
+        univ_b=np.array([first_scalar[k] for k in univ], int),
+        univ_a=np.array([first_scalar[k] + 1 for k in univ], int),
+        armature=arm, damping=damp, limit_lo=d.limit_lo, limit_hi=d.limit_hi, limit_axes=d.limit_axes,
+        limit_stiffness=limit_stiffness, limit_damping=limit_damping,
+        contact={**contact_law.DEFAULTS, **(contact or {})},
+        q_ref=_reference_pose(biped, d), **_contact_spheres(biped, bodies, index, all_body_contact),
+        **_shape_probes(bodies), joint_mode=joint_mode, springs=springs, engine=engine,
+    )
+    if muscles is None or not muscles.muscles:     # a set may only assign joint modes
+        driven = [n for n, mode in zip(model.joint_names, joint_mode) if mode == MUSCLE]
+        if driven:
+            raise MusclegaitError(f"muscle set {muscles.name!r} has no muscles, but joint "
+                                  f"{driven[0]!r} is muscle-driven: it would have no actuator")
+        return model
+    return _with_muscles(model, muscles, muscle_options or {})
 
+
+def _check(biped: Biped, dt: float) -> None:
+    if not MIN_DT <= dt <= MAX_DT:
+        raise MusclegaitError(f"dt = {dt:g} s: must be in [{MIN_DT:g}, {MAX_DT:g}] s (the explicit "
+                              f"step against the contact's stiffness: the gaits diverge from 1 ms on)")
+    for b in biped.bodies:
+        if not (b.mass > 0 and all(i > 0 for i in b.inertia)):
+            raise MusclegaitError(f"body {b.name!r}: mass and inertia must be positive")
+
+
+def _tree(joints, body_names, depth, index):
+    """(body_parent (nb,), levels: (start, stop) body ranges per depth, ancestors (nb, nb))."""
+    nb = len(body_names)
     body_parent = np.array([-1] + [index[j.parent] for j in joints])
     levels, start = [], 1
     for d in range(1, max(depth.values()) + 1):
@@ -98,7 +148,13 @@ def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float | None = 
         while k >= 0:
             ancestors[i, k] = 1.0
             k = body_parent[k]
+    return body_parent, tuple(levels), ancestors
 
+
+def _dofs(joints) -> SimpleNamespace:
+    """Each joint's coordinates, velocities, axes and limits (the Model's fields of the same
+    names), nq and nv; refuses limits with lo > hi."""
+    nj = len(joints)
     jtype = np.array([JOINT_CODES[j.type] for j in joints])
     axes_child = np.zeros((nj, 3, 3))
     axes_parent = np.zeros((nj, 3, 3))
@@ -145,60 +201,28 @@ def build(source: Biped | Gait, dt: float = 0.0005, *, armature: float | None = 
         q_index.append(slice(iq, iq + NQ_OF[t]))
         iq += NQ_OF[t]
         iv += NV_OF[t]
-    nq, nv = iq, iv
     bad = np.argwhere(limit_lo > limit_hi)
     if len(bad):                    # a ball's second stop pair is (minSwing2, maxSwing1), §8.1
         k, slot = bad[0]
         raise MusclegaitError(f"joint {joints[k].name!r}: its lower limit is above its upper one "
                               f"on DOF {slot} ({limit_lo[k, slot]:g} > {limit_hi[k, slot]:g})")
-
-    q_ref = np.zeros(nq)
-    q_ref[:3] = biped.root_position
-    q_ref[3] = 1.0
-    for s in ball_q:
-        q_ref[s] = 1.0
-    arm = np.full(nv, biped.armature if armature is None else armature)
-    arm[:6] = 0.0
-    damp = np.full(nv, damping)
-    damp[:6] = 0.0
-
-    spheres = _contact_spheres(biped, bodies, index, all_body_contact)
-    scalar_joint_a = np.array(scalar_joint, int)
-    univ = np.flatnonzero(jtype == UNIVERSAL)
-    hinge = np.flatnonzero(jtype == HINGE)
-    first_scalar = {k: int(np.flatnonzero(scalar_joint_a == k)[0]) for k in np.concatenate((univ, hinge))}
-    joint_mode, springs = _actuation(biped, joints, jtype, scalar_joint_a, np.flatnonzero(jtype == BALL), muscles)
-    model = Model(
-        biped=biped, dt=dt, body_names=body_names, joint_names=tuple(j.name for j in joints),
-        joint_type=jtype, body_parent=body_parent,
-        joint_parent=body_parent[1:].copy(), joint_child=np.arange(1, nb),
-        levels=tuple(levels), ancestors=ancestors,
-        body_mass=np.array([b.mass for b in bodies], float),
-        body_inertia=np.array([b.inertia for b in bodies], float),
-        parent_pos=np.array([j.parent_pos for j in joints], float),
-        child_pos=np.array([j.child_pos for j in joints], float),
-        axes_child=axes_child, axes_parent=axes_parent, dof_index=dof_index,
-        q_index=tuple(q_index), ball_q=np.array(ball_q, int), ball_v=np.array(ball_v, int),
+    return SimpleNamespace(
+        jtype=jtype, axes_child=axes_child, axes_parent=axes_parent, dof_index=dof_index,
+        limit_lo=limit_lo, limit_hi=limit_hi, limit_axes=limit_axes, q_index=tuple(q_index),
+        ball_q=np.array(ball_q, int), ball_v=np.array(ball_v, int),
         scalar_q=np.array(scalar_q, int), scalar_v=np.array(scalar_v, int),
         scalar_joint=np.array(scalar_joint, int), scalar_slot=np.array(scalar_slot, int),
-        scalar_axis=np.array(scalar_axis, float).reshape(-1, 3),
-        ball_joint=np.flatnonzero(jtype == BALL), hinge_joint=hinge,
-        hinge_scalar=np.array([first_scalar[k] for k in hinge], int), univ_joint=univ,
-        univ_b=np.array([first_scalar[k] for k in univ], int),
-        univ_a=np.array([first_scalar[k] + 1 for k in univ], int),
-        armature=arm, damping=damp, limit_lo=limit_lo, limit_hi=limit_hi, limit_axes=limit_axes,
-        limit_stiffness=limit_stiffness, limit_damping=limit_damping,
-        contact={**contact_law.DEFAULTS, **(contact or {})},
-        q_ref=q_ref, **spheres, **_shape_probes(bodies),
-        joint_mode=joint_mode, springs=springs, engine=engine,
-    )
-    if muscles is None or not muscles.muscles:     # a set may only assign joint modes
-        driven = [n for n, mode in zip(model.joint_names, joint_mode) if mode == MUSCLE]
-        if driven:
-            raise MusclegaitError(f"muscle set {muscles.name!r} has no muscles, but joint "
-                                  f"{driven[0]!r} is muscle-driven: it would have no actuator")
-        return model
-    return _with_muscles(model, muscles, muscle_options or {})
+        scalar_axis=np.array(scalar_axis, float).reshape(-1, 3), nq=iq, nv=iv)
+
+
+def _reference_pose(biped: Biped, d) -> np.ndarray:
+    """q_ref: the root at the biped's root position, every joint at identity."""
+    q_ref = np.zeros(d.nq)
+    q_ref[:3] = biped.root_position
+    q_ref[3] = 1.0
+    for s in d.ball_q:
+        q_ref[s] = 1.0
+    return q_ref
 
 
 def _with_muscles(model: Model, mset: MuscleSet, options: dict) -> Model:
