@@ -35,108 +35,147 @@ def _resolve(name: str, stance: int, jindex: dict) -> int:
 
 def compile_spec(model, ref: Controller) -> ControlSpec:
     """The ControlSpec of controller `ref` on `model` (body_names, joint_names, joint_parent,
-    joint_child, foot_bodies, nb, nj)."""
+    joint_child, foot_bodies, nb, nj), in three passes: each FSM state's structure with its
+    values in canonical columns (`_state_spec`), those columns mapped onto the spline table's
+    order once every state is known (`_table_columns`), and the per-row tables of the PD batch."""
     if not ref.states:
         raise MusclegaitError(f"controller {ref.name!r} has no state")
     jnames = tuple(model.joint_names)
-    bnames = tuple(model.body_names)
-    nj, nb = len(jnames), len(bnames)
-    R = nj + 1
+    nj, nb = len(jnames), len(model.body_names)
     jindex = {n: i for i, n in enumerate(jnames)}
     jparent = np.asarray(model.joint_parent, dtype=np.int64)
     jchild = np.asarray(model.joint_child, dtype=np.int64)
+    root, hips = _root_and_hips(model, jindex, jparent, jchild)
+    col = fcol = 0
+    state_specs, signs = [], []                      # signs per state: (2, its splines) ±1
+    for si, st in enumerate(ref.states):
+        spec, sign, col, fcol = _state_spec(ref, si, st, col, fcol, hips, jindex, nj)
+        state_specs.append(spec)
+        signs.append(sign)
+    starting, start_state = _start(ref)
+    table, order, state_specs, sign, E, canon_labels, fb_labels = _table_columns(ref, state_specs, signs)
+    S = table.S
+    R = nj + 1
+    bodies = np.concatenate([jchild, [root]])
+    first = np.cumsum([0] + [s.n_traj + 1 for s in state_specs])
+    row_traj = np.concatenate([s.row_map + f for s, f in zip(state_specs, first)])      # (2 ns, R)
+    char = np.concatenate([s.char_frame for s in state_specs])
+    traj_strength = np.concatenate([s.strength_cols for s in state_specs])[row_traj]
+    has = np.concatenate([s.has_traj for s in state_specs])
+    row_strength = np.concatenate([np.where(has, traj_strength[:, :nj], E + np.arange(nj)),
+                                   np.full((len(has), 1), S + 1), traj_strength[:, nj:]], axis=1)
+    parent = np.concatenate([jparent, [nb + 1]])                    # the root row: root frame
+    return ControlSpec(
+        nj=nj, nb=nb, joint_names=jnames, root_body=root, hips=hips,
+        hip_child=jchild[hips], feet=np.asarray(model.foot_bodies)[:, 0],
+        root_children=np.flatnonzero(jparent == root),
+        joint_parent=jparent, row_child=bodies, row_traj=row_traj, row_strength=row_strength,
+        row_frame=np.where(char, nb, parent) * 4,
+        row_parent_w=np.where(char | (np.arange(R) == nj), 0.0, 1.0),
+        states=tuple(state_specs),
+        next_state=np.array([s.next_state for s in state_specs]),
+        foot_down=np.array([s.foot_down for s in state_specs]),
+        stance_rule=np.array([s.stance_rule for s in state_specs]),
+        start_state=start_state, starting_stance=starting,
+        splines=table, spline_sign=sign, n_values=E + nj, batch_tables={},
+        spline_order=order, spline_labels=tuple(canon_labels[i] for i in order),
+        fb_labels=tuple(fb_labels), row_labels=jnames + ("root",))
+
+
+def _root_and_hips(model, jindex, jparent, jchild):
+    """(the root body, [lHip, rHip] joint indices): SimBiController's requirements."""
+    nb = len(model.body_names)
     roots = sorted(set(range(nb)) - set(jchild.tolist()))
     if len(roots) != 1:
         raise MusclegaitError(f"the biped must have exactly one root body, found {roots}")
     root = roots[0]
-
-    # SimBiController's requirements: lHip and rHip on the root; the feet (model.foot_bodies).
     for h in ("lHip", "rHip"):
         if h not in jindex:
             raise MusclegaitError(f"a SimBiCon biped needs the joints lHip and rHip (no {h!r})")
         if jparent[jindex[h]] != root:
-            raise MusclegaitError(f"joint {h!r} must have the root body {bnames[root]!r} as parent")
-    hips = np.array([jindex["lHip"], jindex["rHip"]])
-    feet = np.asarray(model.foot_bodies)[:, 0]
+            raise MusclegaitError(f"joint {h!r} must have the root body {model.body_names[root]!r} as parent")
+    return root, np.array([jindex["lHip"], jindex["rHip"]])
 
-    # ---- static per-state structure (from controller 0)
+
+def _state_spec(ref, si, st, col, fcol, hips, jindex, nj):
+    """(StateSpec of FSM state si with canonical value columns from `col` (feedback columns from
+    `fcol`), its spline signs (2, n), the next col, the next fcol)."""
+    R = nj + 1
     n_states = len(ref.states)
-    col = 0
-    fcol = 0
-    state_specs = []
-    signs = []                                       # per state: (2, its splines) ±1
-    for si, st in enumerate(ref.states):
-        if st.index != si:
-            raise MusclegaitError(f"controller {ref.name!r}: state {si} has index {st.index} "
-                                  f"(states must be numbered 0, 1, 2, ... in order)")
-        if st.transition not in TRANSITIONS:
-            raise MusclegaitError(f"controller {ref.name!r}: state {si}: transition "
-                                  f"{st.transition!r} is not one of {TRANSITIONS}")
-        if st.stance not in STANCE_CODES:
-            raise MusclegaitError(f"controller {ref.name!r}: state {si}: stance {st.stance!r} "
-                                  f"is not one of {tuple(STANCE_CODES)}")
-        trajs = st.trajectories
-        T = len(trajs)
-        comps = [(ti, ci, co) for ti, tr in enumerate(trajs) for ci, co in enumerate(tr.components)]
-        Nc = len(comps)
-        cmax = max([len(tr.components) for tr in trajs] + [1])
-        comp_sign = np.ones((2, Nc))
-        comp_pad = np.full((T + 1, cmax), Nc, dtype=np.int64)
-        comp_axes = np.zeros((T + 1, cmax, 3))
-        comp_axes[..., 0] = 1.0
-        fb_pos, fb_axis = [], []                      # flat (component slot, trajectory)
-        for k, (ti, ci, co) in enumerate(comps):
-            what = f"state {si} trajectory {trajs[ti].joint!r} component {ci}"
-            comp_pad[ti, ci] = k
-            comp_axes[ti, ci] = _unit(co.axis, what)
-            if co.reverse_on == "left":
-                comp_sign[LEFT, k] = -1.0
-            elif co.reverse_on == "right":
-                comp_sign[RIGHT, k] = -1.0
-            elif co.reverse_on is not None:
-                raise MusclegaitError(f"{what}: reverse_on {co.reverse_on!r} must be 'left', 'right' or None")
-            if co.feedback is not None:
-                fb_pos.append(ci * (T + 1) + ti)
-                fb_axis.append(_unit(co.feedback.axis, f"{what} feedback"))
-        Nf = len(fb_pos)
-        comp_cols = np.arange(col, col + Nc + 1)          # the last is fixed up below (zero)
-        strength_cols = np.arange(col + Nc, col + Nc + T + 1)   # idem (one)
-        dv_cols = tuple(range(col + Nc + T, col + Nc + T + 4))
-        sign = np.ones((2, Nc + T + 4))
-        sign[:, :Nc] = comp_sign
-        sign[RIGHT, [Nc + T, Nc + T + 2]] = -1.0           # x of d0, v0 (SimBiCon notes §4.2)
-        signs.append(sign)
-        col += Nc + T + 4
-        fb_slice = slice(fcol, fcol + Nf)
-        fcol += Nf
+    if st.index != si:
+        raise MusclegaitError(f"controller {ref.name!r}: state {si} has index {st.index} "
+                              f"(states must be numbered 0, 1, 2, ... in order)")
+    if st.transition not in TRANSITIONS:
+        raise MusclegaitError(f"controller {ref.name!r}: state {si}: transition "
+                              f"{st.transition!r} is not one of {TRANSITIONS}")
+    if st.stance not in STANCE_CODES:
+        raise MusclegaitError(f"controller {ref.name!r}: state {si}: stance {st.stance!r} "
+                              f"is not one of {tuple(STANCE_CODES)}")
+    trajs = st.trajectories
+    T = len(trajs)
+    comps = [(ti, ci, co) for ti, tr in enumerate(trajs) for ci, co in enumerate(tr.components)]
+    Nc = len(comps)
+    cmax = max([len(tr.components) for tr in trajs] + [1])
+    comp_sign = np.ones((2, Nc))
+    comp_pad = np.full((T + 1, cmax), Nc, dtype=np.int64)
+    comp_axes = np.zeros((T + 1, cmax, 3))
+    comp_axes[..., 0] = 1.0
+    fb_pos, fb_axis = [], []                      # flat (component slot, trajectory)
+    for k, (ti, ci, co) in enumerate(comps):
+        what = f"state {si} trajectory {trajs[ti].joint!r} component {ci}"
+        comp_pad[ti, ci] = k
+        comp_axes[ti, ci] = _unit(co.axis, what)
+        if co.reverse_on == "left":
+            comp_sign[LEFT, k] = -1.0
+        elif co.reverse_on == "right":
+            comp_sign[RIGHT, k] = -1.0
+        elif co.reverse_on is not None:
+            raise MusclegaitError(f"{what}: reverse_on {co.reverse_on!r} must be 'left', 'right' or None")
+        if co.feedback is not None:
+            fb_pos.append(ci * (T + 1) + ti)
+            fb_axis.append(_unit(co.feedback.axis, f"{what} feedback"))
+    Nf = len(fb_pos)
+    comp_cols = np.arange(col, col + Nc + 1)          # the last: _table_columns makes it the 0
+    strength_cols = np.arange(col + Nc, col + Nc + T + 1)   # idem, the 1
+    dv_cols = tuple(range(col + Nc + T, col + Nc + T + 4))
+    sign = np.ones((2, Nc + T + 4))
+    sign[:, :Nc] = comp_sign
+    sign[RIGHT, [Nc + T, Nc + T + 2]] = -1.0           # x of d0, v0 (SimBiCon notes §4.2)
+    col += Nc + T + 4
+    fb_slice = slice(fcol, fcol + Nf)
+    fcol += Nf
 
-        row_map = np.full((2, R), T, dtype=np.int64)
-        has_traj = np.zeros((2, nj), dtype=bool)
-        char_frame = np.zeros((2, R), dtype=bool)
-        for stance in (LEFT, RIGHT):
-            swing_hip = hips[RIGHT] if stance == LEFT else hips[LEFT]
-            for ti, tr in enumerate(trajs):
-                j = _resolve(tr.joint, stance, jindex)
-                if j < 0:
-                    row_map[stance, nj] = ti
-                    continue
-                row_map[stance, j] = ti
-                has_traj[stance, j] = True
-                if tr.character_frame or j == swing_hip:
-                    char_frame[stance, j] = True
-        nxt = st.next_state if 0 <= st.next_state < n_states else 0
-        state_specs.append(StateSpec(
-            index=si, duration_col=si, next_state=nxt, foot_down=st.transition == "footDown",
-            stance_rule=STANCE_CODES[st.stance], traj_names=tuple(tr.joint for tr in trajs),
-            n_traj=T, theta_cols=comp_cols[comp_pad.T], mono=_monomials(comp_axes)[..., None],
-            mono_pick=(np.arange(2 ** cmax) >> (cmax - 1 - np.arange(cmax))[:, None] & 1) * cmax
-            + np.arange(cmax)[:, None],
-            strength_cols=strength_cols,
-            fb_axis=np.ascontiguousarray(np.array(fb_axis).reshape(Nf, 3).T)[:, None, None, :],
-            fb_slice=fb_slice, fb_out=fb_slice, fb_cols=np.array(fb_pos, dtype=np.int64),   # fixed up below
-            fb_off=np.array([[dv_cols[0], dv_cols[2]], [-1, -1], [dv_cols[1], dv_cols[3]]]),
-            row_map=row_map, has_traj=has_traj, char_frame=char_frame))
+    row_map = np.full((2, R), T, dtype=np.int64)
+    has_traj = np.zeros((2, nj), dtype=bool)
+    char_frame = np.zeros((2, R), dtype=bool)
+    for stance in (LEFT, RIGHT):
+        swing_hip = hips[RIGHT] if stance == LEFT else hips[LEFT]
+        for ti, tr in enumerate(trajs):
+            j = _resolve(tr.joint, stance, jindex)
+            if j < 0:
+                row_map[stance, nj] = ti
+                continue
+            row_map[stance, j] = ti
+            has_traj[stance, j] = True
+            if tr.character_frame or j == swing_hip:
+                char_frame[stance, j] = True
+    nxt = st.next_state if 0 <= st.next_state < n_states else 0
+    spec = StateSpec(
+        index=si, duration_col=si, next_state=nxt, foot_down=st.transition == "footDown",
+        stance_rule=STANCE_CODES[st.stance], traj_names=tuple(tr.joint for tr in trajs),
+        n_traj=T, theta_cols=comp_cols[comp_pad.T], mono=_monomials(comp_axes)[..., None],
+        mono_pick=(np.arange(2 ** cmax) >> (cmax - 1 - np.arange(cmax))[:, None] & 1) * cmax
+        + np.arange(cmax)[:, None],
+        strength_cols=strength_cols,
+        fb_axis=np.ascontiguousarray(np.array(fb_axis).reshape(Nf, 3).T)[:, None, None, :],
+        fb_slice=fb_slice, fb_out=fb_slice, fb_cols=np.array(fb_pos, dtype=np.int64),   # mapped by _table_columns
+        fb_off=np.array([[dv_cols[0], dv_cols[2]], [-1, -1], [dv_cols[1], dv_cols[3]]]),
+        row_map=row_map, has_traj=has_traj, char_frame=char_frame)
+    return spec, sign, col, fcol
 
+
+def _start(ref):
+    """(starting stance: LEFT, RIGHT or -1 for none, start state)."""
     if ref.starting_stance is None:
         starting = -1
     elif ref.starting_stance in ("left", "right"):
@@ -144,9 +183,13 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
     else:
         raise MusclegaitError(f"controller {ref.name!r}: starting_stance "
                               f"{ref.starting_stance!r} must be 'left' or 'right'")
-    start_state = ref.start_state if 0 <= ref.start_state < n_states else 0
+    return starting, ref.start_state if 0 <= ref.start_state < len(ref.states) else 0
 
-    # one table of every spline, the multi-knot ones first; the columns above are canonical
+
+def _table_columns(ref, state_specs, signs):
+    """One table of every spline, the multi-knot ones first, and the states' canonical columns
+    mapped onto it: (SplineTable, its order, the StateSpecs, spline signs (2, S + 2), E the
+    first strength column, canonical labels, feedback labels)."""
     knots, canon_labels, _, fb_labels = controller_splines(ref)
     n_canon = np.array([len(k) for k in knots])
     order = SplineTable.order_multi_first(n_canon)        # table column c holds canonical order[c]
@@ -168,31 +211,7 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
                                  fb_off=np.where(s.fb_off < 0, S, column[s.fb_off]))
     sign = np.ones((2, S + 2))
     sign[:, :S] = np.concatenate(signs, axis=1)[:, order]
-    R = nj + 1
-    bodies = np.concatenate([jchild, [root]])
-    first = np.cumsum([0] + [s.n_traj + 1 for s in state_specs])
-    row_traj = np.concatenate([s.row_map + f for s, f in zip(state_specs, first)])      # (2 ns, R)
-    char = np.concatenate([s.char_frame for s in state_specs])
-    traj_strength = np.concatenate([s.strength_cols for s in state_specs])[row_traj]
-    has = np.concatenate([s.has_traj for s in state_specs])
-    row_strength = np.concatenate([np.where(has, traj_strength[:, :nj], E + np.arange(nj)),
-                                   np.full((len(has), 1), S + 1), traj_strength[:, nj:]], axis=1)
-    parent = np.concatenate([jparent, [nb + 1]])                    # the root row: root frame
-    return ControlSpec(
-        nj=nj, nb=nb, joint_names=jnames, root_body=root, hips=hips,
-        hip_child=jchild[hips], feet=feet,
-        root_children=np.flatnonzero(jparent == root),
-        joint_parent=jparent, row_child=bodies, row_traj=row_traj, row_strength=row_strength,
-        row_frame=np.where(char, nb, parent) * 4,
-        row_parent_w=np.where(char | (np.arange(R) == nj), 0.0, 1.0),
-        states=tuple(state_specs),
-        next_state=np.array([s.next_state for s in state_specs]),
-        foot_down=np.array([s.foot_down for s in state_specs]),
-        stance_rule=np.array([s.stance_rule for s in state_specs]),
-        start_state=start_state, starting_stance=starting,
-        splines=table, spline_sign=sign, n_values=E + nj, batch_tables={},
-        spline_order=order, spline_labels=tuple(canon_labels[i] for i in order),
-        fb_labels=tuple(fb_labels), row_labels=jnames + ("root",))
+    return table, order, state_specs, sign, E, canon_labels, fb_labels
 
 
 def _monomials(axes: np.ndarray) -> np.ndarray:
