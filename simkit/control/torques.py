@@ -69,12 +69,31 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     parent); targets (B, nj, 4): target relative orientations q_parent*·q_child_desired (None
     when targets=False: they are only for recording).
     Updates cstate.strength (persistent strengths). Internally component-first."""
-    nj, nb, R = spec.nj, spec.nb, spec.R
+    nj = spec.nj
     stance = cstate.stance
     B = stance.shape[0]
     val_t, bat = values_of(spec, params), batch_of(spec, B)
     code = spec.code_of(cstate.state, stance)
+    quat, dv = _character_frame(spec, params, kin, bat, stance, B)
+    target, strength, s_root = _targets(spec, val_t, bat, cstate, stance, code, dv, B)
+    tau, w, rot, flat_q, q_des_w = _pd(spec, params, val_t, bat, code, quat, target, strength, kin)
+    _make_up(spec, params, val_t, bat, tau, w, rot, quat, dv, kin, stance, s_root, B)
+    h = (np.minimum(np.maximum(kin.body_pos[:, spec.root_body, 1], FADE_H_MIN), FADE_H_MAX)
+         - FADE_H_MIN) / (FADE_H_MAX - FADE_H_MIN)                   # the height fade
+    out = np.multiply(tau[:, :, :nj].transpose(1, 2, 0), h[:, None, None], out=np.empty((B, nj, 3)))
 
+    if not targets:
+        return out, None
+    # targets relative to the (current) parent, for recording
+    rel = qconj_mul(flat_q.take(bat.q_parent), q_des_w[:, :, :nj])
+    cf = spec.row_parent_w.take(code, axis=0)[:, :nj] == 0.0
+    return out, np.where(cf, rel, target[:, :, :nj]).transpose(1, 2, 0).copy()
+
+
+def _character_frame(spec, params, kin, bat, stance, B):
+    """(quat (B, nb + 2, 4): the bodies, the heading q_h and the root frame; dv (3, B, 2):
+    [d, v] in the character frame)."""
+    nb = spec.nb
     # 1. character frame (SimBiCon notes §4.2): the frames of the targets are the bodies, the heading
     # q_h (swing–twist of the pelvis about +y: normalised (w, 0, y, 0)) and the root frame
     quat = np.empty((B, nb + 2, 4))
@@ -106,7 +125,12 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     np.subtract(c * world[0], s * world[2], out=dv[0])
     dv[1] = world[1]
     np.add(s * world[0], c * world[2], out=dv[2])
+    return quat, dv
 
+
+def _targets(spec, val_t, bat, cstate, stance, code, dv, B):
+    """(target (4, B, R) per row, strength (B, R), s_root (B,)); updates cstate.strength."""
+    nj, R = spec.nj, spec.R
     # 2-4. every spline at min(φ, 1), signed per stance; trajectories -> targets per row
     val = eval_segments(spec.splines, val_t.segments, np.minimum(cstate.phase, 1.0), spec.n_values)
     S2 = spec.splines.S + 2
@@ -124,6 +148,11 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     cstate.strength = strength[:, :nj]
     s_root = strength[:, R]
     strength = strength[:, :R]
+    return target, strength, s_root
+
+
+def _pd(spec, params, val_t, bat, code, quat, target, strength, kin):
+    """(tau (3, B, R) world, w, rot, flat_q, q_des_w): the PD torque of every row."""
     # 5. PD on quaternions, all R rows at once (SimBiCon notes §4.4), in child coordinates
     flat_q = quat.reshape(-1)
     q_child = flat_q.take(bat.q_child)                                # (4, B, R)
@@ -145,7 +174,12 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     fac *= np.where(q_err[0] < 0, val_t.neg_kp2, val_t.kp2)
     tau = (v * fac - params.kd * w_rel) * (strength * val_t.scale)
     tau = mat_t_vec(r[1], np.minimum(np.maximum(tau, val_t.neg_lim), val_t.lim))   # (3, B, R) world
+    return tau, w, rot, flat_q, q_des_w
 
+
+def _make_up(spec, params, val_t, bat, tau, w, rot, quat, dv, kin, stance, s_root, B):
+    """Writes the hips' rows of tau: their own torque minus their share of the root's make-up."""
+    nj, nb = spec.nj, spec.nb
     # 6. root make-up torque M = -τ_root - Σ τ_(children of the root) through the hips
     # (SimBiCon notes §4.7), for any number of root children; the hips are the last two rows
     g = tau.reshape(-1).take(bat.make_up)                            # (1 + nrc + 2, 3, B)
@@ -176,16 +210,6 @@ def compute_torques(spec: ControlSpec, params: ControlParams, cstate: ControlSta
     p = r[0] * tau_h[:, :, None]                                      # clamped in the thigh frame
     p = r[1] * np.minimum(np.maximum(p[:, 0] + p[:, 1] + p[:, 2], val_t.neg_lim_h), val_t.lim_h)[:, :, None]
     tau[:, :, spec.hips] = (p[:, 0] + p[:, 1] + p[:, 2]).transpose(1, 2, 0)
-    h = (np.minimum(np.maximum(kin.body_pos[:, spec.root_body, 1], FADE_H_MIN), FADE_H_MAX)
-         - FADE_H_MIN) / (FADE_H_MAX - FADE_H_MIN)                   # the height fade
-    out = np.multiply(tau[:, :, :nj].transpose(1, 2, 0), h[:, None, None], out=np.empty((B, nj, 3)))
-
-    if not targets:
-        return out, None
-    # targets relative to the (current) parent, for recording
-    rel = qconj_mul(flat_q.take(bat.q_parent), q_des_w[:, :, :nj])
-    cf = spec.row_parent_w.take(code, axis=0)[:, :nj] == 0.0
-    return out, np.where(cf, rel, target[:, :, :nj]).transpose(1, 2, 0).copy()
 
 
 def stage(model, params, data, targets: bool = False):
