@@ -285,16 +285,19 @@ MEASURE_MISS = 10.0    # cm: the value of a gait-measure term when the rollout h
 
 class _GaitMeasure(Term):
     """A term from `storage.gait_metrics` of the rollout's own record (body poses, stance and
-    foot forces gathered at 100 Hz; the measures' first step skipped, as there), lengths in cm;
-    MEASURE_MISS when the rollout has no measurable step (it fell or ran too short)."""
+    foot forces gathered at 100 Hz; the measures' first step skipped, as there): `score` of the
+    measure (lengths in cm) against the term's `limit` setting (the same unit); MEASURE_MISS
+    when the rollout has no measurable step (it fell or ran too short)."""
     rate_hz = 100.0
-    measure = ""
+    measure = ""           # the gait_metrics key
+    limit = ""             # the setting it is scored against
     unit = 100.0           # cm per m
 
-    def __init__(self, model):
+    def __init__(self, model, **settings):
         from storage.geometry import from_biped
         self.geometry = from_biped(model.biped, body_names=model.body_names)
         self.frames = _Frames(self.rate_hz)
+        self.bound = self.unit * settings[self.limit]
 
     def value(self, model, obs):
         if self.frames.due(model, obs):
@@ -317,47 +320,34 @@ class _GaitMeasure(Term):
 class ToeClearance(_GaitMeasure):
     """Shortfall (cm) of the mean mid-swing toe clearance below `clearance` (m; 0 when it is
     reached): max(0, 100 (clearance - measured)). `simulate --metrics`' toe_clearance."""
-    name = "toe_clearance"
+    name = measure = "toe_clearance"
     settings = {"clearance": 0.01}
-    measure = "toe_clearance"
-
-    def __init__(self, model, clearance: float):
-        super().__init__(model)
-        self.target = 100.0 * clearance
+    limit = "clearance"
 
     def score(self, cm):
-        return max(0.0, self.target - cm)
+        return max(0.0, self.bound - cm)
 
 
 class Slip(_GaitMeasure):
     """Mean stance-foot slip (cm) above `allowed` (m; 0 within it): max(0, 100 (measured -
     allowed)). `simulate --metrics`' slip."""
-    name = "slip"
+    name = measure = "slip"
     settings = {"allowed": 0.0}
-    measure = "slip"
-
-    def __init__(self, model, allowed: float):
-        super().__init__(model)
-        self.allowed = 100.0 * allowed
+    limit = "allowed"
 
     def score(self, cm):
-        return max(0.0, cm - self.allowed)
+        return max(0.0, cm - self.bound)
 
 
 class Cadence(_GaitMeasure):
     """|cadence - `cadence`| (steps/min): walking steps (stance swaps) per minute of the
     rollout against a target, e.g. a recorded trial's (subject01: 120 / 1.224 s = 98)."""
-    name = "cadence"
+    name = measure = limit = "cadence"
     settings = {"cadence": 98.0}
-    measure = "cadence"
     unit = 1.0
 
-    def __init__(self, model, cadence: float):
-        super().__init__(model)
-        self.target = cadence
-
     def score(self, value):
-        return abs(value - self.target)
+        return abs(value - self.bound)
 
 
 OBJECTIVES = {cls.name: cls for cls in (FeedbackTorque, Effort, PoseTracking, TargetSpeed,

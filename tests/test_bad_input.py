@@ -14,17 +14,7 @@ from gaits.muscles import MUSCLE_DIR, load_muscles
 from optimize.cli import main
 from optimize.experiment import load_experiment, parse_experiment
 
-MINIMAL = """
-gait = "fWalk"
-[objective]
-feedback_torque = 1.0
-[[parameters]]
-select = "pd.lKnee.kp"
-bounds = [100.0, 600.0]
-[driver]
-kind = "cma"
-stop = { generations = 3 }
-"""
+from test_optimize_experiment import MINIMAL  # noqa: E402  (one minimal experiment)
 
 
 def one_line(call, *args):
