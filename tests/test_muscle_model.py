@@ -180,7 +180,7 @@ def test_the_design_does_not_depend_on_the_cpus_blas_kernel(tmp_path, coretype):
                    capture_output=True, cwd=design.Path(design.__file__).parents[2])
     shipped = design.Path(design.__file__).parents[2] / "gaits" / "bipv2" / "muscles"
     written = sorted(tmp_path.glob("*.toml"))
-    assert len(written) == 6
+    assert len(written) == len(MUSCLE_SETS)
     for f in written:
         assert f.read_text() == (shipped / f.name).read_text(), f"{coretype}: {f.name}"
 

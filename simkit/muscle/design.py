@@ -50,6 +50,9 @@ ROUTES = {
 # fWalk's own gains and the 20/10/5 ms delays (20 s, every failure criterion): 0 falls at 0.6 s,
 # 10, 15 and 20 walk (1.05, 1.08, 1.11 m/s)
 JOINT_DAMPING = 10.0
+# the person-like calibration's damper (experiments/fwalk_muscle56_person_cma.toml)
+PERSON_DAMPING = 2.0
+LOW_DAMPING = "muscle-56-damping-2"
 DESIGN_SPAN = 1.3           # ranges wider than pi are designed over [-1.3, 1.3]
 # DOFs whose gait pose is far from the reference pose, (joint, slot) -> left-side angle (rad;
 # the right side mirrors): bipV2's arms are modelled horizontal (a T-pose) and hang at -pi/2
@@ -324,6 +327,13 @@ def main():
                          ("muscle-56-but-back", ("pelvis_torso",))):
         (OUT / f"{name}.toml").write_text(derived("muscle-56", name, joints))
         print(f"wrote {OUT / name}.toml")
+    (OUT / f"{LOW_DAMPING}.toml").write_text(
+        f'# {LOW_DAMPING}: muscle-56 with a joint damper of {PERSON_DAMPING:g} N m s/rad, near a human\n'
+        f'# joint\'s passive damping (of the order of 0.1-1 N m s/rad); fWalk\'s calibration for it,\n'
+        f'# fitted to recorded walking, is gaits/bipv2/fwalk-{LOW_DAMPING}.toml.\n'
+        f'format = "musclegait-muscles/1"\nname = "{LOW_DAMPING}"\nextends = "muscle-56"\n'
+        f'joint_damping = {PERSON_DAMPING}\n')
+    print(f"wrote {OUT / LOW_DAMPING}.toml")
 
 
 def derived(base_name: str, name: str, torque_joints) -> str:
