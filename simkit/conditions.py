@@ -17,6 +17,7 @@ from simkit import spatial
 from simkit.contact import Ground
 from simkit.forces import Push, Pushes
 from simkit.integrator import integrate
+from simkit.kinematics import forward_kinematics
 from simkit.params import Turns
 from simkit.types import Model, State
 
@@ -50,6 +51,7 @@ def realize(model: Model, conditions, start: State) -> tuple[State, dict, np.nda
     for b, c in enumerate(conditions):
         if c.noise is not None:
             q[b], qd[b] = _noised(model, q[b], qd[b], *c.noise)
+            q[b, 1] += max(0.0, _lowest(model, start.q[b]) - _lowest(model, q[b]))
     ground = None
     if not all(c.on_flat_ground for c in conditions):
         ground = _ground(model, conditions, q)
@@ -61,13 +63,24 @@ def realize(model: Model, conditions, start: State) -> tuple[State, dict, np.nda
 
 def _noised(model: Model, q, qd, q_std: float, qd_std: float, seed: int):
     """One start state (nq,), (nv,) with Gaussian noise: q_std rad on every joint DOF (not the
-    free root, which would lift or sink the feet), qd_std on every velocity."""
+    free root, which would lift or sink the feet), qd_std on every velocity; `realize` then
+    lifts it so that no foot starts lower than the unnoised state's (`_lowest`)."""
     rng = np.random.default_rng(seed)
     dq = np.zeros(model.nv)
     dq[6:] = rng.normal(0.0, q_std, model.nv - 6)
     dqd = rng.normal(0.0, qd_std, model.nv)
     q, _ = integrate(model, q[None], dq[None], np.zeros((1, model.nv)), 1.0)   # q ⊕ dq
     return q[0], qd + dqd
+
+
+def _lowest(model: Model, q) -> float:
+    """Height (m) of the lowest contact probe of state q (nq,): noise on the joints must not
+    push a foot into the ground (0.02 rad sank one 1.2 cm, and the soft contact's force then
+    diverged within a step), so the noised state is lifted to the unnoised one's lowest point."""
+    kin = forward_kinematics(model, q[None], np.zeros((1, model.nv)))
+    b = model.probe_body
+    y = kin.pos[0, b, 1] + (kin.R[0, b, 1, :] * model.probe_pos).sum(-1) - model.probe_radius
+    return float(y.min())
 
 
 def _ground(model: Model, conditions, q) -> Ground:

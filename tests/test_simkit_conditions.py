@@ -111,7 +111,10 @@ def test_start_noise_is_seeded_and_moves_joints_not_the_root(fwalk):
     conds = [Conditions(noise=(0.02, 0.1, 7)), Conditions(noise=(0.02, 0.1, 7)), Conditions(noise=(0.02, 0.1, 8))]
     start, _, _ = realize(model, conds, s)
     assert np.array_equal(start.q[0], start.q[1]) and not np.array_equal(start.q[0], start.q[2])
-    assert np.array_equal(start.q[:, :7], s.q[:, :7])                       # root pose kept
+    # the root's orientation and horizontal position kept; its height only ever raised (so no
+    # foot starts below the unnoised lowest point: the next test)
+    assert np.array_equal(start.q[:, 3:7], s.q[:, 3:7]) and np.array_equal(start.q[:, [0, 2]], s.q[:, [0, 2]])
+    assert (start.q[:, 1] >= s.q[:, 1]).all()
     dqd = start.qd[0] - s.qd[0]
     assert 0.05 < dqd.std() < 0.2                                           # about qd_std
     assert np.abs(start.q[0, 7:] - s.q[0, 7:]).max() > 0.005
@@ -178,3 +181,22 @@ def test_a_batch_of_mixed_conditions_equals_its_single_runs_bit_for_bit(fwalk):
     assert np.array_equal(nominal.trajectory["q"], many[0].trajectory["q"])
     for i in range(1, len(conds)):
         assert not np.array_equal(nominal.trajectory["q"], many[i].trajectory["q"])
+
+
+def test_start_state_noise_never_sinks_a_foot_into_the_ground(fwalk):
+    """0.02 rad of joint noise moved a foot up to 1.2 cm into the ground (seeds 3 and 15: the
+    contact force diverged within one 5 ms observation); the noised state is lifted to the
+    unnoised one's lowest contact point, and every seed starts walking."""
+    from optimize.failures import FAILURES, make_monitors
+    from simkit.conditions import Conditions, _lowest, realize
+    gait, model = fwalk
+    start = simkit.state.from_gait_state(model, gait.controller.start)
+    conditions = [Conditions(noise=(0.02, 0.0, seed)) for seed in range(1, 25)]
+    noised, _, _ = realize(model, conditions, simkit.types.State(np.repeat(start.q, 24, 0),
+                                                                 np.repeat(start.qd, 24, 0)))
+    low = _lowest(model, start.q[0])
+    assert all(_lowest(model, q) >= low - 1e-12 for q in noised.q)
+    results = simkit.rollout(model, [gait.controller] * 24, 0.3, conditions=conditions,
+                             monitors=make_monitors({"com_drop": {"ratio": 0.9}, "diverged":
+                                                     FAILURES["diverged"].settings}, model))
+    assert [r.failure for r in results] == [""] * 24
