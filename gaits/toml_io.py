@@ -70,20 +70,20 @@ def load_toml(path) -> dict:
         raise FormatError(path, None, None, f"not valid TOML: {exc}") from None
 
 
-def read_text(path) -> str:
+def read_text(path, what: str = "the file") -> str:
     """The text of a UTF-8 file (TOML files are UTF-8); FormatError when it cannot be read or
-    is not UTF-8 text, naming the first bad byte's line."""
+    is not UTF-8 text, naming the first bad byte's line (`what` names the file in the message)."""
     path = Path(path)
     try:
         data = path.read_bytes()
     except OSError as exc:
-        raise FormatError(path, None, None, f"cannot read the file: {exc.strerror}") from None
+        raise FormatError(path, None, None, f"cannot read {what}: {exc.strerror}") from None
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = data.count(b"\n", 0, exc.start) + 1
         raise FormatError(path, line, None, f"not UTF-8 text (byte 0x{data[exc.start]:02x}); "
-                                            f"save the file as UTF-8") from None
+                                            f"save {what} as UTF-8") from None
 
 
 def parse(data: dict, cls, path):

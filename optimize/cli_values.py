@@ -17,6 +17,11 @@ def add_engine_argument(p, default_help: str = "the default") -> None:
                         f"default: {default_help}")
 
 
+def add_rollout_argument(p, help: str = "rollout id, or best (default)") -> None:
+    """--rollout best|ID: which of a run file's rollouts a command reads."""
+    p.add_argument("--rollout", default="best", metavar="best|ID", help=help)
+
+
 def _parse(text: str, kind=float):
     try:
         value = kind(text)

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gaits.errors import FormatError, MusclegaitError
+from gaits.errors import FormatError
 from simkit.types import check_engine
 
 FILE_KEYS = ("duration", "seed", "aggregate", "failures", "scenarios")
@@ -36,7 +36,8 @@ def evaluate(source: str, scenarios_file: str, rollout: str = "best", *, actuati
     from optimize.worker import simulate_chunk
     is_run = Path(source).is_file() and h5py.is_hdf5(source)
     spec, x, rollout_id, gait = _run_spec(source, rollout) if is_run else _gait_spec(source, actuation)
-    text = _read(scenarios_file)
+    from gaits.toml_io import read_text
+    text = read_text(scenarios_file, "the scenario file")
     spec, aggregate = _with_scenarios(spec, text, scenarios_file, gait)
     if engine is not None:
         spec = dataclasses.replace(spec, engine=check_engine(engine))
@@ -47,13 +48,6 @@ def evaluate(source: str, scenarios_file: str, rollout: str = "best", *, actuati
     finally:
         evaluator.close()
     return _report(source, rollout_id, scenarios_file, spec, aggregate, outcomes)
-
-
-def _read(path: str) -> str:
-    try:
-        return Path(path).read_text()
-    except OSError as exc:
-        raise MusclegaitError(f"{path}: cannot read the scenario file ({exc.strerror})") from None
 
 
 def _gait_spec(name: str, actuation: str):

@@ -407,17 +407,9 @@ def load_experiment(path: str | Path | None, overrides=()) -> Experiment:
     """Read and validate an experiment file; None gives the embedded default (`DEFAULT_EXPERIMENT`)."""
     if path is None:
         return parse_experiment(DEFAULT_EXPERIMENT, "<default experiment: quickstart>", overrides)
+    from gaits.toml_io import read_text
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise MusclegaitError(f"{path}: cannot read the experiment file ({exc.strerror})") from None
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise FormatError(path, data.count(b"\n", 0, exc.start) + 1, None,
-                          f"not UTF-8 text (byte 0x{data[exc.start]:02x}); save the experiment "
-                          f"file as UTF-8") from None
+    text = read_text(path, "the experiment file")
     return parse_experiment(text, str(path), overrides)
 
 

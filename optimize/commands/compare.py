@@ -7,12 +7,13 @@ from __future__ import annotations
 
 from gaits.errors import MusclegaitError
 
+from optimize.cli_values import add_rollout_argument
+
 
 def add_arguments(parser) -> None:
     from optimize.cli_values import non_negative
     parser.add_argument("run", metavar="RUN.h5")
-    parser.add_argument("--rollout", default="best", metavar="best|ID",
-                        help="rollout id, or best (default)")
+    add_rollout_argument(parser)
     parser.add_argument("--reference", metavar="IK.mot",
                         help="recorded coordinates (gait2392 names; default: subject01 walk 1)")
     parser.add_argument("--reference-grf", metavar="GRF.mot",

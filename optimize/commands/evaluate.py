@@ -2,7 +2,7 @@
 rate and mean outcome on a scenario set it was not optimized on (`optimize.evaluate`)."""
 from __future__ import annotations
 
-from optimize.cli_values import add_engine_argument, at_least, dumps
+from optimize.cli_values import add_engine_argument, add_rollout_argument, at_least, dumps
 
 from optimize.evaluators import BACKENDS
 
@@ -12,8 +12,7 @@ def add_arguments(p) -> None:
                    help="a gait (built-in name or TOML file: its own parameters) or a run file")
     p.add_argument("--scenarios", required=True, metavar="FILE.toml",
                    help="[[scenarios]] / [scenarios.random], optional duration, seed, aggregate, [failures]")
-    p.add_argument("--rollout", default="best", metavar="best|ID",
-                   help="with a run file: the rollout whose candidate is judged (default best)")
+    add_rollout_argument(p, "with a run file: the rollout whose candidate is judged (default best)")
     p.add_argument("--actuation", default="torque", help="with a gait: torque (default) or a muscle set")
     p.add_argument("--backend", choices=BACKENDS, default="process", help="where rollouts run")
     p.add_argument("--workers", type=at_least(0), default=0, help="worker processes (0 = every core)")

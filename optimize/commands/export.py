@@ -10,11 +10,12 @@ from gaits.library import biped_of
 
 FORMATS = ("csv", "mot", "sto", "gait")
 
+from optimize.cli_values import add_rollout_argument
+
 
 def add_arguments(parser) -> None:
     parser.add_argument("run", metavar="RUN.h5")
-    parser.add_argument("--rollout", default="best", metavar="best|ID",
-                        help="rollout id, or best (default)")
+    add_rollout_argument(parser)
     parser.add_argument("--format", choices=FORMATS, default="csv",
                         help="csv: chosen channels; mot: OpenSim coordinates (deg, m); "
                              "sto: activations; gait: the rollout's parameters as a gait TOML "

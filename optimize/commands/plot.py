@@ -6,12 +6,13 @@ from pathlib import Path
 
 KINDS = ("convergence", "joints", "torques", "muscles", "metabolics", "grf", "gaitcycle")
 
+from optimize.cli_values import add_rollout_argument
+
 
 def add_arguments(parser) -> None:
     parser.add_argument("run", metavar="RUN.h5")
     parser.add_argument("kind", choices=KINDS, metavar="KIND", help=", ".join(KINDS))
-    parser.add_argument("--rollout", default="best", metavar="best|ID",
-                        help="rollout for joints/torques/muscles/metabolics/grf/gaitcycle "
+    add_rollout_argument(parser, "rollout for joints/torques/muscles/metabolics/grf/gaitcycle "
                              "(default best)")
     parser.add_argument("--out", metavar="FILE.png|.svg",
                         help="output (default RUN-KIND.png in the current folder)")

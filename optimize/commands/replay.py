@@ -4,13 +4,12 @@ from __future__ import annotations
 import sys
 
 from gaits.errors import MusclegaitError
-from optimize.cli_values import non_negative, positive
+from optimize.cli_values import add_rollout_argument, non_negative, positive
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("run", metavar="RUN.h5")
-    parser.add_argument("--rollout", default="best", metavar="best|ID",
-                        help="rollout id, or best (default)")
+    add_rollout_argument(parser)
     parser.add_argument("--out", metavar="FILE.mp4|.gif|.png",
                         help="render offscreen to a file (default: interactive window)")
     parser.add_argument("--fps", type=positive, default=30.0, help="frames per second (real time)")

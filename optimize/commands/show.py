@@ -1,13 +1,12 @@
 """`musclegait show RUN.h5 --rollout best|ID`: params, objective terms, failure, channels."""
 from __future__ import annotations
 
-from optimize.cli_values import dumps
+from optimize.cli_values import add_rollout_argument, dumps
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("run", metavar="RUN.h5")
-    parser.add_argument("--rollout", default="best", metavar="best|ID",
-                        help="rollout id, or best (default)")
+    add_rollout_argument(parser)
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 
