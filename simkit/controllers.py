@@ -107,8 +107,7 @@ def register(controller_type: type, family: ControllerFamily) -> None:
 
 def family_of(controllers) -> ControllerFamily:
     """The family of a batch's controllers (all of one family)."""
-    kinds = {type(c) for c in controllers}
-    families = {id(_family(k)): _family(k) for k in kinds}
+    families = {id(f): f for f in map(_family, {type(c) for c in controllers})}
     if len(families) != 1:
         raise MusclegaitError("a batch runs controllers of one family (got "
                               f"{', '.join(sorted(f.name for f in families.values()))})")

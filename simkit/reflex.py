@@ -186,8 +186,8 @@ def sense(spec: ReflexSpec, params, state: ReflexState, data) -> ReflexState:
     (with its start time), the lean at a take-off."""
     now = signals(spec, params, data)
     H = spec.history
-    if state.started:
-        history, head = state.history.copy(), (state.head + 1) % H
+    if state.started:                       # the ring buffer is the state's own, written in
+        history, head = state.history, (state.head + 1) % H     # place (as the muscles' delays)
         history[head] = now
     else:
         history, head = np.repeat(now[None], H, axis=0), 0

@@ -145,8 +145,7 @@ def reflex_step(RT, RB, RS, b, K, q, qd, foot_force, mout, fmax, t, u):
     s0 = g[P_BASE]
     for m in range(u.shape[0]):
         u[m] = s0
-    lean = _read(RS, b, H, head, st[TR_D], LEAN, False)
-    pd = g[TR_G] * (lean - g[TR_O]) + g[TR_R] * _read(RS, b, H, head, st[TR_D], LEAN_RATE, False)
+    pd = g[TR_G] * (lean_now - g[TR_O]) + g[TR_R] * _read(RS, b, H, head, st[TR_D], LEAN_RATE, False)
     both = RS.contact[b, 0] == 1.0 and RS.contact[b, 1] == 1.0
     for s in range(2):
         o = s * PER_SIDE
