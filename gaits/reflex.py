@@ -22,8 +22,14 @@ stance (the leg's foot carries more than 20 N):
 swing:
 
     HFL = S0 + HFL.gain [l~_HFL - HFL.offset]+ - HAM_HFL.gain [l~_HAM - HAM_HFL.offset]+
-          + lean.gain (theta_takeoff - trunk.offset)
-    GLU = S0 + GLU.gain F~_GLU,  HAM = S0 + HAM.gain F~_HAM,  TA as in stance (no SOL term)
+          + lean.gain (theta_takeoff - trunk.offset) + [P]+
+    GLU = S0 + GLU.gain F~_GLU + [-P]+,  HAM = S0 + HAM.gain F~_HAM,  TA as in stance (no SOL term)
+    P = place.gain (alpha_target - alpha) - place.rate alpha',  alpha_target = place.offset
+          + place.cd d + place.cv v: the swing-leg placement of Song & Geyer 2015 ("A neural
+          circuitry that emphasizes spinal feedback generates diverse behaviours of human
+          locomotion", J Physiol 593(16)), with SIMBICON's d and v; alpha the swing thigh's
+          forward angle from the vertical, d the COM ahead of the stance foot, v its forward
+          speed (heading frame), all delayed by place.delay; off (gains 0) by default
     SOL, GAS, VAS = S0
 muscles of the set that no law names (wang2012's RF): S0 in both phases.
 
@@ -82,6 +88,14 @@ CONSTANTS = {
     "GLU.delay": (0.005, "s", ""),
     "HAM.gain": (0.65, "1/Fmax", "swing HAM positive force feedback"),
     "HAM.delay": (0.005, "s", ""),
+    # swing-leg placement after Song & Geyer 2015 (a target leg angle set by the centre of mass'
+    # offset and speed, as SIMBICON places the swing foot); off (gains 0) in Geyer & Herr 2010
+    "place.gain": (0.0, "1/rad", "swing HFL / GLU: P gain toward the target thigh angle"),
+    "place.rate": (0.0, "s/rad", "swing HFL / GLU: D gain on the thigh's angular rate"),
+    "place.offset": (0.35, "rad", "target thigh angle (forward of the vertical) at d = v = 0"),
+    "place.cd": (0.0, "rad/m", "target angle per m of COM ahead of the stance foot"),
+    "place.cv": (0.0, "rad s/m", "target angle per m/s of forward COM speed"),
+    "place.delay": (0.005, "s", "hip delay"),
 }
 MAX_DELAY = 0.1          # s: longer than any neural loop of a walking person; bounds the buffers
 

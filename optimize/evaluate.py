@@ -91,7 +91,8 @@ def _with_scenarios(spec, text: str, path: str, gait):
             raise FormatError(path, None, "scenarios", "the experiment has no scenarios")
         check_bodies(e.scenarios, body_order(gait.biped), path)
         return dataclasses.replace(spec, duration=e.duration, scenarios=e.scenarios,
-                                   failures=e.failures, penalty=e.penalty), e.aggregate
+                                   failures=e.failures, penalty=e.penalty,
+                                   survival=e.survival), e.aggregate
     t = Table(data, "", path)
     duration = t.get("duration", float, spec.duration, lambda v: 0 < v < math.inf, "must be positive")
     seed = t.get("seed", int, 1, lambda v: v >= 0, "must be >= 0")
@@ -101,14 +102,14 @@ def _with_scenarios(spec, text: str, path: str, gait):
     scenarios = parse_scenarios(raw, path, duration, seed)
     aggregate = t.get("aggregate", (str, dict), None)
     aggregate = Aggregate() if aggregate is None else parse_aggregate(aggregate, path)
-    failures, penalty = (spec.failures, spec.penalty) if "failures" not in data else \
-        parse_failures(t.table("failures"))
+    failures, penalty, survival = (spec.failures, spec.penalty, spec.survival) if "failures" not in data \
+        else parse_failures(t.table("failures"))
     t.finish()
     check_bodies(scenarios, body_order(gait.biped), path)
     if "target_speed" not in spec.objective and any(s.target_speed is not None for s in scenarios):
         raise FormatError(path, None, "target_speed", "the objective has no target_speed term")
     return dataclasses.replace(spec, duration=duration, scenarios=scenarios, failures=failures,
-                               penalty=penalty), aggregate
+                               penalty=penalty, survival=survival), aggregate
 
 
 def _report(source, rollout_id, path, spec, aggregate, outcomes) -> dict:

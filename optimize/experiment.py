@@ -5,7 +5,7 @@
     engine = "compiled" | "numpy"   (what runs the rollouts: simkit.engine; same results to rounding)
     joint_damping = 2.0             (N m s/rad, muscle actuation: replaces the set's joint_damping)
     [objective]   feedback_torque = 1.0  |  target_speed = { weight = 1.0, speed = 1.2 } ...
-    [failures]    penalty = 1e6, com_drop = { ratio = 0.9 }, self_collision = true ...
+    [failures]    penalty = 1e6, survival = "time" | "distance", com_drop = { ratio = 0.9 }, ...
     [[parameters]] select = "pd.*.kp", bounds = [0.25, 4.0], relative = "factor", precision = 1.0
     [driver]      kind = "cma" | "random", popsize, sigma0, restarts, restart_strategy
     [driver.stop] generations, evaluations, target, stagnation
@@ -104,6 +104,7 @@ class Experiment:
     aggregate: Aggregate = Aggregate()
     engine: str = DEFAULT_ENGINE             # simkit.engine.ENGINES
     joint_damping: float | None = None       # N m s/rad: the muscle set's joint_damping, replaced
+    survival: str = "time"                   # SURVIVAL: how failed rollouts rank
 
 
 class Table:
@@ -202,8 +203,13 @@ def _objective(t: Table) -> dict:
     return terms
 
 
-def parse_failures(t: Table) -> tuple[dict, float]:
+SURVIVAL = ("time", "distance")      # what ranks failed rollouts: penalty - survived time or - m walked
+
+
+def parse_failures(t: Table) -> tuple[dict, float, str]:
+    """(enabled failures -> settings, penalty, survival) of a `[failures]` table."""
     penalty = t.get("penalty", float, 1e6, _positive, "must be positive")
+    survival = t.get("survival", str, "time", lambda v: v in SURVIVAL, f"must be one of {', '.join(SURVIVAL)}")
     enabled = {}
     for name, cls in FAILURES.items():
         value = t.data.get(name, cls.default_enabled)
@@ -216,7 +222,7 @@ def parse_failures(t: Table) -> tuple[dict, float]:
         elif name in REQUIRED_FAILURES:
             raise t.error(name, "cannot be turned off")
     t.finish()
-    return enabled, penalty
+    return enabled, penalty, survival
 
 
 def _parameters(entries, source: str) -> tuple[ParamSpec, ...]:
@@ -364,7 +370,7 @@ def parse_experiment(text: str, source: str = "<experiment>", overrides=()) -> E
         driver=_driver(t.table("driver")),
         evaluator=_evaluator(t.table("evaluator")),
         logging=_logging(t.table("logging")))
-    fields["failures"], fields["penalty"] = parse_failures(t.table("failures"))
+    fields["failures"], fields["penalty"], fields["survival"] = parse_failures(t.table("failures"))
     if fields["joint_damping"] is not None and fields["actuation"] == "torque":
         raise t.error("joint_damping", "is the passive viscosity of muscle-driven joints (actuation is torque)")
     fields["scenarios"], fields["aggregate"] = _scenarios(t, fields, source)

@@ -13,7 +13,9 @@ The simulator stores row b's `{name: float(values[b])}` as `RolloutResult.terms`
 A term averages a per-observation quantity over the row's observations until it stops
 (`value`), then may transform the mean (`finish`); a term with a second quantity (`extra`, e.g.
 the forward speed of a cost of transport) gets both means in `finish(mean, extra_mean)`. Fitness = sum of weight x term (lower is better); a failed rollout instead gets
-`penalty - survived time`, so longer survival ranks better and every fitness is finite.
+`penalty - survived time` (or, with `[failures] survival = "distance"`, `penalty - metres walked`
+along the desired heading, as SCONE's gait measure ranks falls), so longer survival ranks better
+and every fitness is finite.
 
 A term that needs the row's whole record rather than a running mean (`tracking`) gathers what
 it needs in `value` (indexing by obs.rows; it returns zeros) and computes its (B,) values in
@@ -387,8 +389,9 @@ class Accumulator:
                     for name, term in self.terms.items()}
 
 
-def fitness(terms: dict, objective: dict, failure: str, failure_time: float, penalty: float) -> float:
-    """The scalar to minimize: sum of weight x term, or `penalty - failure_time` if it failed."""
+def fitness(terms: dict, objective: dict, failure: str, survived: float, penalty: float) -> float:
+    """The scalar to minimize: sum of weight x term, or `penalty - survived` if it failed (the
+    survived time, s, or distance, m)."""
     if failure:
-        return penalty - (failure_time if np.isfinite(failure_time) else 0.0)
+        return penalty - (survived if np.isfinite(survived) else 0.0)
     return float(sum(s["weight"] * terms[name] for name, s in objective.items()))

@@ -43,6 +43,7 @@ class RolloutSpec:
     scenarios: tuple = ()            # optimize.scenarios.Scenario; none: rows are plain vectors
     engine: str | None = None        # simkit.engine.ENGINES; None: the default
     joint_damping: float | None = None   # N m s/rad replacing the muscle set's; None: the set's
+    survival: str = "time"               # optimize.experiment.SURVIVAL
 
 
 def spec_for(experiment, space: ParamSpace) -> RolloutSpec:
@@ -50,7 +51,8 @@ def spec_for(experiment, space: ParamSpace) -> RolloutSpec:
     record = None if log.subset == "none" else (tuple(log.groups), log.rate_hz)
     return RolloutSpec(experiment.gait, experiment.actuation, experiment.dt, experiment.duration,
                        space, experiment.objective, experiment.failures, experiment.penalty, record,
-                       experiment.scenarios, experiment.engine, experiment.joint_damping)
+                       experiment.scenarios, experiment.engine, experiment.joint_damping,
+                       experiment.survival)
 
 
 def model_for(spec: RolloutSpec):
@@ -71,7 +73,8 @@ def score(result, spec: RolloutSpec, wall_time: float) -> ScoredRollout:
     failure, failure_time = result.failure, result.failure_time
     if not failure and not all(math.isfinite(v) for v in terms.values()):
         failure, failure_time = DIVERGED, result.duration
-    return ScoredRollout(fitness=fitness(terms, spec.objective, failure, failure_time, spec.penalty),
+    survived = result.stats.get("distance", 0.0) if spec.survival == "distance" else failure_time
+    return ScoredRollout(fitness=fitness(terms, spec.objective, failure, survived, spec.penalty),
                          terms=terms, failure=failure, failure_time=failure_time,
                          duration=result.duration, wall_time=wall_time, trajectory=result.trajectory)
 

@@ -5,7 +5,8 @@ muscles the laws name (Geyer & Herr 2010).
 Sensors, sampled at every controller call into a ring buffer per biped (exact to the step):
 per side, each named muscle's F / Fmax and l_CE / l_opt (from the muscle stage of the previous
 step; the first call, before any, reads F = 0 and l_CE = l_opt), the knee's inner angle and
-rate, the leg's vertical ground force / body weight; the trunk's forward lean and its rate. A
+rate, the leg's vertical ground force / body weight, the thigh's forward angle and its rate, the
+COM ahead of the other foot; the trunk's forward lean and its rate, the COM's forward speed. A
 law reads its signals `delay` s old (round(delay / dt) steps, at least one; muscle signals one
 step fewer, as they are a step old when sampled). Stance / swing per leg: the foot's vertical
 ground force (of the last contact stage) above 20 N, switching at once; the trunk lean at the
@@ -27,12 +28,13 @@ from simkit.spatial import heading_angle
 NAMES = list(CONSTANTS)
 C = {n: i for i, n in enumerate(NAMES)}               # constant -> column of `gains`
 SIDES = "lr"
-# signals per side: F~ and l~ of each named muscle, knee angle, knee rate, load; then lean, lean rate
+# signals per side: F~ and l~ of each named muscle, knee angle, knee rate, load, thigh angle,
+# thigh rate, COM ahead of the other foot; then lean, lean rate, COM speed
 _NM = len(REFLEX_MUSCLES)
-_KNEE, _KNEE_RATE, _LOAD = 2 * _NM, 2 * _NM + 1, 2 * _NM + 2
-PER_SIDE = 2 * _NM + 3
-LEAN, LEAN_RATE = 2 * PER_SIDE, 2 * PER_SIDE + 1
-N_SIGNALS = 2 * PER_SIDE + 2
+_KNEE, _KNEE_RATE, _LOAD, _THIGH, _THIGH_RATE, _AHEAD = (2 * _NM + i for i in range(6))
+PER_SIDE = 2 * _NM + 6
+LEAN, LEAN_RATE, SPEED = 2 * PER_SIDE, 2 * PER_SIDE + 1, 2 * PER_SIDE + 2
+N_SIGNALS = 2 * PER_SIDE + 3
 
 
 def force(m: str) -> int:
@@ -46,12 +48,15 @@ def length(m: str) -> int:
 @dataclass(frozen=True)
 class ReflexSpec:
     """What the batch shares: SimBiCon's spec, each side's named muscles' indices (2, 7), the
-    knees' q / qd indices, the trunk body, body weight (N), the buffer length H (steps)."""
+    knees' q / qd indices, the trunk body, the thigh and foot bodies per side, body weight (N),
+    the buffer length H (steps)."""
     simbicon: object
     muscles: np.ndarray
     knee_q: np.ndarray
     knee_v: np.ndarray
     trunk: int
+    thighs: np.ndarray
+    feet: np.ndarray
     weight: float
     history: int
     dt: float
@@ -120,6 +125,8 @@ class ReflexFamily:
         rspec = ReflexSpec(
             simbicon=spec, muscles=np.array([[names.index(f"{s}{m}") for m in REFLEX_MUSCLES] for s in SIDES]),
             knee_q=model.scalar_q[slot], knee_v=model.scalar_v[slot], trunk=model.body_index("pelvis"),
+            thighs=np.array([model.body_index(f"{s}Upperleg") for s in SIDES]),
+            feet=np.array([model.body_index(f"{s}Foot") for s in SIDES]),
             weight=float(model.total_mass * 9.81), history=int(steps.max()) + 1, dt=float(model.dt))
         return rspec, ReflexValues(simbicon, gains, steps)
 
@@ -166,19 +173,31 @@ def signals(spec: ReflexSpec, params, data) -> np.ndarray:
         out[:, o + _KNEE] = np.pi - data.q[:, spec.knee_q[s]]          # inner angle: pi straight
         out[:, o + _KNEE_RATE] = -data.qd[:, spec.knee_v[s]]
         out[:, o + _LOAD] = data.foot_force[:, s, 1] / spec.weight
-    out[:, LEAN], out[:, LEAN_RATE] = trunk_lean(data.kin, spec.trunk)
+        lean, rate = trunk_lean(data.kin, spec.thighs[s], spec.trunk)   # its y axis points up
+        out[:, o + _THIGH], out[:, o + _THIGH_RATE] = -lean, -rate
+    forward = heading_forward(data.kin, spec.trunk)
+    for s in range(2):
+        ahead = data.com - data.kin.pos[:, spec.feet[1 - s]]
+        out[:, s * PER_SIDE + _AHEAD] = (ahead * forward).sum(-1)
+    out[:, LEAN], out[:, LEAN_RATE] = trunk_lean(data.kin, spec.trunk, spec.trunk)
+    out[:, SPEED] = (data.com_vel * forward).sum(-1)
     return out
 
 
-def trunk_lean(kin, trunk: int):
-    """(B,) forward lean (rad) of body `trunk` in its heading frame and its rate (rad/s): the
-    angle of its y axis from the vertical toward the heading direction."""
+def heading_forward(kin, trunk: int) -> np.ndarray:
+    """(B, 3) the horizontal unit vector of body `trunk`'s heading (heading 0 faces +z)."""
     h = heading_angle(kin.quat[:, trunk])
-    up = kin.R[:, trunk, :, 1]                                           # its y axis, world
-    forward = np.stack([np.sin(h), np.zeros_like(h), np.cos(h)], -1)
+    return np.stack([np.sin(h), np.zeros_like(h), np.cos(h)], -1)
+
+
+def trunk_lean(kin, body: int, trunk: int):
+    """(B,) forward lean (rad) of `body` in the heading frame of body `trunk`, and its rate
+    (rad/s): the angle of its y axis from the vertical toward the heading direction."""
+    forward = heading_forward(kin, trunk)
+    up = kin.R[:, body, :, 1]                                            # its y axis, world
     lean = np.arctan2((up * forward).sum(-1), up[:, 1])
-    lateral = np.stack([np.cos(h), np.zeros_like(h), -np.sin(h)], -1)   # y x forward
-    return lean, (kin.omega[:, trunk] * lateral).sum(-1)
+    lateral = np.stack([forward[:, 2], np.zeros(len(forward)), -forward[:, 0]], -1)   # y x forward
+    return lean, (kin.omega[:, body] * lateral).sum(-1)
 
 
 def sense(spec: ReflexSpec, params, state: ReflexState, data) -> ReflexState:
@@ -243,11 +262,14 @@ def excitations(spec: ReflexSpec, values: ReflexValues, state: ReflexState, nm: 
             "HAM": k("prestim.trunk") + pos(pd) * load,
             "HFL": k("prestim.trunk") + pos(-pd) * load + k("swing_init.gain") * trailing,
         }
+        target = (k("place.offset") + k("place.cd") * sig(o + _AHEAD, "place")
+                  + k("place.cv") * sig(SPEED, "place"))
+        place = k("place.gain") * (target - sig(o + _THIGH, "place")) - k("place.rate") * sig(o + _THIGH_RATE, "place")
         sw = {
             "HFL": s0 + k("HFL.gain") * pos(L("HFL", "HFL") - k("HFL.offset"))
                    - k("HAM_HFL.gain") * pos(L("HAM", "HAM_HFL") - k("HAM_HFL.offset"))
-                   + k("lean.gain") * (state.takeoff_lean[:, s] - k("trunk.offset")),
-            "GLU": s0 + k("GLU.gain") * F("GLU", "GLU"),
+                   + k("lean.gain") * (state.takeoff_lean[:, s] - k("trunk.offset")) + pos(place),
+            "GLU": s0 + k("GLU.gain") * F("GLU", "GLU") + pos(-place),
             "HAM": s0 + k("HAM.gain") * F("HAM", "HAM"),
             "TA": ta, "SOL": s0, "GAS": s0, "VAS": s0,
         }

@@ -238,3 +238,34 @@ def test_fwalks_early_leg_crossing_is_its_swing_leg_passing_through_the_stance_l
     assert crossed.failure == "leg_crossing" and 0.28 <= crossed.failure_time <= 0.35
     collided, _, _ = run("self_collision", side)
     assert collided.failure == "self_collision" and collided.failure_time < crossed.failure_time
+
+
+def test_survival_distance_ranks_falls_by_the_metres_walked():
+    """`[failures] survival = "distance"`: a fall scores penalty - the distance the rollout's
+    COM travelled along the heading (simkit's outcome statistics), not - its time; a fall that
+    got further ranks better even when it fell sooner. An unknown survival is one line."""
+    import dataclasses
+    import simkit
+    from gaits.library import load_gait
+    from optimize.experiment import parse_experiment
+    gait = load_gait("fWalk")
+    model = simkit.build(gait)
+    monitors = make_monitors({"com_drop": {"ratio": 0.998}}, model)    # fails at once (15 ms)
+    result, = simkit.rollout(model, [gait.controller], 1.0, monitors=monitors)
+    assert result.failure == "com_drop" and result.stats["distance"] > 0.01
+    by_time = spec({"feedback_torque": {"weight": 1.0}})
+    by_distance = dataclasses.replace(by_time, survival="distance")
+    assert score(result, by_time, 0.0).fitness == 1e6 - result.failure_time
+    assert score(result, by_distance, 0.0).fitness == 1e6 - result.stats["distance"]
+    sooner_further = SimpleNamespace(terms={}, failure="com_drop", failure_time=0.5, duration=0.5,
+                                     trajectory=None, stats={"distance": 2.0})
+    later_nearer = SimpleNamespace(terms={}, failure="com_drop", failure_time=3.0, duration=3.0,
+                                   trajectory=None, stats={"distance": 0.3})
+    assert score(sooner_further, by_distance, 0.0).fitness < score(later_nearer, by_distance, 0.0).fitness
+    assert score(sooner_further, by_time, 0.0).fitness > score(later_nearer, by_time, 0.0).fitness
+    text = ('gait = "fWalk"\n[objective]\nfeedback_torque = 1.0\n[failures]\nsurvival = "{}"\n'
+            '[[parameters]]\nselect = "pd.lKnee.kp"\nbounds = [0.5, 2.0]\nrelative = "factor"\n'
+            '[driver]\nkind = "random"\nstop = {{ generations = 1 }}\n')
+    assert parse_experiment(text.format("distance")).survival == "distance"
+    with pytest.raises(Exception, match="survival.*must be one of time, distance"):
+        parse_experiment(text.format("metres"))

@@ -35,6 +35,9 @@ def synthetic(spec, values, contact, since, takeoff):
         o = s * R.PER_SIDE
         hist[..., o + R._KNEE] = rng.uniform(2.8, 3.14, (spec.history, B))
         hist[..., o + R._KNEE_RATE] = rng.uniform(-1, 1, (spec.history, B))
+        hist[..., o + R._THIGH] = rng.uniform(-0.5, 0.5, (spec.history, B))
+        hist[..., o + R._THIGH_RATE] = rng.uniform(-3, 3, (spec.history, B))
+        hist[..., o + R._AHEAD] = rng.uniform(-0.3, 0.3, (spec.history, B))
     head = 5
     cs = R.ReflexState(None, hist, head, np.array(contact), np.array(since), np.array(takeoff), 1.0, True)
     return cs
@@ -62,6 +65,11 @@ def by_hand(values, state, b, side, muscle):
     trailing = state.contact[b].all() and state.since[b, side] < state.since[b, 1 - side]
     phi, rate = at(o + R._KNEE, "knee", False), at(o + R._KNEE_RATE, "knee", False)
     ta = s0 + g["TA.gain"] * pos(L("TA", "TA") - g["TA.offset"])
+    # Song & Geyer 2015's swing-leg placement: a PD toward the target thigh angle
+    target = g["place.offset"] + g["place.cd"] * at(o + R._AHEAD, "place", False) \
+        + g["place.cv"] * at(R.SPEED, "place", False)
+    place = g["place.gain"] * (target - at(o + R._THIGH, "place", False)) \
+        - g["place.rate"] * at(o + R._THIGH_RATE, "place", False)
     if stance:
         u = {"SOL": s0 + g["SOL.gain"] * F("SOL", "SOL"),
              "TA": ta - g["SOL_TA.gain"] * F("SOL", "SOL_TA"),
@@ -74,8 +82,8 @@ def by_hand(values, state, b, side, muscle):
     else:
         u = {"HFL": s0 + g["HFL.gain"] * pos(L("HFL", "HFL") - g["HFL.offset"])
                     - g["HAM_HFL.gain"] * pos(L("HAM", "HAM_HFL") - g["HAM_HFL.offset"])
-                    + g["lean.gain"] * (state.takeoff_lean[b, side] - g["trunk.offset"]),
-             "GLU": s0 + g["GLU.gain"] * F("GLU", "GLU"),
+                    + g["lean.gain"] * (state.takeoff_lean[b, side] - g["trunk.offset"]) + pos(place),
+             "GLU": s0 + g["GLU.gain"] * F("GLU", "GLU") + pos(-place),
              "HAM": s0 + g["HAM.gain"] * F("HAM", "HAM"),
              "TA": ta}.get(muscle, s0)
     return min(max(u, 0.0), 1.0)
@@ -86,7 +94,10 @@ def test_every_law_equals_its_formula(wang):
     cons = [ReflexController(gait.controller),
             ReflexController(gait.controller).with_values({"SOL.gain": 0.7, "trunk.delay": 0.012,
                                                            "TA.offset": 0.9, "knee.offset": 2.9,
-                                                           "HFL.delay": 0.0005, "prestim.VAS": 0.2})]
+                                                           "HFL.delay": 0.0005, "prestim.VAS": 0.2,
+                                                           "place.gain": 2.0, "place.rate": 0.3,
+                                                           "place.cd": 0.5, "place.cv": -0.4,
+                                                           "place.delay": 0.008})]
     family = simkit.controllers.REFLEX
     spec, values = family.compile(model, cons * 2)
     # biped 0/1: left stance, right swing; 2: double support, left trailing; 3: both in swing
@@ -171,7 +182,7 @@ def test_the_parameter_group_reads_and_writes_constants(wang):
     from optimize.params import ParamSpace, ParamSpec
     gait, model = wang
     con = ReflexController(gait.controller)
-    space = ParamSpace.build(con, [ParamSpec("reflex.*.gain", (0.5, 2.0), "factor"),
+    space = ParamSpace.build(con, [ParamSpec("reflex.[!p]*.gain", (0.5, 2.0), "factor"),   # not place.gain = 0
                                    ParamSpec("pd.lKnee.kp", (0.5, 2.0), "factor")])
     assert "reflex.SOL.gain" in space.names and "pd.lKnee.kp" in space.names
     x = space.x0 * 1.1
@@ -201,7 +212,9 @@ def test_both_engines_run_it_and_agree(wang):
     compiled = simkit.build(gait, muscles=load_muscles("wang2012", gait.biped), engine="compiled")
     cons = [ReflexController(gait.controller),
             ReflexController(gait.controller).with_values({"SOL.gain": 1.5, "VAS.delay": 0.015,
-                                                           "HFL.offset": 0.5})]
+                                                           "HFL.offset": 0.5, "place.gain": 1.5,
+                                                           "place.rate": 0.2, "place.cd": 0.4,
+                                                           "place.cv": 0.2})]
     rec = simkit.Record(("body_poses", "excitations", "controller"), 200.0)
     ours = simkit.rollout(model, cons, 0.6, record=rec)
     theirs = simkit.rollout(compiled, cons, 0.6, record=rec)

@@ -87,7 +87,8 @@ def _stand_ins() -> SimpleNamespace:
     MT = k.muscles.muscle_tables(model.muscles)
     from gaits.reflex import CONSTANTS
     z = np.zeros
-    RT = k.reflex.ReflexTables(z((2, 7), np.int64), z(2, np.int64), z(2, np.int64), 0, 1.0, 1)
+    RT = k.reflex.ReflexTables(z((2, 7), np.int64), z(2, np.int64), z(2, np.int64), 0, z(2, np.int64),
+                               z(2, np.int64), 1.0, 1)
     RB = k.reflex.ReflexBatch(z((1, len(CONSTANTS))), z((1, len(CONSTANTS)), np.int64))
     return SimpleNamespace(
         RT=RT, RB=RB,

@@ -18,12 +18,14 @@ import numpy as np
 from simkit.compiled.cache import kernel
 from simkit.compiled.muscles import O_FORCE, O_LNORM
 from simkit.control.spec import MIN_SWING_FOOT_FORCE
-from simkit.reflex import C, LEAN, LEAN_RATE, N_SIGNALS, PER_SIDE, _KNEE, _KNEE_RATE, _LOAD, _NM
+from simkit.reflex import (C, LEAN, LEAN_RATE, N_SIGNALS, PER_SIDE, SPEED, _AHEAD, _KNEE, _KNEE_RATE, _LOAD, _NM,
+                           _THIGH, _THIGH_RATE)
 
 ReflexTables = namedtuple("ReflexTables", [
     "muscles",         # (2, 7) int64 the named muscles per side (REFLEX_MUSCLES order)
     "knee_q", "knee_v",  # (2,) int64 the knees' q / qd index
     "trunk",           # int the trunk body
+    "thighs", "feet",  # (2,) int64 the thigh and foot bodies per side
     "weight",          # float body weight (N)
     "H",               # int buffer rows
 ])
@@ -49,6 +51,7 @@ HFL_G, HFL_O, HFL_D = C["HFL.gain"], C["HFL.offset"], C["HFL.delay"]
 HH_G, HH_O, HH_D = C["HAM_HFL.gain"], C["HAM_HFL.offset"], C["HAM_HFL.delay"]
 LEAN_G = C["lean.gain"]
 GLU_G, GLU_D, HAM_G, HAM_D = C["GLU.gain"], C["GLU.delay"], C["HAM.gain"], C["HAM.delay"]
+PL_G, PL_R, PL_O, PL_CD, PL_CV, PL_D = (C[f"place.{n}"] for n in ("gain", "rate", "offset", "cd", "cv", "delay"))
 # muscles in REFLEX_MUSCLES order
 GLU, HFL, HAM, VAS, GAS, SOL, TA = 0, 1, 2, 3, 4, 5, 6
 
@@ -56,7 +59,7 @@ GLU, HFL, HAM, VAS, GAS, SOL, TA = 0, 1, 2, 3, 4, 5, 6
 def reflex_tables(spec) -> ReflexTables:
     i64 = lambda a: np.ascontiguousarray(a, dtype=np.int64)
     return ReflexTables(i64(spec.muscles), i64(spec.knee_q), i64(spec.knee_v), int(spec.trunk),
-                        float(spec.weight), int(spec.history))
+                        i64(spec.thighs), i64(spec.feet), float(spec.weight), int(spec.history))
 
 
 def reflex_batch(values) -> ReflexBatch:
@@ -96,13 +99,29 @@ def _sample(RT, RS, b, row, K, q, qd, foot_force, mout, fmax, started):
         h[b, row, o + _KNEE] = math.pi - q[RT.knee_q[s]]
         h[b, row, o + _KNEE_RATE] = -qd[RT.knee_v[s]]
         h[b, row, o + _LOAD] = foot_force[s, 1] / RT.weight
-    t = RT.trunk                                # lean of its y axis toward its heading
-    hd = 2.0 * math.atan2(K.quat[t, 2], K.quat[t, 0])
+    t = RT.trunk
+    hd = 2.0 * math.atan2(K.quat[t, 2], K.quat[t, 0])         # its heading
     fx, fz = math.sin(hd), math.cos(hd)
-    ux, uy, uz = K.R[t, 0, 1], K.R[t, 1, 1], K.R[t, 2, 1]
-    h[b, row, LEAN] = math.atan2(ux * fx + uz * fz, uy)
-    w = K.V[t]                                  # [omega; v]: the rate about y x forward
-    h[b, row, LEAN_RATE] = w[0] * fz + w[2] * -fx
+    for s in range(2):
+        o = s * PER_SIDE
+        lean, rate = _lean(K, RT.thighs[s], fx, fz)           # its y axis points up
+        h[b, row, o + _THIGH] = -lean
+        h[b, row, o + _THIGH_RATE] = -rate
+        f = RT.feet[1 - s]
+        h[b, row, o + _AHEAD] = (K.com[0] - K.pos[f, 0]) * fx + (K.com[2] - K.pos[f, 2]) * fz
+    lean, rate = _lean(K, t, fx, fz)
+    h[b, row, LEAN] = lean
+    h[b, row, LEAN_RATE] = rate
+    h[b, row, SPEED] = K.com_vel[0] * fx + K.com_vel[2] * fz
+
+
+@kernel(inline="always")
+def _lean(K, body, fx, fz):
+    """(= simkit.reflex.trunk_lean) the lean of `body`'s y axis toward the heading (fx, 0, fz),
+    and its rate about y x forward (K.V is [omega; v])."""
+    ux, uy, uz = K.R[body, 0, 1], K.R[body, 1, 1], K.R[body, 2, 1]
+    w = K.V[body]
+    return math.atan2(ux * fx + uz * fz, uy), w[0] * fz + w[2] * -fx
 
 
 @kernel(inline="always")
@@ -166,10 +185,14 @@ def reflex_step(RT, RB, RS, b, K, q, qd, foot_force, mout, fmax, t, u):
             u[mu[HAM]] = g[P_TRUNK] + _pos(pd) * load
             u[mu[HFL]] = g[P_TRUNK] + _pos(-pd) * load + g[SI_G] * trailing
         else:
+            target = (g[PL_O] + g[PL_CD] * _read(RS, b, H, head, st[PL_D], o + _AHEAD, False)
+                      + g[PL_CV] * _read(RS, b, H, head, st[PL_D], SPEED, False))
+            place = (g[PL_G] * (target - _read(RS, b, H, head, st[PL_D], o + _THIGH, False))
+                     - g[PL_R] * _read(RS, b, H, head, st[PL_D], o + _THIGH_RATE, False))
             u[mu[HFL]] = (s0 + g[HFL_G] * _pos(_read(RS, b, H, head, st[HFL_D], o + _NM + HFL, True) - g[HFL_O])
                           - g[HH_G] * _pos(_read(RS, b, H, head, st[HH_D], o + _NM + HAM, True) - g[HH_O])
-                          + g[LEAN_G] * (RS.takeoff[b, s] - g[TR_O]))
-            u[mu[GLU]] = s0 + g[GLU_G] * _read(RS, b, H, head, st[GLU_D], o + GLU, True)
+                          + g[LEAN_G] * (RS.takeoff[b, s] - g[TR_O]) + _pos(place))
+            u[mu[GLU]] = s0 + g[GLU_G] * _read(RS, b, H, head, st[GLU_D], o + GLU, True) + _pos(-place)
             u[mu[HAM]] = s0 + g[HAM_G] * _read(RS, b, H, head, st[HAM_D], o + HAM, True)
             u[mu[TA]] = ta
             u[mu[SOL]] = s0
