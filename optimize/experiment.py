@@ -104,7 +104,7 @@ class Experiment:
     aggregate: Aggregate = Aggregate()
     engine: str = DEFAULT_ENGINE             # simkit.engine.ENGINES
     joint_damping: float | None = None       # N m s/rad: the muscle set's joint_damping, replaced
-    survival: str = "time"                   # SURVIVAL: how failed rollouts rank
+    survival: tuple = ("time", None)         # (SURVIVAL, pace m/s or None): how failed rollouts rank
 
 
 class Table:
@@ -206,10 +206,13 @@ def _objective(t: Table) -> dict:
 SURVIVAL = ("time", "distance")      # what ranks failed rollouts: penalty - survived time or - m walked
 
 
-def parse_failures(t: Table) -> tuple[dict, float, str]:
-    """(enabled failures -> settings, penalty, survival) of a `[failures]` table."""
+def parse_failures(t: Table) -> tuple[dict, float, tuple[str, float | None]]:
+    """(enabled failures -> settings, penalty, (survival, pace)) of a `[failures]` table."""
     penalty = t.get("penalty", float, 1e6, _positive, "must be positive")
     survival = t.get("survival", str, "time", lambda v: v in SURVIVAL, f"must be one of {', '.join(SURVIVAL)}")
+    pace = t.get("pace", float, None, lambda v: 0 < v < math.inf, "must be a positive speed (m/s)")
+    if pace is not None and survival != "distance":
+        raise t.error("pace", 'caps the distance a fall is credited with: set survival = "distance"')
     enabled = {}
     for name, cls in FAILURES.items():
         value = t.data.get(name, cls.default_enabled)
@@ -222,7 +225,7 @@ def parse_failures(t: Table) -> tuple[dict, float, str]:
         elif name in REQUIRED_FAILURES:
             raise t.error(name, "cannot be turned off")
     t.finish()
-    return enabled, penalty, survival
+    return enabled, penalty, (survival, pace)
 
 
 def _parameters(entries, source: str) -> tuple[ParamSpec, ...]:

@@ -43,7 +43,7 @@ class RolloutSpec:
     scenarios: tuple = ()            # optimize.scenarios.Scenario; none: rows are plain vectors
     engine: str | None = None        # simkit.engine.ENGINES; None: the default
     joint_damping: float | None = None   # N m s/rad replacing the muscle set's; None: the set's
-    survival: str = "time"               # optimize.experiment.SURVIVAL
+    survival: tuple = ("time", None)     # (optimize.experiment.SURVIVAL, pace m/s or None)
 
 
 def spec_for(experiment, space: ParamSpace) -> RolloutSpec:
@@ -73,7 +73,11 @@ def score(result, spec: RolloutSpec, wall_time: float) -> ScoredRollout:
     failure, failure_time = result.failure, result.failure_time
     if not failure and not all(math.isfinite(v) for v in terms.values()):
         failure, failure_time = DIVERGED, result.duration
-    survived = result.stats.get("distance", 0.0) if spec.survival == "distance" else failure_time
+    survived = failure_time
+    if spec.survival[0] == "distance":        # metres walked, at most at `pace` (m/s)
+        pace = spec.survival[1]
+        survived = result.stats.get("distance", 0.0)
+        survived = survived if pace is None else min(survived, pace * failure_time)
     return ScoredRollout(fitness=fitness(terms, spec.objective, failure, survived, spec.penalty),
                          terms=terms, failure=failure, failure_time=failure_time,
                          duration=result.duration, wall_time=wall_time, trajectory=result.trajectory)

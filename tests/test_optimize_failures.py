@@ -254,7 +254,7 @@ def test_survival_distance_ranks_falls_by_the_metres_walked():
     result, = simkit.rollout(model, [gait.controller], 1.0, monitors=monitors)
     assert result.failure == "com_drop" and result.stats["distance"] > 0.01
     by_time = spec({"feedback_torque": {"weight": 1.0}})
-    by_distance = dataclasses.replace(by_time, survival="distance")
+    by_distance = dataclasses.replace(by_time, survival=("distance", None))
     assert score(result, by_time, 0.0).fitness == 1e6 - result.failure_time
     assert score(result, by_distance, 0.0).fitness == 1e6 - result.stats["distance"]
     sooner_further = SimpleNamespace(terms={}, failure="com_drop", failure_time=0.5, duration=0.5,
@@ -263,9 +263,15 @@ def test_survival_distance_ranks_falls_by_the_metres_walked():
                                    trajectory=None, stats={"distance": 0.3})
     assert score(sooner_further, by_distance, 0.0).fitness < score(later_nearer, by_distance, 0.0).fitness
     assert score(sooner_further, by_time, 0.0).fitness > score(later_nearer, by_time, 0.0).fitness
+    paced = dataclasses.replace(by_time, survival=("distance", 1.0))   # at most 1 m/s is credited
+    assert score(sooner_further, paced, 0.0).fitness == 1e6 - 0.5
+    assert score(later_nearer, paced, 0.0).fitness == 1e6 - 0.3
     text = ('gait = "fWalk"\n[objective]\nfeedback_torque = 1.0\n[failures]\nsurvival = "{}"\n'
             '[[parameters]]\nselect = "pd.lKnee.kp"\nbounds = [0.5, 2.0]\nrelative = "factor"\n'
             '[driver]\nkind = "random"\nstop = {{ generations = 1 }}\n')
-    assert parse_experiment(text.format("distance")).survival == "distance"
+    assert parse_experiment(text.format("distance")).survival == ("distance", None)
+    assert parse_experiment(text.format('distance"\npace = "1.2').replace('"1.2"', "1.2")).survival == ("distance", 1.2)
     with pytest.raises(Exception, match="survival.*must be one of time, distance"):
         parse_experiment(text.format("metres"))
+    with pytest.raises(Exception, match="pace.*set survival"):
+        parse_experiment(text.format('time"\npace = "1.2').replace('"1.2"', "1.2"))

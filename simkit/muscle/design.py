@@ -53,6 +53,7 @@ JOINT_DAMPING = 10.0
 # the person-like calibration's damper (experiments/fwalk_muscle56_person_cma.toml)
 PERSON_DAMPING = 2.0
 LOW_DAMPING = "muscle-56-damping-2"
+REFLEX_SET = "wang2012-damping-2"     # wang2012 at PERSON_DAMPING: the reflex gait's set
 DESIGN_SPAN = 1.3           # ranges wider than pi are designed over [-1.3, 1.3]
 # DOFs whose gait pose is far from the reference pose, (joint, slot) -> left-side angle (rad;
 # the right side mirrors): bipV2's arms are modelled horizontal (a T-pose) and hang at -pi/2
@@ -334,6 +335,16 @@ def main():
         f'format = "musclegait-muscles/1"\nname = "{LOW_DAMPING}"\nextends = "muscle-56"\n'
         f'joint_damping = {PERSON_DAMPING}\n')
     print(f"wrote {OUT / LOW_DAMPING}.toml")
+    wang = wang2012(m56, mean_length)           # its entries carry their own damping: replace them
+    rows = "\n".join(f'[[actuation]]\njoint = "{a.joint}"\nmode = "muscle"\ndamping = {PERSON_DAMPING}\n'
+                     + (f"torque_dofs = {list(a.torque_dofs)}\n" if a.torque_dofs else "")
+                     for a in wang.actuation)
+    (OUT / f"{REFLEX_SET}.toml").write_text(
+        f'# {REFLEX_SET}: wang2012 with a joint damper of {PERSON_DAMPING:g} N m s/rad; the calibrated\n'
+        f'# reflex gait (Geyer & Herr 2010) for it is gaits/bipv2/reflex-{REFLEX_SET}.toml.\n'
+        f'format = "musclegait-muscles/1"\nname = "{REFLEX_SET}"\nextends = "wang2012"\n'
+        f'joint_damping = {PERSON_DAMPING}\n\n{rows}')
+    print(f"wrote {OUT / REFLEX_SET}.toml")
 
 
 def derived(base_name: str, name: str, torque_joints) -> str:
