@@ -97,6 +97,23 @@ CONSTANTS = {
     "place.cv": (0.0, "rad s/m", "target angle per m/s of forward COM speed"),
     "place.delay": (0.005, "s", "hip delay"),
 }
+# The laws' terms, as logged (channel reflex_terms) and computed by simkit.reflex.law_terms: each
+# per side in the phase where it acts (0 in the other); "trunk" is the stance PD x load (> 0
+# drives GLU and HAM, < 0 HFL), "place" the swing placement P (> 0 drives HFL, < 0 GLU); every
+# other term is the magnitude that enters its muscle's law.
+TERMS = ("SOL.F", "TA.L", "SOL_TA", "GAS.F", "VAS.F", "knee", "trunk", "swing_init",
+         "HFL.L", "HAM_HFL", "lean", "GLU.F", "HAM.F", "place")
+# How each muscle's law uses the terms (for plots): (term, how) with how +1 / -1 (added /
+# subtracted), "+" ([term]+ added) or "-" ([-term]+ added); its pre-stimulation completes it.
+MUSCLE_TERMS = {
+    "GLU": (("trunk", "+"), ("swing_init", -1), ("GLU.F", 1), ("place", "-")),
+    "HFL": (("trunk", "-"), ("swing_init", 1), ("HFL.L", 1), ("HAM_HFL", -1), ("lean", 1), ("place", "+")),
+    "HAM": (("trunk", "+"), ("HAM.F", 1)),
+    "VAS": (("VAS.F", 1), ("knee", -1)),
+    "GAS": (("GAS.F", 1),),
+    "SOL": (("SOL.F", 1),),
+    "TA": (("TA.L", 1), ("SOL_TA", -1)),
+}
 MAX_DELAY = 0.1          # s: longer than any neural loop of a walking person; bounds the buffers
 
 

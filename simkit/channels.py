@@ -1,6 +1,6 @@
 """The trajectory channels, by group: each channel's per-step shape in named dims — model dims
 nb (bodies), nj (joints), nq, nv (coordinates, velocities), nm (muscles) and fixed dims xyz (3),
-wxyz (4), foot (2, [left, right]). simkit declares names and shapes here; the run-file format
+wxyz (4), foot (2, [left, right]), reflex_term (gaits.reflex.TERMS). simkit declares names and shapes here; the run-file format
 (storage.schema) adds each channel's dtype, unit and description. Every sample also has
 TIME, the simulated time."""
 from __future__ import annotations
@@ -19,8 +19,9 @@ GROUPS: dict[str, dict[str, tuple[str, ...]]] = {
     "activations": {"activation": ("nm",), "desired_activation": ("nm",)},
     "muscle_forces": {"muscle_force": ("nm",), "muscle_length": ("nm",)},
     "metabolics": {"metabolic_power": ("nm",)},
+    "reflex_terms": {"reflex_terms": ("foot", "reflex_term")},      # a reflex controller's
 }
-MUSCLE_GROUPS = ("excitations", "activations", "muscle_forces", "metabolics")
+MUSCLE_GROUPS = ("excitations", "activations", "muscle_forces", "metabolics", "reflex_terms")
 
 
 def recordable_groups(model=None) -> tuple[str, ...]:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaits.errors import MusclegaitError
-from gaits.reflex import CONSTANTS, REFLEX_MUSCLES, ReflexController
+from gaits.reflex import CONSTANTS, REFLEX_MUSCLES, TERMS, ReflexController
 from simkit import batch
 from simkit.control import ControlInputs, advance_control, compile_controllers, compute_torques, init_control
 from simkit.control.spec import MIN_SWING_FOOT_FORCE
@@ -228,8 +228,8 @@ def read(history: np.ndarray, head: int, steps: np.ndarray, column: int, muscle:
     return history[rows, np.arange(history.shape[1]), column]
 
 
-def excitations(spec: ReflexSpec, values: ReflexValues, state: ReflexState, nm: int) -> np.ndarray:
-    """(B, nm) excitations of the laws (gaits.reflex), pre-stimulation for the muscles no law names."""
+def law_terms(spec: ReflexSpec, values: ReflexValues, state: ReflexState) -> np.ndarray:
+    """(B, 2, len(TERMS)) each law's term per side (gaits.reflex.TERMS), from the delayed signals."""
     g, steps, hist, head = values.gains, values.steps, state.history, state.head
     k = lambda name: g[:, C[name]]
     pos = lambda x: np.maximum(x, 0.0)
@@ -237,13 +237,12 @@ def excitations(spec: ReflexSpec, values: ReflexValues, state: ReflexState, nm: 
     def sig(column, law, muscle=False):
         return read(hist, head, steps[:, C[f"{law}.delay"]], column, muscle)
 
-    u = np.repeat(k("prestim.base")[:, None], nm, axis=1)
     lean, lean_rate = sig(LEAN, "trunk"), sig(LEAN_RATE, "trunk")
     pd = k("trunk.gain") * (lean - k("trunk.offset")) + k("trunk.rate") * lean_rate
     both = state.contact.all(axis=1)
-    s0 = k("prestim.base")
+    out = np.zeros((len(g), 2, len(TERMS)))
     for s in range(2):
-        o, idx = s * PER_SIDE, spec.muscles[s]
+        o = s * PER_SIDE
         F = lambda m, law: sig(o + force(m), law, True)
         L = lambda m, law: sig(o + length(m), law, True)
         stance = state.contact[:, s]
@@ -251,28 +250,73 @@ def excitations(spec: ReflexSpec, values: ReflexValues, state: ReflexState, nm: 
         load = read(hist, head, steps[:, C["trunk.delay"]], o + _LOAD)
         phi = sig(o + _KNEE, "knee")
         straightening = sig(o + _KNEE_RATE, "knee") > 0
-        ta = s0 + k("TA.gain") * pos(L("TA", "TA") - k("TA.offset"))
-        st = {
-            "SOL": s0 + k("SOL.gain") * F("SOL", "SOL"),
-            "TA": ta - k("SOL_TA.gain") * F("SOL", "SOL_TA"),
-            "GAS": s0 + k("GAS.gain") * F("GAS", "GAS"),
-            "VAS": k("prestim.VAS") + k("VAS.gain") * F("VAS", "VAS")
-                   - k("knee.gain") * pos(phi - k("knee.offset")) * straightening,
-            "GLU": k("prestim.trunk") + pos(pd) * load - k("swing_init.gain") * trailing,
-            "HAM": k("prestim.trunk") + pos(pd) * load,
-            "HFL": k("prestim.trunk") + pos(-pd) * load + k("swing_init.gain") * trailing,
-        }
         target = (k("place.offset") + k("place.cd") * sig(o + _AHEAD, "place")
                   + k("place.cv") * sig(SPEED, "place"))
         place = k("place.gain") * (target - sig(o + _THIGH, "place")) - k("place.rate") * sig(o + _THIGH_RATE, "place")
+        in_stance = {
+            "SOL.F": k("SOL.gain") * F("SOL", "SOL"),
+            "SOL_TA": k("SOL_TA.gain") * F("SOL", "SOL_TA"),
+            "GAS.F": k("GAS.gain") * F("GAS", "GAS"),
+            "VAS.F": k("VAS.gain") * F("VAS", "VAS"),
+            "knee": k("knee.gain") * pos(phi - k("knee.offset")) * straightening,
+            "trunk": pd * load,                       # load >= 0: [pd]+ load = [pd load]+
+            "swing_init": k("swing_init.gain") * trailing,
+        }
+        in_swing = {
+            "HFL.L": k("HFL.gain") * pos(L("HFL", "HFL") - k("HFL.offset")),
+            "HAM_HFL": k("HAM_HFL.gain") * pos(L("HAM", "HAM_HFL") - k("HAM_HFL.offset")),
+            "lean": k("lean.gain") * (state.takeoff_lean[:, s] - k("trunk.offset")),
+            "GLU.F": k("GLU.gain") * F("GLU", "GLU"),
+            "HAM.F": k("HAM.gain") * F("HAM", "HAM"),
+            "place": place,
+        }
+        out[:, s, TERMS.index("TA.L")] = k("TA.gain") * pos(L("TA", "TA") - k("TA.offset"))
+        for name, v in in_stance.items():
+            out[:, s, TERMS.index(name)] = np.where(stance, v, 0.0)
+        for name, v in in_swing.items():
+            out[:, s, TERMS.index(name)] = np.where(stance, 0.0, v)
+    return out
+
+
+def excitations(spec: ReflexSpec, values: ReflexValues, state: ReflexState, nm: int) -> np.ndarray:
+    """(B, nm) excitations of the laws (gaits.reflex): pre-stimulations plus their terms
+    (law_terms), pre-stimulation for the muscles no law names."""
+    g = values.gains
+    k = lambda name: g[:, C[name]]
+    pos = lambda x: np.maximum(x, 0.0)
+    terms = law_terms(spec, values, state)
+    s0 = k("prestim.base")
+    u = np.repeat(s0[:, None], nm, axis=1)
+    for s in range(2):
+        T = {name: terms[:, s, j] for j, name in enumerate(TERMS)}
+        trunk, place = T["trunk"], T["place"]
+        ta = s0 + T["TA.L"]
+        st = {
+            "SOL": s0 + T["SOL.F"],
+            "TA": ta - T["SOL_TA"],
+            "GAS": s0 + T["GAS.F"],
+            "VAS": k("prestim.VAS") + T["VAS.F"] - T["knee"],
+            "GLU": k("prestim.trunk") + pos(trunk) - T["swing_init"],
+            "HAM": k("prestim.trunk") + pos(trunk),
+            "HFL": k("prestim.trunk") + pos(-trunk) + T["swing_init"],
+        }
         sw = {
-            "HFL": s0 + k("HFL.gain") * pos(L("HFL", "HFL") - k("HFL.offset"))
-                   - k("HAM_HFL.gain") * pos(L("HAM", "HAM_HFL") - k("HAM_HFL.offset"))
-                   + k("lean.gain") * (state.takeoff_lean[:, s] - k("trunk.offset")) + pos(place),
-            "GLU": s0 + k("GLU.gain") * F("GLU", "GLU") + pos(-place),
-            "HAM": s0 + k("HAM.gain") * F("HAM", "HAM"),
+            "HFL": s0 + T["HFL.L"] - T["HAM_HFL"] + T["lean"] + pos(place),
+            "GLU": s0 + T["GLU.F"] + pos(-place),
+            "HAM": s0 + T["HAM.F"],
             "TA": ta, "SOL": s0, "GAS": s0, "VAS": s0,
         }
+        stance = state.contact[:, s]
         for j, m in enumerate(REFLEX_MUSCLES):
-            u[:, idx[j]] = np.where(stance, st[m], sw[m])
+            u[:, spec.muscles[s][j]] = np.where(stance, st[m], sw[m])
     return np.clip(u, 0.0, 1.0)
+
+
+def recorded_terms(params, data) -> np.ndarray:
+    """(B, 2, len(TERMS)) the law terms at data.t of a reflex rollout (channel reflex_terms),
+    on either engine (both keep the ReflexState)."""
+    from simkit.controllers import REFLEX                  # (it imports this module)
+    if params.controller is not REFLEX:
+        raise MusclegaitError("channel group 'reflex_terms' records a reflex controller's law terms "
+                              "(this rollout's controller is SimBiCon's)")
+    return law_terms(params.control_spec, params.control, data.control)

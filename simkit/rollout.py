@@ -153,7 +153,7 @@ def rollout(model: Model, controllers: list, duration: float, *, monitors=(),
         if due_obs or due_rec:
             obs = _observe(model, sim, rows)
             if due_rec:
-                frames.append(_frame(model, obs, record.groups))
+                frames.append(_frame(model, obs, record.groups, sim))
             if due_obs:
                 stats.update(obs)
                 for acc in accumulators:
@@ -242,7 +242,7 @@ def _check(model, obs: Observation, monitors, results) -> np.ndarray:
     return failed
 
 
-def _frame(model: Model, obs: Observation, groups) -> tuple:
+def _frame(model: Model, obs: Observation, groups, sim) -> tuple:
     """(rows, {channel: (n, ...)}) of one recorded step: TIME and the channels of `groups`."""
     values = {"time": np.full(len(obs.rows), obs.t), "body_pos": obs.body_pos, "body_quat": obs.body_quat,
               "q": obs.q, "qd": obs.qd, "com": obs.com, "com_vel": obs.com_vel, "torque": obs.torque,
@@ -255,6 +255,9 @@ def _frame(model: Model, obs: Observation, groups) -> tuple:
         if "metabolics" in groups:
             from simkit.metabolics import muscle_power
             values["metabolic_power"] = muscle_power(model.muscles, m).total
+    if "reflex_terms" in groups:
+        from simkit.reflex import recorded_terms
+        values["reflex_terms"] = recorded_terms(sim.params, sim.data)
     names = (channels.TIME,) + tuple(c for g in groups for c in channels.GROUPS[g])
     return obs.rows, {k: np.array(values[k]) for k in names}
 

@@ -5,7 +5,8 @@ convergence: best and median fitness per generation (and best so far), one or mo
 joints: joint angles (rotation-vector components in the parent frame) against their targets
 (from the body poses, without targets, when the controller group is not logged);
 torques: PD feedback torques (world frame); muscles: desired activation, excitation and
-activation per muscle (the report's fig. 15); grf: ground reaction forces per foot;
+activation per muscle (the report's fig. 15); reflexes: a reflex controller's law terms per leg
+muscle with its excitation; grf: ground reaction forces per foot;
 gaitcycle: hip, knee and ankle over 0-100 % of the gait cycle, both sides, our strides' mean ± SD
 against a recorded trial's, toe-offs marked (`storage.analysis.compare_run` and
 `plot_comparison`, as `musclegait compare --out` draws it; the web page draws the same curves as its own figure, storage.web.figures.gaitcycle_figure).
@@ -127,6 +128,31 @@ def muscles_figure(run: Run, rollout: int, names=None) -> Figure:
     return Figure(_title(run, rec, "muscle activation"), panels, 4)
 
 
+def reflexes_figure(run: Run, rollout: int, names=None) -> Figure:
+    """Per leg muscle of a reflex controller, its excitation and the law terms that make it
+    (gaits.reflex.MUSCLE_TERMS), each as it enters: subtracted terms negative."""
+    from gaits.reflex import MUSCLE_TERMS, TERMS
+    if "reflex_terms" not in run.meta["channels"]:
+        raise MusclegaitError(f"{run.path}: the reflexes plot needs the reflex_terms channel group "
+                              "(a reflex controller's rollout, recorded with it)")
+    chans = ["reflex_terms"] + (["excitation"] if "excitation" in run.meta["channels"] else [])
+    rec = run.rollout(rollout, chans)
+    t, terms = rec.trajectory["time"], rec.trajectory["reflex_terms"]
+    muscles = list(run.geometry()["muscle_names"])
+    panels = []
+    for m, name in _select([f"{s}{m}" for s in "lr" for m in MUSCLE_TERMS], names, "reflex muscle"):
+        side, law = "lr".index(name[0]), name[1:]
+        lines = []
+        if "excitation" in rec.trajectory and name in muscles:
+            lines.append(Line(t, rec.trajectory["excitation"][:, muscles.index(name)], "excitation", "black"))
+        for k, (term, how) in enumerate(MUSCLE_TERMS[law]):
+            x = terms[:, side, TERMS.index(term)]
+            y = {"+": np.maximum(x, 0.0), "-": np.maximum(-x, 0.0)}.get(how, x * (how if how in (1, -1) else 1))
+            lines.append(Line(t, y, f"{'−' if how == -1 else ''}{term}", f"C{k}", "dashed"))
+        panels.append(Panel(name, "", lines))
+    return Figure(_title(run, rec, "reflex law terms and excitation"), panels, 4)
+
+
 def metabolics_figure(run: Run, rollout: int, names=None, top: int = 12) -> Figure:
     """Metabolic power of each muscle over time, the costliest first (the `top` of them unless
     `names` are given); the mean power is in each panel's title."""
@@ -159,7 +185,8 @@ ROLLOUT_FIGURES = {"joints": (joints_figure, ("joint_quat",)),
                    "torques": (torques_figure, ("torque",)),
                    "grf": (grf_figure, ("foot_force",)),
                    "muscles": (muscles_figure, ("desired_activation", "excitation", "activation")),
-                   "metabolics": (metabolics_figure, ("metabolic_power",))}
+                   "metabolics": (metabolics_figure, ("metabolic_power",)),
+                   "reflexes": (reflexes_figure, ("reflex_terms",))}
 
 
 def rollout_kinds(run: Run) -> list[str]:
@@ -220,6 +247,10 @@ def metabolics(run: Run, rollout: int, out, names=None) -> Path:
     return draw(metabolics_figure(run, rollout, names), out)
 
 
+def reflexes(run: Run, rollout: int, out, names=None) -> Path:
+    return draw(reflexes_figure(run, rollout, names), out)
+
+
 def grf(run: Run, rollout: int, out) -> Path:
     return draw(grf_figure(run, rollout), out)
 
@@ -236,7 +267,7 @@ def gaitcycle(run: Run, rollout: int, out, reference=None, reference_grf=None) -
 
 
 KINDS = {"convergence": convergence, "joints": joints, "torques": torques, "muscles": muscles,
-         "metabolics": metabolics, "grf": grf, "gaitcycle": gaitcycle}
+         "metabolics": metabolics, "reflexes": reflexes, "grf": grf, "gaitcycle": gaitcycle}
 
 
 def _select(all_names, wanted, what) -> list[tuple[int, str]]:

@@ -13,7 +13,8 @@ One file per optimization run (written by `storage.writer.RunWriter`, read by `s
                              scenario; attrs aggregate; its rollouts add SCENARIO_COLUMNS
 
 Per-step channel shapes use named dims: model dims (nb bodies, nj joints, nq/nv coordinates/
-velocities, nm muscles) resolved from the geometry, and fixed dims `xyz` 3, `wxyz` 4, `foot` 2.
+velocities, nm muscles) resolved from the geometry, and fixed dims `xyz` 3, `wxyz` 4, `foot` 2,
+`reflex_term` (the reflex laws' terms, gaits.reflex.TERMS).
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaits.errors import MusclegaitError
+from gaits.reflex import TERMS
 from simkit import channels
 from simkit.rollout import RolloutBase
 
@@ -37,7 +39,8 @@ SCENARIOS = "scenarios"
 TRAJECTORY = "trajectory"
 
 MODEL_DIMS = ("nb", "nj", "nq", "nv", "nm")
-FIXED_DIMS = {"xyz": ("x", "y", "z"), "wxyz": ("w", "x", "y", "z"), "foot": ("left", "right")}
+FIXED_DIMS = {"xyz": ("x", "y", "z"), "wxyz": ("w", "x", "y", "z"), "foot": ("left", "right"),
+              "reflex_term": TERMS}
 
 # Trajectory chunks hold TRAJ_CHUNK_ROWS samples; each generation starts on a chunk boundary, so a
 # committed (compressed) chunk is never rewritten by a later generation (crash safety).
@@ -82,6 +85,7 @@ STORED = {
     "muscle_force": ("f4", "N", "muscle-tendon force"),
     "muscle_length": ("f4", "m", "muscle-tendon length"),
     "metabolic_power": ("f4", "W", "metabolic power per muscle (Umberger 2010, no basal rate)"),
+    "reflex_terms": ("f4", "", "the reflex laws' terms per side (excitation units)"),
 }
 
 TIME = Channel(channels.TIME, (), *STORED[channels.TIME])

@@ -9,7 +9,7 @@ import numpy as np
 
 from simkit.types import coordinate_sizes
 from storage.geometry import check, dims
-from storage.schema import RolloutRecord, channels_of, resolve_shape
+from storage.schema import FIXED_DIMS, RolloutRecord, channels_of, resolve_shape
 
 
 def fake_geometry(n_bodies: int = 4, n_muscles: int = 3) -> dict:
@@ -77,6 +77,7 @@ def trajectory(geometry: dict, groups, seconds: float, rate_hz: float, seed: int
         "muscle_force": lambda: 1000.0 * act,
         "muscle_length": lambda: 0.3 + smooth(d["nm"], scale=0.02),
         "metabolic_power": lambda: 5.0 + 60.0 * act ** 2,
+        "reflex_terms": lambda: smooth(2, len(FIXED_DIMS["reflex_term"]), scale=0.3),
     }
     out = {}
     for c in channels_of(groups):

@@ -248,3 +248,74 @@ def test_a_gait_file_names_it_and_round_trips(tmp_path):
     text.write_text(nested.replace("SOL = { gain = 1.4 }", "SOL = { gain = 1.4, delay = 3.0 }"))
     with pytest.raises(MusclegaitError, match=r"SOL.delay: a delay must be in \[0, 0.1\] s"):
         toml_io.read_gait(text)
+
+
+def compose(terms, stance, g):
+    """Each named muscle's excitation from its law's terms (gaits.reflex), written out again."""
+    T = dict(zip(R.TERMS, terms))
+    pos = lambda x: max(x, 0.0)
+    s0, sv, st = g["prestim.base"], g["prestim.VAS"], g["prestim.trunk"]
+    if stance:
+        u = {"SOL": s0 + T["SOL.F"], "TA": s0 + T["TA.L"] - T["SOL_TA"], "GAS": s0 + T["GAS.F"],
+             "VAS": sv + T["VAS.F"] - T["knee"], "GLU": st + pos(T["trunk"]) - T["swing_init"],
+             "HAM": st + pos(T["trunk"]), "HFL": st + pos(-T["trunk"]) + T["swing_init"]}
+    else:
+        u = {"HFL": s0 + T["HFL.L"] - T["HAM_HFL"] + T["lean"] + pos(T["place"]),
+             "GLU": s0 + T["GLU.F"] + pos(-T["place"]), "HAM": s0 + T["HAM.F"], "TA": s0 + T["TA.L"],
+             "SOL": s0, "GAS": s0, "VAS": s0}
+    return {m: min(max(v, 0.0), 1.0) for m, v in u.items()}
+
+
+@pytest.mark.parametrize("engine", ["numpy", "compiled"])
+def test_logged_terms_compose_the_logged_excitations(wang, engine):
+    """The reflex_terms channel (the laws' terms, computed from the engine's sensor buffer)
+    rebuilds every named muscle's logged excitation, on the compiled engine whose kernel computes
+    the excitations on its own; the placement term is non-zero in swing."""
+    from pathlib import Path
+    gait = load_gait(Path(__file__).parents[1] / "experiments" / "reflex" / "start.toml")  # places
+    con = gait.controller
+    model = simkit.build(gait, muscles=load_muscles("wang2012", gait.biped), engine=engine)
+    rec = simkit.Record(("excitations", "reflex_terms", "contact"), 2000.0)        # every step
+    r, = simkit.rollout(model, [con], 1.0, record=rec)
+    terms, u = r.trajectory["reflex_terms"], r.trajectory["excitation"]
+    g = dict(zip(CONSTANTS, con.values))
+    names = list(model.muscles.names)
+    in_stance = r.trajectory["foot_force"][:, :, 1] > 20.0             # the laws' stance
+    for i in range(len(u)):
+        for s in range(2):
+            want = compose(terms[i, s], in_stance[i, s], g)
+            for m, v in want.items():
+                assert u[i, names.index("lr"[s] + m)] == pytest.approx(v, abs=2e-6), (i, s, m)
+    assert in_stance.any(axis=0).all() and (~in_stance).any(axis=0).all()   # both phases, both legs
+    place = terms[:, :, R.TERMS.index("place")]
+    assert np.abs(place[~in_stance]).max() > 0.05 and not place[in_stance].any()
+
+
+def test_plot_reflexes_draws_each_muscles_terms(tmp_path):
+    """`musclegait plot RUN reflexes`: a panel per leg muscle with its excitation and the terms
+    of its law as they enter it (HFL gets [place]+, GLU [-place]+); one line for a run without
+    the channel."""
+    from pathlib import Path
+    from optimize.simulation import simulate
+    from storage import plots
+    from storage.reader import Run
+    gait = Path(__file__).parents[1] / "experiments" / "reflex" / "start.toml"
+    simulate(str(gait), actuation="wang2012", duration=0.6, out=tmp_path / "r.h5",
+             groups=["excitations", "reflex_terms"])
+    run = Run(tmp_path / "r.h5")
+    fig = plots.reflexes_figure(run, 0)
+    assert [p.title for p in fig.panels] == [f"{s}{m}" for s in "lr" for m in
+                                             ("GLU", "HFL", "HAM", "VAS", "GAS", "SOL", "TA")]
+    rec = run.rollout(0, ["excitation", "reflex_terms"])
+    hfl = next(p for p in fig.panels if p.title == "rHFL")
+    place = rec.trajectory["reflex_terms"][:, 1, R.TERMS.index("place")]
+    assert np.array_equal(next(l.y for l in hfl.lines if l.label == "place"), np.maximum(place, 0))
+    glu = next(p for p in fig.panels if p.title == "rGLU")
+    assert np.array_equal(next(l.y for l in glu.lines if l.label == "place"), np.maximum(-place, 0))
+    names = list(run.geometry()["muscle_names"])
+    assert np.array_equal(hfl.lines[0].y, rec.trajectory["excitation"][:, names.index("rHFL")])
+    assert "reflexes" in plots.rollout_kinds(run)
+    plots.draw(fig, tmp_path / "r.png")
+    simulate(str(gait), actuation="wang2012", duration=0.1, out=tmp_path / "e.h5", groups=["excitations"])
+    with pytest.raises(MusclegaitError, match="needs the reflex_terms channel group"):
+        plots.reflexes_figure(Run(tmp_path / "e.h5"), 0)

@@ -59,7 +59,7 @@ def test_card_is_the_run_summary(runs):
     failed = int(np.sum(runs[0].rollouts()["failure"] == "com_drop"))
     assert c["best_id"] == runs[0].best_id() and c["failures_text"] == f"com_drop {failed}"
     assert c["experiment_text"] == m["experiment_text"] and "h5py" in c["software"]
-    assert c["plot_kinds"] == ["joints", "torques", "grf", "muscles", "metabolics"]
+    assert c["plot_kinds"] == ["joints", "torques", "grf", "muscles", "metabolics", "reflexes"]
     assert views.card(runs[1])["plot_kinds"] == []
 
 

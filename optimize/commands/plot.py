@@ -1,10 +1,11 @@
-"""`musclegait plot RUN.h5 KIND`: convergence, joints, torques, muscles, metabolics, grf or
-gaitcycle (against a recorded trial, `--reference`), to PNG/SVG."""
+"""`musclegait plot RUN.h5 KIND`: convergence, joints, torques, muscles, metabolics, reflexes
+(a reflex controller's law terms), grf or gaitcycle (against a recorded trial, `--reference`),
+to PNG/SVG."""
 from __future__ import annotations
 
 from pathlib import Path
 
-KINDS = ("convergence", "joints", "torques", "muscles", "metabolics", "grf", "gaitcycle")
+KINDS = ("convergence", "joints", "torques", "muscles", "metabolics", "reflexes", "grf", "gaitcycle")
 
 from optimize.cli_values import add_rollout_argument
 
@@ -12,7 +13,7 @@ from optimize.cli_values import add_rollout_argument
 def add_arguments(parser) -> None:
     parser.add_argument("run", metavar="RUN.h5")
     parser.add_argument("kind", choices=KINDS, metavar="KIND", help=", ".join(KINDS))
-    add_rollout_argument(parser, "rollout for joints/torques/muscles/metabolics/grf/gaitcycle "
+    add_rollout_argument(parser, "rollout for joints/torques/muscles/metabolics/reflexes/grf/gaitcycle "
                              "(default best)")
     parser.add_argument("--out", metavar="FILE.png|.svg",
                         help="output (default RUN-KIND.png in the current folder)")
@@ -43,7 +44,7 @@ def run(args) -> int:
         rollout = resolve_rollout(run_, args.rollout)
         out = args.out or f"{stem}-rollout{rollout}-{args.kind}.png"
         extra = {"joints": (args.joints,), "torques": (args.joints,), "muscles": (args.muscles,),
-                 "metabolics": (args.muscles,),
+                 "metabolics": (args.muscles,), "reflexes": (args.muscles,),
                  "gaitcycle": (args.reference, args.reference_grf)}.get(args.kind, ())
         out = plots.KINDS[args.kind](run_, rollout, out, *extra)
     print(f"wrote {out}")
