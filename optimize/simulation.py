@@ -89,11 +89,15 @@ def _with_metric_groups(record):
 
 
 def _run(gait, model, duration, heading, pushes, failures, record):
-    """(RolloutResult, wall seconds) of the one rollout, with the report's objective."""
+    """(RolloutResult, wall seconds) of the one rollout, with the report's objective (and, with
+    muscles, the metabolic cost of transport: Umberger 2010 with the basal rate)."""
     import simkit
     from optimize.failures import FAILURES, make_monitors
     from optimize.objectives import Accumulator
-    objective = Accumulator({"feedback_torque": {"weight": 1.0}}, model, 1)
+    terms = {"feedback_torque": {"weight": 1.0}}
+    if model.muscles is not None:
+        terms["metabolic"] = {"weight": 1.0, "energy_model": "umberger2010", "basal": True}
+    objective = Accumulator(terms, model, 1)
     t0 = time.perf_counter()
     result = simkit.rollout(model, [gait.controller], duration,
                             monitors=make_monitors({n: FAILURES[n].settings for n in failures}, model),
@@ -117,9 +121,13 @@ def _outcome(gait, model, actuation, calibrated, duration, result, wall) -> dict
 
 
 def _metrics(gait, model, result, heading) -> dict:
+    """storage.gait_metrics' measures, and with muscles the cost of transport, J/(kg m)."""
     from storage.gait_metrics import gait_metrics
     from storage.geometry import from_biped
-    return gait_metrics(result.trajectory, from_biped(gait.biped, body_names=model.body_names), heading)
+    out = gait_metrics(result.trajectory, from_biped(gait.biped, body_names=model.body_names), heading)
+    if "metabolic" in result.terms:
+        out["cost_of_transport"] = result.terms["metabolic"]
+    return out
 
 
 def _kept(trajectory, record):

@@ -82,3 +82,21 @@ def test_joint_damping_replaces_the_sets_in_every_model_the_run_builds():
     assert {a.damping for a in mset.actuation if a.mode == "muscle"} == {2.5}
     knees = [int(model.dof_index[model.joint_index(k), 0]) for k in ("lKnee", "rKnee")]
     assert list(model.damping[knees]) == [2.5, 2.5]
+
+
+def test_simulate_metrics_give_a_muscle_gaits_cost_of_transport(tmp_path):
+    """`simulate --metrics` of a muscle-driven gait prints its cost of transport: the logged
+    metabolic power (Umberger 2010) plus its basal 1.2 W/kg, over body mass x forward speed
+    (observed every 5 ms, logged here at the same rate: equal to 1 %); a torque-driven gait has
+    none."""
+    from optimize.simulation import simulate
+    from storage.reader import Run
+    out = simulate("fWalk", duration=2.0, actuation="muscle-56-damping-2", metrics=True,
+                   out=tmp_path / "m.h5", rate_hz=200.0, groups=["metabolics", "com"])
+    rec = Run(tmp_path / "m.h5").rollout(0, ["metabolic_power", "com_vel"])
+    mass = float(np.sum(Run(tmp_path / "m.h5").geometry()["body_mass"]))
+    power = rec.trajectory["metabolic_power"].astype(float).sum(1).mean() + 1.2 * mass
+    speed = rec.trajectory["com_vel"][:, 2].astype(float).mean()
+    assert out["metrics"]["cost_of_transport"] == pytest.approx(power / (mass * speed), rel=0.01)
+    assert 3 < out["metrics"]["cost_of_transport"] < 15
+    assert "cost_of_transport" not in simulate("fWalk", duration=0.5, metrics=True)["metrics"]

@@ -28,7 +28,8 @@ def add_arguments(p):
                    help="failure criteria, comma-separated (default com_drop,heading,diverged; also "
                         "leg_crossing, non_foot_contact, self_collision)")
     p.add_argument("--metrics", action="store_true",
-                   help="also measure the gait: step length, cadence, stance-foot slip, toe clearance")
+                   help="also measure the gait: step length, cadence, stance-foot slip, toe clearance "
+                        "(and, muscle-driven, the cost of transport)")
     add_engine_argument(p)
     p.add_argument("--json", action="store_true", help="print the outcome as JSON")
 
@@ -71,6 +72,8 @@ def run(args) -> int:
         m = outcome["metrics"]
         print(f"  step length {m['step_length']:.3f} m, cadence {m['cadence']:.0f} steps/min, "
               f"stance-foot slip {100 * m['slip']:.2f} cm, toe clearance {100 * m['toe_clearance']:.2f} cm")
+        if "cost_of_transport" in m:
+            print(f"  cost of transport {m['cost_of_transport']:.2f} J/(kg m) (Umberger 2010, basal rate)")
     print(f"  {outcome['wall_time']:.1f} s wall ({outcome['realtime_factor']:.2f} x real time)"
           + (f"; written to {outcome['out']}" if outcome.get("out") else ""))
     return 0
