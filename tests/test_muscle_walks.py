@@ -40,3 +40,17 @@ def test_the_person_like_calibration_walks_like_its_figures():
     c = out["coordinates"]
     assert max(c["hip_flexion"][s]["rms"] for s in analysis.SIDES) < 3.0
     assert min(c["knee_angle"][s]["r"] for s in analysis.SIDES) > 0.9
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+def test_the_calibrated_reflex_gait_walks_20_s(engine):
+    """The reflex controller's calibration (Geyer & Herr 2010 on wang2012's leg muscles, a
+    2 N m s/rad joint damper, gaits/bipv2/reflex-wang2012-damping-2.toml) walks 20 s with every
+    failure criterion on both engines, at walking speed (docs/controllers.md gives its figures)."""
+    from pathlib import Path
+    gait = Path(__file__).parents[1] / "gaits" / "bipv2" / "reflex-wang2012-damping-2.toml"
+    out = simulate(str(gait), duration=20.0, actuation="wang2012-damping-2", failures=FAILURES,
+                   engine=engine)
+    assert out["survived"], out
+    assert 0.7 <= out["mean_speed"] <= 1.5 and out["steps"] >= 20

@@ -2,7 +2,6 @@
 formula written out by hand on a synthetic sensor history; delays exact to the step; stance and
 swing switched by the foot's contact; a batch with different gains equals its single runs bit
 for bit; the `reflex.*` parameter group reads and writes the constants."""
-import math
 
 import numpy as np
 import pytest
@@ -138,7 +137,6 @@ def test_delays_are_exact_to_the_step(wang):
 def test_stance_and_swing_switch_on_contact(wang):
     """sense(): a foot above 20 N is in stance from that step; at take-off the lean is kept."""
     gait, model = wang
-    family = simkit.controllers.REFLEX
     params = simkit.make_params(model, [ReflexController(gait.controller)])
     data = simkit.pipeline.init(model, params, *_start(model, gait))
     data = simkit.pipeline.forward(model, params, data)
