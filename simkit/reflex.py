@@ -315,8 +315,7 @@ def excitations(spec: ReflexSpec, values: ReflexValues, state: ReflexState, nm: 
 def recorded_terms(params, data) -> np.ndarray:
     """(B, 2, len(TERMS)) the law terms at data.t of a reflex rollout (channel reflex_terms),
     on either engine (both keep the ReflexState)."""
-    from simkit.controllers import REFLEX                  # (it imports this module)
-    if params.controller is not REFLEX:
+    if not isinstance(params.control_spec, ReflexSpec):
         raise MusclegaitError("channel group 'reflex_terms' records a reflex controller's law terms "
                               "(this rollout's controller is SimBiCon's)")
     return law_terms(params.control_spec, params.control, data.control)
