@@ -16,6 +16,7 @@ import os
 import statistics
 import time
 
+from gaits.errors import MusclegaitError
 from optimize.cli_values import at_least, dumps
 
 SPRING_K, SPRING_B = 3000.0, 20.0
@@ -115,7 +116,11 @@ def bench_walk(B: int, steps: int, repeat: int, engine: str, actuation: str = "t
         return time.process_time() - t0
     rates = []
     for _ in range(repeat):
-        rates.append(B * steps / (cpu(steps) - cpu(0)))
+        per_steps = cpu(steps) - cpu(0)
+        if per_steps <= 0:                         # within the clock's and the machine's noise
+            raise MusclegaitError(f"bench: {steps} steps of fWalk took no measurable time beyond a "
+                                  "rollout of no step; give more --steps")
+        rates.append(B * steps / per_steps)
     s = from_gait_state(model, gait.controller.start)
     contacts = _timed_steps(model, make_params(model, [gait.controller]), s.q, s.qd, steps, count=True)[1]
     return {"steps_per_s": statistics.median(rates), "contacts": contacts}
@@ -267,7 +272,6 @@ def run(args) -> int:
 
 
 def _run(args) -> int:
-    from gaits.errors import MusclegaitError
     try:
         batches = [int(b) for b in args.batch.split(",")]
     except ValueError:
