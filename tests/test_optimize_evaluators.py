@@ -242,6 +242,15 @@ def running(pid: int) -> bool:
         return False
 
 
+def ignores_sigint(pid: int) -> bool:
+    """Whether process pid ignores SIGINT (its SigIgn mask in /proc)."""
+    try:
+        line = next(l for l in Path(f"/proc/{pid}/status").read_text().splitlines() if l.startswith("SigIgn:"))
+    except (OSError, StopIteration):
+        return False
+    return bool(int(line.split()[1], 16) >> (signal.SIGINT - 1) & 1)
+
+
 needs_proc = pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="reads /proc")
 
 
@@ -269,6 +278,10 @@ def test_pool_workers_ignore_sigint_it_is_the_driver_s():
     try:
         assert evaluator.evaluate(X) == cheap(SPEC, X)
         workers = list(evaluator.pool._processes)
+        deadline = time.monotonic() + 20.0   # a worker that got no chunk may still be starting
+        while not all(map(ignores_sigint, workers)) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert all(map(ignores_sigint, workers))        # its initializer's doing
         for pid in workers:                             # idle, as between two generations
             os.kill(pid, signal.SIGINT)
         time.sleep(1.0)
