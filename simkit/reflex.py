@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaits.errors import MusclegaitError
-from gaits.reflex import CONSTANTS, REFLEX_MUSCLES, TERMS, ReflexController
+from gaits.reflex import CONSTANTS, MUSCLE_TERMS, REFLEX_MUSCLES, TERMS, ReflexController
 from simkit import batch
 from simkit.control import ControlInputs, advance_control, compile_controllers, compute_torques, init_control
 from simkit.control.spec import MIN_SWING_FOOT_FORCE
@@ -27,6 +27,7 @@ from simkit.spatial import heading_angle
 
 NAMES = list(CONSTANTS)
 C = {n: i for i, n in enumerate(NAMES)}               # constant -> column of `gains`
+TERM = {n: i for i, n in enumerate(TERMS)}            # law term -> column of law_terms' last axis
 SIDES = "lr"
 # signals per side: F~ and l~ of each named muscle, knee angle, knee rate, load, thigh angle,
 # thigh rate, COM ahead of the other foot; then lean, lean rate, COM speed
@@ -163,6 +164,7 @@ def signals(spec: ReflexSpec, params, data) -> np.ndarray:
     """(B, N_SIGNALS) of the current instant (see the module docstring)."""
     out = np.zeros((data.B, N_SIGNALS))
     mo = data.muscle_out
+    forward = heading_forward(data.kin, spec.trunk)                      # one heading per step
     for s in range(2):
         o, idx = s * PER_SIDE, spec.muscles[s]
         if mo is None:
@@ -173,13 +175,11 @@ def signals(spec: ReflexSpec, params, data) -> np.ndarray:
         out[:, o + _KNEE] = np.pi - data.q[:, spec.knee_q[s]]          # inner angle: pi straight
         out[:, o + _KNEE_RATE] = -data.qd[:, spec.knee_v[s]]
         out[:, o + _LOAD] = data.foot_force[:, s, 1] / spec.weight
-        lean, rate = trunk_lean(data.kin, spec.thighs[s], spec.trunk)   # its y axis points up
+        lean, rate = lean_of(data.kin, spec.thighs[s], forward)          # its y axis points up
         out[:, o + _THIGH], out[:, o + _THIGH_RATE] = -lean, -rate
-    forward = heading_forward(data.kin, spec.trunk)
-    for s in range(2):
         ahead = data.com - data.kin.pos[:, spec.feet[1 - s]]
-        out[:, s * PER_SIDE + _AHEAD] = (ahead * forward).sum(-1)
-    out[:, LEAN], out[:, LEAN_RATE] = trunk_lean(data.kin, spec.trunk, spec.trunk)
+        out[:, o + _AHEAD] = (ahead * forward).sum(-1)
+    out[:, LEAN], out[:, LEAN_RATE] = lean_of(data.kin, spec.trunk, forward)
     out[:, SPEED] = (data.com_vel * forward).sum(-1)
     return out
 
@@ -190,10 +190,9 @@ def heading_forward(kin, trunk: int) -> np.ndarray:
     return np.stack([np.sin(h), np.zeros_like(h), np.cos(h)], -1)
 
 
-def trunk_lean(kin, body: int, trunk: int):
-    """(B,) forward lean (rad) of `body` in the heading frame of body `trunk`, and its rate
-    (rad/s): the angle of its y axis from the vertical toward the heading direction."""
-    forward = heading_forward(kin, trunk)
+def lean_of(kin, body: int, forward: np.ndarray):
+    """(B,) forward lean (rad) of `body` toward the horizontal heading `forward` (B, 3), and its
+    rate (rad/s): the angle of its y axis from the vertical toward that direction."""
     up = kin.R[:, body, :, 1]                                            # its y axis, world
     lean = np.arctan2((up * forward).sum(-1), up[:, 1])
     lateral = np.stack([forward[:, 2], np.zeros(len(forward)), -forward[:, 0]], -1)   # y x forward
@@ -270,45 +269,32 @@ def law_terms(spec: ReflexSpec, values: ReflexValues, state: ReflexState) -> np.
             "HAM.F": k("HAM.gain") * F("HAM", "HAM"),
             "place": place,
         }
-        out[:, s, TERMS.index("TA.L")] = k("TA.gain") * pos(L("TA", "TA") - k("TA.offset"))
+        out[:, s, TERM["TA.L"]] = k("TA.gain") * pos(L("TA", "TA") - k("TA.offset"))
         for name, v in in_stance.items():
-            out[:, s, TERMS.index(name)] = np.where(stance, v, 0.0)
+            out[:, s, TERM[name]] = np.where(stance, v, 0.0)
         for name, v in in_swing.items():
-            out[:, s, TERMS.index(name)] = np.where(stance, 0.0, v)
+            out[:, s, TERM[name]] = np.where(stance, 0.0, v)
     return out
 
 
 def excitations(spec: ReflexSpec, values: ReflexValues, state: ReflexState, nm: int) -> np.ndarray:
-    """(B, nm) excitations of the laws (gaits.reflex): pre-stimulations plus their terms
-    (law_terms), pre-stimulation for the muscles no law names."""
+    """(B, nm) excitations of the laws (gaits.reflex): each named muscle's pre-stimulation plus
+    its law's terms as MUSCLE_TERMS combines them (a term is 0 in the phase where it does not
+    act); pre-stimulation for the muscles no law names."""
     g = values.gains
-    k = lambda name: g[:, C[name]]
-    pos = lambda x: np.maximum(x, 0.0)
+    s0 = g[:, C["prestim.base"]]
+    stance_s0 = {"VAS": g[:, C["prestim.VAS"]], **dict.fromkeys(("GLU", "HAM", "HFL"), g[:, C["prestim.trunk"]])}
     terms = law_terms(spec, values, state)
-    s0 = k("prestim.base")
     u = np.repeat(s0[:, None], nm, axis=1)
     for s in range(2):
-        T = {name: terms[:, s, j] for j, name in enumerate(TERMS)}
-        trunk, place = T["trunk"], T["place"]
-        ta = s0 + T["TA.L"]
-        st = {
-            "SOL": s0 + T["SOL.F"],
-            "TA": ta - T["SOL_TA"],
-            "GAS": s0 + T["GAS.F"],
-            "VAS": k("prestim.VAS") + T["VAS.F"] - T["knee"],
-            "GLU": k("prestim.trunk") + pos(trunk) - T["swing_init"],
-            "HAM": k("prestim.trunk") + pos(trunk),
-            "HFL": k("prestim.trunk") + pos(-trunk) + T["swing_init"],
-        }
-        sw = {
-            "HFL": s0 + T["HFL.L"] - T["HAM_HFL"] + T["lean"] + pos(place),
-            "GLU": s0 + T["GLU.F"] + pos(-place),
-            "HAM": s0 + T["HAM.F"],
-            "TA": ta, "SOL": s0, "GAS": s0, "VAS": s0,
-        }
         stance = state.contact[:, s]
         for j, m in enumerate(REFLEX_MUSCLES):
-            u[:, spec.muscles[s][j]] = np.where(stance, st[m], sw[m])
+            x = np.where(stance, stance_s0[m], s0) if m in stance_s0 else s0
+            for term, how in MUSCLE_TERMS[m]:
+                t = terms[:, s, TERM[term]]
+                x = x + (np.maximum(t, 0.0) if how == "+" else np.maximum(-t, 0.0) if how == "-"
+                         else t if how == 1 else -t)
+            u[:, spec.muscles[s][j]] = x
     return np.clip(u, 0.0, 1.0)
 
 

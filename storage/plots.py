@@ -147,7 +147,7 @@ def reflexes_figure(run: Run, rollout: int, names=None) -> Figure:
             lines.append(Line(t, rec.trajectory["excitation"][:, muscles.index(name)], "excitation", "black"))
         for k, (term, how) in enumerate(MUSCLE_TERMS[law]):
             x = terms[:, side, TERMS.index(term)]
-            y = {"+": np.maximum(x, 0.0), "-": np.maximum(-x, 0.0)}.get(how, x * (how if how in (1, -1) else 1))
+            y = np.maximum(x, 0.0) if how == "+" else np.maximum(-x, 0.0) if how == "-" else how * x
             lines.append(Line(t, y, f"{'−' if how == -1 else ''}{term}", f"C{k}", "dashed"))
         panels.append(Panel(name, "", lines))
     return Figure(_title(run, rec, "reflex law terms and excitation"), panels, 4)

@@ -117,7 +117,7 @@ def _sample(RT, RS, b, row, K, q, qd, foot_force, mout, fmax, started):
 
 @kernel(inline="always")
 def _lean(K, body, fx, fz):
-    """(= simkit.reflex.trunk_lean) the lean of `body`'s y axis toward the heading (fx, 0, fz),
+    """(= simkit.reflex.lean_of) the lean of `body`'s y axis toward the heading (fx, 0, fz),
     and its rate about y x forward (K.V is [omega; v])."""
     ux, uy, uz = K.R[body, 0, 1], K.R[body, 1, 1], K.R[body, 2, 1]
     w = K.V[body]
