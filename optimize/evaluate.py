@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from gaits.errors import FormatError
-from simkit.types import check_engine
+from simkit.engine import check_engine
 
 FILE_KEYS = ("duration", "seed", "aggregate", "failures", "scenarios")
 

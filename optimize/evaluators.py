@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaits.errors import MusclegaitError
-from simkit.types import DEFAULT_ENGINE
+from simkit.engine import engine_of
 
 MAX_ATTEMPTS = 3
 # fork is unsafe in a process running threads (h5py, Ray); forkserver is where there is one.
@@ -303,11 +303,10 @@ def _check_reachable(address: str, timeout: float = 5.0) -> None:
 
 def make_evaluator(backend: str, fn, spec, workers: int = 0, address: str | None = None):
     """The evaluator for an experiment's `[evaluator]` settings (or the CLI's overrides). With
-    the compiled engine, worker processes load its kernels from the on-disk cache: they are
-    made ready here first, so that no worker compiles them on its own."""
-    if backend != "serial" and (getattr(spec, "engine", None) or DEFAULT_ENGINE) == "compiled":
-        from simkit.compiled.engine import warm
-        warm()
+    the compiled engine, worker processes load its kernels from the on-disk cache: the engine
+    is warmed here first, so that no worker compiles them on its own."""
+    if backend != "serial":
+        engine_of(getattr(spec, "engine", None)).warm()
     if backend == "serial":
         return SerialEvaluator(fn, spec)
     if backend == "process":

@@ -34,7 +34,8 @@ from gaits.errors import FormatError, MusclegaitError
 from optimize.failures import FAILURES, REQUIRED_FAILURES
 from optimize.objectives import OBJECTIVES
 from simkit.build import MAX_DT, MIN_DT
-from simkit.types import DEFAULT_ENGINE, ENGINES, check_engine
+from simkit.engine import ENGINES, check_engine
+from simkit.types import DEFAULT_ENGINE
 from gaits.muscles import MUSCLE_SETS
 from optimize.evaluators import BACKENDS
 from optimize.params import ParamSpec

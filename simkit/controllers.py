@@ -62,6 +62,10 @@ class ControllerFamily(Protocol):
     def with_heading(self, values, heading):
         """`values` with the desired heading (B,) replaced (a scheduled turn)."""
 
+    # optional, for the compiled engine (simkit.compiled.stages):
+    # def compiled(self): the family's compiled side (record, take, state, desired_heading,
+    #                     gives_torque), whose kernel module registers its record's kernels
+
 
 class SimbiconFamily:
     """SimBiCon's FSM, trajectories and PD feedback (`simkit.control`)."""
@@ -88,6 +92,10 @@ class SimbiconFamily:
 
     def with_heading(self, values, heading):
         return dataclasses.replace(values, desired_heading=heading)
+
+    def compiled(self):
+        from simkit.control.kernel import COMPILED   # imports Numba (~0.5 s): the compiled engine only
+        return COMPILED
 
 
 def _reflex():

@@ -8,11 +8,15 @@ q, qd, t)` for the engine the model was built with (`simkit.build(..., engine=..
     swaps = sim.run(k, targets=True)        # k steps: advance, turns due, forward (k times)
     sim.keep(mask)                          # drop failed bipeds
 
-Engines (`ENGINES`):
+Engines (`ENGINES`, name -> `Engine`; `DEFAULT_ENGINE` everywhere a name is not given):
+* "compiled" (the default): the same step compiled by Numba (`simkit.compiled`), one biped per
+  loop body and k steps per call, so Python runs once per observation.
 * "numpy": the vectorized NumPy stages of `simkit.pipeline`, the readable reference of every
   formula; one NumPy call per stage and step for the whole batch.
-* "compiled": the same step compiled by Numba (`simkit.compiled`), one biped per loop body and
-  k steps per call, so Python runs once per observation.
+
+An engine is `start(model, params, q, qd, t, targets) -> Sim` and `warm() -> dict` (make it
+ready in this process: the compiled engine loads or builds its kernels; a driver warms before
+it starts worker processes, so that they load instead of each compiling).
 
 Both give a biped the same result whatever its batch (bit for bit within an engine); the two
 engines agree to rounding, not bit for bit (their sums run in different orders)."""
@@ -28,7 +32,7 @@ from simkit.data import Data
 from simkit.memory import keep_freed_memory
 from simkit.params import Params, turned
 
-from simkit.types import DEFAULT_ENGINE, ENGINES, check_engine  # noqa: F401  (re-exported)
+from simkit.types import DEFAULT_ENGINE
 
 
 class Sim(Protocol):
@@ -81,14 +85,56 @@ class NumpySim:
         self.data, self.params = self.data.take(mask), self.params.take(mask)
 
 
+class Engine(Protocol):
+    name: str
+
+    def start(self, model, params: Params, q: np.ndarray, qd: np.ndarray, t: float = 0.0,
+              targets: bool = False) -> Sim:
+        """A Sim of B bipeds at the start state q (B, nq), qd (B, nv) and time t."""
+
+    def warm(self) -> dict:
+        """Make the engine ready in this process; {seconds, cached, cache} (cached: nothing was
+        built; cache: where built code lives, or None)."""
+
+
+class NumpyEngine:
+    name = "numpy"
+
+    def start(self, model, params, q, qd, t=0.0, targets=False) -> Sim:
+        return NumpySim(model, params, q, qd, t, targets)
+
+    def warm(self) -> dict:
+        return {"seconds": 0.0, "cached": True, "cache": None}
+
+
+class CompiledEngine:
+    name = "compiled"
+
+    def start(self, model, params, q, qd, t=0.0, targets=False) -> Sim:
+        from simkit.compiled.engine import CompiledSim   # Numba loads on first use (~0.5 s)
+        return CompiledSim(model, params, q, qd, t, targets)
+
+    def warm(self) -> dict:
+        from simkit.compiled.engine import warm
+        return warm()
+
+
+ENGINES: dict[str, Engine] = {e.name: e for e in (CompiledEngine(), NumpyEngine())}
+
+
+def check_engine(name: str) -> str:
+    """name if it is an engine, else a MusclegaitError naming the engines."""
+    if name not in ENGINES:
+        raise MusclegaitError(f"unknown engine {name!r} (engines: {', '.join(ENGINES)})")
+    return name
+
+
+def engine_of(name: str | None) -> Engine:
+    """The engine of that name (None: the default); an unknown name is one line."""
+    return ENGINES[check_engine(DEFAULT_ENGINE if name is None else name)]
+
+
 def start(model, params: Params, q: np.ndarray, qd: np.ndarray, t: float = 0.0,
           targets: bool = False) -> Sim:
     """A Sim of `model.engine` at the start state q (B, nq), qd (B, nv) and time t."""
-    if model.engine == "numpy":
-        return NumpySim(model, params, q, qd, t, targets)
-    from simkit.controllers import REFLEX, SIMBICON
-    if params.controller not in (None, SIMBICON, REFLEX):
-        raise MusclegaitError(f"the compiled engine runs SimBiCon and reflex controllers, not "
-                              f"{params.controller.name!r}: use engine = \"numpy\" (--engine numpy)")
-    from simkit.compiled.engine import CompiledSim
-    return CompiledSim(model, params, q, qd, t, targets)
+    return engine_of(model.engine).start(model, params, q, qd, t, targets)

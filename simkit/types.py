@@ -19,16 +19,7 @@ def coordinate_sizes(joint_types) -> tuple[int, int]:
     """(nq, nv) of a free root and joints of the given type names ("ball", "hinge", "universal")."""
     codes = [JOINT_CODES[t] for t in joint_types]
     return ROOT_NQ + sum(NQ_OF[c] for c in codes), ROOT_NV + sum(NV_OF[c] for c in codes)
-ENGINES = ("compiled", "numpy")            # what runs a model's rollouts (simkit.engine)
-DEFAULT_ENGINE = "compiled"
-
-
-def check_engine(name: str) -> str:
-    """name if it is an engine, else a MusclegaitError naming the engines."""
-    if name not in ENGINES:
-        from gaits.errors import MusclegaitError
-        raise MusclegaitError(f"unknown engine {name!r} (engines: {', '.join(ENGINES)})")
-    return name
+DEFAULT_ENGINE = "compiled"               # what runs a model's rollouts (simkit.engine.ENGINES)
 
 
 ACTUATION_CODES = {mode: i for i, mode in enumerate(ACTUATION_MODES)}   # joint actuation modes
@@ -116,7 +107,7 @@ class Model:
     muscles: object | None = None  # the muscle sub-record (simkit.muscle.MuscleModel), or None
     torque_kept_v: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # qd indices of
                                    # muscle-driven joints' DOFs that keep the controller's torque
-    engine: str = "numpy"         # what runs its rollouts (simkit.engine.ENGINES)
+    engine: str = DEFAULT_ENGINE  # what runs its rollouts (simkit.engine.ENGINES)
 
     @cached_property
     def level_parent_sum(self) -> tuple[np.ndarray, ...]:

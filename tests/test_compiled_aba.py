@@ -1,12 +1,12 @@
-"""The compiled ABA (simkit.compiled.aba) against the NumPy ABA and Pinocchio."""
+"""The compiled ABA (simkit.dynamics_kernel) against the NumPy ABA and Pinocchio."""
 import numpy as np
 import pytest
 
 from gaits.library import load_biped, load_gait
 from simkit import dynamics, kinematics, pipeline
 from simkit.build import build
-from simkit.compiled import aba as caba
-from simkit.compiled.kin import kin_from_numpy
+from simkit import dynamics_kernel as caba
+from simkit.kinematics_kernel import kin_from_numpy
 from simkit.params import make_params
 from simkit.state import from_gait_state
 

@@ -1,4 +1,4 @@
-"""The compiled muscle stage (simkit.compiled.muscles) against the NumPy one
+"""The compiled muscle stage (simkit.muscle.kernel) against the NumPy one
 (simkit.muscle.stage.muscle_step): every shipped set on fWalk, sequences longer than the delay
 buffer, per-biped parameters, the tendon / activation / direct / biarticular / static variants."""
 from __future__ import annotations
@@ -13,8 +13,8 @@ import simkit
 from gaits.library import load_gait
 from gaits.muscles import MUSCLE_SETS, load_muscles
 from simkit import integrator, kinematics, pipeline
-from simkit.compiled import muscles as cm
-from simkit.compiled.kin import Kin, kin_from_numpy
+from simkit.muscle import kernel as cm
+from simkit.kinematics_kernel import Kin, kin_from_numpy
 from simkit.muscle import crossing_arms, muscle_paths
 from simkit.muscle.stage import RIGID, MuscleParams, MuscleState, muscle_step, static_forces
 from simkit.params import make_params

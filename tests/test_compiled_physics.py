@@ -1,4 +1,4 @@
-"""The compiled kinematics and small physics stages (simkit.compiled.kin, .physics) equal their
+"""The compiled kinematics and small physics stages (simkit.kinematics_kernel and the *_kernel modules of contact, pushes, limits, actuation, integration) equal their
 NumPy references to rounding: on random states, on walking states of the seven gaits (stage by
 stage along short pipeline runs, with time and phase pushes), deep in the ground, on tilted
 grounds with other friction, with passive-mode and muscle-driven joints, and on bigBird."""
@@ -17,8 +17,9 @@ from gaits.library import GAITS, load_biped, load_gait
 from gaits.muscles import load_muscles
 from gaits.schema import JointActuation, MuscleSet
 from simkit import actuation, contact, control, dynamics, forces, integrator, kinematics, passive, pipeline
-from simkit.compiled import kin as ck
-from simkit.compiled import physics as cp
+from simkit import kinematics_kernel as ck
+from simkit import actuation_kernel as cka, contact_kernel as ckc, forces_kernel as ckf
+from simkit import integrator_kernel as cki, passive_kernel as ckp
 from simkit.contact import Ground
 from simkit.forces import Push, Pushes
 from simkit.params import make_params
@@ -133,7 +134,7 @@ def walks(model):
         body = np.asarray(pu.body, np.int64)
         push_start, cycle = np.zeros((2, P)), np.zeros((2, 2))
         for b in range(2):
-            cp.init_push_state(pu.start[b], pu.phase[b], push_start[b], cycle[b])
+            ckf.init_push_state(pu.start[b], pu.phase[b], push_start[b], cycle[b])
         rec = {k: [] for k in ("q", "qd", "torque", "qfrc_control", "f_contact", "foot_force",
                                "foot_cop", "qfrc_passive", "qdd", "q_next", "qd_next")}
         fired = 0
@@ -146,7 +147,7 @@ def walks(model):
             f = np.zeros((2, model.nb, 6))
             active = np.zeros(2, bool)
             KB = kin_batch(data.kin, data.com, data.com_vel)
-            cp.push_forces_batch(body, pu.force, pu.start, pu.duration, pu.phase, push_start, cycle,
+            ckf.push_forces_batch(body, pu.force, pu.start, pu.duration, pu.phase, push_start, cycle,
                                  True, ph, st, float(data.t), KB, f, active)
             ref = np.zeros_like(f) if data.f_applied is None else data.f_applied
             close(f, ref, f"{name} step {i} pushes")
@@ -222,7 +223,7 @@ def check_contact(model, q, qd, ground=None, touching=True):
     else:
         args = (True, np.ascontiguousarray(ground.rotation), np.ascontiguousarray(ground.origin),
                 np.ascontiguousarray(ground.mu_static, float), np.ascontiguousarray(ground.mu_dynamic, float))
-    cp.contact_forces_batch(cp.contact_tables(model), KB, *args, f_ext, ff, cop)
+    ckc.contact_forces_batch(ckc.contact_tables(model), KB, *args, f_ext, ff, cop)
     weight = model.total_mass * model.gravity       # forces near zero depth: depth = r - y cancels
     for got, r, what, floor in zip((f_ext, ff, cop), ref, ("f_ext", "foot_force", "foot_cop"),
                                    (weight, weight, 1.0)):
@@ -280,7 +281,7 @@ def run_pushes(model, pushes, B, steps, with_control=True, seed=0):
     body = np.asarray(pushes.body, np.int64)
     ps, cyc = np.zeros((B, P)), np.zeros((B, 2))
     for b in range(B):
-        cp.init_push_state(pushes.start[b], pushes.phase[b], ps[b], cyc[b])
+        ckf.init_push_state(pushes.start[b], pushes.phase[b], ps[b], cyc[b])
     phase, stance = rng.uniform(0, 1, B), rng.integers(0, 2, B)
     data = SimpleNamespace(t=0.0, kin=kin, push_start=None, cycle_phase=None, f_applied=None,
                            control=SimpleNamespace(phase=phase, stance=stance) if with_control else None)
@@ -294,7 +295,7 @@ def run_pushes(model, pushes, B, steps, with_control=True, seed=0):
         data = forces.stage(model, params, data)
         f = np.zeros((B, model.nb, 6))
         act = np.zeros(B, bool)
-        cp.push_forces_batch(body, pushes.force, pushes.start, pushes.duration, pushes.phase, ps, cyc,
+        ckf.push_forces_batch(body, pushes.force, pushes.start, pushes.duration, pushes.phase, ps, cyc,
                              with_control, phase.copy() if with_control else np.zeros(B),
                              stance.astype(np.int64) if with_control else np.zeros(B, np.int64),
                              data.t, KB, f, act)
@@ -343,7 +344,7 @@ def test_pushes_time_only_and_without_control(model):
 def check_passive(model, q, qd):
     kin, KB = numpy_kin(model, q, qd)
     out = np.zeros_like(qd)
-    cp.passive_forces_batch(cp.passive_tables(model), q, qd, KB, out)
+    ckp.passive_forces_batch(ckp.passive_tables(model), q, qd, KB, out)
     ref = passive.joint_limit_forces(model, q, qd, kin) + passive.damping_forces(model, qd)
     close(out, ref, "qfrc_passive")
     return ref
@@ -361,7 +362,7 @@ def test_passive_random_and_walking_states(model, passive_model, walks):
 def check_springs(model, q, qd):
     kin, KB = numpy_kin(model, q, qd)
     out = np.full_like(qd, np.nan)
-    cp.spring_forces_batch(cp.spring_tables(model), q, qd, KB, out)
+    cka.spring_forces_batch(cka.spring_tables(model), q, qd, KB, out)
     ref = np.zeros_like(qd) if model.springs is None else actuation.spring_forces(model, q, qd, kin)
     close(out, ref, "qfrc_spring")
     return ref
@@ -387,7 +388,7 @@ def muscle_models():
 def check_torques(model, q, qd, torque):
     kin, KB = numpy_kin(model, q, qd)
     out = np.full_like(qd, np.nan)
-    cp.torque_forces_batch(cp.torque_tables(model), KB, np.ascontiguousarray(torque), out)
+    cka.torque_forces_batch(cka.torque_tables(model), KB, np.ascontiguousarray(torque), out)
     ref = actuation.torque_forces(model, kin, torque)
     close(out, ref, "qfrc_control")
     return out
@@ -411,7 +412,7 @@ def test_torques(model, passive_model, mixed_model, muscle_models, walks):
 def check_integrate(model, q, qd, qdd, h):
     ref_q, ref_qd = integrator.integrate(model, q, qd, qdd, h)
     q2, qd2 = q.copy(), qd.copy()
-    cp.integrate_batch(cp.integrate_tables(model), q2, qd2, np.ascontiguousarray(qdd), h)
+    cki.integrate_batch(cki.integrate_tables(model), q2, qd2, np.ascontiguousarray(qdd), h)
     close(qd2, ref_qd, "qd")
     close(q2, ref_q, "q")
     return q2, qd2

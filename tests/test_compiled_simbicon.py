@@ -1,4 +1,4 @@
-"""The compiled SimBiCon controller (simkit.compiled.simbicon) against the NumPy one
+"""The compiled SimBiCon controller (simkit.control.kernel) against the NumPy one
 (simkit.control): torques, targets and strengths to rounding, the FSM exactly.
 
 Inputs: realistic states from a short fWalk rollout (and a bigBird one), perturbed; every FSM
@@ -16,8 +16,8 @@ import pytest
 
 import simkit
 from gaits.library import GAITS, load_gait
-from simkit.compiled import simbicon as cs
-from simkit.compiled.kin import Kin, kin_from_numpy
+from simkit.control import kernel as cs
+from simkit.kinematics_kernel import Kin, kin_from_numpy
 from simkit.control import (ControlInputs, ControlState, advance_control, compile_controllers,
                             compute_torques, init_control)
 from simkit.kinematics import center_of_mass, forward_kinematics

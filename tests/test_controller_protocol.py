@@ -1,82 +1,25 @@
 """The controller seam (simkit.controllers): a toy family written against the protocol — a
-constant-excitation controller that drives the muscles directly — runs through `rollout`, the
-worker and the run file. Its muscles follow the excitation it gives through the activation
-dynamics alone (a_n = u (1 - (1 - c_a h)^n) n steps after it switches on, no delay: the controller owns its delays); a batch
-of two equals its single runs bit for bit; the compiled engine refuses it in one line."""
-import dataclasses
-
+constant-excitation controller that drives the muscles directly (tests/constant_excitation.py,
+its NumPy side and its compiled kernels) — runs through `rollout`, the worker and the run file on
+both engines. Its muscles follow the excitation it gives through the activation dynamics alone
+(a_n = u (1 - (1 - c_a h)^n) n steps after it switches on, no delay: the controller owns its
+delays); a batch of two equals its single runs bit for bit; the engines agree."""
 import numpy as np
 import pytest
 
 import simkit
-from gaits.errors import MusclegaitError
+from constant_excitation import ON_AT, ConstantExcitation
 from gaits.library import load_gait
 from gaits.muscles import load_muscles
 from gaits.schema import Gait
-from simkit import batch, controllers
 
-ON_AT = 0.1          # s: the excitation switches on here
+ENGINES = ("numpy", "compiled")
 
-
-@dataclasses.dataclass(frozen=True)
-class ConstantExcitation:
-    """Every muscle excited at `excitation` from ON_AT s on, 0 before; no torques."""
-    excitation: float
-    start: object = None
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class Values:
-    excitation: np.ndarray          # (B,)
-    desired_heading: np.ndarray     # (B,)
-
-    def take(self, rows):
-        return batch.take(self, rows)
-
-
-@dataclasses.dataclass(eq=False)
-class State:
-    stance: np.ndarray
-    phase: np.ndarray
-
-    def take(self, rows):
-        return batch.take(self, rows)
-
-
-class ConstantFamily:
-    name = "constant-excitation"
-
-    def compile(self, model, cons):
-        return None, Values(np.array([c.excitation for c in cons]), np.zeros(len(cons)))
-
-    def init(self, spec, params, B):
-        return State(np.zeros(B, np.int64), np.zeros(B))
-
-    def start(self, controller):
-        return controller.start
-
-    def stage(self, model, params, data, targets=False):
-        on = params.control.excitation if data.t >= ON_AT - 1e-9 else np.zeros(data.B)
-        data.torque = data.targets = None
-        data.excitation = np.repeat(on[:, None], model.muscles.nm, axis=1)
-        return data
-
-    def phase_stage(self, model, params, data):
-        data.swapped = np.zeros(data.B, bool)
-        return data
-
-    def with_heading(self, values, heading):
-        return dataclasses.replace(values, desired_heading=heading)
-
-
-controllers.register(ConstantExcitation, ConstantFamily())
-
-
-@pytest.fixture(scope="module")
-def setup():
+@pytest.fixture(scope="module", params=ENGINES)
+def setup(request):
     fwalk = load_gait("fWalk")
     mset = load_muscles("elbow-pair", fwalk.biped)
-    model = simkit.build(fwalk, muscles=mset, engine="numpy")
+    model = simkit.build(fwalk, muscles=mset, engine=request.param)
     start = fwalk.controller.start
     return model, Gait("toy", fwalk.biped, ConstantExcitation(0.5, start)), start
 
@@ -117,7 +60,7 @@ def test_through_the_worker_and_the_run_file(setup, tmp_path):
     model, gait, start = setup
     spec = worker.RolloutSpec("toy-gait", "elbow-pair", model.dt, 0.3, ParamSpace([]),
                               {"activation": {"weight": 1.0, "p": 2, "volume_weighted": False}},
-                              {}, 1e6, (("activations",), 100.0), engine="numpy")
+                              {}, 1e6, (("activations",), 100.0), engine=model.engine)
     worker._MODELS[(spec.gait, spec.actuation, spec.dt, spec.engine, spec.joint_damping)] = \
         gait, model, None
     try:
@@ -143,8 +86,13 @@ def test_through_the_worker_and_the_run_file(setup, tmp_path):
     assert back.trajectory["activation"][-1, 0] == pytest.approx(0.5, abs=0.02)
 
 
-def test_the_compiled_engine_refuses_it_in_one_line(setup):
-    model, gait, start = setup
-    compiled = simkit.build(load_gait("fWalk"), muscles=load_muscles("elbow-pair", gait.biped))
-    with pytest.raises(MusclegaitError, match="compiled engine runs SimBiCon and reflex controllers, not 'constant-excitation'"):
-        simkit.rollout(compiled, [gait.controller], 0.1)
+def test_the_engines_agree():
+    fwalk = load_gait("fWalk")
+    mset = load_muscles("elbow-pair", fwalk.biped)
+    con = ConstantExcitation(0.7, fwalk.controller.start)
+    rec = simkit.Record(("body_poses", "activations", "muscle_forces"), 200.0)
+    out = {e: simkit.rollout(simkit.build(fwalk, muscles=mset, engine=e), [con], 0.4, record=rec)[0].trajectory
+           for e in ENGINES}
+    for k in ("body_pos", "activation", "muscle_force"):
+        a, b = out["numpy"][k], out["compiled"][k]
+        np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(a).max()))

@@ -204,7 +204,7 @@ def test_bad_constants_and_muscle_sets_are_one_line(wang):
 
 
 def test_both_engines_run_it_and_agree(wang):
-    """The compiled engine's reflexes (simkit/compiled/reflex.py) against the NumPy ones over
+    """The compiled engine's reflexes (simkit/reflex_kernel.py) against the NumPy ones over
     0.6 s of two bipeds with different constants: excitations to 1e-9, poses to 1e-9 m."""
     gait, model = wang
     compiled = simkit.build(gait, muscles=load_muscles("wang2012", gait.biped), engine="compiled")

@@ -225,7 +225,11 @@ def bench_stages_compiled(B: int, repeat: int) -> dict:
     from gaits.library import load_gait
     from optimize.actuation import build_model, muscle_set
     from simkit import control, make_params
-    from simkit.compiled import aba, kin, muscles, physics, simbicon
+    from simkit import dynamics_kernel as aba, kinematics_kernel as kin
+    from simkit.control import kernel as simbicon
+    from simkit.muscle import kernel as muscles
+    from simkit import actuation_kernel as cka, contact_kernel as ckc, forces_kernel as ckf
+    from simkit import integrator_kernel as cki, passive_kernel as ckp
     from simkit.state import from_gait_state
     gait = load_gait("fWalk")
     model = build_model(gait, muscle_set(gait, "muscle-56"), engine="compiled")
@@ -246,19 +250,19 @@ def bench_stages_compiled(B: int, repeat: int) -> dict:
     mout = np.zeros((B, 12, MT.nm))
     strength = np.ascontiguousarray(cstate.strength)
     st, ph, sn = (np.ascontiguousarray(a) for a in (cstate.state, cstate.phase, cstate.stance))
-    CTt, PT, TT, IT = (physics.contact_tables(model), physics.passive_tables(model),
-                       physics.torque_tables(model), physics.integrate_tables(model))
+    CTt, PT, TT, IT = (ckc.contact_tables(model), ckp.passive_tables(model),
+                       cka.torque_tables(model), cki.integrate_tables(model))
     qi, qdi = q.copy(), qd.copy()
     stages = {
         "kinematics": lambda: kin.forward_kinematics_batch(KT, q, qd, KB),
         "controller": lambda: simbicon.compute_torques_batch(CT, CB, st, ph, sn, strength, KB, foot, torque,
                                                              np.zeros((B, model.nj, 4)), False, CW),
-        "actuation": lambda: physics.torque_forces_batch(TT, KB, torque, tau),
+        "actuation": lambda: cka.torque_forces_batch(TT, KB, torque, tau),
         "muscles": lambda: muscles.muscle_step_batch(MT, MB, MS, KB, torque, model.dt, f, mout, MW),
-        "contact": lambda: physics.contact_forces_batch(CTt, KB, False, G0, G1, G1[:, 0], G1[:, 0], f, foot, cop),
-        "limits": lambda: physics.passive_forces_batch(PT, q, qd, KB, tau),
+        "contact": lambda: ckc.contact_forces_batch(CTt, KB, False, G0, G1, G1[:, 0], G1[:, 0], f, foot, cop),
+        "limits": lambda: ckp.passive_forces_batch(PT, q, qd, KB, tau),
         "aba": lambda: aba.aba_batch(AT, KB, tau, f, AW, qdd),
-        "integrate": lambda: physics.integrate_batch(IT, qi, qdi, np.zeros_like(qdd), model.dt),
+        "integrate": lambda: cki.integrate_batch(IT, qi, qdi, np.zeros_like(qdd), model.dt),
     }
     n = max(5, int(3000 / (1 + B / 4)))
     out = {"batch": B, "engine": "compiled"}
@@ -282,13 +286,12 @@ def _run(args) -> int:
     for k in kinds:
         if k not in ROWS:
             raise MusclegaitError(f"--kinds: unknown row {k!r} ({', '.join(ROWS)})")
-    from simkit.engine import check_engine
+    from simkit.engine import check_engine, engine_of
     engines = [check_engine(e) for e in args.engines.split(",")]
     kernel = _print_kernel(not args.json)
     ready = None
     if "compiled" in engines:             # before any timing: compiling is not a step
-        from simkit.compiled.engine import warm
-        ready = warm()
+        ready = engine_of("compiled").warm()
         if not args.json:
             how = "loaded from the cache" if ready["cached"] else "compiled now (cached for next time)"
             print(f"compiled engine: kernels ready in {ready['seconds']:.1f} s, {how}: {ready['cache']}")

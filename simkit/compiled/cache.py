@@ -1,77 +1,208 @@
-"""Where the compiled kernels are cached, and the `kernel` decorator.
+"""The `kernel` decorator, and a cache of compiled kernels that cannot serve stale machine code.
 
-Numba's cache stamps a function by its own source file only, so a change in a kernel it calls
-(another file of this package) would load stale machine code. The kernels of this package are
-cached under one directory per hash of all the package's sources instead: any change to any
-of them compiles afresh. The directory is `$NUMBA_CACHE_DIR/musclegait` if that is set, else
+Numba stamps a cached function by its own source file only, while a kernel also freezes what it
+reads from other modules when it compiles: the constants of `simkit.muscle.curves`, the codes of
+`simkit.types`, the kernels of other files it calls. So the kernels are cached under one
+directory per *key*, the sha256 of
+
+* every source file the kernels read: the import closure, inside the project, of every module
+  of the project that defines a kernel (found by scanning it for `@kernel`), with the
+  `__init__` files its imports execute;
+* the versions of Python, NumPy, Numba and llvmlite, and the CPU Numba compiles for.
+
+A change to any of them is a new directory: the kernels compile afresh, and a kernel compiled
+under one key is never loaded under another. Kernels defined outside the project (a controller
+family of the user's, say) are not in the key, so they are not cached: they compile once per
+process, and so does a step that runs them (`simkit.compiled.step.run_uncached`). The route is Numba's public one: the directory is
+`numba.config.CACHE_DIR` (the `NUMBA_CACHE_DIR` setting) while each kernel's cache is enabled.
+The directories live under `$NUMBA_CACHE_DIR/musclegait` if that is set, else
 `$XDG_CACHE_HOME/musclegait/numba` (default `~/.cache/musclegait/numba`)."""
 from __future__ import annotations
 
 import functools
 import hashlib
 import os
+import platform
+import re
+import sys
 from pathlib import Path
 
-_PACKAGE = Path(__file__).resolve().parent
+_ROOT = Path(__file__).resolve().parents[2]           # the folder holding the project's packages
+_PACKAGES = ("gaits", "simkit", "storage", "optimize")
+_KERNELS: list = []                                    # every dispatcher made by `kernel`
+_state = {"key": None, "base": None}
 
 
 @functools.cache
-def source_hash() -> str:
-    """sha256 of every source file of this package (sorted by name), hex, 16 digits."""
+def _module_file(name: str) -> Path | None:
+    """The source file of a project module (package: its __init__), or None."""
+    parts = name.split(".")
+    if parts[0] not in _PACKAGES:
+        return None
+    base = _ROOT.joinpath(*parts)
+    for p in (base.with_suffix(".py"), base / "__init__.py"):
+        if p.is_file():
+            return p
+    return None
+
+
+def _module_name(path: Path) -> str | None:
+    try:
+        rel = path.resolve().relative_to(_ROOT)
+    except ValueError:
+        return None
+    parts = list(rel.with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts) if parts and parts[0] in _PACKAGES else None
+
+
+_IMPORT = re.compile(rb"^[ \t]*(?:from[ \t]+(\.*[\w.]*)[ \t]+import[ \t]+(\([^)]*\)|[^\n#;]*)"
+                     rb"|import[ \t]+([^\n#;]*))", re.M)
+
+
+def _imports(path: Path, name: str | None) -> set[str]:
+    """The project modules a source file imports (with the packages above each), read from
+    its import statements (a regular expression, not the parser: this runs at every start)."""
+    package = (name or "").rsplit(".", 1)[0] if path.name != "__init__.py" else (name or "")
+    found = set()
+    for m in _IMPORT.finditer(path.read_bytes()):
+        if m.group(3) is not None:                          # import a.b [as c], d
+            names = [n.split()[0] for n in m.group(3).decode().split(",") if n.strip()]
+        else:
+            mod = m.group(1).decode()
+            level = len(mod) - len(mod.lstrip("."))
+            mod = mod.lstrip(".")
+            if level:                                       # relative: from the package up
+                up = package.split(".")[: len(package.split(".")) - level + 1]
+                mod = ".".join([p for p in up if p] + ([mod] if mod else []))
+            items = m.group(2).decode().strip("() \n").replace("\n", " ").split(",")
+            names = [mod] + [f"{mod}.{n.split()[0]}" for n in items if n.strip()]  # a name may be a module
+        for full in names:
+            parts = full.split(".")
+            for i in range(1, len(parts) + 1):              # importing a.b.c runs a and a.b too
+                found.add(".".join(parts[:i]))
+    return {m for m in found if _module_file(m) is not None}
+
+
+def kernel_modules() -> list[Path]:
+    """The project's source files that define kernels (they use the `@kernel` decorator)."""
+    return sorted(p for p in (_ROOT / "simkit").rglob("*.py")
+                  if "@kernel" in p.read_text(encoding="utf-8") and p.resolve() != Path(__file__).resolve())
+
+
+def closure(roots) -> list[Path]:
+    """Every source file that the files `roots` import, transitively, inside the project
+    (the roots included), sorted."""
+    seen: dict[Path, None] = {}
+    todo = [Path(r).resolve() for r in roots]
+    while todo:
+        path = todo.pop()
+        if path in seen:
+            continue
+        seen[path] = None
+        for mod in _imports(path, _module_name(path)):
+            todo.append(_module_file(mod))
+    return sorted(seen)
+
+
+def _cpu() -> str:
+    from numba import config
+    import llvmlite.binding as ll
+    name = config.CPU_NAME or ll.get_host_cpu_name()
+    features = config.CPU_FEATURES if config.CPU_NAME else ll.get_host_cpu_features().flatten()
+    return f"{platform.machine()} {name} {features}"
+
+
+def compute_key() -> str:
+    """The key of the kernels as they are now on disk and in this interpreter (see above)."""
+    import llvmlite
+    import numba
+    import numpy
     h = hashlib.sha256()
-    for p in sorted(_PACKAGE.glob("*.py")):
-        h.update(p.name.encode())
-        h.update(p.read_bytes())
-    return h.hexdigest()[:16]
+    for p in closure(kernel_modules()):
+        rel = _module_name(p) or str(p)
+        h.update(rel.encode() + b"\0" + p.read_bytes() + b"\0")
+    versions = (sys.implementation.name, sys.version, numpy.__version__, numba.__version__,
+                llvmlite.__version__, _cpu())
+    h.update(repr(versions).encode())
+    return h.hexdigest()[:20]
+
+
+def cache_root() -> Path:
+    if os.environ.get("NUMBA_CACHE_DIR") and _state["base"] is None:
+        _state["base"] = Path(os.environ["NUMBA_CACHE_DIR"]) / "musclegait"
+    if _state["base"] is None:
+        _state["base"] = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "musclegait" / "numba"
+    return _state["base"]
+
+
+def cache_key() -> str:
+    if _state["key"] is None:
+        _state["key"] = compute_key()
+    return _state["key"]
 
 
 def cache_dir() -> Path:
-    """The cache directory of this version of the kernels."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        root = Path(os.environ["NUMBA_CACHE_DIR"]) / "musclegait"
-    else:
-        root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "musclegait" / "numba"
-    return root / source_hash()
+    """The cache directory of the kernels' current key."""
+    return cache_root() / cache_key()
 
 
-@functools.cache
-def _install_locator() -> None:
-    """Put a locator for this package's functions first in Numba's list (others untouched)."""
-    from numba.core import caching
+_DEFAULT_BUILD_S = 60                                  # a first guess: 45-90 s on 2 cores
 
-    class EngineLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
-        def __init__(self, py_func, py_file):
-            self._py_file = py_file
-            self._lineno = py_func.__code__.co_firstlineno
-            self._path = str(cache_dir() / Path(py_file).stem)
 
-        def get_cache_path(self):
-            return self._path
+def build_estimate() -> int:
+    """Seconds the last build on this machine took (any key), or a first guess."""
+    try:
+        return max(5, round(float((cache_root() / "last-build-seconds").read_text())))
+    except (OSError, ValueError):
+        return _DEFAULT_BUILD_S
 
-        def get_source_stamp(self):
-            return source_hash()
 
-        @classmethod
-        def from_function(cls, py_func, py_file):
-            if not py_func.__module__.startswith(__package__ + "."):
-                return None
-            self = cls(py_func, py_file)
-            try:
-                self.ensure_cache_path()
-            except OSError:
-                return None          # read-only home: Numba's next locator decides
-            return self
+def record_build(marker: Path, seconds: float) -> None:
+    """Mark a stage combination built under the current key, and remember how long it took."""
+    try:
+        marker.write_text(f"{seconds:.1f}\n")
+        (cache_root() / "last-build-seconds").write_text(f"{seconds:.1f}\n")
+    except OSError:
+        pass                                           # a read-only cache: say it again next time
 
-    caching.CacheImpl._locator_classes.insert(0, EngineLocator)
+
+def _enable(dispatcher) -> None:
+    """Cache `dispatcher` in the current key's directory (numba reads config.CACHE_DIR when a
+    function's cache is made). A directory that cannot be made leaves it uncached."""
+    from numba import config
+    folder = cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return
+    saved = config.CACHE_DIR
+    config.CACHE_DIR = str(folder)
+    try:
+        dispatcher.enable_caching()
+    finally:
+        config.CACHE_DIR = saved
+
+
+def in_project(obj) -> bool:
+    """Whether a function or class is defined in the project's packages (so in the key)."""
+    path = getattr(sys.modules.get(obj.__module__), "__file__", None)
+    return path is not None and _module_name(Path(path)) is not None
 
 
 def kernel(fn=None, **options):
-    """numba.njit with the package's settings: cached (see above), no fast-math, no
+    """numba.njit with the package's settings: cached under the key above, no fast-math, no
     parallelism, errors raised as exceptions where Numba allows (bounds unchecked)."""
     from numba import njit
-    _install_locator()
-    opts = dict(cache=True, fastmath=False, nogil=True, error_model="numpy")
+    cache = options.pop("cache", True)
+    opts = dict(cache=False, fastmath=False, nogil=True, error_model="numpy")
     opts.update(options)
-    if fn is None:
-        return lambda f: njit(**opts)(f)
-    return njit(**opts)(fn)
+
+    def make(f):
+        d = njit(**opts)(f)
+        if cache and in_project(f):               # a kernel of the user's: not in the key
+            _KERNELS.append(d)
+            _enable(d)
+        return d
+    return make if fn is None else make(fn)

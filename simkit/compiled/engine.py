@@ -1,12 +1,14 @@
 """CompiledSim: the `simkit.engine.Sim` of the compiled engine.
 
-It turns a Model and Params into the kernels' tables (`tables_of`, once per model; the
-controller's and muscles' per batch), keeps the batch's state in B-leading arrays
-(`step.SimState`) and calls `step.run` for k steps at a time. What an observation reads comes
-back as a fresh `simkit.data.Data` each call."""
+It turns a Model and Params into the step's records (`simkit.compiled.step`): the model's tables
+once per model (`tables_of`), and per batch the controller family's record (its `compiled()`
+side: `record`, `take`, `state`, `desired_heading`), the muscles' record, the pushes and the
+ground; the batch's state lives in B-leading arrays (`step.SimState`), and `step.run` takes k
+steps at a time. What an observation reads comes back as a fresh `simkit.data.Data` each call."""
 from __future__ import annotations
 
 import functools
+import sys
 import time
 import weakref
 from types import SimpleNamespace
@@ -14,93 +16,90 @@ from types import SimpleNamespace
 import numpy as np
 
 from gaits.errors import MusclegaitError
-from simkit.control.params import ControlState
+from simkit.compiled import cache
 from simkit.data import Data
 from simkit.kinematics import Kinematics
 from simkit.params import Params
 
-_TABLES = weakref.WeakKeyDictionary()          # Model -> (step.ModelTables, muscle tables)
+_TABLES = weakref.WeakKeyDictionary()          # Model -> (ModelTables, MuscleTables, SpringTables)
+_READY: set = set()                            # the stage combinations run in this process
 
 
 @functools.cache
 def kernels() -> SimpleNamespace:
-    """The compiled modules kin, physics, aba, simbicon, muscles, step (imported here: Numba
-    loads or compiles on first use). A machine where Numba cannot run gets one line naming the
-    NumPy engine."""
+    """The kernel modules the step orders (imported here: Numba loads or compiles on first
+    use). A machine where Numba cannot run gets one line naming the NumPy engine."""
     try:
-        from simkit.compiled import aba, kin, muscles, physics, reflex, simbicon, step
+        from simkit import (actuation_kernel, contact_kernel, dynamics_kernel, integrator_kernel,
+                            kinematics_kernel, passive_kernel)
+        from simkit.compiled import step
+        from simkit.muscle import kernel as muscles
     except Exception as exc:       # no numba, no LLVM for this CPU, an unwritable cache...
         raise MusclegaitError(f"the compiled engine cannot be built here ({type(exc).__name__}: "
                               f"{exc}); use --engine numpy (engine = \"numpy\")") from None
-    return SimpleNamespace(kin=kin, physics=physics, aba=aba, simbicon=simbicon, muscles=muscles,
-                           reflex=reflex, step=step)
+    return SimpleNamespace(kin=kinematics_kernel, contact=contact_kernel, passive=passive_kernel,
+                           actuation=actuation_kernel, integrator=integrator_kernel,
+                           aba=dynamics_kernel, muscles=muscles, step=step)
 
 
-def warm() -> dict:
-    """Make the kernels ready in this process: load them from the cache, or compile and cache
-    them (once per machine and version of the kernels). Run by the driver before it starts
-    worker processes, so that they load instead of each compiling. Returns {seconds, cached
-    (whether they were on disk before), cache (the directory)}."""
-    from simkit.compiled.cache import cache_dir
-    folder = cache_dir()
-    cached = any(folder.glob("step/*.nbi"))
+def compiled_family(family):
+    """The compiled side of a controller family, or one line saying it has none."""
+    side = getattr(family, "compiled", None)
+    if side is None:
+        raise MusclegaitError(f"the compiled engine has no kernels for the {family.name!r} controller "
+                              f"family: use engine = \"numpy\" (--engine numpy)")
+    return side()
+
+
+def warm(model=None, controllers=None) -> dict:
+    """Make the kernels ready in this process for the stage combination of `model` driven by
+    `controllers` (default: the torque-driven and the muscle-driven fWalk): load them from
+    the cache, or compile and cache them (once per machine and version of the kernels). Run
+    by the driver before it starts worker processes, so that they load instead of each
+    compiling. Returns {seconds, cached (whether nothing had to be built), cache (the
+    directory)}."""
     from simkit import make_params
     from simkit.state import reference_state
     t0 = time.perf_counter()
-    si = _stand_ins()
-    s = reference_state(si.model, 1)
-    CompiledSim(si.model, make_params(si.model, [si.controller]), s.q, s.qd).run(1)
-    return {"seconds": time.perf_counter() - t0, "cached": cached, "cache": str(folder)}
+    cases = [(model, controllers)] if model is not None else _default_cases()
+    built = False
+    for m, cons in cases:
+        s = reference_state(m, 1)
+        sim = CompiledSim(m, make_params(m, list(cons)[:1]), s.q, s.qd)
+        sim.run(1)
+        built = built or sim.built
+    return {"seconds": time.perf_counter() - t0, "cached": not built, "cache": str(cache.cache_dir())}
 
 
-def tables_of(model):
-    """(step.ModelTables, MuscleTables or a stand-in) of a model, built once per model."""
-    got = _TABLES.get(model)
-    if got is None:
-        k = kernels()
-        kin, physics = k.kin, k.physics
-        M = k.step.ModelTables(
-            kin=kin.kin_tables(model), contact=physics.contact_tables(model),
-            passive=physics.passive_tables(model), springs=physics.spring_tables(model),
-            torque=physics.torque_tables(model), integrate=physics.integrate_tables(model),
-            aba=k.aba.aba_tables(model), dt=float(model.dt))
-        MT = k.muscles.muscle_tables(model.muscles) if model.muscles is not None else _stand_ins().MT
-        got = _TABLES[model] = (M, MT)
-    return got
-
-
-@functools.cache
-def _stand_ins() -> SimpleNamespace:
-    """Tables of the kinds a batch may lack (a controller, muscles, reflexes), from fWalk and
-    the elbow pair: passed (never read, the flags say so) so that one compiled kernel serves every model.
-    Also that model and controller (`warm` runs them)."""
+def _default_cases():
     from gaits.library import load_gait
     from gaits.muscles import load_muscles
     from simkit import build
-    from simkit.control import compile_controllers
-    from simkit.muscle import MuscleParams
-    k = kernels()
     gait = load_gait("fWalk")
-    model = build(gait, muscles=load_muscles("elbow-pair", gait.biped), engine="compiled")
-    spec, cparams = compile_controllers(model, [gait.controller])
-    CT = k.simbicon.control_tables(spec)
-    MT = k.muscles.muscle_tables(model.muscles)
-    from gaits.reflex import CONSTANTS
-    z = np.zeros
-    RT = k.reflex.ReflexTables(z((2, 7), np.int64), z(2, np.int64), z(2, np.int64), 0, z(2, np.int64),
-                               z(2, np.int64), 1.0, 1)
-    RB = k.reflex.ReflexBatch(z((1, len(CONSTANTS))), z((1, len(CONSTANTS)), np.int64))
-    return SimpleNamespace(
-        RT=RT, RB=RB,
-        model=model, controller=gait.controller, CT=CT, CB=k.simbicon.control_params(spec, cparams),
-        CW=k.simbicon.make_control_work(CT), MT=MT, MW=k.muscles.make_muscle_work(MT),
-        MB=k.muscles.muscle_batch(MuscleParams.defaults(model.muscles, 1)))
+    torque = build(gait, engine="compiled")
+    muscles = build(gait, muscles=load_muscles("elbow-pair", gait.biped), engine="compiled")
+    return [(torque, [gait.controller]), (muscles, [gait.controller])]
 
 
-def _rows(nt, B: int):
-    """A namedtuple of batch arrays with B rows of zeros, of the same types as nt's (its
-    arrays' row 0 shape)."""
-    return type(nt)(*(np.zeros((B,) + a.shape[1:], a.dtype) if isinstance(a, np.ndarray) else a for a in nt))
+def tables_of(model):
+    """(step.ModelTables, MuscleTables or None, SpringTables or None) of a model, once per model."""
+    got = _TABLES.get(model)
+    if got is None:
+        k = kernels()
+        M = k.step.ModelTables(
+            kin=k.kin.kin_tables(model), contact=k.contact.contact_tables(model),
+            passive=k.passive.passive_tables(model), torque=k.actuation.torque_tables(model),
+            integrate=k.integrator.integrate_tables(model), aba=k.aba.aba_tables(model),
+            dt=float(model.dt))
+        MT = k.muscles.muscle_tables(model.muscles) if model.muscles is not None else None
+        SP = k.actuation.spring_tables(model) if model.springs is not None else None
+        got = _TABLES[model] = (M, MT, SP)
+    return got
+
+
+def _rows(nt, rows):
+    """A namedtuple of B-leading arrays, its rows `rows` (scalars kept)."""
+    return type(nt)(*(a[rows] if isinstance(a, np.ndarray) and a.ndim else a for a in nt))
 
 
 class CompiledSim:
@@ -109,71 +108,87 @@ class CompiledSim:
     def __init__(self, model, params: Params, q: np.ndarray, qd: np.ndarray, t: float = 0.0,
                  targets: bool = False):
         k = self._k = kernels()
-        simbicon, muscles, step = k.simbicon, k.muscles, k.step
+        step = k.step
         self.model, self.params = model, params
         B = q.shape[0]
-        self.M, MT = tables_of(model)
-        si = _stand_ins()
-        from simkit.controllers import REFLEX
-        reflex = params.controller is REFLEX
-        cp, cspec = params.control, params.control_spec
-        if reflex:                             # SimBiCon drives the torques under the reflexes
-            cp, cspec = cp.simbicon, cspec.simbicon
-        if cp is not None:
-            self.CT = simbicon.control_tables(cspec)
-            self.CB = simbicon.control_params(cspec, cp)
-            cwork = simbicon.make_control_work(self.CT)
-        else:
-            self.CT, self.CB, cwork = si.CT, _rows(si.CB, B), si.CW
+        self.M, MT, self.SP = tables_of(model)
+        family = params.controller
+        self.family = None if family is None else compiled_family(family)
+        self.C = None if family is None else self.family.record(
+            model, params.control_spec, params.control, B, model.muscles)
+        self.MU = None
         if model.muscles is not None:
             from simkit.muscle import MuscleParams
             mp = params.muscle if params.muscle is not None else MuscleParams.defaults(model.muscles, B)
-            self.MT, self.MB = MT, muscles.muscle_batch(mp)
-            self.MS = muscles.muscle_buffers(MT, B)
-            mwork = muscles.make_muscle_work(MT)
-        else:
-            self.MT, self.MB, mwork = si.MT, _rows(si.MB, B), si.MW
-            self.MS = muscles.muscle_buffers(si.MT, B)
-        kr = k.reflex
-        if reflex:
-            self.RT = kr.reflex_tables(params.control_spec)
-            self.RB = kr.reflex_batch(params.control)
-            self.RS = kr.reflex_buffers(self.RT.H, B)
-        else:
-            self.RT, self.RB, self.RS = si.RT, _rows(si.RB, B), kr.reflex_buffers(1, B)
+            self.MU = k.muscles.muscle_record(MT, mp, B)
         self.PU = self._pushes(params.pushes, B)
         self.G = self._ground(params.ground, B)
         nv, nb, nj = model.nv, model.nb, model.nj
-        P = len(self.PU.body)
+        nm = MT.nm if MT is not None else 0
         turns = params.turns
         self.S = step.SimState(
             q=np.array(q, float, order="C"), qd=np.array(qd, float, order="C"),
             foot_force=np.zeros((B, 2, 3)), foot_cop=np.zeros((B, 2, 3)),
-            fsm_state=np.zeros(B, np.int64), stance=np.zeros(B, np.int64), phase=np.zeros(B),
-            time=np.zeros(B), strength=np.ones((B, nj)),
             turn_time=np.full(B, np.inf) if turns is None else np.array(turns.time, float),
             turn_heading=np.zeros(B) if turns is None else np.array(turns.heading, float),
-            push_start=np.full((B, P), np.inf), cycle=np.zeros((B, 2)),
+            push_start=np.full((B, len(self.PU.body)), np.inf), cycle=np.zeros((B, 2)),
             qfrc_control=np.zeros((B, nv)), qfrc_spring=np.zeros((B, nv)),
             f_muscle=np.zeros((B, nb, 6)), swaps=np.zeros(B, np.int64))
-        self.W = step.Work(K=k.kin.make_kin(model), aba=k.aba.make_aba_work(model), control=cwork,
-                           muscle=mwork, f_contact=np.zeros((nb, 6)), f_applied=np.zeros((nb, 6)),
+        self.W = step.Work(K=k.kin.make_kin(model), aba=k.aba.make_aba_work(model),
+                           f_contact=np.zeros((nb, 6)), f_applied=np.zeros((nb, 6)),
                            f_ext=np.zeros((nb, 6)), qfrc_passive=np.zeros(nv), tau=np.zeros(nv),
-                           qdd=np.zeros(nv), excitation=np.zeros(self.MT.nm))
-        self.flags = step.Flags(control=cp is not None, muscles=model.muscles is not None,
-                                springs=model.springs is not None, pushes=params.pushes is not None,
-                                ground=params.ground is not None, reflex=reflex)
+                           qdd=np.zeros(nv), excitation=np.zeros(nm))
+        self.O = step.Frame(
+            R=np.empty((B, nb, 3, 3)), quat=np.empty((B, nb, 4)), pos=np.empty((B, nb, 3)),
+            V=np.empty((B, nb, 6)), vel=np.empty((B, nb, 3)), joint_quat=np.empty((B, nj, 4)),
+            com=np.empty((B, 3)), com_vel=np.empty((B, 3)), torque=np.zeros((B, nj, 3)),
+            targets=np.zeros((B, nj, 4)), muscle=np.zeros((B, 12, nm)))
         self.t = t
-        self.O = self._outputs()
+        self.cached = self.C is None or cache.in_project(type(self.C))
+        self._run = step.run if self.cached else step.run_uncached
         self._batch()
-        step.run(self.bt, float(t), 0, bool(targets), True)
+        self.built = self._first_call(lambda: self._run(self.bt, float(t), 0, bool(targets), True))
         self._set(targets)
 
     def _batch(self):
         """The kernels' one-object view of the records (made again when rows are dropped)."""
-        self.bt = self._k.step.make_batch(self.M, self.CT, self.CB, self.MT, self.MB, self.MS, self.RT,
-                                          self.RB, self.RS, self.PU, self.G, self.S, self.O, self.W,
-                                          self.flags)
+        make = self._k.step.make_batch if self.cached else self._k.step.make_batch_uncached
+        self.bt = make(self.M, self.C, self.MU, self.SP, self.PU, self.G, self.S, self.O, self.W)
+
+    def _combination(self) -> str:
+        """A name of the batch's stage combination (what the step is specialised on)."""
+        parts = (type(self.C).__name__ if self.C is not None else "no_controller",
+                 "muscles" if self.MU is not None else "no_muscles",
+                 "springs" if self.SP is not None else "no_springs")
+        return "-".join(parts)
+
+    def _first_call(self, call) -> bool:
+        """Run the first call of this process for the batch's stage combination; when it was
+        never built under this cache key, say so in one line first (it compiles, once).
+        Returns whether it was built now."""
+        combo = self._combination()
+        if combo in _READY:
+            call()
+            return False
+        if not self.cached:
+            print(f"building the compiled engine for {combo.replace('-', ', ').replace('_', ' ')}: its "
+                  f"controller family is outside the project, so its step is not cached", file=sys.stderr,
+                  flush=True)
+            call()
+            _READY.add(combo)
+            return True
+        folder = cache.cache_dir()
+        marker = folder / f"built-{combo}"
+        built = not marker.exists()
+        if built:
+            print(f"building the compiled engine for {combo.replace('-', ', ').replace('_', ' ')}, once: about "
+                  f"{cache.build_estimate()} s (cached in {folder})", file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        call()
+        _READY.add(combo)
+        if built:
+            cache.record_build(marker, time.perf_counter() - t0)
+        return built
 
     # --- the batch's records -------------------------------------------------------------
 
@@ -191,18 +206,9 @@ class CompiledSim:
     def _ground(ground, B: int):
         from simkit.compiled.step import Ground
         if ground is None:
-            return Ground(np.zeros((B, 3, 3)), np.zeros((B, 3)), np.zeros(B), np.zeros(B))
+            return Ground(False, np.zeros((B, 3, 3)), np.zeros((B, 3)), np.zeros(B), np.zeros(B))
         f = lambda a: np.array(a, float, order="C")
-        return Ground(f(ground.rotation), f(ground.origin), f(ground.mu_static), f(ground.mu_dynamic))
-
-    def _outputs(self):
-        from simkit.compiled.step import Frame
-        B, m = self.S.q.shape[0], self.model
-        nm = self.MT.nm if self.flags.muscles else 0
-        return Frame(R=np.empty((B, m.nb, 3, 3)), quat=np.empty((B, m.nb, 4)), pos=np.empty((B, m.nb, 3)),
-                     V=np.empty((B, m.nb, 6)), vel=np.empty((B, m.nb, 3)), joint_quat=np.empty((B, m.nj, 4)),
-                     com=np.empty((B, 3)), com_vel=np.empty((B, 3)), torque=np.zeros((B, m.nj, 3)),
-                     targets=np.zeros((B, m.nj, 4)), muscle=np.zeros((B, 12, nm)))
+        return Ground(True, f(ground.rotation), f(ground.origin), f(ground.mu_static), f(ground.mu_dynamic))
 
     def _set(self, targets: bool):
         """self.data of the instant the last call reached (copies: the kernels reuse O, S)."""
@@ -211,29 +217,23 @@ class CompiledSim:
         kin = Kinematics(R=O.R.copy(), quat=O.quat.copy(), pos=O.pos.copy(), anchor=None, S=None,
                          S_root=None, s=None, V=V, omega=V[..., :3], vel=O.vel.copy(), qd_pad=None,
                          joint_quat=O.joint_quat.copy(), skew=None)
-        control = None
-        if self.flags.control:
-            control = ControlState(S.fsm_state.copy(), S.phase.copy(), S.stance.copy(), S.time.copy(),
-                                   S.strength.copy())
-        if self.flags.reflex:
-            from simkit.reflex import ReflexState
-            RS = self.RS
-            control = ReflexState(control, RS.history.transpose(1, 0, 2).copy(),
-                                  int(RS.head[0]) if len(RS.head) else 0, RS.contact == 1.0,
-                                  RS.since.copy(), RS.takeoff.copy(), self.t, True)
+        control = None if self.C is None else self.family.state(self.C, self.t)
+        torques = self.C is not None and self.family.gives_torque
         muscle_out = None
-        if self.flags.muscles:
+        if self.MU is not None:
             from simkit.muscle import MuscleOutputs
             m = O.muscle.copy()
             muscle_out = MuscleOutputs(*(m[:, k] for k in range(12)))
         self.data = Data(t=self.t, q=S.q.copy(), qd=S.qd.copy(), control=control, kin=kin, com=O.com.copy(),
-                         com_vel=O.com_vel.copy(), torque=O.torque.copy() if self.flags.control else None,
-                         targets=O.targets.copy() if (targets and self.flags.control) else None,
+                         com_vel=O.com_vel.copy(), torque=O.torque.copy() if torques else None,
+                         targets=O.targets.copy() if (targets and torques) else None,
                          foot_force=S.foot_force.copy(), foot_cop=S.foot_cop.copy(), muscle_out=muscle_out)
 
     @property
     def desired_heading(self) -> np.ndarray:
-        return self.CB.desired_heading.copy()
+        if self.C is None:
+            return np.zeros(self.S.q.shape[0])
+        return self.family.desired_heading(self.C).copy()
 
     @property
     def ground(self):
@@ -242,7 +242,7 @@ class CompiledSim:
     # --- the Sim protocol ----------------------------------------------------------------
 
     def run(self, k: int, targets: bool = False) -> np.ndarray:
-        self._k.step.run(self.bt, float(self.t), int(k), bool(targets), False)
+        self._run(self.bt, float(self.t), int(k), bool(targets), False)
         t = self.t
         for _ in range(k):                    # the same sums as the kernel's (and NumPy's) clock
             t = t + self.model.dt
@@ -251,12 +251,13 @@ class CompiledSim:
         return self.S.swaps.copy()
 
     def keep(self, mask: np.ndarray) -> None:
-        take = lambda nt: type(nt)(*(a[mask] if isinstance(a, np.ndarray) and a.ndim and
-                                     a.shape[0] == len(mask) else a for a in nt))
-        self.params = self.params.take(mask)
-        self.S, self.MS, self.PU, self.G = take(self.S), take(self.MS), self.PU._replace(
-            **{f: getattr(self.PU, f)[mask] for f in ("force", "start", "duration", "phase")}), take(self.G)
-        self.CB, self.MB, self.O = take(self.CB), take(self.MB), take(self.O)
-        self.RB, self.RS = take(self.RB), take(self.RS)
+        rows = np.asarray(mask)
+        self.params = self.params.take(rows)
+        self.S, self.G, self.O = _rows(self.S, rows), _rows(self.G, rows), _rows(self.O, rows)
+        self.PU = self.PU._replace(**{f: getattr(self.PU, f)[rows] for f in ("force", "start", "duration", "phase")})
+        if self.C is not None:
+            self.C = self.family.take(self.C, rows)
+        if self.MU is not None:
+            self.MU = self._k.muscles.take_record(self.MU, rows)
         self._batch()
-        self.data = self.data.take(mask)
+        self.data = self.data.take(rows)

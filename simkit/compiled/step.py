@@ -1,16 +1,22 @@
 """The compiled step loop: k steps of every biped per call (= simkit.engine.NumpySim.run).
 
-One biped is one loop body (`_biped`), the shape a GPU kernel with one thread per biped
-would take. In order, as `simkit.pipeline` (its docstring gives SimBiCon's reasons):
+This file only orders the stages, as `simkit.pipeline` does for the NumPy engine; each stage's
+kernel lives beside its NumPy twin (`simkit.kinematics_kernel`, `simkit.contact_kernel`,
+`simkit.forces_kernel`, `simkit.passive_kernel`, `simkit.dynamics_kernel`,
+`simkit.integrator_kernel`, `simkit.actuation_kernel`, `simkit.muscle.kernel`, and the
+controller families' `simkit.control.kernel`, `simkit.reflex_kernel`). One biped is one loop
+body (`_biped`), the shape a GPU kernel with one thread per biped would take. In order:
 
-    advance:  contact -> pushes -> limits + damping -> ABA -> integration -> FSM phase advance
+    advance:  contact -> pushes -> limits + damping -> ABA -> integration -> controller phase
     then the turns due at the new time, and
-    forward:  kinematics -> controller torques -> torque / spring actuation -> the reflexes'
-              excitations (a reflex controller) -> muscle actuation
+    forward:  kinematics -> controller (torques, and excitations if it drives the muscles)
+              -> torque and spring actuation -> muscles
 
-The forward stage's outputs that the next advance reads (qfrc_control, qfrc_spring, f_muscle)
-are state (`SimState`), so a call may end after any forward and the next one go on; the
-kinematics are recomputed at the start of a call from q, qd (the same bits)."""
+The optional stages (controller, muscles, springs) come as records or None and are dispatched
+by type (`simkit.compiled.stages`), so a step compiles per combination of the stages a model
+uses. The forward stage's outputs that the next advance reads (qfrc_control, qfrc_spring,
+f_muscle) are state (`SimState`), so a call may end after any forward and the next one go on;
+the kinematics are recomputed at the start of a call from q, qd (the same bits)."""
 from __future__ import annotations
 
 from collections import namedtuple
@@ -19,22 +25,24 @@ import numpy as np
 from numba.core import types
 from numba.experimental import structref
 
-from simkit.compiled.aba import aba
+from simkit.actuation_kernel import torque_forces
 from simkit.compiled.cache import kernel
-from simkit.compiled.kin import forward_kinematics
-from simkit.compiled.muscles import muscle_step
-from simkit.compiled.physics import (contact_forces, init_push_state, integrate, passive_forces,
-                                     push_forces, spring_forces, torque_forces)
-from simkit.compiled.reflex import reflex_step
-from simkit.compiled.simbicon import advance_control, compute_torques, init_control
+from simkit.compiled.stages import (control_advance, control_forward, control_phase, control_start,
+                                    control_turn, muscle_forward, present, spring_forward)
+from simkit.contact_kernel import contact_forces
+from simkit.dynamics_kernel import aba
+from simkit.forces_kernel import init_push_state, push_forces
+from simkit.integrator_kernel import integrate
+from simkit.kinematics_kernel import forward_kinematics
+from simkit.passive_kernel import passive_forces
 
 ModelTables = namedtuple("ModelTables", [
-    "kin", "contact", "passive", "springs", "torque", "integrate", "aba",   # each module's tables
+    "kin", "contact", "passive", "torque", "integrate", "aba",   # each stage's tables
     "dt",              # float, the step (s)
 ])
 
 Pushes = namedtuple("Pushes", [
-    "body",            # (P,) int64 body of each push slot
+    "body",            # (P,) int64 body of each push slot (P = 0: no pushes)
     "force",           # (B, P, 3)
     "start",           # (B, P)
     "duration",        # (B, P)
@@ -42,6 +50,7 @@ Pushes = namedtuple("Pushes", [
 ])
 
 Ground = namedtuple("Ground", [
+    "has",             # bool: a ground frame (else the plane y = 0 with the model's friction)
     "rot",             # (B, 3, 3) ground frame -> world
     "origin",          # (B, 3)
     "mu_s", "mu_d",    # (B,)
@@ -50,9 +59,6 @@ Ground = namedtuple("Ground", [
 SimState = namedtuple("SimState", [
     "q", "qd",                       # (B, nq), (B, nv)
     "foot_force", "foot_cop",        # (B, 2, 3) of the last contact stage
-    "fsm_state", "stance",           # (B,) int64
-    "phase", "time",                 # (B,) FSM phase and seconds in the state
-    "strength",                      # (B, nj) persistent joint strengths
     "turn_time", "turn_heading",     # (B,) a change of desired heading due at turn_time (inf: none)
     "push_start",                    # (B, P) when each push starts (inf: not triggered)
     "cycle",                         # (B, 2) [last gait-cycle phase, 1 if set]
@@ -66,86 +72,101 @@ Frame = namedtuple("Frame", [        # what a call leaves for the observation, f
     "com", "com_vel",                # (B, 3)
     "torque",                        # (B, nj, 3) controller torques (0 without a controller)
     "targets",                       # (B, nj, 4) target orientations (when asked)
-    "muscle",                        # (B, 12, nm) simkit.compiled.muscles OUTPUT_FIELDS
+    "muscle",                        # (B, 12, nm) simkit.muscle.kernel OUTPUT_FIELDS
 ])
 
 Work = namedtuple("Work", [
-    "K", "aba", "control", "muscle",                # the modules' scratch
+    "K", "aba",                                     # the kinematics and the ABA's scratch
     "f_contact", "f_applied", "f_ext",              # (nb, 6)
     "qfrc_passive", "tau", "qdd",                   # (nv,)
-    "excitation",                                   # (nm,) the reflexes' excitations
+    "excitation",                                   # (nm,) a controller's excitations
 ])
-
-Flags = namedtuple("Flags", ["control", "muscles", "springs", "pushes", "ground", "reflex"])
 
 
 @kernel(inline="always")
-def _biped(M, CT, CB, MT, MB, MS, RT, RB, RS, PU, G, S, O, W, b, t, k, targets, fl, first):
-    """Biped b: k steps from time t (first: its start instead, k = 0)."""
-    K = W.K
-    q, qd = S.q[b], S.qd[b]
-    foot_force, foot_cop, strength = S.foot_force[b], S.foot_cop[b], S.strength[b]
-    qc, qs, fm = S.qfrc_control[b], S.qfrc_spring[b], S.f_muscle[b]
-    torque, target, mout = O.torque[b], O.targets[b], O.muscle[b]
-    g_rot, g_origin, mu_s, mu_d = G.rot[b], G.origin[b], G.mu_s[b], G.mu_d[b]
-    p_force, p_start, p_duration, p_phase = PU.force[b], PU.start[b], PU.duration[b], PU.phase[b]
-    push_start, cycle = S.push_start[b], S.cycle[b]
-    f_contact, f_app, f_ext, tau = W.f_contact, W.f_applied, W.f_ext, W.tau
-    st, ph, sn, tm = S.fsm_state[b], S.phase[b], S.stance[b], S.time[b]
-    dt = M.dt
+def _generalized_forces(S, W, C, SP, b):
+    """tau = passive + control + springs (the order of simkit.dynamics.stage's sums)."""
+    qc, qs, tau = S.qfrc_control[b], S.qfrc_spring[b], W.tau
+    for j in range(tau.shape[0]):
+        x = W.qfrc_passive[j]
+        if present(C):
+            x = x + qc[j]
+        if present(SP):
+            x = x + qs[j]
+        tau[j] = x
+
+
+@kernel(inline="always")
+def _external_forces(S, W, MU, b):
+    """f_ext = contact + applied + muscles, per body."""
+    fm, f_ext = S.f_muscle[b], W.f_ext
+    for j in range(f_ext.shape[0]):
+        for c in range(6):
+            x = W.f_contact[j, c] + W.f_applied[j, c]
+            if present(MU):
+                x = x + fm[j, c]
+            f_ext[j, c] = x
+
+
+@kernel(inline="always")
+def _contact(M, G, S, W, b):
+    contact_forces(M.contact, W.K, G.has, G.rot[b], G.origin[b], G.mu_s[b], G.mu_d[b], W.f_contact,
+                   S.foot_force[b], S.foot_cop[b])
+
+
+@kernel(inline="always")
+def _advance(M, C, MU, SP, PU, G, S, W, b, t):
+    """The physics of one step of biped b from time t; returns whether its stance swapped."""
+    q, qd, K = S.q[b], S.qd[b], W.K
+    _contact(M, G, S, W, b)
+    W.f_applied[:] = 0.0
+    if PU.body.shape[0] > 0:
+        ctrl_phase, ctrl_stance = control_phase(C, b)
+        push_forces(PU.body, PU.force[b], PU.start[b], PU.duration[b], PU.phase[b], S.push_start[b],
+                    S.cycle[b], present(C), ctrl_phase, ctrl_stance, t, K, W.f_applied)
+    passive_forces(M.passive, q, qd, K, W.qfrc_passive)
+    _generalized_forces(S, W, C, SP, b)
+    _external_forces(S, W, MU, b)
+    aba(M.aba, K, W.tau, W.f_ext, W.aba, W.qdd)
+    integrate(M.integrate, q, qd, W.qdd, M.dt)
+    swapped = control_advance(C, b, S.foot_force[b], M.dt)
     forward_kinematics(M.kin, q, qd, K)
+    return swapped
+
+
+@kernel(inline="always")
+def _forward(M, C, MU, SP, S, O, W, b, t, want_targets):
+    """The controller and the actuators of biped b's current state (kinematics done)."""
+    q, qd, K = S.q[b], S.qd[b], W.K
+    torque, mout = O.torque[b], O.muscle[b]
+    excited = control_forward(C, b, t, K, q, qd, S.foot_force[b], MU, mout, torque, O.targets[b],
+                              want_targets, W.excitation)
+    if present(C):
+        torque_forces(M.torque, K, torque, S.qfrc_control[b])
+    spring_forward(SP, q, qd, K, S.qfrc_spring[b])
+    muscle_forward(MU, b, K, torque, M.dt, S.f_muscle[b], mout, excited, W.excitation)
+
+
+@kernel(inline="always")
+def _biped(M, C, MU, SP, PU, G, S, O, W, b, t, k, targets, first):
+    """Biped b: k steps from time t (first: its start instead, k = 0)."""
+    forward_kinematics(M.kin, S.q[b], S.qd[b], W.K)
     if first:                                 # = pipeline.init: the start state's ground forces
-        contact_forces(M.contact, K, fl.ground, g_rot, g_origin, mu_s, mu_d, f_contact, foot_force, foot_cop)
-        if fl.control:
-            st, ph, sn, tm = init_control(CT, strength)
-        if fl.pushes:
-            init_push_state(p_start, p_phase, push_start, cycle)
+        _contact(M, G, S, W, b)
+        control_start(C, b)
+        if PU.body.shape[0] > 0:
+            init_push_state(PU.start[b], PU.phase[b], S.push_start[b], S.cycle[b])
     swaps = 0
     tb = t
     for i in range(-1 if first else 0, k):
-        if i >= 0:                            # advance: the physics of one step
-            contact_forces(M.contact, K, fl.ground, g_rot, g_origin, mu_s, mu_d, f_contact, foot_force, foot_cop)
-            f_app[:] = 0.0
-            if fl.pushes:
-                push_forces(PU.body, p_force, p_start, p_duration, p_phase, push_start, cycle,
-                            fl.control, ph, sn, tb, K, f_app)
-            passive_forces(M.passive, q, qd, K, W.qfrc_passive)
-            for j in range(tau.shape[0]):     # the order of simkit.dynamics.stage's sums
-                x = W.qfrc_passive[j]
-                if fl.control:
-                    x = x + qc[j]
-                if fl.springs:
-                    x = x + qs[j]
-                tau[j] = x
-            for j in range(f_ext.shape[0]):
-                for c in range(6):
-                    x = f_contact[j, c] + f_app[j, c]
-                    if fl.muscles:
-                        x = x + fm[j, c]
-                    f_ext[j, c] = x
-            aba(M.aba, K, tau, f_ext, W.aba, W.qdd)
-            integrate(M.integrate, q, qd, W.qdd, dt)
-            tb = tb + dt
-            if fl.control:
-                st, ph, sn, tm, swapped = advance_control(CT, CB, b, st, ph, sn, tm, foot_force, dt)
-                if swapped:
-                    swaps += 1
-            forward_kinematics(M.kin, q, qd, K)
-        if fl.control and S.turn_time[b] <= tb:          # = simkit.params.turned
-            CB.desired_heading[b] = S.turn_heading[b]
+        if i >= 0:
+            if _advance(M, C, MU, SP, PU, G, S, W, b, tb):
+                swaps += 1
+            tb = tb + M.dt
+        if present(C) and S.turn_time[b] <= tb:          # = simkit.params.turned
+            control_turn(C, b, S.turn_heading[b])
             S.turn_time[b] = np.inf
-        # forward: the controller and the actuators of the current state
-        if fl.control:
-            compute_torques(CT, CB, b, st, ph, sn, strength, K, foot_force, torque, target,
-                            targets and i == k - 1, W.control)
-            torque_forces(M.torque, K, torque, qc)
-        if fl.springs:
-            spring_forces(M.springs, q, qd, K, qs)
-        if fl.reflex:                         # the muscle outputs still are the last step's
-            reflex_step(RT, RB, RS, b, K, q, qd, foot_force, mout, MB.fmax[b], tb, W.excitation)
-        if fl.muscles:
-            muscle_step(MT, MB, b, MS, K, torque, dt, fm, mout, W.muscle, fl.reflex, W.excitation)
-    S.fsm_state[b], S.phase[b], S.stance[b], S.time[b] = st, ph, sn, tm
+        _forward(M, C, MU, SP, S, O, W, b, tb, targets and i == k - 1)
     S.swaps[b] = swaps
     _frame(W, O, b)
 
@@ -174,14 +195,14 @@ class Batch(structref.StructRefProxy):
     instead of unpacking every table's arrays (~0.25 µs an array)."""
 
 
-BATCH_FIELDS = ("M", "CT", "CB", "MT", "MB", "MS", "RT", "RB", "RS", "PU", "G", "S", "O", "W", "fl")
+BATCH_FIELDS = ("M", "C", "MU", "SP", "PU", "G", "S", "O", "W")
 structref.define_proxy(Batch, BatchType, list(BATCH_FIELDS))
 
 
 @kernel
-def make_batch(M, CT, CB, MT, MB, MS, RT, RB, RS, PU, G, S, O, W, fl):
+def make_batch(M, C, MU, SP, PU, G, S, O, W):
     """The Batch of these records (they stay shared with the caller's namedtuples)."""
-    return Batch(M, CT, CB, MT, MB, MS, RT, RB, RS, PU, G, S, O, W, fl)
+    return Batch(M, C, MU, SP, PU, G, S, O, W)
 
 
 @kernel
@@ -190,7 +211,22 @@ def run(bt, t, k, targets, first=False):
     stance swaps; targets: the controller's targets at the last instant. first: instead, every
     biped's start (= pipeline.init, then the turns due at t and pipeline.forward: the
     controller's start state, the start state's ground forces, the push triggers)."""
-    M, CT, CB, MT, MB, MS, RT, RB, RS = bt.M, bt.CT, bt.CB, bt.MT, bt.MB, bt.MS, bt.RT, bt.RB, bt.RS
-    PU, G, S, O, W, fl = bt.PU, bt.G, bt.S, bt.O, bt.W, bt.fl          # loaded once
+    # one field a statement: a tuple unpacking whose values include None loses the writes
+    # into the other records' arrays (seen with Numba 0.61-0.68)
+    M = bt.M
+    C = bt.C
+    MU = bt.MU
+    SP = bt.SP
+    PU = bt.PU
+    G = bt.G
+    S = bt.S
+    O = bt.O
+    W = bt.W
     for b in range(S.q.shape[0]):
-        _biped(M, CT, CB, MT, MB, MS, RT, RB, RS, PU, G, S, O, W, b, t, k, targets, fl, first)
+        _biped(M, C, MU, SP, PU, G, S, O, W, b, t, k, targets, first)
+
+
+# the same, not cached: for batches whose records come from outside the project (see
+# simkit.compiled.cache: their kernels are not in the cache key)
+make_batch_uncached = kernel(make_batch.py_func, cache=False)
+run_uncached = kernel(run.py_func, cache=False)

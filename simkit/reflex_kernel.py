@@ -7,19 +7,26 @@ agree with NumPy's one).
     reflex_batch(values) -> ReflexBatch       per-biped constants and delays in steps
     reflex_buffers(spec, B) -> ReflexBuffers  per-biped sensor history and leg state
     reflex_step(RT, RB, RS, b, K, q, qd, foot_force, mout, fmax, t, u)   u (nm,) written
+
+As a controller family of the compiled step (`simkit.compiled.stages`), its record is a
+`ReflexRecord`: SimBiCon's record (its torques drive the joints the muscles do not) and the
+reflexes' tables, constants and buffers, made by `COMPILED.record`.
 """
 from __future__ import annotations
 
 import math
 from collections import namedtuple
+from types import SimpleNamespace
 
 import numpy as np
 
 from simkit.compiled.cache import kernel
-from simkit.compiled.muscles import O_FORCE, O_LNORM
+from simkit.compiled.stages import register_controller
+from simkit.control import kernel as simbicon
 from simkit.control.spec import MIN_SWING_FOOT_FORCE
+from simkit.muscle.kernel import O_FORCE, O_LNORM
 from simkit.reflex import (C, LEAN, LEAN_RATE, N_SIGNALS, PER_SIDE, SPEED, _AHEAD, _KNEE, _KNEE_RATE, _LOAD, _NM,
-                           _THIGH, _THIGH_RATE)
+                           _THIGH, _THIGH_RATE, ReflexState)
 
 ReflexTables = namedtuple("ReflexTables", [
     "muscles",         # (2, 7) int64 the named muscles per side (REFLEX_MUSCLES order)
@@ -200,3 +207,72 @@ def reflex_step(RT, RB, RS, b, K, q, qd, foot_force, mout, fmax, t, u):
             u[mu[VAS]] = s0
     for m in range(u.shape[0]):
         u[m] = min(max(u[m], 0.0), 1.0)
+
+
+# ---------------------------------------------------------------- the family's compiled record
+
+ReflexRecord = namedtuple("ReflexRecord", [
+    "simbicon",        # simkit.control.kernel.SimbiconRecord
+    "T",               # ReflexTables
+    "P",               # ReflexBatch (B rows)
+    "S",               # ReflexBuffers (B rows)
+])
+
+
+class ReflexCompiled:
+    """The Python side of the reflexes on the compiled engine: record, rows, state."""
+    gives_torque = True
+
+    def record(self, model, spec, values, B: int, muscles) -> ReflexRecord:
+        T = reflex_tables(spec)
+        return ReflexRecord(simbicon.COMPILED.record(model, spec.simbicon, values.simbicon, B, muscles),
+                            T, reflex_batch(values), reflex_buffers(T.H, B))
+
+    def take(self, C: ReflexRecord, rows) -> ReflexRecord:
+        take = simbicon._take
+        return C._replace(simbicon=simbicon.COMPILED.take(C.simbicon, rows), P=take(C.P, rows),
+                          S=take(C.S, rows))
+
+    def state(self, C: ReflexRecord, t: float):
+        S = C.S
+        return ReflexState(simbicon.COMPILED.state(C.simbicon, t), S.history.transpose(1, 0, 2).copy(),
+                           int(S.head[0]) if len(S.head) else 0, S.contact == 1.0, S.since.copy(),
+                           S.takeoff.copy(), t, True)
+
+    def desired_heading(self, C: ReflexRecord):
+        return C.simbicon.P.desired_heading
+
+
+COMPILED = ReflexCompiled()
+
+
+@kernel(inline="always")
+def start(rec, b):
+    simbicon.start(rec.simbicon, b)
+
+
+@kernel(inline="always")
+def forward(rec, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u):
+    """SimBiCon's torques, then the reflexes' excitations from the last muscle step's outputs."""
+    simbicon.forward(rec.simbicon, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u)
+    reflex_step(rec.T, rec.P, rec.S, b, K, q, qd, foot_force, mout, MU.P.fmax[b], t, u)
+    return True
+
+
+@kernel(inline="always")
+def advance(rec, b, foot_force, dt):
+    return simbicon.advance(rec.simbicon, b, foot_force, dt)
+
+
+@kernel(inline="always")
+def phase(rec, b):
+    return simbicon.phase(rec.simbicon, b)
+
+
+@kernel(inline="always")
+def turn(rec, b, heading):
+    simbicon.turn(rec.simbicon, b, heading)
+
+
+register_controller(ReflexRecord, SimpleNamespace(start=start, forward=forward, advance=advance,
+                                                  phase=phase, turn=turn))

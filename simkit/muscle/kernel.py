@@ -16,6 +16,7 @@ Records:
   activation (B, nm), started (B,). The NumPy MuscleState shares one head for the batch; one
   head per biped is the same since every row steps together.
 * `MuscleWork` (`make_muscle_work(mt)`): scratch of one biped.
+* `MuscleRecord` (`muscle_record(mm, params, B)`): the four, as the compiled step takes them.
 * outputs: (12, nm), the rows in simkit.muscle.MuscleOutputs' field order (`OUTPUT_FIELDS`).
 
 The stage's helpers are inlined into `muscle_step` (inline="always"): a call that passes the
@@ -30,7 +31,7 @@ from collections import namedtuple
 import numpy as np
 
 from simkit.compiled.cache import kernel
-from simkit.compiled.kin import Kin
+from simkit.kinematics_kernel import Kin
 from simkit.muscle import curves
 from simkit.muscle.stage import CLIP, MEAN, POSITIVE, RIGID, STATIC_EPS, STATIC_PASSES
 
@@ -103,6 +104,19 @@ MuscleWork = namedtuple("MuscleWork", [
     "F",               # (nm,) static: forces of a pass
     "active",          # (nm,) bool static: the active set
 ])
+
+
+MuscleRecord = namedtuple("MuscleRecord", ["T", "P", "S", "W"])   # tables, batch, buffers, work
+
+
+def muscle_record(mt: MuscleTables, params, B: int) -> MuscleRecord:
+    """The record of B bipeds with these per-biped values (a MuscleParams)."""
+    return MuscleRecord(mt, muscle_batch(params), muscle_buffers(mt, B), make_muscle_work(mt))
+
+
+def take_record(MU: MuscleRecord, rows) -> MuscleRecord:
+    take = lambda nt: type(nt)(*(a[rows] for a in nt))
+    return MU._replace(P=take(MU.P), S=take(MU.S))
 
 
 def _c(a, dtype):

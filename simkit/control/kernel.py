@@ -32,16 +32,23 @@ columns are evaluated. Rows: 0..nj-1 the joints, nj the root (pelvis world orien
 Frames of targets: 0..nb-1 the bodies, nb the heading q_h, nb + 1 the root frame
 (rot(desiredHeading, y) with heading control, else q_h). Code of a (state, stance): 2 state +
 stance.
+
+As a controller family of the compiled step (`simkit.compiled.stages`), SimBiCon's record is a
+`SimbiconRecord` (tables, per-biped values, per-biped state, scratch), made by `COMPILED.record`,
+and its kernels `start`, `forward`, `advance`, `phase`, `turn` at the end of this file.
 """
 from __future__ import annotations
 
 import math
 from collections import namedtuple
+from types import SimpleNamespace
 
 import numpy as np
 
 from simkit.compiled.cache import kernel
-from simkit.compiled.kin import Kin
+from simkit.compiled.stages import register_controller
+from simkit.control.params import ControlState
+from simkit.kinematics_kernel import Kin
 from simkit.control.spec import (FADE_H_MAX, FADE_H_MIN, GRAVITY, LEFT, MIN_PHASE_FOOT_DOWN,
                                  MIN_SWING_FOOT_FORCE, ZERO_TOL)
 
@@ -570,3 +577,85 @@ def advance_control_batch(CT, CB, state, phase, stance, time, foot_force, dt, sw
     for b in range(state.shape[0]):
         state[b], phase[b], stance[b], time[b], swapped[b] = advance_control(
             CT, CB, b, state[b], phase[b], stance[b], time[b], foot_force[b], dt)
+
+
+# ---------------------------------------------------------------- the family's compiled record
+
+SimbiconRecord = namedtuple("SimbiconRecord", [
+    "T",               # ControlTables
+    "P",               # ControlBatch (B rows)
+    "S",               # SimbiconState (B rows)
+    "W",               # ControlWork (one biped's scratch)
+])
+
+SimbiconState = namedtuple("SimbiconState", [
+    "fsm_state", "stance",           # (B,) int64
+    "phase", "time",                 # (B,) FSM phase and seconds in the state
+    "strength",                      # (B, nj) persistent joint strengths
+])
+
+
+class SimbiconCompiled:
+    """The Python side of SimBiCon on the compiled engine: its record, rows and state."""
+    gives_torque = True
+
+    def record(self, model, spec, values, B: int, muscles) -> SimbiconRecord:
+        T = control_tables(spec)
+        state = SimbiconState(np.zeros(B, np.int64), np.zeros(B, np.int64), np.zeros(B), np.zeros(B),
+                              np.ones((B, model.nj)))
+        return SimbiconRecord(T, control_params(spec, values), state, make_control_work(T))
+
+    def take(self, C: SimbiconRecord, rows) -> SimbiconRecord:
+        return C._replace(P=_take(C.P, rows), S=_take(C.S, rows))
+
+    def state(self, C: SimbiconRecord, t: float) -> ControlState:
+        S = C.S
+        return ControlState(S.fsm_state.copy(), S.phase.copy(), S.stance.copy(), S.time.copy(),
+                            S.strength.copy())
+
+    def desired_heading(self, C: SimbiconRecord):
+        return C.P.desired_heading
+
+
+def _take(nt, rows):
+    """A namedtuple of B-leading arrays, its rows `rows` (scalars kept)."""
+    return type(nt)(*(a[rows] if isinstance(a, np.ndarray) else a for a in nt))
+
+
+COMPILED = SimbiconCompiled()
+
+
+@kernel(inline="always")
+def start(C, b):
+    cs = C.S
+    cs.fsm_state[b], cs.phase[b], cs.stance[b], cs.time[b] = init_control(C.T, cs.strength[b])
+
+
+@kernel(inline="always")
+def forward(C, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u):
+    cs = C.S
+    compute_torques(C.T, C.P, b, cs.fsm_state[b], cs.phase[b], cs.stance[b], cs.strength[b], K, foot_force,
+                    torque, target, want_targets, C.W)
+    return False
+
+
+@kernel(inline="always")
+def advance(C, b, foot_force, dt):
+    cs = C.S
+    cs.fsm_state[b], cs.phase[b], cs.stance[b], cs.time[b], swapped = advance_control(
+        C.T, C.P, b, cs.fsm_state[b], cs.phase[b], cs.stance[b], cs.time[b], foot_force, dt)
+    return swapped
+
+
+@kernel(inline="always")
+def phase(C, b):
+    return C.S.phase[b], C.S.stance[b]
+
+
+@kernel(inline="always")
+def turn(C, b, heading):
+    C.P.desired_heading[b] = heading
+
+
+register_controller(SimbiconRecord, SimpleNamespace(start=start, forward=forward, advance=advance,
+                                                    phase=phase, turn=turn))

@@ -483,9 +483,9 @@ def aba_batch(T, K, tau, f_ext, W, qdd):
 
 
 def kin_batch_from_numpy(kin, com=None, com_vel=None):
-    """A Kin (simkit.compiled.kin) whose fields are the B-leading arrays of a NumPy Kinematics
+    """A Kin (simkit.kinematics_kernel) whose fields are the B-leading arrays of a NumPy Kinematics
     (copies, C-contiguous), for `aba_batch`; com, com_vel (B, 3) default to zeros."""
-    from simkit.compiled.kin import Kin
+    from simkit.kinematics_kernel import Kin
     B = kin.R.shape[0]
     c = lambda a: np.ascontiguousarray(a, dtype=float)
     com = np.zeros((B, 3)) if com is None else com

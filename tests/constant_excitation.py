@@ -1,0 +1,125 @@
+"""A toy controller family written against the controller protocol (simkit.controllers) on both
+engines: every muscle excited at a constant `excitation` from ON_AT s on, 0 before; no torques.
+The NumPy side is `ConstantFamily`; the compiled side is `ConstantCompiled` (its record) and the
+kernels below (`simkit.compiled.stages`), registered by the last line, as a family of the
+user's own would be."""
+import dataclasses
+from collections import namedtuple
+from types import SimpleNamespace
+
+import numpy as np
+
+from simkit import batch, controllers
+from simkit.compiled.cache import kernel
+from simkit.compiled.stages import register_controller
+
+ON_AT = 0.1          # s: the excitation switches on here
+
+
+@dataclasses.dataclass(frozen=True)
+class ConstantExcitation:
+    """Every muscle excited at `excitation` from ON_AT s on, 0 before; no torques."""
+    excitation: float
+    start: object = None
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Values:
+    excitation: np.ndarray          # (B,)
+    desired_heading: np.ndarray     # (B,)
+
+    def take(self, rows):
+        return batch.take(self, rows)
+
+
+@dataclasses.dataclass(eq=False)
+class State:
+    stance: np.ndarray
+    phase: np.ndarray
+
+    def take(self, rows):
+        return batch.take(self, rows)
+
+
+class ConstantFamily:
+    name = "constant-excitation"
+
+    def compile(self, model, cons):
+        return None, Values(np.array([c.excitation for c in cons]), np.zeros(len(cons)))
+
+    def init(self, spec, params, B):
+        return State(np.zeros(B, np.int64), np.zeros(B))
+
+    def start(self, controller):
+        return controller.start
+
+    def stage(self, model, params, data, targets=False):
+        on = params.control.excitation if data.t >= ON_AT - 1e-9 else np.zeros(data.B)
+        data.torque = data.targets = None
+        data.excitation = np.repeat(on[:, None], model.muscles.nm, axis=1)
+        return data
+
+    def phase_stage(self, model, params, data):
+        data.swapped = np.zeros(data.B, bool)
+        return data
+
+    def with_heading(self, values, heading):
+        return dataclasses.replace(values, desired_heading=heading)
+
+    def compiled(self):
+        return ConstantCompiled()
+
+
+# ---- the compiled side
+
+ConstantRecord = namedtuple("ConstantRecord", ["excitation", "heading", "stance", "phase"])  # (B,) each
+
+
+class ConstantCompiled:
+    gives_torque = False
+
+    def record(self, model, spec, values, B, muscles):
+        return ConstantRecord(np.array(values.excitation, float), np.array(values.desired_heading, float),
+                              np.zeros(B, np.int64), np.zeros(B))
+
+    def take(self, rec, rows):
+        return ConstantRecord(*(a[rows] for a in rec))
+
+    def state(self, rec, t):
+        return State(rec.stance.copy(), rec.phase.copy())
+
+    def desired_heading(self, rec):
+        return rec.heading
+
+
+@kernel(inline="always")
+def _start(rec, b):
+    pass
+
+
+@kernel(inline="always")
+def _forward(rec, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u):
+    on = rec.excitation[b] if t >= ON_AT - 1e-9 else 0.0
+    for m in range(u.shape[0]):
+        u[m] = on
+    return True
+
+
+@kernel(inline="always")
+def _advance(rec, b, foot_force, dt):
+    return False
+
+
+@kernel(inline="always")
+def _phase(rec, b):
+    return rec.phase[b], rec.stance[b]
+
+
+@kernel(inline="always")
+def _turn(rec, b, heading):
+    rec.heading[b] = heading
+
+
+register_controller(ConstantRecord, SimpleNamespace(start=_start, forward=_forward, advance=_advance,
+                                                    phase=_phase, turn=_turn))
+controllers.register(ConstantExcitation, ConstantFamily())
