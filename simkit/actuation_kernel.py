@@ -10,6 +10,7 @@ import numpy as np
 
 from simkit import actuation
 from simkit.compiled.cache import kernel
+from simkit.passive_kernel import quat_to_rotvec
 from simkit.kinematics_kernel import kin_row
 
 _f = lambda a: np.ascontiguousarray(a, dtype=np.float64)

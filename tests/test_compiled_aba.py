@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from gaits.library import load_biped, load_gait
+from simkit.compiled import cache as compiled_cache
 from simkit import dynamics, kinematics, pipeline
 from simkit.build import build
 from simkit import dynamics_kernel as caba
@@ -11,6 +12,8 @@ from simkit.params import make_params
 from simkit.state import from_gait_state
 
 from oracles import random_state  # tests/oracles.py
+
+compiled_cache.enable()          # these tests call the kernels directly (not through the engine)
 
 
 @pytest.fixture(scope="module")

@@ -12,12 +12,15 @@ import pytest
 import simkit
 from gaits.library import load_gait
 from gaits.muscles import MUSCLE_SETS, load_muscles
+from simkit.compiled import cache as compiled_cache
 from simkit import integrator, kinematics, pipeline
 from simkit.muscle import kernel as cm
 from simkit.kinematics_kernel import Kin, kin_from_numpy
 from simkit.muscle import crossing_arms, muscle_paths
 from simkit.muscle.stage import RIGID, MuscleParams, MuscleState, muscle_step, static_forces
 from simkit.params import make_params
+
+compiled_cache.enable()          # these tests call the kernels directly (not through the engine)
 
 GAIT = load_gait("fWalk")
 RTOL = 1e-12

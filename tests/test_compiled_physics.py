@@ -16,6 +16,7 @@ import simkit
 from gaits.library import GAITS, load_biped, load_gait
 from gaits.muscles import load_muscles
 from gaits.schema import JointActuation, MuscleSet
+from simkit.compiled import cache as compiled_cache
 from simkit import actuation, contact, control, dynamics, forces, integrator, kinematics, passive, pipeline
 from simkit import kinematics_kernel as ck
 from simkit import actuation_kernel as cka, contact_kernel as ckc, forces_kernel as ckf
@@ -26,6 +27,8 @@ from simkit.params import make_params
 from simkit.state import from_gait_state
 
 from oracles import random_state  # tests/oracles.py
+
+compiled_cache.enable()          # these tests call the kernels directly (not through the engine)
 
 REFERENCE = Path(os.environ.get("MUSCLEGAIT_REFERENCE")
                  or Path(__file__).resolve().parents[1].parent / "shared" / "reference")

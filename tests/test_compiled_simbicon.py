@@ -16,11 +16,14 @@ import pytest
 
 import simkit
 from gaits.library import GAITS, load_gait
+from simkit.compiled import cache as compiled_cache
 from simkit.control import kernel as cs
 from simkit.kinematics_kernel import Kin, kin_from_numpy
 from simkit.control import (ControlInputs, ControlState, advance_control, compile_controllers,
                             compute_torques, init_control)
 from simkit.kinematics import center_of_mass, forward_kinematics
+
+compiled_cache.enable()          # these tests call the kernels directly (not through the engine)
 
 REFERENCE = Path(os.environ.get("MUSCLEGAIT_REFERENCE")
                  or Path(__file__).resolve().parents[1].parent / "shared" / "reference")

@@ -230,7 +230,9 @@ def bench_stages_compiled(B: int, repeat: int) -> dict:
     from simkit.muscle import kernel as muscles
     from simkit import actuation_kernel as cka, contact_kernel as ckc, forces_kernel as ckf
     from simkit import integrator_kernel as cki, passive_kernel as ckp
+    from simkit.compiled import cache
     from simkit.state import from_gait_state
+    cache.enable()                                   # the kernels are called here directly
     gait = load_gait("fWalk")
     model = build_model(gait, muscle_set(gait, "muscle-56"), engine="compiled")
     s = from_gait_state(model, gait.controller.start, B)

@@ -29,7 +29,8 @@ from pathlib import Path
 
 _ROOT = Path(__file__).resolve().parents[2]           # the folder holding the project's packages
 _PACKAGES = ("gaits", "simkit", "storage", "optimize")
-_KERNELS: list = []                                    # every dispatcher made by `kernel`
+_KERNELS: list = []                                    # every cacheable dispatcher of `kernel`
+_ENABLED: set = set()                                  # those whose cache is on
 _state = {"key": None, "base": None}
 
 
@@ -191,9 +192,24 @@ def in_project(obj) -> bool:
     return path is not None and _module_name(Path(path)) is not None
 
 
+def enable(dispatchers=None) -> None:
+    """Cache these kernels (default: every kernel of the project) under the current key.
+
+    Kernels are made uncached and enabled here, not one by one as they are defined: making a
+    cache writes a probe file per kernel (~2-9 ms each, 60 kernels), and a step loaded from
+    the cache needs only its own (it carries the code of the kernels it calls). So the engine
+    enables its entry points on every start and the rest only when it builds; code that calls
+    kernels directly (tests, benchmarks) enables them all first."""
+    for d in (_KERNELS if dispatchers is None else dispatchers):
+        if d not in _ENABLED:
+            _enable(d)
+            _ENABLED.add(d)
+
+
 def kernel(fn=None, **options):
-    """numba.njit with the package's settings: cached under the key above, no fast-math, no
-    parallelism, errors raised as exceptions where Numba allows (bounds unchecked)."""
+    """numba.njit with the package's settings: cached under the key above (see `enable`), no
+    fast-math, no parallelism, errors raised as exceptions where Numba allows (bounds
+    unchecked)."""
     from numba import njit
     cache = options.pop("cache", True)
     opts = dict(cache=False, fastmath=False, nogil=True, error_model="numpy")
@@ -203,6 +219,5 @@ def kernel(fn=None, **options):
         d = njit(**opts)(f)
         if cache and in_project(f):               # a kernel of the user's: not in the key
             _KERNELS.append(d)
-            _enable(d)
         return d
     return make if fn is None else make(fn)

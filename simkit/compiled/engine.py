@@ -146,7 +146,6 @@ class CompiledSim:
         self.t = t
         self.cached = self.C is None or cache.in_project(type(self.C))
         self._run = step.run if self.cached else step.run_uncached
-        self._batch()
         self.built = self._first_call(lambda: self._run(self.bt, float(t), 0, bool(targets), True))
         self._set(targets)
 
@@ -168,9 +167,12 @@ class CompiledSim:
         Returns whether it was built now."""
         combo = self._combination()
         if combo in _READY:
+            self._batch()
             call()
             return False
         if not self.cached:
+            cache.enable()                    # the project's kernels it calls are cached
+            self._batch()
             print(f"building the compiled engine for {combo.replace('-', ', ').replace('_', ' ')}: its "
                   f"controller family is outside the project, so its step is not cached", file=sys.stderr,
                   flush=True)
@@ -180,6 +182,9 @@ class CompiledSim:
         folder = cache.cache_dir()
         marker = folder / f"built-{combo}"
         built = not marker.exists()
+        step = self._k.step
+        cache.enable(None if built else [step.make_batch, step.run])
+        self._batch()
         if built:
             print(f"building the compiled engine for {combo.replace('-', ', ').replace('_', ' ')}, once: about "
                   f"{cache.build_estimate()} s (cached in {folder})", file=sys.stderr, flush=True)

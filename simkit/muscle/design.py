@@ -217,6 +217,7 @@ def _gait_statistics(biped_gait, seconds=10.0):
     rollout the compiled engine's, the kinematics after it the compiled engine's, and the sums
     over components are written out elementwise."""
     import simkit
+    from simkit.compiled import cache
     from simkit.compiled.engine import kernels
     gait = biped_gait
     model = simkit.build(gait, engine="compiled")
@@ -224,6 +225,7 @@ def _gait_statistics(biped_gait, seconds=10.0):
                          record=simkit.Record(groups=("feedback_torques", "q_qd"), rate_hz=100))
     tr = res[0].trajectory
     kin = kernels().kin
+    cache.enable([kin.forward_kinematics_batch])          # called here, not through the engine
     K = kin.make_kin_batch(model, len(tr["q"]))
     kin.forward_kinematics_batch(kin.kin_tables(model), np.ascontiguousarray(tr["q"]),
                                  np.ascontiguousarray(tr["qd"]), K)
