@@ -228,7 +228,7 @@ def bench_stages_compiled(B: int, repeat: int) -> dict:
     from simkit import dynamics_kernel as aba, kinematics_kernel as kin
     from simkit.control import kernel as simbicon
     from simkit.muscle import kernel as muscles
-    from simkit import actuation_kernel as cka, contact_kernel as ckc, forces_kernel as ckf
+    from simkit import actuation_kernel as cka, contact_kernel as ckc
     from simkit import integrator_kernel as cki, passive_kernel as ckp
     from simkit.compiled import cache
     from simkit.state import from_gait_state
