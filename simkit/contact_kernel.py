@@ -62,6 +62,66 @@ def _law(T, n, depth, v0, v1, v2, mu_s, mu_d):
     return g * v0, fn, g * v2
 
 
+@kernel(inline="always")
+def _plane(T, has_ground, g_rot, g_origin, mu_s, mu_d):
+    """(n0, n1, n2, h0, mu_s, mu_d): the ground plane's normal and height along it, and its
+    friction (without a ground frame: the plane y = 0, unused normal, the model's friction)."""
+    if has_ground:
+        n0, n1, n2 = g_rot[0, 1], g_rot[1, 1], g_rot[2, 1]
+        return n0, n1, n2, (g_origin[0] * n0 + g_origin[1] * n1) + g_origin[2] * n2, mu_s, mu_d
+    return 0.0, 0.0, 0.0, 0.0, T.mu_static, T.mu_dynamic
+
+
+@kernel(inline="always")
+def _sphere_centre(T, n, K):
+    """Sphere n's centre in the world: pos_b + R_b l."""
+    b = T.sphere_body[n]
+    R, pos = K.R, K.pos
+    l0, l1, l2 = T.sphere_pos[n, 0], T.sphere_pos[n, 1], T.sphere_pos[n, 2]
+    return (pos[b, 0] + (R[b, 0, 0] * l0 + R[b, 0, 1] * l1 + R[b, 0, 2] * l2),
+            pos[b, 1] + (R[b, 1, 0] * l0 + R[b, 1, 1] * l1 + R[b, 1, 2] * l2),
+            pos[b, 2] + (R[b, 2, 0] * l0 + R[b, 2, 1] * l1 + R[b, 2, 2] * l2))
+
+
+@kernel(inline="always")
+def _force_in_ground_frame(T, n, depth, u0, u1, u2, g_rot, mu_s, mu_d):
+    """The law in the ground frame: the velocity rotated in (R^T u), the force out (R L);
+    returns the world force and the normal force."""
+    a0 = g_rot[0, 0] * u0 + g_rot[1, 0] * u1 + g_rot[2, 0] * u2
+    a1 = g_rot[0, 1] * u0 + g_rot[1, 1] * u1 + g_rot[2, 1] * u2
+    a2 = g_rot[0, 2] * u0 + g_rot[1, 2] * u1 + g_rot[2, 2] * u2
+    L0, L1, L2 = _law(T, n, depth, a0, a1, a2, mu_s, mu_d)
+    return (g_rot[0, 0] * L0 + g_rot[0, 1] * L1 + g_rot[0, 2] * L2,
+            g_rot[1, 0] * L0 + g_rot[1, 1] * L1 + g_rot[1, 2] * L2,
+            g_rot[2, 0] * L0 + g_rot[2, 1] * L1 + g_rot[2, 2] * L2, L1)
+
+
+@kernel(inline="always")
+def _add_wrench(f_ext, b, x0, x1, x2, F0, F1, F2):
+    """f_ext[b] += [x x F, F] (the force F at the world point x)."""
+    f_ext[b, 0] += x1 * F2 - x2 * F1
+    f_ext[b, 1] += x2 * F0 - x0 * F2
+    f_ext[b, 2] += x0 * F1 - x1 * F0
+    f_ext[b, 3] += F0
+    f_ext[b, 4] += F1
+    f_ext[b, 5] += F2
+
+
+@kernel(inline="always")
+def _centres_of_pressure(has_ground, n0, n1, n2, h0, fy0, fy1, foot_cop):
+    """foot_cop (2, 3) from its normal-force-weighted sums: divided by each foot's normal force
+    (1 when unloaded) and put on the ground plane."""
+    for k in range(2):
+        fy = fy0 if k == 0 else fy1
+        d = fy if fy > 1e-9 else 1.0
+        c0, c1, c2 = foot_cop[k, 0] / d, foot_cop[k, 1] / d, foot_cop[k, 2] / d
+        if has_ground:                           # onto the plane
+            h = ((c0 * n0 + c1 * n1) + c2 * n2) - h0
+            foot_cop[k, 0], foot_cop[k, 1], foot_cop[k, 2] = c0 - h * n0, c1 - h * n1, c2 - h * n2
+        else:
+            foot_cop[k, 0], foot_cop[k, 1], foot_cop[k, 2] = c0, 0.0, c2
+
+
 @kernel
 def contact_forces(T, K, has_ground, g_rot, g_origin, mu_s, mu_d, f_ext, foot_force, foot_cop):
     """Ground forces on one biped's contact spheres. K: its Kin; has_ground False: the plane
@@ -73,30 +133,17 @@ def contact_forces(T, K, has_ground, g_rot, g_origin, mu_s, mu_d, f_ext, foot_fo
     (depth exactly 0) are skipped: they add exact zeros there (on a diverged state with finite
     positions but non-finite velocities NumPy gets nan on every body instead: its one-hot
     matmul spreads a sphere's nan)."""
-    nb = f_ext.shape[0]
-    for i in range(nb):
-        for c in range(6):
-            f_ext[i, c] = 0.0
-    for k in range(2):
-        for c in range(3):
-            foot_force[k, c] = 0.0
-            foot_cop[k, c] = 0.0
+    f_ext[:] = 0.0
+    foot_force[:] = 0.0
+    foot_cop[:] = 0.0
     fy0 = 0.0
     fy1 = 0.0
-    if has_ground:
-        n0, n1, n2 = g_rot[0, 1], g_rot[1, 1], g_rot[2, 1]
-        h0 = (g_origin[0] * n0 + g_origin[1] * n1) + g_origin[2] * n2
-    else:
-        n0 = n1 = n2 = h0 = 0.0
-        mu_s, mu_d = T.mu_static, T.mu_dynamic
-    R, pos, V = K.R, K.pos, K.V
+    n0, n1, n2, h0, mu_s, mu_d = _plane(T, has_ground, g_rot, g_origin, mu_s, mu_d)
+    V = K.V
     for n in range(T.sphere_body.shape[0]):
         b = T.sphere_body[n]
         r = T.sphere_radius[n]
-        l0, l1, l2 = T.sphere_pos[n, 0], T.sphere_pos[n, 1], T.sphere_pos[n, 2]
-        x0 = pos[b, 0] + (R[b, 0, 0] * l0 + R[b, 0, 1] * l1 + R[b, 0, 2] * l2)
-        x1 = pos[b, 1] + (R[b, 1, 0] * l0 + R[b, 1, 1] * l1 + R[b, 1, 2] * l2)
-        x2 = pos[b, 2] + (R[b, 2, 0] * l0 + R[b, 2, 1] * l1 + R[b, 2, 2] * l2)
+        x0, x1, x2 = _sphere_centre(T, n, K)
         if has_ground:
             depth = r - (((x0 * n0 + x1 * n1) + x2 * n2) - h0)
         else:
@@ -105,33 +152,21 @@ def contact_forces(T, K, has_ground, g_rot, g_origin, mu_s, mu_d, f_ext, foot_fo
             depth = 0.0
         if depth == 0.0:
             continue
-        w0, w1, w2 = V[b, 0], V[b, 1], V[b, 2]
-        if has_ground:
+        if has_ground:                           # the contact point, halfway into the overlap
             e = r - 0.5 * depth
             x0, x1, x2 = x0 - e * n0, x1 - e * n1, x2 - e * n2
         else:
             x1 = x1 - (r - 0.5 * depth)
-        u0 = V[b, 3] + (w1 * x2 - w2 * x1)
+        w0, w1, w2 = V[b, 0], V[b, 1], V[b, 2]
+        u0 = V[b, 3] + (w1 * x2 - w2 * x1)       # its velocity
         u1 = V[b, 4] + (w2 * x0 - w0 * x2)
         u2 = V[b, 5] + (w0 * x1 - w1 * x0)
-        if has_ground:                           # into the ground frame: R^T u
-            a0 = g_rot[0, 0] * u0 + g_rot[1, 0] * u1 + g_rot[2, 0] * u2
-            a1 = g_rot[0, 1] * u0 + g_rot[1, 1] * u1 + g_rot[2, 1] * u2
-            a2 = g_rot[0, 2] * u0 + g_rot[1, 2] * u1 + g_rot[2, 2] * u2
-            L0, L1, L2 = _law(T, n, depth, a0, a1, a2, mu_s, mu_d)
-            F0 = g_rot[0, 0] * L0 + g_rot[0, 1] * L1 + g_rot[0, 2] * L2
-            F1 = g_rot[1, 0] * L0 + g_rot[1, 1] * L1 + g_rot[1, 2] * L2
-            F2 = g_rot[2, 0] * L0 + g_rot[2, 1] * L1 + g_rot[2, 2] * L2
-            fn = L1
+        if has_ground:
+            F0, F1, F2, fn = _force_in_ground_frame(T, n, depth, u0, u1, u2, g_rot, mu_s, mu_d)
         else:
             F0, F1, F2 = _law(T, n, depth, u0, u1, u2, mu_s, mu_d)
             fn = F1
-        f_ext[b, 0] += x1 * F2 - x2 * F1
-        f_ext[b, 1] += x2 * F0 - x0 * F2
-        f_ext[b, 2] += x0 * F1 - x1 * F0
-        f_ext[b, 3] += F0
-        f_ext[b, 4] += F1
-        f_ext[b, 5] += F2
+        _add_wrench(f_ext, b, x0, x1, x2, F0, F1, F2)
         ft = T.sphere_foot[n]
         if ft >= 0:
             foot_force[ft, 0] += F0
@@ -144,15 +179,7 @@ def contact_forces(T, K, has_ground, g_rot, g_origin, mu_s, mu_d, f_ext, foot_fo
                 fy0 += fn
             else:
                 fy1 += fn
-    for k in range(2):
-        fy = fy0 if k == 0 else fy1
-        d = fy if fy > 1e-9 else 1.0
-        c0, c1, c2 = foot_cop[k, 0] / d, foot_cop[k, 1] / d, foot_cop[k, 2] / d
-        if has_ground:                           # onto the plane
-            h = ((c0 * n0 + c1 * n1) + c2 * n2) - h0
-            foot_cop[k, 0], foot_cop[k, 1], foot_cop[k, 2] = c0 - h * n0, c1 - h * n1, c2 - h * n2
-        else:
-            foot_cop[k, 0], foot_cop[k, 1], foot_cop[k, 2] = c0, 0.0, c2
+    _centres_of_pressure(has_ground, n0, n1, n2, h0, fy0, fy1, foot_cop)
 
 
 @kernel

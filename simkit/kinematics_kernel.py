@@ -11,7 +11,7 @@ from collections import namedtuple
 import numpy as np
 
 from simkit.compiled.cache import kernel
-from simkit.types import BALL, HINGE
+from simkit.types import BALL, HINGE, UNIVERSAL
 
 Kin = namedtuple("Kin", [
     "R",           # (nb, 3, 3) body orientations (local -> world)
@@ -89,6 +89,9 @@ def kin_tables(model) -> KinTables:
         udot[k], ucross[k] = -(b @ a), np.cross(b, a)      # as the NumPy weights
     parent_axes = np.zeros(nj, bool)
     parent_axes[model.univ_joint] = True
+    unknown = sorted(set(model.joint_type.tolist()) - {BALL, HINGE, UNIVERSAL})
+    if unknown:
+        raise ValueError(f"joint type codes {unknown} have no compiled kinematics")
     return KinTables(joint_type=i(model.joint_type), joint_parent=i(model.joint_parent), jq=i(jq),
                      axis=f(axis), univ_dot=f(udot), univ_cross=f(ucross),
                      parent_pos=f(model.parent_pos), child_pos=f(model.child_pos),
@@ -130,16 +133,11 @@ def quat_to_mat_into(qt, R):
      R[2, 0], R[2, 1], R[2, 2]) = quat_to_mat9(qt[0], qt[1], qt[2], qt[3])
 
 
-@kernel
-def forward_kinematics(T, q, qd, K):
-    """Fill every field of the Kin K of one biped from q (nq,), qd (nv,): R (nb, 3, 3), quat
-    (nb, 4), pos (nb, 3), anchor (nj, 3), S (nj, 6, 3), S_root (6, 6), s, V (nb, 6), vel (nb, 3),
-    qd_pad (nj, 3), joint_quat (nj, 4), com, com_vel (3,). T: kin_tables(model).
-    = simkit.kinematics.forward_kinematics + center_of_mass (to rounding)."""
-    R, quat, pos, anchor = K.R, K.quat, K.pos, K.anchor
-    S, SR, s, V, vel, qpad, jquat = K.S, K.S_root, K.s, K.V, K.vel, K.qd_pad, K.joint_quat
-    nj = T.joint_parent.shape[0]
-    # root
+@kernel(inline="always")
+def _root(q, qd, K):
+    """The root body: orientation and position from q, S_root = [[0, R], [I, p x R]] and its
+    spatial velocity s = V = S_root qd[:6]."""
+    R, quat, pos, SR = K.R, K.quat, K.pos, K.S_root
     for i in range(4):
         quat[0, i] = q[3 + i]
     quat_to_mat_into(quat[0], R[0])
@@ -154,108 +152,116 @@ def forward_kinematics(T, q, qd, K):
     for c in range(3):
         a0, a1, a2 = R[0, 0, c], R[0, 1, c], R[0, 2, c]
         SR[0, 3 + c], SR[1, 3 + c], SR[2, 3 + c] = a0, a1, a2
-        SR[3, 3 + c] = p1 * a2 - p2 * a1
-        SR[4, 3 + c] = p2 * a0 - p0 * a2
-        SR[5, 3 + c] = p0 * a1 - p1 * a0
+        SR[3, 3 + c], SR[4, 3 + c], SR[5, 3 + c] = _cross(p0, p1, p2, a0, a1, a2)
     for r in range(6):
         acc = 0.0
         for c in range(6):
             acc += SR[r, c] * qd[c]
-        s[0, r] = acc
-        V[0, r] = acc
+        K.s[0, r] = acc
+        K.V[0, r] = acc
 
-    for j in range(nj):
-        p, b = T.joint_parent[j], j + 1
-        jt = T.joint_type[j]
-        # relative orientation q_rel (w, x, y, z)
-        if jt == BALL:
-            i0 = T.jq[j, 0]
-            rw, rx, ry, rz = q[i0], q[i0 + 1], q[i0 + 2], q[i0 + 3]
-        elif jt == HINGE:
-            half = 0.5 * q[T.jq[j, 0]]
-            ch, sh = np.cos(half), np.sin(half)
-            rw, rx, ry, rz = ch, sh * T.axis[j, 0, 0], sh * T.axis[j, 0, 1], sh * T.axis[j, 0, 2]
-        else:                                         # UNIVERSAL: q_b (x) q_a
-            hb, ha = 0.5 * q[T.jq[j, 0]], 0.5 * q[T.jq[j, 1]]
-            cb, sb, ca, sa = np.cos(hb), np.sin(hb), np.cos(ha), np.sin(ha)
-            f0, f1, f2, f3 = cb * ca, cb * sa, sb * ca, sb * sa
-            rw = f0 + f3 * T.univ_dot[j]
-            rx = f1 * T.axis[j, 0, 0] + f2 * T.axis[j, 1, 0] + f3 * T.univ_cross[j, 0]
-            ry = f1 * T.axis[j, 0, 1] + f2 * T.axis[j, 1, 1] + f3 * T.univ_cross[j, 1]
-            rz = f1 * T.axis[j, 0, 2] + f2 * T.axis[j, 1, 2] + f3 * T.univ_cross[j, 2]
-        jquat[j, 0], jquat[j, 1], jquat[j, 2], jquat[j, 3] = rw, rx, ry, rz
-        # body orientation q_parent (x) q_rel
-        aw, ax, ay, az = quat[p, 0], quat[p, 1], quat[p, 2], quat[p, 3]
-        bw = aw * rw - ax * rx - ay * ry - az * rz
-        bx = aw * rx + ax * rw + ay * rz - az * ry
-        by = aw * ry - ax * rz + ay * rw + az * rx
-        bz = aw * rz + ax * ry - ay * rx + az * rw
-        quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3] = bw, bx, by, bz
-        c00, c01, c02, c10, c11, c12, c20, c21, c22 = quat_to_mat9(bw, bx, by, bz)
-        R[b, 0, 0], R[b, 0, 1], R[b, 0, 2] = c00, c01, c02
-        R[b, 1, 0], R[b, 1, 1], R[b, 1, 2] = c10, c11, c12
-        R[b, 2, 0], R[b, 2, 1], R[b, 2, 2] = c20, c21, c22
-        q00, q01, q02 = R[p, 0, 0], R[p, 0, 1], R[p, 0, 2]
-        q10, q11, q12 = R[p, 1, 0], R[p, 1, 1], R[p, 1, 2]
-        q20, q21, q22 = R[p, 2, 0], R[p, 2, 1], R[p, 2, 2]
-        # anchor = pos_parent + R_parent p_j; pos = anchor - R_child c_j
-        pp0, pp1, pp2 = T.parent_pos[j, 0], T.parent_pos[j, 1], T.parent_pos[j, 2]
-        cp0, cp1, cp2 = T.child_pos[j, 0], T.child_pos[j, 1], T.child_pos[j, 2]
-        o0 = q00 * pp0 + q01 * pp1 + q02 * pp2
-        o1 = q10 * pp0 + q11 * pp1 + q12 * pp2
-        o2 = q20 * pp0 + q21 * pp1 + q22 * pp2
-        s0 = o0 - (c00 * cp0 + c01 * cp1 + c02 * cp2)
-        s1 = o1 - (c10 * cp0 + c11 * cp1 + c12 * cp2)
-        s2 = o2 - (c20 * cp0 + c21 * cp1 + c22 * cp2)
-        x0, x1, x2 = pos[p, 0], pos[p, 1], pos[p, 2]
-        n0, n1, n2 = x0 + o0, x1 + o1, x2 + o2
-        anchor[j, 0], anchor[j, 1], anchor[j, 2] = n0, n1, n2
-        pos[b, 0], pos[b, 1], pos[b, 2] = x0 + s0, x1 + s1, x2 + s2
-        # motion subspace columns [axis; anchor x axis] and the joint's spatial velocity
-        v0 = v1 = v2 = v3 = v4 = v5 = 0.0
-        pax = T.parent_axes[j]
-        for c in range(3):
-            d = T.dof_index[j, c]
-            if d < 0:
-                qpad[j, c] = 0.0
-                for r in range(6):
-                    S[j, r, c] = 0.0
-                continue
-            e0, e1, e2 = T.axes_child[j, 0, c], T.axes_child[j, 1, c], T.axes_child[j, 2, c]
-            g0 = c00 * e0 + c01 * e1 + c02 * e2
-            g1 = c10 * e0 + c11 * e1 + c12 * e2
-            g2 = c20 * e0 + c21 * e1 + c22 * e2
-            if pax:
-                e0, e1, e2 = T.axes_parent[j, 0, c], T.axes_parent[j, 1, c], T.axes_parent[j, 2, c]
-                g0 += q00 * e0 + q01 * e1 + q02 * e2
-                g1 += q10 * e0 + q11 * e1 + q12 * e2
-                g2 += q20 * e0 + q21 * e1 + q22 * e2
-            h0 = n1 * g2 - n2 * g1
-            h1 = n2 * g0 - n0 * g2
-            h2 = n0 * g1 - n1 * g0
-            S[j, 0, c], S[j, 1, c], S[j, 2, c] = g0, g1, g2
-            S[j, 3, c], S[j, 4, c], S[j, 5, c] = h0, h1, h2
-            w = qd[d]
-            qpad[j, c] = w
-            v0 += g0 * w
-            v1 += g1 * w
-            v2 += g2 * w
-            v3 += h0 * w
-            v4 += h1 * w
-            v5 += h2 * w
-        s[b, 0], s[b, 1], s[b, 2], s[b, 3], s[b, 4], s[b, 5] = v0, v1, v2, v3, v4, v5
-        V[b, 0], V[b, 1], V[b, 2] = V[p, 0] + v0, V[p, 1] + v1, V[p, 2] + v2
-        V[b, 3], V[b, 4], V[b, 5] = V[p, 3] + v3, V[p, 4] + v4, V[p, 5] + v5
 
-    # CoM velocities and the whole-body CoM
-    nb = R.shape[0]
+@kernel(inline="always")
+def _cross(a0, a1, a2, b0, b1, b2):
+    """a x b."""
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@kernel(inline="always")
+def _mat_vec(R, i, x, y, z):
+    """R[i] v, each row summed left to right."""
+    return (R[i, 0, 0] * x + R[i, 0, 1] * y + R[i, 0, 2] * z,
+            R[i, 1, 0] * x + R[i, 1, 1] * y + R[i, 1, 2] * z,
+            R[i, 2, 0] * x + R[i, 2, 1] * y + R[i, 2, 2] * z)
+
+
+@kernel(inline="always")
+def _joint_rotation(T, j, q):
+    """The joint's relative orientation q_rel (w, x, y, z) from its coordinates."""
+    jt = T.joint_type[j]
+    if jt == BALL:
+        i0 = T.jq[j, 0]
+        return q[i0], q[i0 + 1], q[i0 + 2], q[i0 + 3]
+    if jt == HINGE:
+        half = 0.5 * q[T.jq[j, 0]]
+        ch, sh = np.cos(half), np.sin(half)
+        return ch, sh * T.axis[j, 0, 0], sh * T.axis[j, 0, 1], sh * T.axis[j, 0, 2]
+    # UNIVERSAL (codes checked by kin_tables): q_b (x) q_a
+    hb, ha = 0.5 * q[T.jq[j, 0]], 0.5 * q[T.jq[j, 1]]
+    cb, sb, ca, sa = np.cos(hb), np.sin(hb), np.cos(ha), np.sin(ha)
+    f0, f1, f2, f3 = cb * ca, cb * sa, sb * ca, sb * sa
+    return (f0 + f3 * T.univ_dot[j],
+            f1 * T.axis[j, 0, 0] + f2 * T.axis[j, 1, 0] + f3 * T.univ_cross[j, 0],
+            f1 * T.axis[j, 0, 1] + f2 * T.axis[j, 1, 1] + f3 * T.univ_cross[j, 1],
+            f1 * T.axis[j, 0, 2] + f2 * T.axis[j, 1, 2] + f3 * T.univ_cross[j, 2])
+
+
+@kernel(inline="always")
+def _place_child(T, j, K, rw, rx, ry, rz):
+    """Body b = j + 1: quat = q_parent (x) q_rel, R, the joint's anchor = pos_parent +
+    R_parent p_j and pos = anchor - R_child c_j. Returns the anchor."""
+    R, quat, pos = K.R, K.quat, K.pos
+    p, b = T.joint_parent[j], j + 1
+    aw, ax, ay, az = quat[p, 0], quat[p, 1], quat[p, 2], quat[p, 3]
+    bw = aw * rw - ax * rx - ay * ry - az * rz
+    bx = aw * rx + ax * rw + ay * rz - az * ry
+    by = aw * ry - ax * rz + ay * rw + az * rx
+    bz = aw * rz + ax * ry - ay * rx + az * rw
+    quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3] = bw, bx, by, bz
+    c00, c01, c02, c10, c11, c12, c20, c21, c22 = quat_to_mat9(bw, bx, by, bz)
+    R[b, 0, 0], R[b, 0, 1], R[b, 0, 2] = c00, c01, c02
+    R[b, 1, 0], R[b, 1, 1], R[b, 1, 2] = c10, c11, c12
+    R[b, 2, 0], R[b, 2, 1], R[b, 2, 2] = c20, c21, c22
+    o0, o1, o2 = _mat_vec(R, p, T.parent_pos[j, 0], T.parent_pos[j, 1], T.parent_pos[j, 2])
+    k0, k1, k2 = _mat_vec(R, b, T.child_pos[j, 0], T.child_pos[j, 1], T.child_pos[j, 2])
+    s0, s1, s2 = o0 - k0, o1 - k1, o2 - k2
+    x0, x1, x2 = pos[p, 0], pos[p, 1], pos[p, 2]
+    n0, n1, n2 = x0 + o0, x1 + o1, x2 + o2
+    K.anchor[j, 0], K.anchor[j, 1], K.anchor[j, 2] = n0, n1, n2
+    pos[b, 0], pos[b, 1], pos[b, 2] = x0 + s0, x1 + s1, x2 + s2
+    return n0, n1, n2
+
+
+@kernel(inline="always")
+def _joint_motion(T, j, qd, K, n0, n1, n2):
+    """The joint's motion subspace columns [axis; anchor x axis] (padded slots zero), its
+    padded velocities and spatial velocity s_b, and the child's V_b = V_parent + s_b."""
+    R, S, s, V, qpad = K.R, K.S, K.s, K.V, K.qd_pad
+    p, b = T.joint_parent[j], j + 1
+    v = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    for c in range(3):
+        d = T.dof_index[j, c]
+        if d < 0:
+            qpad[j, c] = 0.0
+            for r in range(6):
+                S[j, r, c] = 0.0
+            continue
+        g0, g1, g2 = _mat_vec(R, b, T.axes_child[j, 0, c], T.axes_child[j, 1, c], T.axes_child[j, 2, c])
+        if T.parent_axes[j]:
+            e0, e1, e2 = _mat_vec(R, p, T.axes_parent[j, 0, c], T.axes_parent[j, 1, c], T.axes_parent[j, 2, c])
+            g0 += e0
+            g1 += e1
+            g2 += e2
+        h0, h1, h2 = _cross(n0, n1, n2, g0, g1, g2)
+        S[j, 0, c], S[j, 1, c], S[j, 2, c] = g0, g1, g2
+        S[j, 3, c], S[j, 4, c], S[j, 5, c] = h0, h1, h2
+        w = qd[d]
+        qpad[j, c] = w
+        v = (v[0] + g0 * w, v[1] + g1 * w, v[2] + g2 * w, v[3] + h0 * w, v[4] + h1 * w, v[5] + h2 * w)
+    for r in range(6):
+        s[b, r] = v[r]
+        V[b, r] = V[p, r] + v[r]
+
+
+@kernel(inline="always")
+def _com(T, K):
+    """The bodies' CoM velocities vel = V[3:] + ω x pos, and the whole-body CoM and its velocity."""
+    V, pos, vel = K.V, K.pos, K.vel
     c0 = c1 = c2 = u0 = u1 = u2 = 0.0
-    for i in range(nb):
-        w0, w1, w2 = V[i, 0], V[i, 1], V[i, 2]
+    for i in range(K.R.shape[0]):
         x0, x1, x2 = pos[i, 0], pos[i, 1], pos[i, 2]
-        y0 = V[i, 3] + (w1 * x2 - w2 * x1)
-        y1 = V[i, 4] + (w2 * x0 - w0 * x2)
-        y2 = V[i, 5] + (w0 * x1 - w1 * x0)
+        w0, w1, w2 = _cross(V[i, 0], V[i, 1], V[i, 2], x0, x1, x2)
+        y0, y1, y2 = V[i, 3] + w0, V[i, 4] + w1, V[i, 5] + w2
         vel[i, 0], vel[i, 1], vel[i, 2] = y0, y1, y2
         m = T.mass_w[i]
         c0 += m * x0
@@ -266,6 +272,21 @@ def forward_kinematics(T, q, qd, K):
         u2 += m * y2
     K.com[0], K.com[1], K.com[2] = c0, c1, c2
     K.com_vel[0], K.com_vel[1], K.com_vel[2] = u0, u1, u2
+
+
+@kernel
+def forward_kinematics(T, q, qd, K):
+    """Fill every field of the Kin K of one biped from q (nq,), qd (nv,): R (nb, 3, 3), quat
+    (nb, 4), pos (nb, 3), anchor (nj, 3), S (nj, 6, 3), S_root (6, 6), s, V (nb, 6), vel (nb, 3),
+    qd_pad (nj, 3), joint_quat (nj, 4), com, com_vel (3,). T: kin_tables(model).
+    = simkit.kinematics.forward_kinematics + center_of_mass (to rounding)."""
+    _root(q, qd, K)
+    for j in range(T.joint_parent.shape[0]):          # parents before children
+        rw, rx, ry, rz = _joint_rotation(T, j, q)
+        K.joint_quat[j, 0], K.joint_quat[j, 1], K.joint_quat[j, 2], K.joint_quat[j, 3] = rw, rx, ry, rz
+        n0, n1, n2 = _place_child(T, j, K, rw, rx, ry, rz)
+        _joint_motion(T, j, qd, K, n0, n1, n2)
+    _com(T, K)
 
 
 @kernel
