@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaits.errors import MusclegaitError
+from optimize.worker import RolloutSpec, model_for
 from simkit.engine import engine_of
 
 MAX_ATTEMPTS = 3
@@ -301,12 +302,23 @@ def _check_reachable(address: str, timeout: float = 5.0) -> None:
         raise MusclegaitError(f"no Ray cluster answers at {address!r} ({exc.strerror or exc})") from None
 
 
+def _warm(spec) -> None:
+    """Warm the spec's engine for its own model (the stage combination its workers run), or
+    for the default models when the spec names none."""
+    engine = engine_of(getattr(spec, "engine", None))
+    if isinstance(spec, RolloutSpec):
+        gait, model, _ = model_for(spec)
+        engine.warm(model, [gait.controller])
+    else:
+        engine.warm()
+
+
 def make_evaluator(backend: str, fn, spec, workers: int = 0, address: str | None = None):
     """The evaluator for an experiment's `[evaluator]` settings (or the CLI's overrides). With
     the compiled engine, worker processes load its kernels from the on-disk cache: the engine
     is warmed here first, so that no worker compiles them on its own."""
     if backend != "serial":
-        engine_of(getattr(spec, "engine", None)).warm()
+        _warm(spec)
     if backend == "serial":
         return SerialEvaluator(fn, spec)
     if backend == "process":

@@ -92,9 +92,10 @@ class Engine(Protocol):
               targets: bool = False) -> Sim:
         """A Sim of B bipeds at the start state q (B, nq), qd (B, nv) and time t."""
 
-    def warm(self) -> dict:
-        """Make the engine ready in this process; {seconds, cached, cache} (cached: nothing was
-        built; cache: where built code lives, or None)."""
+    def warm(self, model=None, controllers=None) -> dict:
+        """Make the engine ready in this process for `model` driven by `controllers` (default:
+        the engine's own choice of models); {seconds, cached, cache} (cached: nothing was built;
+        cache: where built code lives, or None)."""
 
 
 class NumpyEngine:
@@ -103,7 +104,7 @@ class NumpyEngine:
     def start(self, model, params, q, qd, t=0.0, targets=False) -> Sim:
         return NumpySim(model, params, q, qd, t, targets)
 
-    def warm(self) -> dict:
+    def warm(self, model=None, controllers=None) -> dict:
         return {"seconds": 0.0, "cached": True, "cache": None}
 
 
@@ -114,9 +115,9 @@ class CompiledEngine:
         from simkit.compiled.engine import CompiledSim   # Numba loads on first use (~0.5 s)
         return CompiledSim(model, params, q, qd, t, targets)
 
-    def warm(self) -> dict:
+    def warm(self, model=None, controllers=None) -> dict:
         from simkit.compiled.engine import warm
-        return warm()
+        return warm(model, controllers)
 
 
 ENGINES: dict[str, Engine] = {e.name: e for e in (CompiledEngine(), NumpyEngine())}
