@@ -1,7 +1,8 @@
 """`musclegait` subcommands: thin wrappers over library functions.
 
 Each subcommand lives in `optimize/commands/<module>.py` with `add_arguments(parser)` and
-`run(args) -> int`; heavy imports (cma, ray, pyvista) happen inside `run`, so `--help` is fast.
+`run(args) -> int`; only the command that runs is imported, and heavy imports (cma, ray, pyvista,
+the simulator) happen inside its `run`, so `--help` is fast.
 """
 from __future__ import annotations
 
@@ -50,26 +51,32 @@ class OneLineErrors(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The command line's parser, with the arguments of `command` only: the other commands are
+    listed by name and help, their modules not imported (importing all of them to build every
+    parser cost 0.3 s of each start)."""
     parser = OneLineErrors(prog="musclegait", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, (module, help_) in COMMANDS.items():
-        try:
-            mod = importlib.import_module(f"optimize.commands.{module}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"optimize.commands.{module}":
-                raise
-            continue                                  # command not built yet
         p = sub.add_parser(name, help=help_, description=help_)
-        mod.add_arguments(p)
-        p.set_defaults(_run=mod.run)
+        if name == command:
+            mod = importlib.import_module(f"optimize.commands.{module}")
+            mod.add_arguments(p)
+            p.set_defaults(_run=mod.run)
     return parser
+
+
+def command_named(argv: list[str]) -> str | None:
+    """The command `argv` runs: its first word that is not an option (the top level has none
+    but --help)."""
+    return next((a for a in argv if not a.startswith("-")), None)
 
 
 def main(argv: list[str] | None = None) -> int:
     one_blas_thread()
+    argv = sys.argv[1:] if argv is None else argv
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser(command_named(argv)).parse_args(argv)
     except SystemExit as exc:                    # --help, or a usage error (printed, one line)
         return exc.code
     try:
