@@ -13,7 +13,7 @@ SIMULATE_FAILURES = ("com_drop", "heading", "diverged")    # with their default 
 def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushes=(),
              out: str | None = None, rate_hz: float = 100.0, groups=None,
              actuation: str = "torque", failures=SIMULATE_FAILURES, metrics: bool = False,
-             engine: str | None = None) -> dict:
+             engine: str | None = None, progress: bool = False) -> dict:
     """Run one rollout; returns the outcome dict printed by the command. engine: what runs it
     (simkit.engine.ENGINES; None: the default)."""
     _check_options(duration, heading, out, rate_hz, failures)
@@ -22,7 +22,7 @@ def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushe
     writer = _open_writer(out, gait, model, record, actuation, mset) if out else None
     try:
         result, wall = _run(gait, model, duration, heading, pushes, failures,
-                            _with_metric_groups(record) if metrics else record)
+                            _with_metric_groups(record) if metrics else record, progress)
         outcome = _outcome(gait, model, actuation, calibrated, duration, result, wall)
         if metrics:
             outcome["metrics"] = _metrics(gait, model, result, heading)
@@ -88,21 +88,28 @@ def _with_metric_groups(record):
     return simkit.Record(groups, record.rate_hz if record else 100.0)
 
 
-def _run(gait, model, duration, heading, pushes, failures, record):
+def _run(gait, model, duration, heading, pushes, failures, record, progress=False):
     """(RolloutResult, wall seconds) of the one rollout, with the report's objective (and, with
-    muscles, the metabolic cost of transport: Umberger 2010 with the basal rate)."""
+    muscles, the metabolic cost of transport: Umberger 2010 with the basal rate); progress: a
+    progress line on stderr while it runs (optimize.progress)."""
     import simkit
     from optimize.failures import FAILURES, make_monitors
     from optimize.objectives import Accumulator
+    from optimize.progress import ProgressLine, SimulatedTime
     terms = {"feedback_torque": {"weight": 1.0}}
     if model.muscles is not None:
         terms["metabolic"] = {"weight": 1.0, "energy_model": "umberger2010", "basal": True}
     objective = Accumulator(terms, model, 1)
+    line = ProgressLine(duration) if progress else None
     t0 = time.perf_counter()
-    result = simkit.rollout(model, [gait.controller], duration,
-                            monitors=make_monitors({n: FAILURES[n].settings for n in failures}, model),
-                            accumulators=[objective], record=record, pushes=tuple(pushes),
-                            desired_heading=heading)[0]
+    try:
+        result = simkit.rollout(model, [gait.controller], duration,
+                                monitors=make_monitors({n: FAILURES[n].settings for n in failures}, model),
+                                accumulators=[objective, *([SimulatedTime(line)] if line else [])],
+                                record=record, pushes=tuple(pushes), desired_heading=heading)[0]
+    finally:
+        if line:
+            line.close()
     return result, time.perf_counter() - t0
 
 

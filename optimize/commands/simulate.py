@@ -8,6 +8,7 @@ from gaits.builtin import GAITS
 from gaits.errors import MusclegaitError
 from gaits.muscles import MUSCLE_SETS
 from optimize.cli_values import add_engine_argument, dumps, finite, positive
+from optimize.progress import wanted
 from optimize.simulation import SIMULATE_FAILURES
 
 
@@ -56,7 +57,8 @@ def run(args) -> int:
     groups = None if args.groups is None else [g.strip() for g in args.groups.split(",") if g.strip()]
     failures = [f.strip() for f in args.failures.split(",") if f.strip()]
     outcome = simulate(args.gait, args.duration, args.heading, pushes, args.out, args.rate, groups,
-                       args.actuation, failures, args.metrics, engine=args.engine)
+                       args.actuation, failures, args.metrics, engine=args.engine,
+                       progress=wanted(args.json))
     if args.json:
         print(dumps(outcome))
         return 0

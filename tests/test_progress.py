@@ -1,0 +1,124 @@
+"""The progress line of long work: on a terminal only, from 2 s on, with a rate and an ETA that
+agree with the work's pace; nothing when piped or with --json."""
+from __future__ import annotations
+
+import io
+import json
+import os
+import pty
+import subprocess
+import sys
+
+import pytest
+
+from optimize.progress import ProgressLine, clock, wanted
+
+
+class FakeClock:
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self):
+        return self.t
+
+
+def test_clock_writes_minutes_and_hours():
+    assert [clock(s) for s in (0, 59.4, 61, 3599, 3600, 3725)] == \
+        ["0:00", "0:59", "1:01", "59:59", "1:00:00", "1:02:05"]
+
+
+def test_the_line_waits_then_shows_the_pace_and_what_is_left():
+    now, out = FakeClock(), io.StringIO()
+    line = ProgressLine(20.0, stream=out, now=now)
+    now.t += 0.5                          # start-up: the first report comes 0.5 s in
+    line.update(0.0)
+    for _ in range(2):                    # 2 simulated seconds per wall second, up to 1.5 s
+        now.t += 0.5
+        line.update(2 * (now.t - 100.5))
+    assert out.getvalue() == ""           # short work says nothing
+    now.t = 100.5 + 4.0                   # 2.0 s after it was made, 4 s into the work: 8 of 20 s
+    line.update(8.0)
+    # the rate counts from the first report (2 s/s), the ETA is what is left at that rate (6 s)
+    assert out.getvalue() == "\rsimulated 8.0 of 20.0 s, 2.0x real time, ETA 0:06"
+    now.t += 0.1                          # redrawn at most every 0.25 s
+    line.update(8.2)
+    assert out.getvalue().count("\r") == 1
+    now.t += 0.5                          # 9.2 s simulated in 4.6 s: 2 s/s, 5.4 s left
+    line.update(9.2)
+    last = out.getvalue().split("\r")[-1]
+    assert last == "simulated 9.2 of 20.0 s, 2.0x real time, ETA 0:05"
+    width = len(last)
+    line.close()                          # cleared: the outcome prints on a clean line
+    assert out.getvalue().endswith("\r" + " " * width + "\r")
+
+
+def test_a_count_names_what_it_counts():
+    now, out = FakeClock(), io.StringIO()
+    line = ProgressLine(50.0, count_name="rollouts", stream=out, after_s=0.0, now=now)
+    line.update(0.0, count=(0, 5))
+    now.t += 2.0
+    line.update(20.0, count=(2, 5))
+    assert out.getvalue().split("\r")[-1] == "rollouts 2/5, simulated 20.0 of 50.0 s, 10.0x real time, ETA 0:03"
+
+
+def test_a_line_never_shown_is_not_cleared():
+    out = io.StringIO()
+    line = ProgressLine(10.0, stream=out)
+    line.update(1.0)
+    line.close()
+    assert out.getvalue() == ""
+
+
+def test_not_wanted_with_json_or_off_a_terminal():
+    assert not wanted(as_json=True)
+    assert not wanted() or (sys.stdout.isatty() and sys.stderr.isatty())
+
+
+# ------------------------------------------------------------------ the commands, end to end
+
+# 60 s of walking: longer than 2 s of wall time at 20x real time (a quiet machine) too
+SIMULATE = [sys.executable, "-m", "optimize.cli", "simulate", "fWalk", "--duration", "60"]
+
+
+def on_a_terminal(argv: list[str]) -> tuple[str, int]:
+    """(what argv wrote, exit status) with stdout and stderr both a pseudo-terminal."""
+    pid, fd = pty.fork()
+    if pid == 0:                          # the child: its stdio is the pty
+        os.execv(argv[0], argv)
+    out = bytearray()
+    while True:
+        try:
+            data = os.read(fd, 4096)
+        except OSError:                   # EIO: the child closed the pty
+            break
+        if not data:
+            break
+        out.extend(data)
+    _, status = os.waitpid(pid, 0)
+    os.close(fd)
+    return out.decode(), os.waitstatus_to_exitcode(status)
+
+
+@pytest.mark.timeout(300)
+def test_simulate_shows_a_progress_line_on_a_terminal_and_clears_it():
+    text, code = on_a_terminal(SIMULATE)
+    assert code == 0
+    drawn = [part for part in text.split("\r") if part.startswith("simulated ")]
+    assert drawn, text                    # longer than 2 s: the line was drawn
+    for part in drawn:
+        done, _, total = part.split(",")[0].removeprefix("simulated ").removesuffix(" s").partition(" of ")
+        assert 0 <= float(done) <= float(total) == 60.0
+        assert "x real time, ETA " in part
+    summary = text[text.index("fWalk (torque)"):]
+    assert summary.startswith("fWalk (torque): survived over 60.00 s")   # on a cleared line
+    assert "simulated " not in summary
+
+
+@pytest.mark.timeout(300)
+def test_simulate_piped_or_json_shows_no_progress():
+    piped = subprocess.run(SIMULATE, capture_output=True, text=True, check=True)
+    assert "\r" not in piped.stdout + piped.stderr and piped.stderr == ""
+    assert piped.stdout.startswith("fWalk (torque): survived")
+    text, code = on_a_terminal(SIMULATE + ["--json"])
+    assert code == 0 and "simulated " not in text
+    assert json.loads(text.splitlines()[0])["simulated"] == pytest.approx(60.0)
