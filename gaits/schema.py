@@ -228,10 +228,14 @@ class Controller:
 
 @dataclass(frozen=True)
 class Gait:
-    """A biped together with one of its controllers: what `simulate GAIT` runs."""
+    """A biped together with one of its controllers: what `simulate GAIT` runs. actuation: what
+    drove the joints when it was calibrated, and what every command runs it on unless told
+    otherwise (--actuation): torque, a built-in muscle set (gaits.muscles.MUSCLE_SETS) or a
+    muscle-set TOML file (in a gait file: relative to that file)."""
     name: str
     biped: Biped
     controller: Controller
+    actuation: str = "torque"
     meta: dict = field(default_factory=dict, compare=False)
 
 

@@ -5,7 +5,9 @@ the schema dataclass, nested tables for nested dataclasses, arrays for tuples (a
 `[phase, value]`); a key left out takes the schema's default. Two tables may instead be a
 string naming another file: a gait's `biped` (a built-in biped name such as "bipV2", or a path
 ending in .toml, relative to the gait file) and a controller's `start` (a state TOML file).
-A start state's `joints` is a table keyed by joint name, in the biped's joint order.
+A start state's `joints` is a table keyed by joint name, in the biped's joint order. A gait's
+`actuation` names what drives its joints: "torque" (the default), a built-in muscle set or a
+muscle-set file (relative to the gait file).
 
 Reading checks unknown keys, types and values (numbers finite), and that a gait's controller
 names only joints its biped has; problems raise FormatError(path, None, key path, problem).
@@ -103,6 +105,8 @@ def parse(data: dict, cls, path):
         except MusclegaitError as exc:
             raise FormatError(path, None, None, str(exc)) from None
     out = _from_toml(cls, data, "", Path(path))
+    if cls is Gait:
+        out = _with_actuation_file(out, Path(path))
     if reflex is not None:
         from gaits.reflex import reflex_controller
         try:
@@ -303,6 +307,18 @@ def _state_reference(ref: str, where: str, path: Path) -> GaitState:
 FILE_REFERENCES = {Biped: _biped_reference, GaitState: _state_reference}
 
 
+def _with_actuation_file(gait: Gait, path: Path) -> Gait:
+    """The gait with its actuation's muscle-set file (relative to the gait file) as a path
+    from the working folder; a file that is not there is one line."""
+    if not gait.actuation.endswith(".toml"):
+        return gait
+    muscles = path.parent / gait.actuation
+    if not muscles.is_file():
+        raise FormatError(path, None, "actuation", f"no muscle-set file {muscles} (a path is "
+                                                   f"relative to the gait file)")
+    return dataclasses.replace(gait, actuation=str(muscles))
+
+
 # ------------------------------------------------------------------ value checks
 
 def _check_shape(s: Shape):
@@ -444,10 +460,20 @@ def _check_controller(c: Controller):
         return "starting_stance", f"expected left or right, got {c.starting_stance!r}"
     if c.stance_hip_max_velocity < 0:
         return "stance_hip_max_velocity", f"must be >= 0 rad/s (got {c.stance_hip_max_velocity:g})"
+    for s in c.states:                   # -1, the default: state 0 (SimBiCon's setFSMStateTo)
+        if not -1 <= s.next_state < len(c.states):
+            return f"states[{s.index}].next_state", f"no state {s.next_state} (the states are " \
+                                                    f"0-{len(c.states) - 1})"
 
 
 def _check_gait(g: Gait):
-    """The controller may name only the biped's joints (and 'root')."""
+    """The controller may name only the biped's joints (and 'root'); the actuation is torque, a
+    built-in muscle set or a muscle-set file."""
+    from gaits.muscles import MUSCLE_SETS        # (here: gaits.muscles reads its files with this module)
+    if g.actuation != "torque" and g.actuation.lower() not in map(str.lower, MUSCLE_SETS) \
+            and not g.actuation.endswith(".toml"):
+        return "actuation", f"expected torque, a muscle set ({', '.join(MUSCLE_SETS)}) or a " \
+                            f"muscle-set .toml file, got {g.actuation!r}"
     joints = [j.name for j in g.biped.joints]
     for i, gain in enumerate(g.controller.pd):
         if gain.joint != "root" and gain.joint not in joints:

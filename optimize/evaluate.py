@@ -18,23 +18,27 @@ from pathlib import Path
 
 import numpy as np
 
-from gaits.errors import FormatError
+from gaits.errors import FormatError, MusclegaitError
 from simkit.types import check_engine
 
 FILE_KEYS = ("duration", "seed", "aggregate", "failures", "scenarios")
 
 
-def evaluate(source: str, scenarios_file: str, rollout: str = "best", *, actuation: str = "torque",
+def evaluate(source: str, scenarios_file: str, rollout: str = "best", *, actuation: str | None = None,
              backend: str = "process", workers: int = 0, address: str | None = None,
              engine: str | None = None) -> dict:
     """The outcome of `source` (a gait name or TOML file, or a run file's rollout) under every
     scenario of `scenarios_file`: survival rate, mean outcome, aggregated fitness, and each
-    scenario's outcome. engine: what runs the rollouts (None: a run file's own, else the
-    default; simkit.engine.ENGINES)."""
+    scenario's outcome. actuation: a gait's (None: its own; a run file's rollouts run on the
+    run's). engine: what runs the rollouts (None: a run file's own, else the default;
+    simkit.engine.ENGINES)."""
     import h5py
     from optimize.evaluators import make_evaluator
     from optimize.worker import simulate_chunk
     is_run = Path(source).is_file() and h5py.is_hdf5(source)
+    if is_run and actuation is not None:
+        raise MusclegaitError(f"--actuation is for a gait: the rollouts of run file {source} run "
+                              "on the run's own actuation")
     spec, x, rollout_id, gait = _run_spec(source, rollout) if is_run else _gait_spec(source, actuation)
     from gaits.toml_io import read_text
     text = read_text(scenarios_file, "the scenario file")
@@ -50,14 +54,18 @@ def evaluate(source: str, scenarios_file: str, rollout: str = "best", *, actuati
     return _report(source, rollout_id, scenarios_file, spec, aggregate, outcomes)
 
 
-def _gait_spec(name: str, actuation: str):
+def _gait_spec(name: str, actuation: str | None):
     from gaits.library import load_gait
+    from optimize.actuation import actuation_of, muscle_set
     from optimize.failures import FAILURES
     from optimize.params import ParamSpace
     from optimize.worker import RolloutSpec
     from gaits.builtin import gait_for
-    name, _ = gait_for(name, actuation)         # a shipped calibration, as `simulate` uses
+    if actuation:
+        name, _ = gait_for(name, actuation)     # a shipped calibration, as `simulate` uses
     gait = load_gait(name)
+    actuation = actuation_of(gait, actuation)
+    muscle_set(gait, actuation)                 # one line here, not in every worker
     failures = {n: dict(c.settings) for n, c in FAILURES.items() if c.default_enabled}
     spec = RolloutSpec(name, actuation, 0.0005, 10.0, ParamSpace([]),
                        {"feedback_torque": {"weight": 1.0}}, failures, 1e6, None)

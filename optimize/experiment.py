@@ -1,6 +1,6 @@
 """The experiment file (TOML): what to optimize, how, and where to run it.
 
-    name = "fwalk_pd_cma"           gait = "fWalk"        actuation = "torque"
+    name = "fwalk_pd_cma"           gait = "fWalk"        actuation = "torque" (default: the gait's)
     duration = 10.0                 dt = 0.0005           seed = 1
     engine = "compiled" | "numpy"   (what runs the rollouts: simkit.engine; same results to rounding)
     joint_damping = 2.0             (N m s/rad, muscle actuation: replaces the set's joint_damping)
@@ -87,7 +87,7 @@ class Experiment:
     failure -> settings; text: the TOML to store in the run file (overrides applied)."""
     name: str
     gait: str
-    actuation: str
+    actuation: str | None            # None: the gait's own (run.prepare resolves it)
     duration: float
     dt: float
     seed: int
@@ -354,7 +354,7 @@ def parse_experiment(text: str, source: str = "<experiment>", overrides=()) -> E
                    "must be a plain file name (not empty, no / or \\, no leading '.' or "
                    "space): it names the run file, runs/<name>-<UTC time>.h5"),
         gait=t.get("gait", str),
-        actuation=t.get("actuation", str, "torque", _actuation,
+        actuation=t.get("actuation", str, None, _actuation,
                         f"must be torque, a muscle set ({', '.join(MUSCLE_SETS)}) or a .toml file"),
         duration=t.get("duration", float, 10.0, lambda v: 0 < v <= MAX_DURATION,
                        f"must be in (0, {MAX_DURATION:g}] s (ten minutes of walking: each rollout's "
@@ -406,10 +406,14 @@ def _scenarios(t: Table, fields: dict, source: str) -> tuple[tuple[Scenario, ...
 def stored_experiment(meta: dict, path) -> Experiment:
     """The experiment a run file holds (`storage.reader.Run(path).meta`), with the engine its
     rollouts ran on: the one recorded in its meta, or "numpy" for files written before the
-    compiled engine (which all ran on NumPy), so that `resume` continues them bit for bit."""
+    compiled engine (which all ran on NumPy), so that `resume` continues them bit for bit; and,
+    where the experiment names no actuation, the one its meta records (its gait's when it ran;
+    torque for files written before gaits named theirs)."""
     import dataclasses
     experiment = parse_experiment(meta["experiment_text"], f"{path} (stored experiment)")
-    return dataclasses.replace(experiment, engine=check_engine(meta["meta"].get("engine", "numpy")))
+    actuation = experiment.actuation or meta["meta"].get("actuation", "torque")
+    return dataclasses.replace(experiment, actuation=actuation,
+                               engine=check_engine(meta["meta"].get("engine", "numpy")))
 
 
 def load_experiment(path: str | Path | None, overrides=()) -> Experiment:

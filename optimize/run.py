@@ -73,20 +73,24 @@ class RunSummary:
 
 
 def prepare(experiment: Experiment) -> Setup:
-    """Load the gait, resolve the parameters against it, derive the worker spec and geometry."""
+    """Load the gait, resolve the actuation (the experiment's, else the gait's own) and the
+    parameters against it, derive the worker spec and geometry."""
+    import dataclasses
     from gaits.library import load_gait
     from storage.geometry import from_biped
     try:
         gait = load_gait(experiment.gait)
     except MusclegaitError as exc:
         raise MusclegaitError(f"{experiment.source}: gait: {exc}") from None
-    from optimize.actuation import TORQUE, muscle_set
-    mset = None
-    if experiment.actuation != TORQUE:
-        try:
-            mset = muscle_set(gait, experiment.actuation, experiment.joint_damping)
-        except MusclegaitError as exc:
-            raise MusclegaitError(f"{experiment.source}: actuation: {exc}") from None
+    from optimize.actuation import TORQUE, actuation_of, muscle_set
+    experiment = dataclasses.replace(experiment, actuation=actuation_of(gait, experiment.actuation))
+    if experiment.joint_damping is not None and experiment.actuation == TORQUE:
+        raise MusclegaitError(f"{experiment.source}: joint_damping: is the passive viscosity of "
+                              f"muscle-driven joints (the gait's actuation is torque)")
+    try:
+        mset = muscle_set(gait, experiment.actuation, experiment.joint_damping)
+    except MusclegaitError as exc:
+        raise MusclegaitError(f"{experiment.source}: actuation: {exc}") from None
     from optimize.objectives import MUSCLE_OBJECTIVES
     needs = [t for t in experiment.objective if t in MUSCLE_OBJECTIVES]
     if needs and mset is None:
@@ -135,7 +139,8 @@ def optimize(experiment: Experiment, out=None, *, backend=None, workers=None, ad
             param_names=setup.space.names, term_names=list(experiment.objective),
             groups=setup.spec.record[0] if setup.spec.record else [],
             rate_hz=experiment.logging.rate_hz,
-            meta={"source": experiment.source, "engine": experiment.engine},
+            meta={"source": experiment.source, "engine": experiment.engine,
+                  "actuation": setup.experiment.actuation},
             scenarios=[(s.name, s.describe()) for s in experiment.scenarios],
             aggregate=experiment.aggregate.describe())
     except RunFileExists:

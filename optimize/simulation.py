@@ -12,12 +12,13 @@ SIMULATE_FAILURES = ("com_drop", "heading", "diverged")    # with their default 
 
 def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushes=(),
              out: str | None = None, rate_hz: float = 100.0, groups=None,
-             actuation: str = "torque", failures=SIMULATE_FAILURES, metrics: bool = False,
+             actuation: str | None = None, failures=SIMULATE_FAILURES, metrics: bool = False,
              engine: str | None = None, progress: bool = False) -> dict:
-    """Run one rollout; returns the outcome dict printed by the command. engine: what runs it
-    (simkit.engine.ENGINES; None: the default)."""
+    """Run one rollout; returns the outcome dict printed by the command. actuation: torque or a
+    muscle set (None: the gait's own); engine: what runs it (simkit.engine.ENGINES; None: the
+    default)."""
     _check_options(duration, heading, out, rate_hz, failures)
-    gait, model, mset, calibrated = _prepared(gait_name, actuation, engine, pushes)
+    gait, actuation, model, mset, calibrated = _prepared(gait_name, actuation, engine, pushes)
     record = _user_record(model, groups, rate_hz) if out else None
     writer = _open_writer(out, gait, model, record, actuation, mset) if out else None
     try:
@@ -52,18 +53,20 @@ def _check_options(duration, heading, out, rate_hz, failures) -> None:
 
 
 def _prepared(gait_name, actuation, engine, pushes):
-    """(Gait, Model, MuscleSet or None, the shipped calibration used or None)."""
+    """(Gait, its actuation, Model, MuscleSet or None, the shipped calibration used or None).
+    A built-in gait given another actuation runs its shipped calibration for it, if any."""
     from gaits.builtin import gait_for
     from gaits.library import load_gait
-    from optimize.actuation import build_model, muscle_set
-    source, calibrated = gait_for(gait_name, actuation)
+    from optimize.actuation import actuation_of, build_model, muscle_set
+    source, calibrated = gait_for(gait_name, actuation) if actuation else (gait_name, None)
     gait = load_gait(source)
+    actuation = actuation_of(gait, actuation)
     mset = muscle_set(gait, actuation)
     model = build_model(gait, mset, engine=engine)
     for p in pushes:
         if p.body not in model.body_names:
             raise MusclegaitError(f"--push: no body {p.body!r}; bodies: {', '.join(model.body_names)}")
-    return gait, model, mset, calibrated
+    return gait, actuation, model, mset, calibrated
 
 
 def _user_record(model, groups, rate_hz):
@@ -153,7 +156,8 @@ def _open_writer(out, gait, model, record, actuation, mset):
     return RunWriter.create(out, experiment_text=f"# musclegait simulate {gait.name} --actuation {actuation}\n", seed=0,
                             geometry=from_biped(gait.biped, muscles, body_names=model.body_names),
                             param_names=[], term_names=[], groups=list(record.groups),
-                            rate_hz=record.rate_hz, meta={"command": "simulate", "gait": gait.name})
+                            rate_hz=record.rate_hz,
+                            meta={"command": "simulate", "gait": gait.name, "actuation": actuation})
 
 
 def _write(writer, result, wall):

@@ -24,7 +24,8 @@ stop = { generations = 3 }
 
 def test_minimal_experiment_gets_documented_defaults():
     exp = parse_experiment(MINIMAL, "minimal.toml")
-    assert exp.name == "minimal" and exp.actuation == "torque"
+    assert exp.name == "minimal" and exp.actuation is None           # the gait's own:
+    assert prepare(exp).experiment.actuation == "torque"             # fWalk's
     assert exp.duration == 10.0 and exp.dt == 0.0005 and exp.seed == 1
     assert exp.driver.popsize == 16 and exp.driver.sigma0 == 0.2 and exp.driver.restarts == 0
     assert exp.evaluator.backend == "process" and exp.evaluator.workers == 0

@@ -13,7 +13,8 @@ def add_arguments(p) -> None:
     p.add_argument("--scenarios", required=True, metavar="FILE.toml",
                    help="[[scenarios]] / [scenarios.random], optional duration, seed, aggregate, [failures]")
     add_rollout_argument(p, "with a run file: the rollout whose candidate is judged (default best)")
-    p.add_argument("--actuation", default="torque", help="with a gait: torque (default) or a muscle set")
+    p.add_argument("--actuation", metavar="torque|SET",
+                   help="with a gait: torque or a muscle set (default: the one the gait file names)")
     p.add_argument("--backend", choices=BACKENDS, default="process", help="where rollouts run")
     p.add_argument("--workers", type=at_least(0), default=0, help="worker processes (0 = every core)")
     p.add_argument("--address", help="Ray cluster to join: auto or HOST:PORT")

@@ -1,5 +1,5 @@
-"""`musclegait simulate GAIT [--actuation torque|SET]`: one rollout of a gait, its outcome printed
-(the rollout itself: `optimize.simulation.simulate`)."""
+"""`musclegait simulate GAIT [--actuation torque|SET]`: one rollout of a gait on its own actuation
+(or the one given), its outcome printed (the rollout itself: `optimize.simulation.simulate`)."""
 from __future__ import annotations
 
 import math
@@ -14,9 +14,9 @@ from optimize.simulation import SIMULATE_FAILURES
 
 def add_arguments(p):
     p.add_argument("gait", help=f"a built-in gait ({', '.join(GAITS)}) or a gait TOML file")
-    p.add_argument("--actuation", default="torque",
-                   help=f"torque (default), a built-in muscle set ({', '.join(MUSCLE_SETS)}) or a "
-                        "muscle-set TOML")
+    p.add_argument("--actuation", metavar="torque|SET",
+                   help=f"torque, a built-in muscle set ({', '.join(MUSCLE_SETS)}) or a muscle-set "
+                        "TOML (default: the one the gait file names, else torque)")
     p.add_argument("--duration", type=positive, default=10.0, help="seconds to simulate (default 10)")
     p.add_argument("--heading", type=finite, default=0.0, help="target heading, rad about +y (0 = +z)")
     p.add_argument("--push", action="append", default=[], metavar="BODY,FX,FY,FZ,T0,DT",
