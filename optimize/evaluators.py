@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaits.errors import MusclegaitError
+from optimize.cluster_watch import Watchdog, descendants
 from simkit.types import DEFAULT_ENGINE
 
 MAX_ATTEMPTS = 3
@@ -204,7 +205,8 @@ def _dead_workers(processes) -> str:
 class RayEvaluator:
     """Ray tasks, one per chunk, collected with `ray.wait`; a task lost with its worker or node
     is resubmitted. address: "auto" | "HOST:PORT" joins a cluster, None starts a local Ray with
-    `workers` CPUs (0 = all cores)."""
+    `workers` CPUs (0 = all cores), without the dashboard, and a watchdog
+    (optimize.cluster_watch) that ends its processes when this process ends, however it ends."""
 
     def __init__(self, fn, spec, workers: int = 0, address: str | None = None):
         try:
@@ -215,15 +217,19 @@ class RayEvaluator:
         _ray_logs_to_stderr()
         if address and address != "auto":
             _check_reachable(address)
+        self.watchdog = None if address or not os.path.isdir("/proc/self") else Watchdog()
+        self._before = descendants(os.getpid()) if self.watchdog else set()
         try:
             if address:
                 ray.init(address=address, include_dashboard=False)
             else:
                 ray.init(address="local", num_cpus=workers or cores(), include_dashboard=False)
         except Exception as exc:           # ConnectionError, AuthenticationError, RuntimeError...
+            self._close_watchdog()
             where = f"at {address!r}" if address else "locally"
             raise MusclegaitError(f"cannot start or join Ray {where}: "
                                   f"{str(exc).splitlines()[0]}") from None
+        self._watch_cluster()
         self.workers = workers or int(ray.cluster_resources().get("CPU", 1))
         self.task = ray.remote(max_retries=0)(_call)      # lost tasks: resubmitted below
         self.fn_ref, self.spec_ref = ray.put(fn), ray.put(spec)
@@ -250,10 +256,23 @@ class RayEvaluator:
                 attempts[i] += 1
                 self.lost.append(LostWorker(_ray_worker(exc, chunks[i]), len(chunks[i])))
                 pending[self.task.remote(self.fn_ref, self.spec_ref, X[chunks[i]])] = i
+        self._watch_cluster()                # the workers it started since
         return [r for i in range(len(chunks)) for r in done[i]]
+
+    def _watch_cluster(self) -> None:
+        """Hand the watchdog the processes the local cluster has started (this process's
+        descendants that were not there before it)."""
+        if self.watchdog:
+            self.watchdog.watch(descendants(os.getpid()) - self._before)
+
+    def _close_watchdog(self) -> None:
+        if self.watchdog:
+            self.watchdog.close()
+            self.watchdog = None
 
     def close(self) -> None:
         self.ray.shutdown()
+        self._close_watchdog()               # it ends what shutdown left
 
 
 def _ray_logs_to_stderr() -> None:
