@@ -462,8 +462,8 @@ def _check_controller(c: Controller):
         return "stance_hip_max_velocity", f"must be >= 0 rad/s (got {c.stance_hip_max_velocity:g})"
     for s in c.states:                   # -1, the default: state 0 (SimBiCon's setFSMStateTo)
         if not -1 <= s.next_state < len(c.states):
-            return f"states[{s.index}].next_state", f"no state {s.next_state} (the states are " \
-                                                    f"0-{len(c.states) - 1})"
+            return f"states[{s.index}].next_state", f"no state {s.next_state} (the states: " \
+                f"{', '.join(map(str, range(len(c.states))))}; -1 or none given: state 0)"
 
 
 def _check_gait(g: Gait):

@@ -10,7 +10,7 @@
     [driver]      kind = "cma" | "random", popsize, sigma0, restarts, restart_strategy
     [driver.stop] generations, evaluations, target, stagnation
     [evaluator]   backend = "serial" | "process" | "ray", workers (0 = all cores), address
-    [logging]     groups = [...], rate_hz, subset = "all" | "best" | "none"
+    [logging]     groups = [...], rate_hz (<= 1/dt), subset = "all" | "best" | "none"
     aggregate = "mean" | "worst" | { kind = "cvar", fraction = 0.25 }
     [[scenarios]] name, pushes, heading_deg, turn, slope_deg, friction, ... | [scenarios.random]
                   (optimize.scenarios: every candidate runs under every scenario)
@@ -374,6 +374,9 @@ def parse_experiment(text: str, source: str = "<experiment>", overrides=()) -> E
         evaluator=_evaluator(t.table("evaluator")),
         logging=_logging(t.table("logging")))
     fields["failures"], fields["penalty"], fields["survival"] = parse_failures(t.table("failures"))
+    if fields["logging"].rate_hz > 1 / fields["dt"]:
+        raise t.error("logging.rate_hz", f"must be at most {1 / fields['dt']:g} Hz, the simulation's "
+                                         f"rate (1/dt: a rollout logs at most once a step)")
     if fields["joint_damping"] is not None and fields["actuation"] == "torque":
         raise t.error("joint_damping", "is the passive viscosity of muscle-driven joints (actuation is torque)")
     fields["scenarios"], fields["aggregate"] = _scenarios(t, fields, source)

@@ -72,6 +72,9 @@ def _prepared(gait_name, actuation, engine, pushes):
 def _user_record(model, groups, rate_hz):
     """The simkit.Record of --groups (default groups when None), checked against the model."""
     import simkit
+    if rate_hz > 1 / model.dt:
+        raise MusclegaitError(f"--rate must be at most {1 / model.dt:g} Hz, the simulation's rate "
+                              f"(1/dt: a rollout logs at most once a step), got {rate_hz:g}")
     record = simkit.Record(rate_hz=rate_hz) if groups is None else simkit.Record(tuple(groups), rate_hz)
     available = simkit.rollout_channel_groups(model)
     unknown = set(record.groups) - set(available)

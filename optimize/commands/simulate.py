@@ -22,7 +22,7 @@ def add_arguments(p):
     p.add_argument("--push", action="append", default=[], metavar="BODY,FX,FY,FZ,T0,DT",
                    help="a push: force (N, world) on BODY from T0 for DT seconds; repeatable")
     p.add_argument("--out", help="write the rollout to this run file (.h5) for browse/plot/replay")
-    p.add_argument("--rate", type=positive, default=100.0, help="logging rate for --out (Hz)")
+    p.add_argument("--rate", type=positive, default=100.0, help="logging rate for --out (Hz, at most 2000: once a step)")
     p.add_argument("--groups", help="channel groups to log with --out, comma-separated (default: "
                                     "body_poses,com,feedback_torques,controller,contact; also q_qd)")
     p.add_argument("--failures", default=",".join(SIMULATE_FAILURES),
