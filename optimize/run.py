@@ -169,14 +169,17 @@ def resume(path, generations: int | None = None, *, backend=None, workers=None, 
     with no committed generation (its optimizer killed in the first) starts its stored
     experiment afresh: the same seed gives the results of a run never interrupted."""
     from storage.reader import Run
+    from storage.schema import PICKLED_CHECKPOINTS, pickled_checkpoints
     from storage.writer import RunWriter
-    run = Run(path)
+    run = Run(path)                      # the whole layout checked: nothing written to a bad file
     meta = run.meta
     setup = stored_setup(meta, path, "resume (browse, plot, replay or export it)")
+    if meta["version"] <= PICKLED_CHECKPOINTS:
+        raise MusclegaitError(f"{path}: {pickled_checkpoints(meta['version'])}")
     experiment = setup.experiment
     settings = evaluator_settings(experiment.evaluator, backend, workers, address)
     if meta["committed_generations"]:
-        driver = _checkpoint(run, meta["committed_generations"])
+        driver = _checkpoint(run, setup, meta["committed_generations"])
     else:                                # killed in its first generation: start it afresh
         driver = drivers.DRIVERS[experiment.driver.kind](setup.space, experiment.driver, experiment.seed)
     if generations is not None:
@@ -189,15 +192,16 @@ def resume(path, generations: int | None = None, *, backend=None, workers=None, 
         return _run(setup, driver, writer, settings, fn, progress)
 
 
-def _checkpoint(run, committed: int):
-    """The driver stored with the last committed generation; one line when it cannot be read."""
-    data = run.checkpoint(-1)
+def _checkpoint(run, setup: Setup, committed: int):
+    """The driver in the state stored with the last committed generation (data only: see
+    optimize.drivers.state); one line when it is not a state of the experiment's driver."""
+    arrays, attrs = run.checkpoint(-1)
+    e = setup.experiment
     try:
-        return drivers.loads(data)
-    except Exception as exc:             # a damaged or edited file: pickle raises anything
+        return drivers.DRIVERS[e.driver.kind].from_state(setup.space, e.driver, e.seed, arrays, attrs)
+    except drivers.BadState as exc:
         raise MusclegaitError(f"{run.path}: the checkpoint of its last committed generation (of "
-                              f"{committed}) cannot be read ({type(exc).__name__}: {exc}); the "
-                              "file is damaged") from None
+                              f"{committed}) cannot be resumed ({exc}); the file is damaged") from None
 
 
 def _existing_out(path: Path) -> str:
@@ -294,7 +298,7 @@ def _generation(setup: Setup, driver, evaluator, writer, progress=None) -> Gener
         median=float(np.median(F)), failures=failures,
         rollouts_per_s=len(outcomes) / seconds, eta_s=_eta(driver, seconds, len(F)), lost=lost,
         survived=(len(outcomes) - sum(failures.values()), len(outcomes)) if S else None)
-    writer.write_generation(generation, records, driver.dumps(),
+    writer.write_generation(generation, records, driver.state(),
                             rerun_rollouts=sum(w.rerun for w in lost),
                             on_commit=(lambda: progress(report)) if progress else None)
     return report

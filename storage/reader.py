@@ -16,9 +16,12 @@ import numpy as np
 
 from gaits.errors import MusclegaitError
 from storage import geometry as geom
-from storage.schema import (CHANNELS, COMMITTED, GENERATIONS, GEOMETRY, ROLLOUTS, SCENARIOS,
-                            TRAJECTORY, DamagedRunFile, RolloutRecord, check_format,
-                            committed_extents)
+from storage.schema import (CHANNELS, COMMITTED, GENERATION_COLUMNS, GENERATION_COLUMNS_V1,
+                            GENERATIONS, GEOMETRY, MODEL_DIMS, PICKLED_CHECKPOINTS,
+                            ROLLOUT_COLUMNS, ROLLOUTS, SCENARIO_COLUMNS, SCENARIOS, TRAJECTORY,
+                            Checkpoint, DamagedRunFile, RolloutRecord, channels_of, check_format,
+                            committed_extents, decode_checkpoint, pickled_checkpoints,
+                            resolve_shape)
 
 JSON_ATTRS = {"software": dict, "param_names": list, "term_names": list, "groups": list,
               "channels": list, "dims": dict, "meta": dict}     # attribute -> its JSON's type
@@ -39,7 +42,7 @@ class Run:
         open (create, resume) makes the writer fail, while SWMR reads need no lock."""
         self.path = os.fspath(path)
         self.locking = locking
-        self._read(lambda f: None)                    # fail early on a bad file
+        self._read(_check_layout)                     # fail early on a bad file
 
     def __repr__(self):
         return f"Run({self.path!r})"
@@ -59,7 +62,7 @@ class Run:
             n = committed_extents(f)[GENERATIONS]
             g = {k: f[GENERATIONS][k][:n] for k in ("generation", "first_rollout", "n_rollouts",
                                                    "committed_at")}
-            sizes = [len(c) for c in f[GENERATIONS]["checkpoint"][:n]]
+            sizes = _checkpoint_sizes(f, n)
             rerun = (f[GENERATIONS]["rerun_rollouts"][:n] if "rerun_rollouts" in f[GENERATIONS]
                      else np.zeros(n, np.int64))     # written before the column existed
             return n, g, sizes, rerun, _rollouts(f)
@@ -156,21 +159,31 @@ class Run:
             raise MusclegaitError(f"{self.path}: no rollout with a finite fitness yet")
         return int(r["id"][best])
 
-    def checkpoint(self, generation: int = -1) -> bytes:
+    def checkpoint(self, generation: int = -1) -> Checkpoint:
         """The optimizer state stored with a generation (by number; negative counts from the
-        last committed generation)."""
+        last committed generation): its driver's arrays and attributes. Files of format 1,
+        whose checkpoints are pickles, are refused (storage.schema.PICKLED_CHECKPOINTS)."""
         def read(f):
+            version = check_format(f.attrs, self.path)
+            if version <= PICKLED_CHECKPOINTS:
+                raise MusclegaitError(f"{self.path}: {pickled_checkpoints(version)}")
             n = committed_extents(f)[GENERATIONS]
             gens = f[GENERATIONS]["generation"][:n]
             rows = np.flatnonzero(gens == generation) if generation >= 0 else (
                 [n + generation] if n + generation >= 0 else [])
             if len(rows) == 0:
                 raise MusclegaitError(f"{self.path}: no committed generation {generation}")
-            return gens, rows, bytes(f[GENERATIONS]["checkpoint"][rows[0]])
-        gens, rows, data = self._read(read)
-        if not data:
-            raise MusclegaitError(f"{self.path}: generation {int(gens[rows[0]])} has no checkpoint")
-        return data
+            g = f[GENERATIONS]
+            return int(gens[rows[0]]), *(g[k][rows[0]] for k in ("state", "state_float", "state_int"))
+        number, text, floats, ints = self._read(read)
+        text = _text(text)
+        if not text:
+            raise MusclegaitError(f"{self.path}: generation {number} has no checkpoint")
+        try:
+            return decode_checkpoint(text, np.asarray(floats), np.asarray(ints))
+        except ValueError as exc:
+            raise DamagedRunFile(f"{self.path}: damaged run file (the checkpoint of generation "
+                                 f"{number}: {exc})") from None
 
     def geometry(self) -> dict:
         """The stored model geometry (see storage.geometry)."""
@@ -285,9 +298,86 @@ def _meta(f) -> dict:
     except (KeyError, TypeError, ValueError) as exc:
         raise DamagedRunFile(f"{path}: damaged run file (attribute seed or rate_hz: "
                              f"{_reason(exc)})") from None
+    if not (set(m["dims"]) == set(MODEL_DIMS) and all(
+            isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in m["dims"].values())):
+        raise DamagedRunFile(f"{path}: damaged run file (attribute 'dims' is not a count of "
+                             f"each of {', '.join(MODEL_DIMS)})")
     ext = committed_extents(f)
     m["committed_generations"], m["n_rollouts"] = ext[GENERATIONS], ext[ROLLOUTS]
     return m
+
+
+def _check_layout(f) -> None:
+    """Every dataset the schema names for this file, with its dtype, per-row shape and (at
+    least) its committed rows, and a geometry that agrees with the file's dims: a
+    DamagedRunFile naming the first that is not."""
+    m, path = _meta(f), f.filename
+    try:
+        channels = channels_of(m["groups"])
+    except MusclegaitError as exc:
+        raise DamagedRunFile(f"{path}: damaged run file ({exc})") from None
+    if m["channels"] != [c.name for c in channels]:
+        raise DamagedRunFile(f"{path}: damaged run file (attribute 'channels' is not the "
+                             "channels of its groups)")
+    ext = committed_extents(f)
+    sizes = {"D": len(m["param_names"]), "K": len(m["term_names"])}
+    rollouts = {**ROLLOUT_COLUMNS, **(SCENARIO_COLUMNS if SCENARIOS in f else {})}
+    v1 = m["version"] <= PICKLED_CHECKPOINTS
+    generations = GENERATION_COLUMNS_V1 if v1 else GENERATION_COLUMNS
+    expected = [(ROLLOUTS, n, dt, tuple(sizes[d] for d in shape))
+                for n, (dt, shape) in rollouts.items()]
+    expected += [(GENERATIONS, n, dt, shape) for n, (dt, shape) in generations.items()
+                 if not (v1 and n == "rerun_rollouts" and n not in f[GENERATIONS])]
+    expected += [(TRAJECTORY, c.name, c.dtype, resolve_shape(c.shape, m["dims"]))
+                 for c in channels]
+    for group, name, dtype, shape in expected:
+        ds, where = f.get(f"{group}/{name}"), f"{group}/{name}"
+        problem = (
+            "missing" if not isinstance(ds, h5py.Dataset) else
+            f"holds {_dtype_words(ds.dtype)}, not {_dtype_words(dtype)}"
+            if not _dtype_is(ds.dtype, dtype) else
+            f"has shape {ds.shape}, not (rows, {', '.join(map(str, shape))})".replace(", )", ")")
+            if ds.ndim != 1 + len(shape) or ds.shape[1:] != shape else
+            f"has {len(ds)} rows, {ext[group]} committed" if len(ds) < ext[group] else "")
+        if problem:
+            raise DamagedRunFile(f"{path}: damaged run file ({where} {problem})")
+    try:
+        g = geom.check(geom.read(f[GEOMETRY]))
+    except (MusclegaitError, KeyError, TypeError, ValueError, OSError) as exc:
+        raise DamagedRunFile(f"{path}: damaged run file (its geometry: {_reason(exc)})") from None
+    if geom.dims(g) != m["dims"]:
+        raise DamagedRunFile(f"{path}: damaged run file (attribute 'dims' {m['dims']} does not "
+                             f"match its geometry's {geom.dims(g)})")
+
+
+def _dtype_is(dt, name: str) -> bool:
+    vlen = h5py.check_vlen_dtype(dt)
+    if name == "str":
+        return h5py.check_string_dtype(dt) is not None
+    if name.endswith("[]") or name == "bytes":
+        want = np.dtype("u1" if name == "bytes" else name[:-2])
+        return vlen is not None and vlen is not str and np.dtype(vlen) == want
+    return vlen is None and dt == np.dtype(name)
+
+
+def _dtype_words(dt) -> str:
+    """A dtype (or a schema dtype name) in words: "int64", "strings", "variable-length float64"."""
+    if isinstance(dt, str):
+        return ("strings" if dt == "str" else "variable-length uint8" if dt == "bytes" else
+                f"variable-length {np.dtype(dt[:-2])}" if dt.endswith("[]") else str(np.dtype(dt)))
+    if h5py.check_string_dtype(dt) is not None:
+        return "strings"
+    vlen = h5py.check_vlen_dtype(dt)
+    return f"variable-length {np.dtype(vlen)}" if vlen is not None else str(dt)
+
+
+def _checkpoint_sizes(f, n: int) -> list[int]:
+    """The bytes of each of the first n generations' checkpoints."""
+    g = f[GENERATIONS]
+    if "checkpoint" in g and "state" not in g:         # format 1: pickles
+        return [len(c) for c in g["checkpoint"][:n]]
+    return [len(_text(t).encode()) + 8 * (len(a) + len(b))
+            for t, a, b in zip(g["state"][:n], g["state_float"][:n], g["state_int"][:n])]
 
 
 def _json(text, what: str, path: str = ""):

@@ -6,7 +6,8 @@ One file per optimization run (written by `storage.writer.RunWriter`, read by `s
               param_names, term_names, groups, channels, rate_hz, dims (JSON), meta (JSON)
     /committed_generations   () int64: generations fully written; written last, readers trust it
     /geometry/...            the model's display geometry (`storage.geometry`), no simulator needed
-    /generations/<column>    one row per generation (GENERATION_COLUMNS), checkpoint bytes included
+    /generations/<column>    one row per generation (GENERATION_COLUMNS), the driver's checkpoint
+                             included (CHECKPOINT_COLUMNS: data, never code)
     /rollouts/<column>       one row per rollout (ROLLOUT_COLUMNS); traj_start/traj_length index
     /trajectory/<channel>    (rows, *per-step shape): all rollouts' samples concatenated in time
     /scenarios/name, /scenarios/conditions (JSON)    only in a run with scenarios: one row per
@@ -18,8 +19,10 @@ velocities, nm muscles) resolved from the geometry, and fixed dims `xyz` 3, `wxy
 """
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -29,7 +32,11 @@ from simkit import channels
 from simkit.rollout import RolloutBase
 
 FORMAT = "musclegait-run"
-VERSION = 1
+# 2: checkpoints as data (CHECKPOINT_COLUMNS). Files of version 1 hold them as pickles in a
+# `checkpoint` column (vlen bytes): they read as before, but are never resumed or appended to
+# (unpickling a file's bytes can run any code).
+VERSION = 2
+PICKLED_CHECKPOINTS = 1             # the last version whose checkpoints are pickles
 
 COMMITTED = "committed_generations"
 GEOMETRY = "geometry"
@@ -107,14 +114,23 @@ ROLLOUT_COLUMNS = {
 # per scenario; `fitness` is the candidate's aggregated fitness, what the driver ranked, on each
 # of its rollouts, and `rollout_fitness` the rollout's own under its scenario.
 SCENARIO_COLUMNS = {"candidate": ("i8", ()), "scenario": ("i4", ()), "rollout_fitness": ("f8", ())}
+# The optimizer's checkpoint of a generation (its driver's `state()`: named arrays and JSON
+# attributes), one row per generation: `state` is JSON {"attrs": {...}, "arrays": [[name,
+# dtype, shape], ...]}, the arrays' values in order, flattened, in `state_float` (float64
+# arrays) and `state_int` (CHECKPOINT_INT_DTYPES, as int64). Nothing in it is code.
+CHECKPOINT_COLUMNS = {"state": ("str", ()), "state_float": ("f8[]", ()), "state_int": ("i8[]", ())}
+CHECKPOINT_INT_DTYPES = ("int64", "int32", "uint32", "bool")
 # Per-generation table; a generation's trajectory rows start on a chunk boundary;
-# rerun_rollouts: how many of its rollouts were run again because a worker died (files written
-# before it existed read as 0).
+# rerun_rollouts: how many of its rollouts were run again because a worker died (files of
+# version 1 written before it existed read as 0).
 GENERATION_COLUMNS = {
     "generation": ("i8", ()), "first_rollout": ("i8", ()), "n_rollouts": ("i8", ()),
     "traj_start": ("i8", ()), "traj_rows": ("i8", ()), "committed_at": ("f8", ()),
-    "checkpoint": ("bytes", ()), "rerun_rollouts": ("i8", ()),
+    **CHECKPOINT_COLUMNS, "rerun_rollouts": ("i8", ()),
 }
+# Version 1's: the checkpoint a pickle (rerun_rollouts may be missing).
+GENERATION_COLUMNS_V1 = {**{k: v for k, v in GENERATION_COLUMNS.items()
+                            if k not in CHECKPOINT_COLUMNS}, "checkpoint": ("bytes", ())}
 
 
 @dataclass(kw_only=True)
@@ -162,6 +178,73 @@ def dim_labels(dim: str, geometry: dict) -> list[str]:
     if names:
         return list(geometry[names])
     return [f"{dim[1]}{i}" for i in range(int(geometry[dim]))]    # nq -> q0.., nv -> v0..
+
+
+class Checkpoint(NamedTuple):
+    """A driver's state as a run file holds it: {name: ndarray} and a JSON-able dict."""
+    arrays: dict
+    attrs: dict
+
+
+def encode_checkpoint(checkpoint) -> tuple[str, np.ndarray, np.ndarray]:
+    """(state JSON, float64 values, int64 values) of an (arrays, attrs) pair, as stored in
+    CHECKPOINT_COLUMNS; MusclegaitError for what they cannot hold."""
+    arrays, attrs = checkpoint
+    table, floats, ints = [], [], []
+    for name, a in arrays.items():
+        a = np.asarray(a)
+        if a.dtype.name == "float64":
+            floats.append(a.ravel())
+        elif a.dtype.name in CHECKPOINT_INT_DTYPES:
+            ints.append(a.ravel().astype(np.int64))
+        else:
+            raise MusclegaitError(f"checkpoint array {name!r}: dtype {a.dtype} (a run file "
+                                  f"holds float64 and {', '.join(CHECKPOINT_INT_DTYPES)})")
+        table.append([str(name), a.dtype.name, list(a.shape)])
+    try:
+        text = json.dumps({"attrs": attrs, "arrays": table})
+    except (TypeError, ValueError) as exc:
+        raise MusclegaitError(f"checkpoint attributes are not JSON: {exc}") from None
+    join = lambda parts, dt: np.concatenate(parts) if parts else np.zeros(0, dt)  # noqa: E731
+    return text, join(floats, np.float64), join(ints, np.int64)
+
+
+def decode_checkpoint(text: str, floats: np.ndarray, ints: np.ndarray) -> Checkpoint:
+    """The Checkpoint that encode_checkpoint stored; ValueError saying what is wrong."""
+    try:
+        state = json.loads(text)
+    except (TypeError, ValueError):
+        raise ValueError("its state is not valid JSON") from None
+    if not (isinstance(state, dict) and isinstance(state.get("attrs"), dict)
+            and isinstance(state.get("arrays"), list)):
+        raise ValueError("its state is not a JSON object with attrs and arrays")
+    arrays, at = {}, {"f": 0, "i": 0}
+    for entry in state["arrays"]:
+        if not (isinstance(entry, list) and len(entry) == 3 and isinstance(entry[0], str)
+                and entry[1] in ("float64", *CHECKPOINT_INT_DTYPES) and isinstance(entry[2], list)
+                and all(_is_integer(n) and n >= 0 for n in entry[2])):
+            raise ValueError(f"array entry {shown(entry)!r} is not [name, dtype, shape]")
+        name, dtype, shape = entry
+        size = math.prod(shape)
+        kind, source = ("f", floats) if dtype == "float64" else ("i", ints)
+        if at[kind] + size > len(source):
+            raise ValueError(f"array {name!r} {tuple(shape)} runs past the stored values")
+        values = source[at[kind]:at[kind] + size]
+        at[kind] += size
+        if dtype != "float64" and np.any(values != values.astype(dtype).astype(np.int64)):
+            raise ValueError(f"array {name!r}: values outside {dtype}")
+        arrays[name] = values.astype(dtype).reshape(shape)
+    if at["f"] != len(floats) or at["i"] != len(ints):
+        raise ValueError("more values stored than its arrays hold")
+    return Checkpoint(arrays, state["attrs"])
+
+
+def pickled_checkpoints(version: int) -> str:
+    """Why a run file of format `version` (<= PICKLED_CHECKPOINTS) is never resumed, in words."""
+    return (f"written in run-file format {version}, whose optimizer checkpoints are pickles "
+            "(which can run any code when loaded): it cannot be resumed or appended to; "
+            "browse, show, plot, replay and export read it, and `musclegait optimize` runs its "
+            "experiment again")
 
 
 class DamagedRunFile(MusclegaitError):

@@ -127,6 +127,6 @@ def write_run(path, *, generations: int = 2, per_generation: int = 3, groups=Non
         for g in range(generations):
             recs = records(g, per_generation, geometry, groups, rate_hz, n_params=2,
                            term_names=term_names, first_id=g * per_generation, seconds=seconds)
-            w.write_generation(g, recs, checkpoint=f"state {g}".encode())
+            w.write_generation(g, recs, checkpoint=({"x": np.full(2, float(g))}, {"generation": g}))
             out += recs
     return out

@@ -40,9 +40,10 @@ import numpy as np
 from gaits.errors import MusclegaitError
 from storage import geometry as geom
 from storage.schema import (COMMITTED, COMPRESSION, FORMAT, GENERATION_COLUMNS, GENERATIONS,
-                            GEOMETRY, MUSCLE_GROUPS, ROLLOUT_COLUMNS, ROLLOUTS, SCENARIO_COLUMNS,
-                            SCENARIOS, TABLE_CHUNK_ROWS, TRAJ_CHUNK_ROWS, TRAJECTORY, VERSION,
-                            RolloutRecord, channels_of, committed_extents, resolve_shape)
+                            GEOMETRY, MUSCLE_GROUPS, PICKLED_CHECKPOINTS, ROLLOUT_COLUMNS, ROLLOUTS,
+                            SCENARIO_COLUMNS, SCENARIOS, TABLE_CHUNK_ROWS, TRAJ_CHUNK_ROWS,
+                            TRAJECTORY, VERSION, RolloutRecord, channels_of, committed_extents,
+                            encode_checkpoint, pickled_checkpoints, resolve_shape)
 
 COPY_ROWS = 1 << 16                 # rows per block when rebuilding a file
 _BROKEN: list = []                  # h5py files a failed write left open (see RunWriter.close)
@@ -101,7 +102,6 @@ class RunWriter:
         self._last = int(gens[self._generations - 1]) if self._generations else None
         self._ids = set(f[ROLLOUTS]["id"][: self._rows].tolist())
         self.n_scenarios = len(f[SCENARIOS]["name"]) if SCENARIOS in f else 0
-        _add_missing_columns(f[GENERATIONS], self._generations)
         f.swmr_mode = True
 
     @classmethod
@@ -207,6 +207,8 @@ class RunWriter:
         writer (whose uncommitted tail is dropped)."""
         from storage.reader import Run
         meta = Run(path).meta                         # clear errors for bad files
+        if meta["version"] <= PICKLED_CHECKPOINTS:
+            raise MusclegaitError(f"{path}: {pickled_checkpoints(meta['version'])}")
         if meta["version"] != VERSION:
             raise MusclegaitError(f"{path}: format version {meta['version']} cannot be "
                                   f"appended to by this musclegait (version {VERSION})")
@@ -242,9 +244,10 @@ class RunWriter:
         self.wait()
         return self._last
 
-    def write_generation(self, generation: int, records, checkpoint: bytes | None = None, *,
+    def write_generation(self, generation: int, records, checkpoint=None, *,
                          rerun_rollouts: int = 0, on_commit=None) -> None:
-        """Append one whole generation (its RolloutRecords) and the optimizer's checkpoint, then
+        """Append one whole generation (its RolloutRecords) and the optimizer's checkpoint
+        ((arrays, attrs): its driver's `state()`, see storage.schema.CHECKPOINT_COLUMNS), then
         commit it: rows, trajectories and checkpoint, a flush, then committed_generations, a
         flush. rerun_rollouts: how many were re-run after a worker died. Everything is
         validated and copied first, and its size checked against the disk's free space
@@ -344,7 +347,10 @@ class RunWriter:
         gen_row = {k: np.array([v]) for k, v in {
             "generation": generation, "first_rollout": self._rows, "n_rollouts": n,
             "traj_start": start, "traj_rows": total, "committed_at": time.time()}.items()}
-        gen_row["checkpoint"] = _objects([np.frombuffer(bytes(checkpoint or b""), np.uint8)])
+        text, floats, ints = encode_checkpoint(checkpoint) if checkpoint is not None else (
+            "", np.zeros(0), np.zeros(0, np.int64))
+        gen_row.update(state=_objects([text]), state_float=_objects([floats]),
+                       state_int=_objects([ints]))
         traj = {c.name: np.concatenate([t[c.name] for t in trajs if t]).astype(c.dtype)
                 for c in self.channels} if total else {}
         return {"generation": generation, "ids": ids, "cols": cols, "gen_row": gen_row,
@@ -439,17 +445,11 @@ def _software() -> dict:
 def _table(group, name, dtype, rowshape, chunk_rows, **filters):
     """An empty dataset extendable along axis 0: (0, *rowshape). (A zero-sized row dim is made
     unlimited, since HDF5 chunks must be positive and within the maximum shape.)"""
-    dt = {"str": h5py.string_dtype(), "bytes": h5py.vlen_dtype(np.uint8)}.get(dtype, dtype)
+    dt = {"str": h5py.string_dtype(), "bytes": h5py.vlen_dtype(np.uint8),
+          "f8[]": h5py.vlen_dtype(np.float64), "i8[]": h5py.vlen_dtype(np.int64)}.get(dtype, dtype)
     return group.create_dataset(name, shape=(0, *rowshape),
                                 maxshape=(None, *(n or None for n in rowshape)), dtype=dt,
                                 chunks=(chunk_rows, *(max(n, 1) for n in rowshape)), **filters)
-
-
-def _add_missing_columns(group, n: int) -> None:
-    """Generation columns added to the format since a file was written, as n zero rows."""
-    for name, (dt, shape) in GENERATION_COLUMNS.items():
-        if name not in group:
-            _table(group, name, dt, shape, TABLE_CHUNK_ROWS).resize(n, axis=0)
 
 
 def _append(group, at: int, columns: dict) -> None:
@@ -457,9 +457,10 @@ def _append(group, at: int, columns: dict) -> None:
     for name, values in columns.items():
         ds = group[name]
         ds.resize(at + len(values), axis=0)
-        if h5py.check_vlen_dtype(ds.dtype) in (None, str):
+        vlen = h5py.check_vlen_dtype(ds.dtype)       # (a dtype: `in (None, str)` is True for f8)
+        if vlen is None or vlen is str:
             ds[at:] = values
-        else:                                         # vlen bytes: one row at a time
+        else:                                         # vlen arrays: one row at a time
             for i, v in enumerate(values):
                 ds[at + i] = v
 
@@ -630,7 +631,8 @@ def _batch_bytes(b: dict) -> int:
         return 16 * int(np.prod(a.shape[1:])) if a.dtype == object else a.nbytes // max(len(a), 1)
 
     def heap_bytes(a):
-        return sum(len(x) if isinstance(x, (bytes, str, np.ndarray)) else 8
+        return sum(x.nbytes if isinstance(x, np.ndarray) else len(x) if isinstance(x, bytes)
+                   else len(x.encode()) if isinstance(x, str) else 8
                    for x in a.flat) + 16 * a.size if a.dtype == object else 0
     rows = -(-b["total"] // TRAJ_CHUNK_ROWS) * TRAJ_CHUNK_ROWS
     traj = sum(row_bytes(v) * rows for v in b["traj"].values())

@@ -273,7 +273,10 @@ def _committed(value):
 
 
 def _checkpoint(f):
-    f["generations/checkpoint"][1] = np.frombuffer(b"not a pickle", np.uint8)
+    """An edited checkpoint that is still a JSON checkpoint: a counter made text."""
+    state = json.loads(f["generations/state"][1])
+    state["attrs"]["fields"]["es.countiter"] = "five"
+    f["generations/state"][1] = json.dumps(state)
 
 
 TAMPERED = {
@@ -323,7 +326,8 @@ def test_a_corrupt_checkpoint_is_one_line_on_resume_and_the_rest_still_reads(tmp
     before = path.read_bytes()
     assert main(["resume", str(path), "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "the checkpoint of its last committed generation (of 2) cannot be read" in err
+    assert err.count("\n") == 1 and ("the checkpoint of its last committed generation (of 2) "
+                                     "cannot be resumed (field es.countiter: str") in err
     assert path.read_bytes() == before
     for args in (["browse", str(path)], ["show", str(path)]):
         assert main(args) == 0

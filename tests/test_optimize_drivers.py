@@ -1,9 +1,9 @@
 """Drivers: CMA-ES equals plain pycma, private RNGs, restarts, random search grid, stop rules,
-checkpoints that resume bit-identically (every driver of the registry)."""
-import io
+checkpoints as data that resume bit-identically (every driver of the registry)."""
+import json
 import math
 import os
-import pickle
+import re
 import subprocess
 import sys
 
@@ -11,13 +11,14 @@ import cma
 import numpy as np
 import pytest
 
-from optimize.drivers import DRIVERS, loads
+from optimize.drivers import DRIVERS, BadState
 from optimize.experiment import DriverSettings, StopRules
 from optimize.params import Param, ParamSpace
 
 
-def space(dim=4, precision=0.0):
-    return ParamSpace([Param(f"p{i}", -5.0, 5.0, 1.0 + 0.5 * i, 2.0 + i, precision, ()) for i in range(dim)])
+def space(dim=4, precision=0.0, bound=5.0):
+    return ParamSpace([Param(f"p{i}", -bound, bound, 1.0 + 0.5 * i, 2.0 + i, precision, ())
+                       for i in range(dim)])
 
 
 def rastrigin(X):
@@ -98,6 +99,13 @@ CHECKPOINT_CASES = [("cma", {}), ("random", {}), ("cma", {"restarts": 3, "strate
                     ("cma", {"restarts": 3, "strategy": "bipop"})]
 
 
+def through_a_file(driver, kind, extra, seed=7, where=None):
+    """The driver as `resume` gets it back: its state() with the attributes through JSON text."""
+    arrays, attrs = driver.state()
+    return DRIVERS[kind].from_state(where or space(), settings(kind, **extra), seed, arrays,
+                                    json.loads(json.dumps(attrs)))
+
+
 @pytest.mark.parametrize("kind, extra", CHECKPOINT_CASES, ids=["cma", "random", "ipop", "bipop"])
 def test_checkpoint_resumes_bit_identically(kind, extra):
     n = 260 if extra else 20                           # restarts happen after ~190 generations
@@ -105,7 +113,7 @@ def test_checkpoint_resumes_bit_identically(kind, extra):
     full = generations(straight, n)
     first = DRIVERS[kind](space(), settings(kind, **extra), seed=7)
     part = generations(first, n // 2)
-    resumed = loads(first.dumps())
+    resumed = through_a_file(first, kind, extra)
     part += generations(resumed, n - n // 2)
     assert all(np.array_equal(p, q) for p, q in zip(full, part))
     assert resumed.best_f == straight.best_f and np.array_equal(resumed.best_x, straight.best_x)
@@ -113,30 +121,144 @@ def test_checkpoint_resumes_bit_identically(kind, extra):
         assert straight.restarts_left < 3 and len({len(X) for X in full}) > 1   # population grew
 
 
-def without_wall_clock_timers(checkpoint: bytes) -> bytes:
-    """The checkpoint re-pickled with pycma's wall-clock timers (ElapsedWCTime: when the ES
-    was made, the time spent in it) replaced by one constant."""
-    from cma.utilities.utils import ElapsedWCTime
+def es_data(es) -> dict:
+    """Every data field reachable from a pycma ES ({path: value}; arrays as (dtype, shape,
+    bytes), the RandomState as its state), and which paths are one object, leaving out pycma's
+    wall-clock timers, its logger, its options (made from the driver's settings) and fields
+    nothing reads back (`_tell2_args`, a record of tell's arguments; `sigma_vec._parameters`, a
+    cache of values computed from options; `_stall_sigma_change_on_divergence_events`, "for
+    the record only")."""
+    out, first_path = {}, {}
 
-    class Pickler(pickle.Pickler):
-        def reducer_override(self, obj):
-            return (str, ("wall-clock timer",)) if isinstance(obj, ElapsedWCTime) else NotImplemented
-    out = io.BytesIO()
-    Pickler(out).dump(pickle.loads(checkpoint))
-    return out.getvalue()
+    def walk(o, path):
+        if any(skip in path for skip in ("timer", "logger", "_tell2_args", "sigma_vec._parameters",
+                                         "_stall_sigma_change_on_divergence_events", "inputargs",
+                                         ".es", ".opts", "_es_opts", "params['options']")):
+            return
+        if isinstance(o, range):
+            out[path] = ("range", o.start, o.stop, o.step)
+            return
+        if isinstance(o, (bool, int, float, str, type(None), np.generic)):
+            out[path] = (type(o).__name__ if not isinstance(o, float) else "float", o)
+            return
+        if id(o) in first_path:
+            out[path] = ("same object as", first_path[id(o)])
+            return
+        first_path[id(o)] = path
+        if isinstance(o, np.ndarray):
+            out[path] = (o.dtype.str, o.shape, o.tobytes())
+        elif isinstance(o, (list, tuple, dict)):
+            items = o.items() if isinstance(o, dict) else enumerate(o)
+            out[path] = (type(o).__name__, len(o))
+            for k, x in items:
+                walk(x, f"{path}[{k!r}]")
+            for k, x in getattr(o, "__dict__", {}).items():
+                walk(x, f"{path}.{k}")
+        elif isinstance(o, np.random.RandomState):
+            state = o.get_state()
+            out[path] = (state[1].tobytes(), *state[2:])
+        elif type(o).__name__ == "method":
+            walk(o.__self__, f"{path}.__self__")
+        elif hasattr(o, "__dict__") and not callable(o) or type(o).__module__.startswith("cma"):
+            out[path] = type(o).__qualname__
+            for k, x in vars(o).items():
+                walk(x, f"{path}.{k}")
+    walk(es, "es")
+    return out
+
+
+def corner(X):
+    """Its optimum outside the box: the mean runs into the bounds."""
+    return np.sum((np.asarray(X) - 9.0) ** 2, axis=1)
+
+
+def plateau(X):
+    """Coarse steps: whole populations of equal fitness (pycma's flat-fitness handling)."""
+    return np.round(np.sum(np.asarray(X) ** 2, axis=1), 0)
+
+
+@pytest.mark.parametrize("dim, popsize", [(4, 6), (10, 6), (5, 4)])
+@pytest.mark.parametrize("f", [rastrigin, corner, plateau])
+@pytest.mark.parametrize("at", [1, 7, 60])
+def test_a_resumed_es_holds_every_field_of_the_uninterrupted_one(f, at, dim, popsize):
+    """Not only the asks: every data field of pycma's ES (covariance, paths, histories the
+    termination criteria read, counters, the RandomState) equals the uninterrupted ES's, right
+    after resuming and 40 generations on (or up to pycma's stop: the plateau's flat fitness ends
+    it after 17), and so does which fields are one object. (In 10-D pycma's recombination
+    weights change in the last bit at each tell; under 6 it mirrors the worst samples.)"""
+    def run(driver, n):
+        for _ in range(n):
+            if driver.stop():
+                break
+            X = driver.ask()
+            driver.tell(X, f(X))
+    where = space(dim, bound=10.0)
+    straight = DRIVERS["cma"](where, settings("cma", popsize), seed=3)
+    run(straight, at)
+    resumed = through_a_file(straight, "cma", {"popsize": popsize}, seed=3, where=where)
+    assert es_data(resumed.es) == es_data(straight.es)
+    run(straight, 40), run(resumed, 40)
+    assert es_data(resumed.es) == es_data(straight.es)
+    assert resumed.generation == straight.generation >= min(at, 17) and resumed.stop() == straight.stop()
 
 
 @pytest.mark.parametrize("kind", ["cma", "random"])
-def test_identical_runs_checkpoint_the_same_state_but_pycma_s_wall_clock(kind):
-    """Two identical runs store different CMA-ES checkpoint bytes only through pycma's timers,
-    which change no result (they serve its `timeout` option, unused, and its display)."""
+def test_identical_runs_store_identical_states(kind):
+    """Two identical runs store the same checkpoint, array for array (pycma's wall-clock timers,
+    which no result reads, are not part of it)."""
     a, b = (DRIVERS[kind](space(), settings(kind), seed=7) for _ in range(2))
     for _ in range(5):
         generations(a, 1), generations(b, 1)
-        A, B = a.dumps(), b.dumps()
-        assert without_wall_clock_timers(A) == without_wall_clock_timers(B)
-        assert (A == B) == (kind == "random")            # the timers do differ
-    assert np.array_equal(loads(A).ask(), loads(B).ask())
+        (arrays_a, attrs_a), (arrays_b, attrs_b) = a.state(), b.state()
+        assert json.dumps(attrs_a) == json.dumps(attrs_b) and arrays_a.keys() == arrays_b.keys()
+        assert all(np.array_equal(arrays_a[k], arrays_b[k]) and arrays_a[k].dtype == arrays_b[k].dtype
+                   for k in arrays_a)
+    assert np.array_equal(through_a_file(a, kind, {}).ask(), through_a_file(b, kind, {}).ask())
+
+
+def test_a_checkpoint_holds_only_data():
+    """Arrays of numbers and JSON: the RNG states as integers, no object of any class."""
+    driver = DRIVERS["cma"](space(), settings("cma", restarts=1), seed=7)
+    generations(driver, 3)
+    arrays, attrs = driver.state()
+    assert all(isinstance(a, np.ndarray) and a.dtype.kind in "fiub" for a in arrays.values())
+    assert json.loads(json.dumps(attrs, allow_nan=True)) == attrs
+    assert arrays["es.rng.key"].dtype == np.uint32 and arrays["es.rng.key"].shape == (624,)
+    assert isinstance(attrs["fields"]["rng"]["state"]["state"], int)          # PCG64's 128 bits
+    for name in ("es.mean", "es.sigma", "es.C", "es.B", "es.D", "es.pc", "es.adapt_sigma.ps"):
+        assert arrays[name].dtype == np.float64
+    assert attrs["fields"]["es.countiter"] == 3 and attrs["aliases"]["es.sm.C"] == "es.C"
+
+
+BAD_STATES = {
+    "other driver": (lambda arrays, attrs: attrs.update(driver="random"), "driver 'random'"),
+    "mean too short": (lambda arrays, attrs: arrays.update({"es.mean": np.zeros(3)}),
+                       "field es.mean: float64 array of shape (3,)"),
+    "text for a number": (lambda arrays, attrs: attrs["fields"].update({"es.countiter": "5"}),
+                          "field es.countiter: str, expected a number"),
+    "no generation count": (lambda arrays, attrs: attrs["fields"].pop("generation"),
+                            "no field generation"),
+    "rng key cut": (lambda arrays, attrs: arrays.update({"es.rng.key": arrays["es.rng.key"][:9]}),
+                    "field es.rng.key: uint32 array of shape (9,)"),
+    "kind of no array": (lambda arrays, attrs: attrs["kinds"].update(ghost="array"),
+                         "kinds"),
+    "alias to nothing": (lambda arrays, attrs: attrs["aliases"].update({"es.B": "nothing"}),
+                         "alias of 'nothing'"),
+    "pycma chokes": (lambda arrays, attrs: attrs["kinds"].update({"es.fit.hist": "array"}),
+                     "pycma cannot continue from it (AttributeError"),      # a list, not an array
+}
+
+
+@pytest.mark.parametrize("case", BAD_STATES)
+def test_a_state_that_no_driver_wrote_is_a_bad_state(case):
+    driver = DRIVERS["cma"](space(), settings("cma"), seed=7)
+    generations(driver, 5)
+    arrays, attrs = driver.state()
+    attrs = json.loads(json.dumps(attrs))
+    edit, message = BAD_STATES[case]
+    edit(arrays, attrs)
+    with pytest.raises(BadState, match=re.escape(message)):
+        DRIVERS["cma"].from_state(space(), settings("cma"), 7, arrays, attrs)
 
 
 def test_ipop_and_bipop_restart_after_convergence():
@@ -184,7 +306,8 @@ def test_tell_rejects_non_finite_fitness():
 
 
 def test_loading_a_checkpoint_of_other_library_versions_warns():
-    state = pickle.loads(DRIVERS["random"](space(), settings("random"), seed=0).dumps())
-    state["versions"]["cma"] = "0.0.1"
+    driver = DRIVERS["random"](space(), settings("random"), seed=0)
+    arrays, attrs = driver.state()
+    attrs["versions"]["cma"] = "0.0.1"
     with pytest.warns(UserWarning, match="cma 0.0.1 ->"):
-        loads(pickle.dumps(state))
+        DRIVERS["random"].from_state(space(), settings("random"), 0, arrays, attrs)

@@ -125,17 +125,19 @@ def test_a_run_logs_every_rollout_with_its_checkpoint(tmp_path):
     assert np.isfinite(rows["fitness"]).all() and {"com_drop", "diverged"} <= set(rows["failure"])
     assert summary.best_fitness == rows["fitness"].min()
     assert [r.generation for r in reports] == [0, 1, 2, 3] and reports[-1].evaluations == 24
-    assert all(len(run.checkpoint(g)) > 1000 for g in range(4))
+    assert [run.checkpoint(g).attrs["fields"]["generation"] for g in range(4)] == [1, 2, 3, 4]
+    assert all(run.checkpoint(g).arrays["es.C"].shape == (10, 10) for g in range(4))
     assert gens["n_rollouts"].tolist() == [6] * 4
 
 
 def test_two_identical_runs_store_the_same_checkpoint_state(tmp_path):
-    from test_optimize_drivers import without_wall_clock_timers
     for name in ("a.h5", "b.h5"):
         optimize(experiment(), tmp_path / name, fn=cheap_rollouts)
     a, b = Run(tmp_path / "a.h5"), Run(tmp_path / "b.h5")
-    for g in range(4):                     # the bytes differ only by pycma's wall-clock timers
-        assert without_wall_clock_timers(a.checkpoint(g)) == without_wall_clock_timers(b.checkpoint(g))
+    for g in range(4):
+        (arrays_a, attrs_a), (arrays_b, attrs_b) = a.checkpoint(g), b.checkpoint(g)
+        assert attrs_a == attrs_b and arrays_a.keys() == arrays_b.keys()
+        assert all(arrays_a[k].tobytes() == arrays_b[k].tobytes() for k in arrays_a)
 
 
 @pytest.mark.parametrize("kind", ["cma", "random"])

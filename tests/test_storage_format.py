@@ -91,7 +91,9 @@ def test_file_describes_itself(tmp_path):
     assert len(run.rollouts(generation=1)) == 4
     assert set(run.rollouts(failure="com_drop")["index"]) == {2}
     assert run.rollout(2).trajectory["time"].shape == (50,)     # failed half-way: shorter
-    assert run.checkpoint() == b"state 2" and run.checkpoint(0) == b"state 0"
+    (arrays, attrs), first = run.checkpoint(), run.checkpoint(0)
+    assert attrs == {"generation": 2} and arrays["x"].tolist() == [2.0, 2.0]
+    assert first.attrs == {"generation": 0} and arrays["x"].dtype == np.float64
 
 
 def test_geometry_of_a_hand_made_biped(tmp_path):
@@ -142,6 +144,21 @@ def test_append_after_a_clean_close(tmp_path):
         run.checkpoint()
 
 
+def as_format_1(path, checkpoints) -> None:
+    """Make a run file one of format 1, as musclegait wrote before checkpoints were data: its
+    generations' checkpoints are the bytes `checkpoints` (pickles, then) in a `checkpoint`
+    column of variable-length bytes."""
+    with h5py.File(path, "a") as f:
+        f.attrs["version"] = 1
+        g = f["generations"]
+        for name in ("state", "state_float", "state_int"):
+            del g[name]
+        column = g.create_dataset("checkpoint", shape=(len(checkpoints),), maxshape=(None,),
+                                  chunks=(256,), dtype=h5py.vlen_dtype(np.uint8))
+        for i, data in enumerate(checkpoints):
+            column[i] = np.frombuffer(data, np.uint8)
+
+
 def test_rollouts_re_run_after_a_lost_worker_are_counted_per_generation(tmp_path):
     p = tmp_path / "r.h5"
     synthetic.write_run(p, generations=1)
@@ -151,12 +168,13 @@ def test_rollouts_re_run_after_a_lost_worker_are_counted_per_generation(tmp_path
     with RunWriter.open_append(p) as w:
         w.write_generation(1, more(1, first_id=50), rerun_rollouts=2)
     assert Run(p).generations()["rerun_rollouts"].tolist() == [0, 2]
-    with h5py.File(p, "a") as f:                       # as written before the column existed
+    as_format_1(p, [b"old"] * 2)
+    with h5py.File(p, "a") as f:                       # as format 1 wrote it before the column
         del f["generations/rerun_rollouts"]
     assert Run(p).generations()["rerun_rollouts"].tolist() == [0, 0]
-    with RunWriter.open_append(p) as w:                # an old file takes new generations
-        w.write_generation(2, more(2, first_id=60), rerun_rollouts=1)
-    assert Run(p).generations()["rerun_rollouts"].tolist() == [0, 0, 1]
+    assert Run(p).generations()["checkpoint_bytes"].tolist() == [3, 3]
+    with pytest.raises(MusclegaitError, match="format 1, whose optimizer checkpoints are pickles"):
+        RunWriter.open_append(p)                       # never appended to (nor resumed)
 
 
 def test_writer_rejects_bad_records_before_writing(tmp_path):

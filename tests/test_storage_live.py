@@ -29,7 +29,7 @@ with RunWriter.create(path, experiment_text="", seed=0, geometry=g, param_names=
                       term_names=["t"], groups=list(GROUPS), rate_hz={RATE}) as w:
     for gen in range(4 if step else 10**6):
         w.write_generation(gen, [dataclasses.replace(r, id=r.id + {N} * gen, generation=gen)
-                                 for r in tmpl], checkpoint=b"gen %d" % gen)
+                                 for r in tmpl], checkpoint=({{}}, {{"gen": gen}}))
         w.wait()
         print(gen, flush=True)
         if step:
@@ -48,7 +48,7 @@ def check_intact(run: Run, generations: int) -> None:
     assert run.meta["committed_generations"] == generations
     assert len(run.rollouts()) == N * generations
     for gen in range(generations):
-        assert run.checkpoint(gen) == b"gen %d" % gen
+        assert run.checkpoint(gen) == ({}, {"gen": gen})
         for want in generation(gen):
             got = run.rollout(want.id)
             assert got.fitness == want.fitness and got.failure == want.failure
@@ -100,7 +100,7 @@ def test_sigkilled_writer_keeps_every_committed_generation(tmp_path, delay):
     check_intact(run, committed)
     with RunWriter.open_append(path) as w:        # clears the SWMR flag by rebuilding the file
         assert (w.generations, w.last_generation) == (committed, committed - 1)
-        w.write_generation(committed, generation(committed), checkpoint=b"gen %d" % committed)
+        w.write_generation(committed, generation(committed), checkpoint=({}, {"gen": committed}))
     check_intact(Run(path), committed + 1)
     assert [p.name for p in tmp_path.iterdir()] == ["killed.h5"]
 
@@ -147,12 +147,12 @@ def test_resume_while_a_reader_polls_the_file(tmp_path, locking):
     g = synthetic.fake_geometry()
     with RunWriter.create(path, experiment_text="", seed=0, geometry=g, param_names=["a", "b"],
                           term_names=["t"], groups=list(GROUPS), rate_hz=RATE) as w:
-        w.write_generation(0, generation(0), checkpoint=b"gen 0")
+        w.write_generation(0, generation(0), checkpoint=({}, {"gen": 0}))
     proc = start_poller(path, stop, locking)
     try:
         for gen in range(1, 7):
             with RunWriter.open_append(path) as w:
-                w.write_generation(gen, generation(gen), checkpoint=b"gen %d" % gen)
+                w.write_generation(gen, generation(gen), checkpoint=({}, {"gen": gen}))
     finally:
         polled = poll_result(proc, stop)
     assert polled["errors"] == [] and polled["reads"] > 5

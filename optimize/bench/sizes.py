@@ -68,7 +68,7 @@ def logging_cost(rollouts: int, seconds: float, rate_hz: float, groups) -> dict:
                 for i, r in enumerate(recs):
                     r.id, r.generation = gen * rollouts + i, gen
                 t0 = time.perf_counter()
-                w.write_generation(gen, recs, checkpoint=bytes(100_000))
+                w.write_generation(gen, recs, checkpoint=({"x": np.zeros(12_500)}, {}))
                 t1 = time.perf_counter()
                 w.wait()
                 calls.append(t1 - t0)

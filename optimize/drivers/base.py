@@ -2,27 +2,30 @@
 
 A driver proposes a population X (lambda, D) with `ask()`, receives its fitness F (lambda,) with
 `tell(X, F)` (lower is better, finite), and says why it stops with `stop()` ("" = go on).
-`dumps()` is its whole state (RNG included) as bytes; `optimize.drivers.loads` restores it, so a
-resumed run asks exactly what the uninterrupted one would have. Two identical CMA-ES runs give
-different bytes all the same: pycma's ES keeps wall-clock timers (`ElapsedWCTime`: when it was
-made, time spent), read only by its `timeout` option (not used) and its display; the rest of
-the state, decoded, is equal (tests/test_optimize_drivers.py). Random search bytes are equal.
+`state()` is its whole state (RNG included) as data: (named numpy arrays, a JSON-able dict;
+optimize.drivers.state), what a run file stores as a generation's checkpoint. The class's
+`from_state(space, settings, seed, arrays, attrs)` builds the driver the experiment makes and
+puts that state into it, so a resumed run asks exactly what the uninterrupted one would have.
+Nothing of a checkpoint is code: a damaged or edited one is a BadState, never something run.
 """
 from __future__ import annotations
 
 import math
-import pickle
 import warnings
 from importlib.metadata import version
 
 import numpy as np
 
+from optimize.drivers.state import BadState, decode, encode, take, take_array
 from optimize.experiment import StopRules
 
 _VERSIONED = ("numpy", "cma")
+STOP_RULES = ("generations", "evaluations", "target", "stagnation")
 
 
 class Driver:
+    kind = ""                            # its key in optimize.drivers.DRIVERS
+
     def __init__(self, stop: StopRules):
         self.stop_rules = stop
         self.generation = 0              # generations told so far
@@ -67,16 +70,70 @@ class Driver:
             return "stagnation"
         return self._converged()
 
-    def dumps(self) -> bytes:
-        return pickle.dumps({"versions": {m: version(m) for m in _VERSIONED}, "driver": self})
+    # --- checkpoints ---------------------------------------------------------------------
+
+    def state(self) -> tuple[dict, dict]:
+        """(arrays, attrs): this driver's state as data (see the module's doc)."""
+        values = {"generation": self.generation, "evaluations": self.evaluations,
+                  "best_x": self.best_x, "best_f": self.best_f,
+                  "best_generation": self.best_generation,
+                  "stop": {k: getattr(self.stop_rules, k) for k in STOP_RULES},
+                  **self._state_values()}
+        arrays, attrs = encode(values)
+        return arrays, {"driver": self.kind, "versions": {m: version(m) for m in _VERSIONED},
+                        **attrs}
+
+    def _state_values(self) -> dict:
+        """The subclass's own state: {name: value} for `encode`."""
+        raise NotImplementedError
+
+    def _restore(self, values: dict) -> None:
+        """Put the subclass's own state (decoded `_state_values`) into this driver."""
+        raise NotImplementedError
+
+    @classmethod
+    def from_state(cls, space, settings, seed: int, arrays: dict, attrs: dict) -> "Driver":
+        """The driver that (space, settings, seed) make, in the state `state()` returned; BadState
+        when the data is not a state of this driver (warns when numpy or cma changed since it
+        was written: the resumed run then need not be bit-identical)."""
+        if not isinstance(attrs, dict) or attrs.get("driver") != cls.kind:
+            found = attrs.get("driver") if isinstance(attrs, dict) else None
+            raise BadState(f"a state of driver {found!r}, not of the experiment's {cls.kind!r}")
+        driver = cls(space, settings, seed)
+        try:
+            values = decode(arrays, attrs)
+            driver._restore_base(values, len(space.names))
+            driver._restore(values)
+        except BadState:
+            raise
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError, ArithmeticError) as exc:
+            raise BadState(f"{type(exc).__name__}: {exc}") from None
+        versions = attrs.get("versions")
+        if isinstance(versions, dict):
+            changed = [f"{m} {v} -> {version(m)}" for m, v in versions.items()
+                       if m in _VERSIONED and version(m) != v]
+            if changed:
+                warnings.warn(f"checkpoint written with other library versions ({', '.join(changed)}); "
+                              "the resumed run may differ from an uninterrupted one", stacklevel=2)
+        return driver
+
+    def _restore_base(self, values: dict, dim: int) -> None:
+        self.generation = _count(values, "generation")
+        self.evaluations = _count(values, "evaluations")
+        self.best_generation = take(values, "best_generation", int)
+        self.best_f = float(take(values, "best_f", float, int))
+        self.best_x = None if values.get("best_x") is None else take_array(
+            values, "best_x", "float64", (dim,))
+        stop = take(values, "stop", dict)
+        if set(stop) != set(STOP_RULES) or not all(
+                v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))
+                for v in stop.values()):
+            raise BadState(f"field stop: {stop!r} is not a set of stop rules")
+        self.stop_rules = StopRules(**stop)
 
 
-def loads(data: bytes) -> Driver:
-    """A driver from `Driver.dumps()` bytes; warns when numpy or cma changed since (the resumed
-    run then need not be bit-identical)."""
-    state = pickle.loads(data)
-    changed = [f"{m} {v} -> {version(m)}" for m, v in state["versions"].items() if version(m) != v]
-    if changed:
-        warnings.warn(f"checkpoint written with other library versions ({', '.join(changed)}); "
-                      "the resumed run may differ from an uninterrupted one", stacklevel=2)
-    return state["driver"]
+def _count(values: dict, name: str) -> int:
+    n = take(values, name, int)
+    if n < 0:
+        raise BadState(f"field {name}: {n} < 0")
+    return n

@@ -5,12 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 from optimize.drivers.base import Driver
+from optimize.drivers.state import take
 from optimize.experiment import DriverSettings
 
 
 class RandomSearch(Driver):
     """A parameter with precision p > 0 takes one of the values k*p in [lo, hi], each equally
-    likely; one with precision 0 is uniform in [lo, hi]."""
+    likely; one with precision 0 is uniform in [lo, hi]. Its state: the Generator's (PCG64,
+    integers)."""
+    kind = "random"
 
     def __init__(self, space, settings: DriverSettings, seed: int):
         super().__init__(settings.stop)
@@ -30,3 +33,9 @@ class RandomSearch(Driver):
 
     def _tell(self, X, F) -> None:
         pass
+
+    def _state_values(self) -> dict:
+        return {"rng": self.rng.bit_generator.state}
+
+    def _restore(self, values: dict) -> None:
+        self.rng.bit_generator.state = take(values, "rng", dict)
