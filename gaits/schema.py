@@ -243,7 +243,12 @@ class Gait:
 
 ACTUATION_MODES = ("torque", "muscle", "passive")
 BIARTICULAR_MODES = ("mean", "positive", "clip")   # report §7.3: signed mean, positive terms only, negatives -> 0
-TENDON_MODELS = ("switching", "rigid")              # report §4.1.1 (Thelen-style switch) | rigid tendon
+# report §4.1.1 (Thelen-style switch) | rigid tendon (both with Lee et al. 2014's curves, no
+# pennation) | Millard et al. 2013's damped equilibrium muscle (its curves, pennation) with an
+# elastic tendon (the fibre length its state) | with an inextensible one (OpenSim's
+# ignore_tendon_compliance: short tendons, where an elastic one would be stiff beyond the step)
+TENDON_MODELS = ("switching", "rigid", "elastic", "inextensible")
+MILLARD_TENDONS = ("elastic", "inextensible")
 DISTRIBUTIONS = ("report", "static")   # how desired torques become desired muscle forces
 
 
@@ -265,7 +270,10 @@ class Muscle:
 
     delay: neural delay in seconds; None = by attachment (Geijtenbeek et al. 2013): 20 ms if a via point
     lies on a foot or toes, 10 ms on a lower leg, 5 ms otherwise.
-    fast_twitch: fraction of fast-twitch fibres (metabolic models), None = the model's default."""
+    fast_twitch: fraction of fast-twitch fibres (metabolic models), None = the model's default.
+    tendon: its TENDON_MODELS entry, None = the set's. pennation_deg: the fibres' angle to the
+    tendon at l_opt, degrees, in [0, 90) (constant thickness); only the MILLARD_TENDONS have
+    pennation (0 elsewhere)."""
     name: str
     via: tuple[ViaPoint, ...]
     fmax: float                      # maximum isometric force, N
@@ -273,6 +281,8 @@ class Muscle:
     l_slack: float                   # tendon slack length, m
     delay: float | None = None
     fast_twitch: float | None = None
+    tendon: str | None = None
+    pennation_deg: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -321,3 +331,7 @@ class MuscleSet:
             if m.name == name:
                 return m
         raise KeyError(f"muscle set {self.name!r} has no muscle {name!r}")
+
+    def tendon_of(self, m: Muscle) -> str:
+        """The TENDON_MODELS entry muscle `m` uses: its own, else the set's."""
+        return self.tendon if m.tendon is None else m.tendon

@@ -29,7 +29,8 @@ import tomli_w
 from gaits import builtin
 from gaits.errors import FormatError, MusclegaitError
 from gaits.schema import (ACTUATION_MODES, BIARTICULAR_MODES, DISTRIBUTIONS, JOINT_TYPES,
-                          MAX_MUSCLE_DELAY, SHAPE_KINDS, STANCES, STATE_STANCES, TENDON_MODELS,
+                          MAX_MUSCLE_DELAY, MILLARD_TENDONS, SHAPE_KINDS, STANCES, STATE_STANCES,
+                          TENDON_MODELS,
                           Biped, Body, Component, ConState, Controller, Feedback, Gait, GaitState,
                           Joint, JointActuation, Muscle, MuscleSet, PDGain, Shape, Trajectory,
                           breadth_first, resolve_joint)
@@ -506,6 +507,11 @@ def _check_muscle(m: Muscle):
         return "via", f"muscle {m.name!r}: {problem}"
     if m.fast_twitch is not None and not 0 <= m.fast_twitch <= 1:
         return "fast_twitch", f"muscle {m.name!r}: must be in [0, 1]"
+    if m.tendon is not None and m.tendon not in TENDON_MODELS:
+        return "tendon", f"muscle {m.name!r}: expected one of {', '.join(TENDON_MODELS)}, got {m.tendon!r}"
+    if not 0 <= m.pennation_deg < 90:
+        return "pennation_deg", f"muscle {m.name!r}: must be in [0, 90) degrees (got " \
+                                f"{m.pennation_deg:g}): at 90 the fibres pull across the tendon"
 
 
 def via_problem(via, first: int = 0) -> str | None:
@@ -542,6 +548,11 @@ def _check_muscle_set(s: MuscleSet):
         return "biarticular", f"expected one of {', '.join(BIARTICULAR_MODES)}, got {s.biarticular!r}"
     if s.tendon not in TENDON_MODELS:
         return "tendon", f"expected one of {', '.join(TENDON_MODELS)}, got {s.tendon!r}"
+    for m in s.muscles:
+        if m.pennation_deg and s.tendon_of(m) not in MILLARD_TENDONS:
+            return "muscles", f"muscle {m.name!r}: pennation_deg {m.pennation_deg:g} needs a " \
+                              f"tendon of {' or '.join(MILLARD_TENDONS)} (the {s.tendon_of(m)} " \
+                              f"tendon's muscle has no pennation)"
     if s.distribution not in DISTRIBUTIONS:
         return "distribution", f"expected one of {', '.join(DISTRIBUTIONS)}, got {s.distribution!r}"
     if not s.joint_damping >= 0:

@@ -29,10 +29,11 @@ from collections import namedtuple
 
 import numpy as np
 
+from gaits.errors import MusclegaitError
 from simkit.compiled.cache import kernel
 from simkit.compiled.kin import Kin
 from simkit.muscle import curves
-from simkit.muscle.stage import CLIP, MEAN, POSITIVE, RIGID, STATIC_EPS, STATIC_PASSES
+from simkit.muscle.stage import CLIP, MEAN, POSITIVE, RIGID, STATIC_EPS, STATIC_PASSES, SWITCHING
 
 OUTPUT_FIELDS = ("desired", "excitation", "activation", "force", "length", "velocity",
                  "fibre_length", "fibre_velocity", "force_length", "active_force",
@@ -111,6 +112,8 @@ def _c(a, dtype):
 
 def muscle_tables(mm) -> MuscleTables:
     """The MuscleTables of a simkit.muscle.MuscleModel (built once per model)."""
+    if mm.tendon not in (SWITCHING, RIGID) or np.any(mm.tendons != mm.tendon):
+        raise MusclegaitError("the elastic tendon runs on the NumPy engine for now: --engine numpy")
     nm, nS, nx, nd = mm.nm, len(mm.seg_a), len(mm.cross_seg), len(mm.dof_joint)
     index = {(int(c), int(s)): d for d, (c, s) in enumerate(zip(mm.dof_joint, mm.dof_slot))}
     cross_dof = np.full((nx, 3), -1, np.int64)

@@ -14,13 +14,16 @@ import numpy as np
 from gaits.errors import MusclegaitError
 from gaits.muscles import crossed_joints, joint_actuation, path_joints
 from gaits.schema import BIARTICULAR_MODES, MAX_MUSCLE_DELAY, TENDON_MODELS, MuscleSet
+from simkit.muscle import elastic
 
 DELAY_FOOT, DELAY_SHANK, DELAY_OTHER = 0.020, 0.010, 0.005   # Geijtenbeek et al. 2013
 # the codes of gaits.schema's names, in their order (one definition: the schema's tuples)
 BIARTICULAR = {mode: i for i, mode in enumerate(BIARTICULAR_MODES)}
 TENDON = {model: i for i, model in enumerate(TENDON_MODELS)}
 MEAN, POSITIVE, CLIP = (BIARTICULAR[m] for m in ("mean", "positive", "clip"))
-SWITCHING, RIGID = (TENDON[m] for m in ("switching", "rigid"))
+SWITCHING, RIGID, ELASTIC, INEXTENSIBLE = (TENDON[m] for m in
+                                           ("switching", "rigid", "elastic", "inextensible"))
+EULER_LIMIT = 2.0           # explicit Euler is stable while |lambda| dt <= 2 (lambda: d v_CE/d l_CE)
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,10 +63,12 @@ class MuscleModel:
                                 # joint's slot axes' components
     dof_axes: np.ndarray        # (3, nd) flat index in S of each DOF's axis components
     dof_torque: np.ndarray      # (3, nd) flat index in the (nj, 3) torques of its joint's torque
-    tendon: int                 # TENDON code
+    tendon: int                 # TENDON code of the set
     fmax: np.ndarray            # (nm,) the set's values (per-biped copies live in MuscleParams)
     l_opt: np.ndarray
     l_slack: np.ndarray
+    tendons: np.ndarray = None  # (nm,) TENDON code of each muscle (the set's unless it has its own)
+    pennation: np.ndarray = None  # (nm,) alpha_opt (rad), the set's values
     fast_twitch: tuple = ()             # (nm,) fast-twitch fraction or None (energetics' default)
     activation_rate: float = 100.0      # c_a (1/s), report eq. 10
     tau_act: float | None = None        # asymmetric activation (s), Thelen form, if set
@@ -71,9 +76,35 @@ class MuscleModel:
     direct: bool = False                # report §7.1 check: the desired force itself, >= 0, is
                                         # applied (no Fmax, delay, activation or contraction)
 
+    def __post_init__(self):
+        if self.tendons is None:                   # every muscle the set's tendon
+            object.__setattr__(self, "tendons", np.full(len(self.names), self.tendon, int))
+        if self.pennation is None:
+            object.__setattr__(self, "pennation", np.zeros(len(self.names)))
+
     @property
     def nm(self) -> int:
         return len(self.names)
+
+    @property
+    def switching(self) -> np.ndarray:
+        """(nm,) bool: the muscles with the report's switching tendon."""
+        return self.tendons == SWITCHING
+
+    @property
+    def compliant(self) -> np.ndarray:
+        """Indices of the muscles with the elastic tendon (a fibre-length state each)."""
+        return np.flatnonzero(self.tendons == ELASTIC)
+
+    @property
+    def inextensible(self) -> np.ndarray:
+        """Indices of the Millard muscles with the inextensible tendon."""
+        return np.flatnonzero(self.tendons == INEXTENSIBLE)
+
+    @property
+    def millard(self) -> bool:
+        """Any muscle is Millard et al. 2013's (elastic or inextensible tendon)."""
+        return bool(np.isin(self.tendons, (ELASTIC, INEXTENSIBLE)).any())
 
     @property
     def history(self) -> int:
@@ -136,6 +167,8 @@ def build_muscles(model, mset: MuscleSet, *, delay_scale: float = 1.0,
                                   f"{d:g} s (delay_scale {delay_scale:g}); it must be in "
                                   f"[0, {MAX_MUSCLE_DELAY:g}] s")
         delays.append(int(round(d / model.dt)))
+    tendons = _tendon_codes(mset)
+    pennation = np.radians([m.pennation_deg for m in mset.muscles])
     nm, nP = len(mset.muscles), len(pb)
     sa, sb, sm = np.array(sa, int), np.array(sb, int), np.array(sm, int)
     point_body = np.array(pb, int)
@@ -151,7 +184,7 @@ def build_muscles(model, mset: MuscleSet, *, delay_scale: float = 1.0,
     H = int(delays.max(initial=0)) + 1
     delay_rows = (np.arange(H)[:, None] - delays) % H * nm + np.arange(nm)
     xm, xact = np.array(xm, int), np.array(xact, bool)
-    return MuscleModel(
+    mm = MuscleModel(
         names=tuple(m.name for m in mset.muscles), point_body=point_body,
         point_pos=point_pos, seg_a=sa, seg_b=sb, seg_muscle=sm,
         seg_start=np.searchsorted(sm, np.arange(nm)),
@@ -168,7 +201,50 @@ def build_muscles(model, mset: MuscleSet, *, delay_scale: float = 1.0,
         l_opt=np.array([m.l_opt for m in mset.muscles], float),
         l_slack=np.array([m.l_slack for m in mset.muscles], float),
         fast_twitch=tuple(m.fast_twitch for m in mset.muscles),
-        activation_rate=activation_rate, tau_act=tau_act, tau_deact=tau_deact, direct=direct)
+        activation_rate=activation_rate, tau_act=tau_act, tau_deact=tau_deact, direct=direct,
+        tendons=tendons, pennation=pennation)
+    if mm.millard and not direct:
+        _check_tendons(model, mm, mset.name)
+    return mm
+
+
+def _tendon_codes(mset: MuscleSet) -> np.ndarray:
+    """(nm,) TENDON codes; an unknown tendon model is one line."""
+    codes = []
+    for m in mset.muscles:
+        name = mset.tendon_of(m)
+        if name not in TENDON:
+            raise MusclegaitError(f"muscle set {mset.name!r}: muscle {m.name!r}: unknown tendon "
+                                  f"model {name!r} (known: {', '.join(TENDON_MODELS)})")
+        codes.append(TENDON[name])
+    return np.array(codes, int)
+
+
+def _check_tendons(model, mm: MuscleModel, set_name: str) -> None:
+    """Each elastic tendon's explicit Euler step is stable at the model's dt
+    (`elastic.euler_stiffness`), and no Millard muscle's tendon is too short for its path: at
+    the reference pose the relaxed MTU (a = 0) must balance below Fmax."""
+    from simkit.kinematics import forward_kinematics
+    from simkit.muscle.paths import muscle_paths
+    for i in mm.compliant:
+        stiff = elastic.euler_stiffness(mm.l_opt[i] / mm.l_slack[i], mm.pennation[i], model.dt)
+        if stiff > EULER_LIMIT:
+            raise MusclegaitError(
+                f"muscle set {set_name!r}: muscle {mm.names[i]!r}: its elastic tendon "
+                f"(l_slack/l_opt {mm.l_slack[i] / mm.l_opt[i]:.2f}) is too stiff for explicit Euler "
+                f"at dt = {model.dt:g} s (|lambda| dt up to {stiff:.2f} > {EULER_LIMIT:g}): give it "
+                f'tendon = "inextensible" (a tendon this short hardly stretches) or a smaller dt')
+    kin = forward_kinematics(model, model.q_ref[None], np.zeros((1, model.nv)))
+    length = muscle_paths(mm, kin).length[0]
+    millard = np.flatnonzero(np.isin(mm.tendons, (ELASTIC, INEXTENSIBLE)))
+    force = elastic.passive_tension(length[millard], mm.l_opt[millard], mm.l_slack[millard],
+                                    mm.pennation[millard], mm.tendons[millard] == ELASTIC)
+    for k in np.flatnonzero(force >= 1.0):
+        i = millard[k]
+        raise MusclegaitError(
+            f"muscle set {set_name!r}: muscle {mm.names[i]!r}: its tendon (l_slack "
+            f"{mm.l_slack[i]:g} m) is too short for its path ({length[i]:.4g} m at the reference "
+            f"pose): the relaxed fibre and tendon balance only at {force[k]:.2f} Fmax")
 
 
 def _dof_map(model, mset, cross_joint, cross_muscle, active, nm) -> dict:

@@ -10,64 +10,83 @@ A controller that gives excitations itself (data.excitation, `simkit.controllers
 first four steps: u is its excitation, as given (its delays are the controller's).
 
 Start: the first step fills the delay buffer with its a~ and sets a = a~ (the muscles start
-in equilibrium with the controller's first demand, not slack)."""
+in equilibrium with the controller's first demand, not slack); elastic tendons start at their
+fibre-tendon equilibrium at that activation.
+
+Tendon models per muscle (MuscleModel.tendons): the report's switching and rigid tendons with
+`curves` (Lee et al. 2014), and Millard et al. 2013's elastic and inextensible ones with their
+curves and pennation (`simkit.muscle.elastic`); a set of only the report's runs the code it
+always ran."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from simkit.muscle import curves
-from simkit.muscle.model import CLIP, MEAN, POSITIVE, RIGID  # noqa: F401 (the compiled stage reads them here)
+from simkit.muscle import curves, elastic
+from simkit.muscle.model import CLIP, MEAN, POSITIVE, RIGID, SWITCHING, TENDON  # noqa: F401 (the compiled stage reads them here)
 from simkit.muscle.paths import component_dot, crossing_arms, muscle_paths, path_wrenches
 
 
 
 @dataclass
 class MuscleParams:
-    """Per-biped muscle properties, (B, nm) each: Fmax (N), l_opt and l_slack (m)."""
+    """Per-biped muscle properties, (B, nm) each: Fmax (N), l_opt and l_slack (m), and the
+    pennation angle at l_opt (rad; None = 0: only Millard muscles have it)."""
     fmax: np.ndarray
     l_opt: np.ndarray
     l_slack: np.ndarray
+    pennation: np.ndarray | None = None
 
     @classmethod
     def defaults(cls, mm, B: int) -> MuscleParams:
-        return cls(*(np.tile(v, (B, 1)) for v in (mm.fmax, mm.l_opt, mm.l_slack)))
+        return cls(*(np.tile(v, (B, 1)) for v in (mm.fmax, mm.l_opt, mm.l_slack, mm.pennation)))
 
     @classmethod
     def of(cls, mm, muscle_sets) -> MuscleParams:
-        """Per-biped values from one MuscleSet per biped, each holding the model's muscles."""
+        """Per-biped values from one MuscleSet per biped, each holding the model's muscles with
+        the model's tendon models."""
         rows = []
         for mset in muscle_sets:
             by_name = {m.name: m for m in mset.muscles}
             missing = [n for n in mm.names if n not in by_name]
             if missing:
                 raise ValueError(f"muscle set {mset.name!r} lacks the model's muscles {missing[:3]}")
+            other = [n for n, code in zip(mm.names, mm.tendons)
+                     if TENDON.get(mset.tendon_of(by_name[n])) != code]
+            if other:
+                raise ValueError(f"muscle set {mset.name!r}: muscle {other[0]!r} has another "
+                                 f"tendon model than the model's")
             rows.append([[by_name[n].fmax for n in mm.names], [by_name[n].l_opt for n in mm.names],
-                         [by_name[n].l_slack for n in mm.names]])
-        values = np.array(rows, float)                                     # (B, 3, nm)
-        return cls(values[:, 0], values[:, 1], values[:, 2])
+                         [by_name[n].l_slack for n in mm.names],
+                         [np.radians(by_name[n].pennation_deg) for n in mm.names]])
+        values = np.array(rows, float)                                     # (B, 4, nm)
+        return cls(values[:, 0], values[:, 1], values[:, 2], values[:, 3])
 
     def take(self, rows) -> MuscleParams:
-        return MuscleParams(self.fmax[rows], self.l_opt[rows], self.l_slack[rows])
+        return MuscleParams(self.fmax[rows], self.l_opt[rows], self.l_slack[rows],
+                            None if self.pennation is None else self.pennation[rows])
 
 
 @dataclass
 class MuscleState:
     """history (H, nm, B) desired activations of the last H steps, written at `head` (shared by
     the batch: every row steps together; batch last, so a delayed read copies whole rows);
-    activation (B, nm); started: the buffer is filled."""
+    activation (B, nm); started: the buffer is filled; fibre_length (B, nm): l_CE (m) of the
+    elastic-tendon muscles (NaN in the others' columns), None until their first step."""
     history: np.ndarray
     head: int
     activation: np.ndarray
     started: bool = False
+    fibre_length: np.ndarray | None = None
 
     @classmethod
     def initial(cls, mm, B: int) -> MuscleState:
         return cls(np.zeros((mm.history, mm.nm, B)), 0, np.zeros((B, mm.nm)))
 
     def take(self, rows) -> MuscleState:
-        return MuscleState(self.history[..., rows], self.head, self.activation[rows], self.started)
+        return MuscleState(self.history[..., rows], self.head, self.activation[rows], self.started,
+                           None if self.fibre_length is None else self.fibre_length[rows])
 
 
 @dataclass
@@ -85,6 +104,9 @@ class MuscleOutputs:
     active_force: np.ndarray     # Fmax a f_al f_v (N), the contractile element
     passive_force: np.ndarray    # Fmax f_pl (N)
     fibre_length_norm: np.ndarray  # l_CE/l_opt
+    pennation: np.ndarray | None = None      # alpha (rad); None: every muscle the report's (0)
+    tendon_strain: np.ndarray | None = None  # l_T / l_slack - 1, l_T = l_MTU - l_CE cos(alpha)
+    tendon_force: np.ndarray | None = None   # the tendon's tension (N) (= force)
 
     def take(self, rows) -> MuscleOutputs:
         from simkit.batch import take
@@ -167,11 +189,16 @@ def activate(mm, a: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
 def fibre(mm, params: MuscleParams, length: np.ndarray, velocity: np.ndarray):
     """(l_CE, v_CE) from the MTU's length and rate (report §4.1.1). Switching tendon: while
     l_MTU - l_opt < l_slack the tendon is stiff (l_CE = l_MTU - l_slack, v_CE = v_MTU), otherwise
-    it is compliant and the fibre stays at l_opt (v_CE = 0). Rigid tendon: always stiff."""
+    it is compliant and the fibre stays at l_opt (v_CE = 0). Rigid tendon: always stiff. (Columns
+    of other tendon models get the rigid values.)"""
+    if mm.tendon not in TENDON.values():
+        raise ValueError(f"unknown tendon code {mm.tendon!r} (known: {dict(TENDON)})")
     stiff = length - params.l_slack
-    if mm.tendon == RIGID:
+    if mm.tendon == RIGID and not mm.switching.any():
         return stiff, velocity
     compliant = length - params.l_opt >= params.l_slack
+    if not mm.switching.all():
+        compliant &= mm.switching
     return np.where(compliant, params.l_opt, stiff), np.where(compliant, 0.0, velocity)
 
 
@@ -224,13 +251,53 @@ def _excited(mm, params, state: MuscleState, paths, u: np.ndarray, dt: float):
 
 def _contract(mm, params, state: MuscleState, paths, desired, u, dt: float):
     """Activation dynamics, fibre state and Hill force from the excitations u (steps 5-8)."""
-    a = activate(mm, state.activation, u, dt)
+    a_now = state.activation
+    a = activate(mm, a_now, u, dt)
     state.activation = a
     l_ce, v_ce = fibre(mm, params, paths.length, paths.velocity)
     F, f_al, active, passive, ln = hill_terms(params, a, l_ce, v_ce)
     out = MuscleOutputs(desired, u, a, F, paths.length, paths.velocity, l_ce, v_ce, f_al, active,
                         passive, ln)
-    return state, path_wrenches(mm, paths, F), out
+    if mm.millard:
+        out = _millard(mm, params, state, a_now, out, dt)
+    return state, path_wrenches(mm, paths, out.force), out
+
+
+def _millard(mm, params, state: MuscleState, a_now, out: MuscleOutputs, dt: float):
+    """out with the Millard muscles' columns replaced by `elastic`'s: the elastic tendons' from
+    their fibre lengths (advanced in state), the inextensible ones' from the path; every column
+    gets its pennation, tendon strain and tendon force. Both read a_now, the activation before
+    this step's update: explicit Euler on (a, l_CE) from the step's start, which measured against
+    OpenSim has half the error of reading the updated one (the report's tendons read that)."""
+    B = a.shape[0]
+    pen = np.zeros((B, mm.nm)) if params.pennation is None else params.pennation
+    cols = {name: getattr(out, name).copy() for name in _FIBRE_FIELDS}
+    cols["pennation"] = np.zeros((B, mm.nm))
+    cols["tendon_strain"] = (out.length - out.fibre_length) / params.l_slack - 1.0
+    for idx, compliant_tendon in ((mm.compliant, True), (mm.inextensible, False)):
+        if not len(idx):
+            continue
+        take = lambda x: x[:, idx]
+        p = (take(params.fmax), take(params.l_opt), take(params.l_slack), take(pen))
+        if compliant_tendon:
+            if state.fibre_length is None:
+                state.fibre_length = np.full((B, mm.nm), np.nan)
+                l_ce = None
+            else:
+                l_ce = take(state.fibre_length)
+            fib, state.fibre_length[:, idx] = elastic.step(take(a_now), l_ce, take(out.length),
+                                                           *p, dt)
+        else:
+            fib = elastic.rigid_step(take(a_now), take(out.length), take(out.velocity), *p)
+        for name in fib._fields:
+            cols[name][:, idx] = getattr(fib, name)
+        cols["fibre_length_norm"][:, idx] = fib.fibre_length / p[1]
+    return MuscleOutputs(out.desired, out.excitation, out.activation, length=out.length,
+                         velocity=out.velocity, tendon_force=cols["force"], **cols)
+
+
+_FIBRE_FIELDS = ("force", "fibre_length", "fibre_velocity", "force_length", "active_force",
+                 "passive_force", "fibre_length_norm")
 
 
 def stage(model, params, data):
