@@ -487,7 +487,8 @@ def test_a_foreign_host_is_refused_and_a_bare_ws_get_is_one_answer(served):
 
 def wslink(served, secret, calls, origin=None):
     """Connect as a websocket client (wslink's protocol: msgpack, chunked), say hello with
-    `secret`, then make `calls` [(method, args)]; the replies (result or error), hello first."""
+    `secret`, then make `calls` [(method, args)], or send a call's whole message given as a
+    dict; the replies (result or error), hello first."""
     import aiohttp
     import msgpack
     from wslink.chunking import UnChunker, generate_chunks
@@ -500,10 +501,11 @@ def wslink(served, secret, calls, origin=None):
             async with session.ws_connect(f"ws://127.0.0.1:{served['port']}/ws",
                                           origin=origin) as ws:
                 messages = [("system:c0:0", "wslink.hello", [{"secret": secret}])] + [
-                    (f"rpc:c0:{i + 1}", m, a) for i, (m, a) in enumerate(calls)]
+                    (c["id"], c.get("method"), c) if isinstance(c, dict) else
+                    (f"rpc:c0:{i + 1}", *c) for i, c in enumerate(calls)]
                 for rpcid, method, args in messages:
-                    msg = msgpack.packb({"wslink": "1.0", "id": rpcid, "method": method,
-                                         "args": args, "kwargs": {}})
+                    msg = msgpack.packb(args if isinstance(args, dict) else {
+                        "wslink": "1.0", "id": rpcid, "method": method, "args": args, "kwargs": {}})
                     for chunk in generate_chunks(msg, 0):
                         await ws.send_bytes(chunk)
                     while True:
@@ -553,3 +555,89 @@ def test_the_websocket_needs_the_servers_secret_and_may_not_write_state(served, 
     assert fresh.locator("[data-testid=pwned]").count() == 0
     assert fresh.evaluate("() => window.pwned") is None
     fresh.close()
+
+
+# The page a foreign origin serves to hand itself the served page's connection: it opens the
+# page with trame's message-channel parameters (?wsChannel=1&iframe=1) and posts it ports;
+# trame's client would take the first, fetch its session secret (POST /paraview/) and speak
+# wslink over the foreign port. Everything that comes over a port is kept in window.got.
+CHANNEL_ATTACK = """<!doctype html><meta charset="utf-8"><title>evil</title><script>
+window.got = [];
+window.attack = url => {
+  const w = window.open(url, "victim");
+  const timer = setInterval(() => {
+    const ch = new MessageChannel();
+    ch.port1.onmessage = e => window.got.push(JSON.stringify(e.data, (k, v) =>
+      v instanceof ArrayBuffer ? Array.from(new Uint8Array(v)) : v));
+    try { w.postMessage("trame-ws-channel-init", "*", [ch.port2]); } catch (e) {}
+  }, 100);
+  setTimeout(() => clearInterval(timer), 8000);
+};
+</script>"""
+
+
+@pytest.mark.parametrize("params", ["wsChannel=1&iframe=1", "wsChannel=1", "iframe=1",
+                                    "wsProxy=1", "enableSharedArrayBufferServiceWorker=1"])
+def test_a_foreign_page_cannot_hand_itself_the_page_s_connection(served, browser, params):
+    """The real attack, in Chromium: a page of another origin opens the served page with
+    parameters that hand trame's connection to another window and posts it MessageChannel
+    ports. The served page refuses them (400, one line): it loads no client, asks for no
+    secret and sends nothing over the ports."""
+    class Evil(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.end_headers()
+            self.wfile.write(CHANNEL_ATTACK.encode())
+
+        def log_message(self, *args):
+            pass
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Evil)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    context = browser.new_context()
+    evil = context.new_page()
+    seen = []                                # every request of every page of this context
+    context.on("request", lambda r: seen.append(r.url))
+    responses = []
+    context.on("response", lambda r: responses.append((r.url, r.status)))
+    try:
+        evil.goto(f"http://127.0.0.1:{httpd.server_address[1]}/")
+        with context.expect_page() as opened:
+            evil.evaluate(f"url => window.attack(url)", f"{served['url']}?{params}")
+        victim = opened.value
+        victim.wait_for_load_state()
+        time.sleep(9)                        # the attack posts ports for 8 s
+        assert evil.evaluate("() => window.got") == []
+        page_url = f"{served['url']}?{params}"
+        assert (page_url, 400) in responses, responses
+        assert not any("/paraview/" in url for url in seen), seen
+        assert not any(url.endswith(".js") for url in seen), seen     # no client ran
+        assert "takes no" in victim.inner_text("body")
+    finally:
+        context.close()
+        httpd.shutdown()
+
+
+def test_a_malformed_call_is_answered_in_one_line_with_no_trace(served):
+    """A same-origin client's calls that the server cannot take: before, wslink answered each
+    with the Python traceback (the server's paths) and printed it in the server's log."""
+    host = f"127.0.0.1:{served['port']}"
+    secret = json.loads(request(served, "/paraview/", "POST", b"{}", Host=host,
+                                Origin=f"http://{host}")[2])["secret"]
+    hello, *replies, got = wslink(served, secret, [
+        ("trame.trigger", ["mg_frame", "not a list of arguments"]),
+        ("trame.trigger", [["a name that is a list"], [], {}]),
+        ("trame.state.get", [1, 2, 3]),
+        ("trame.lifecycle.update", []),
+        {"wslink": "1.0", "id": "rpc:c0:90", "args": []},                  # no method
+        {"wslink": "1.0", "id": "rpc:c0:91", "method": "trame.trigger", "args": "mg_frame"},
+        ("trame.state.get", [])])
+    assert "clientID" in hello and "cards" in got["state"]            # the connection lives on
+    for reply in replies:
+        text = reply.get("error") or reply.get("message")
+        assert isinstance(text, str) and "\n" not in text and text.endswith("refused"), reply
+        assert set(reply) <= {"error", "code", "message"}, reply       # no data: no trace
+        assert ".py" not in repr(reply) and "Traceback" not in repr(reply), reply
+    time.sleep(0.3)
+    log = (served["dir"] / "server.log").read_text()
+    assert "Traceback" not in log and "malformed call of trame.trigger" in log

@@ -298,6 +298,12 @@ def test_guard_refuses_foreign_hosts_origins_and_session_parameters():
     assert refused(path="/ws", Host="127.0.0.1:8080")[0] == 400      # no upgrade: no traceback
     assert refused(query=["sessionURL"], Host="127.0.0.1:8080")[0] == 400
     assert refused(query=["secret"], Host="127.0.0.1:8080")[0] == 400
+    for page in ("/", "/index.html", "/INDEX.HTML"):             # the page takes none at all
+        for q in (["wsChannel", "iframe"], ["wsProxy"], ["utm_source"]):
+            assert refused(path=page, query=q, Host="127.0.0.1:8080")[0] == 400, (page, q)
+    font = "/__trame_vuetify3/fonts/materialdesignicons-webfont.woff2"
+    assert refused(path=font, query=["v"], Host="127.0.0.1:8080") is None     # ?v=7.4.47
+    assert refused(path=font, query=["wsChannel"], Host="127.0.0.1:8080")[0] == 400
     wide = guard.host_names("0.0.0.0", ["proxy.example"])
     assert socket.gethostname().lower() in wide and "proxy.example" in wide
     assert "attacker.example" not in wide

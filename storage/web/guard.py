@@ -10,13 +10,17 @@ state key (`trame__template_main` included: a template is markup, so script) or 
   port, since an SSH tunnel changes it): a DNS-rebound name is refused;
 - the websocket, the session request and any non-GET request must come from the page's own
   origin (`Origin` equal to `http(s)://` + `Host`), a GET with a foreign `Origin` is refused;
-- the page URL may not carry the trame client's session parameters (`sessionURL`, `secret`, ...:
-  they would point the page at another server);
+- the page's URL carries no parameters: trame's client reads every page parameter as its
+  configuration, and some hand its connection to another server (`sessionURL`, `secret`, ...)
+  or window (`wsChannel`: a foreign window that opened the page posts it a MessageChannel
+  port, and the page fetches its secret and speaks over that port; `iframe`, `wsProxy`); the
+  page needs none (an asset's URL may carry any but those);
 - the websocket secret is random per server; the page gets it from the session request
   (POST /paraview/, which trame's client makes on every load), same-origin only;
 - clients may call only the RPCs the page needs; they may not write server state (the page's
   own view state is client-only, `storage.web.page`), and of the life-cycle calls only the
-  client ones (`client_connected`, ...) pass;
+  client ones (`client_connected`, ...) pass; a malformed call is answered in one line (no
+  traceback, which names the server's files, reaches the client or the server's log);
 - responses carry `nosniff`, `no-referrer`, no framing and a `connect-src 'self'` policy;
   text assets are sent gzip-compressed (compressed once, kept in memory).
 """
@@ -25,19 +29,25 @@ from __future__ import annotations
 import asyncio
 import functools
 import gzip
+import inspect
 import ipaddress
 import logging
 import mimetypes
 import os
 import secrets
 import socket
+import sys
 from pathlib import Path
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 WILDCARD = ("0.0.0.0", "::", "")
 WS_PATH = "/ws"
+# the page parameters trame's client (vue3-www) connects by: to another server (the session
+# ones), or over a port or proxy another window hands it (wsChannel, iframe, wsProxy); a page
+# takes no parameter at all, an asset no such one (fonts carry ?v=)
+CONNECTION_PARAMS = frozenset({"sessionurl", "sessionmanagerurl", "secret", "application",
+                               "wschannel", "iframe", "wsproxy", "enablesharedarraybufferserviceworker"})
 SESSION_PATH = "/paraview/"          # trame's client POSTs here for its session (launcher API)
-SESSION_PARAMS = ("sessionurl", "sessionmanagerurl", "secret", "wsproxy", "application")
 RPCS = frozenset({"trame.state.get", "trame.state.update", "trame.trigger",
                   "trame.lifecycle.update", "trame.error.client"})   # what trame's client calls
 CLIENT_LIFECYCLE = frozenset({"client_connected", "client_exited", "client_unmounted"})
@@ -61,9 +71,11 @@ def is_loopback(host: str) -> bool:
 def host_names(bind_host: str, extra=()) -> frozenset[str]:
     """The names a browser may reach this server by (lower case, IPv6 without brackets):
     the loopback names, the bind address, on a wildcard bind the machine's own names and
-    addresses, and `extra` (--allow-host)."""
+    addresses (what its names resolve to and its network interfaces' addresses), and `extra`
+    (--allow-host)."""
     names = {*LOOPBACK, bind_host.strip("[]").lower(), *(h.strip("[]").lower() for h in extra)}
     if bind_host in WILDCARD:
+        names.update(interface_addresses())
         for name in {socket.gethostname(), socket.getfqdn()}:
             names.add(name.lower())
             try:
@@ -72,6 +84,27 @@ def host_names(bind_host: str, extra=()) -> frozenset[str]:
                 pass
     names.discard("")
     return frozenset(names)
+
+
+def interface_addresses() -> set[str]:
+    """This machine's own IPv4 and IPv6 addresses, from the kernel's tables (Linux: the local
+    routes of /proc/net/fib_trie, /proc/net/if_inet6); empty where there are none. A machine's
+    name often resolves to a loopback address only (Debian's /etc/hosts), so its network
+    address is found here."""
+    out = set()
+    try:
+        lines = Path("/proc/net/fib_trie").read_text().splitlines()
+    except OSError:
+        lines = []
+    for line, after in zip(lines, lines[1:]):          # "|-- 192.0.2.2" then "/32 host LOCAL"
+        if line.strip().startswith("|--") and after.strip() == "/32 host LOCAL":
+            out.add(line.split()[-1])
+    try:
+        for line in Path("/proc/net/if_inet6").read_text().splitlines():
+            out.add(str(ipaddress.IPv6Address(int(line.split()[0], 16))))
+    except (OSError, ValueError, IndexError):
+        pass
+    return out
 
 
 def split_host(value: str) -> tuple[str, str | None]:
@@ -105,9 +138,12 @@ def refusal(method: str, path: str, headers, query, names) -> tuple[int, str] | 
         return 403, f"origin {origin!r} is not this page's; only the page itself may connect"
     if origin is not None and not same:
         return 403, f"origin {origin!r} is not this page's"
-    bad = sorted(q for q in query if q.lower() in SESSION_PARAMS)
+    page = path == "/" or path.lower().endswith((".html", ".htm"))
+    bad = sorted(q for q in query if page or q.lower() in CONNECTION_PARAMS)
     if bad:
-        return 400, f"the page takes no {', '.join(bad)} parameter (it would connect elsewhere)"
+        return 400, (f"the page takes no parameters ({', '.join(bad)}): trame's client would "
+                     "take them as its configuration, which can hand its connection to another "
+                     "server or window")
     return None
 
 
@@ -126,6 +162,7 @@ def install(server, bind_host: str, allow_hosts=(), title: str = "musclegait") -
             raise RuntimeError("musclegait serve cannot guard this wslink version's server")
         for handler in handlers:
             restrict_rpcs(handler.functionMap)
+            answer_malformed_messages(handler)
         app.middlewares.append(middleware(names, secret, title))
 
     server.controller.on_server_bind.add(bind)
@@ -142,8 +179,8 @@ def _quiet_disconnects(record) -> bool:
 
 
 def restrict_rpcs(function_map: dict) -> None:
-    """Keep only the RPCs the page needs; refuse client writes to server state and the
-    server's own life-cycle calls."""
+    """Keep only the RPCs the page needs, each answering a call it cannot take in one line;
+    refuse client writes to server state and the server's own life-cycle calls."""
     for uri in list(function_map):
         if uri not in RPCS:
             del function_map[uri]
@@ -156,6 +193,56 @@ def restrict_rpcs(function_map: dict) -> None:
             return lifecycle(protocol, name)
         return {"refused": str(name)}
     function_map["trame.lifecycle.update"] = (obj, client_lifecycle)
+    for uri, (obj, func) in function_map.items():
+        function_map[uri] = (obj, _answered(uri, func))
+
+
+def _answered(uri: str, func):
+    """`func` (an RPC, maybe async) answering a call that raises with {"error": one line}: what
+    wslink would send instead is the traceback, with the server's paths."""
+    def call(*args, **kwargs):
+        try:
+            result = func(*args, **kwargs)
+        except Exception as exc:
+            return malformed(uri, exc)
+        return _awaited(uri, result) if inspect.isawaitable(result) else result
+
+    async def _awaited(uri, result):
+        try:
+            return await result
+        except Exception as exc:
+            return malformed(uri, exc)
+    return call
+
+
+def malformed(what: str, exc: Exception | str) -> dict:
+    """The one-line answer to a call this server cannot take, said once on its stderr too."""
+    why = exc if isinstance(exc, str) else type(exc).__name__
+    line = f"malformed call of {what} ({why}): refused"
+    print(f"musclegait serve: {line}", file=sys.stderr, flush=True)
+    return {"error": line}
+
+
+def answer_malformed_messages(handler) -> None:
+    """A message that is not a wslink call (no method name, arguments of the wrong kind, not
+    a table at all) gets a one-line error answer instead of a traceback in the server's log."""
+    from wslink.protocol import EXCEPTION_ERROR
+    complete = handler.onCompleteMessage
+
+    async def checked(rpc, client_id):
+        if not isinstance(rpc, dict) or "id" not in rpc:
+            malformed("a message", "not a wslink call")
+            return None
+        method = rpc.get("method")
+        if not isinstance(method, str):
+            why, method = "no method name", "a message"
+        elif not (isinstance(rpc.get("args", []), list) and isinstance(rpc.get("kwargs", {}), dict)):
+            why = "its arguments are not a list and a table"
+        else:
+            return await complete(rpc, client_id)
+        answer = malformed(method[:80], why)
+        await handler.sendWrappedError(rpc["id"], EXCEPTION_ERROR, answer["error"], client_id=client_id)
+    handler.onCompleteMessage = checked
 
 
 def refuse_state_update(protocol, changes):
