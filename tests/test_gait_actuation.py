@@ -16,7 +16,7 @@ from gaits.muscles import MUSCLE_SETS
 from optimize.actuation import build_model, muscle_set, needed_muscles
 from optimize.cli import main
 from optimize.experiment import parse_experiment
-from optimize.run import prepare
+from optimize.run import prepare, stored_setup
 from storage.reader import Run
 
 ROOT = Path(__file__).parents[1]
@@ -95,6 +95,26 @@ def test_an_experiment_runs_on_the_gait_s_actuation_unless_it_names_one():
     assert setup.experiment.actuation == setup.spec.actuation == "wang2012-damping-2"
     with pytest.raises(MusclegaitError, match="x.toml: actuation: .*muscle-56 lacks: lGLU"):
         prepare(parse_experiment('actuation = "muscle-56"\n' + text, "x.toml"))
+
+
+def test_a_run_keeps_the_actuation_it_ran_on_when_its_gait_file_changes(tmp_path):
+    """An experiment that names no actuation runs on its gait's; the run file records it, so
+    the stored experiment (resume, evaluate, export) runs on it even after the gait file
+    names another set."""
+    gait = tmp_path / "reflex.toml"
+    gait.write_text(REFLEX.read_text())
+    (tmp_path / "x.toml").write_text(
+        f'gait = "{gait}"\nduration = 0.05\n[objective]\nfeedback_torque = 1.0\n'
+        '[[parameters]]\nselect = "reflex.SOL.gain"\nbounds = [0.5, 2.0]\nrelative = "factor"\n'
+        '[driver]\nkind = "cma"\npopsize = 2\nstop = { generations = 1 }\n')
+    run = tmp_path / "r.h5"
+    assert main(["optimize", str(tmp_path / "x.toml"), "--backend", "serial", "--quiet",
+                 "--engine", "numpy", "--out", str(run)]) == 0
+    meta = Run(run).meta
+    assert meta["meta"]["actuation"] == "wang2012-damping-2"
+    gait.write_text(REFLEX.read_text().replace('actuation = "wang2012-damping-2"', 'actuation = "wang2012"'))
+    assert load_gait(gait).actuation == "wang2012"
+    assert stored_setup(meta, run, "test").spec.actuation == "wang2012-damping-2"
 
 
 @pytest.mark.parametrize("parameter, actuation", [
