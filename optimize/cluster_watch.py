@@ -71,8 +71,11 @@ class Watchdog:
                 self.watched.add(pid)
                 lines.append(f"{pid} {start}\n")
         if lines:
-            self.proc.stdin.write("".join(lines))
-            self.proc.stdin.flush()
+            try:
+                self.proc.stdin.write("".join(lines))
+                self.proc.stdin.flush()
+            except OSError:              # the watchdog is gone (killed): the run goes on
+                pass
 
     def close(self) -> None:
         """Close the pipe: the watchdog ends what is left of the watched processes, and exits."""
