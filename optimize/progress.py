@@ -37,23 +37,29 @@ class ProgressLine:
         self.stream = sys.stderr if stream is None else stream
         self.after_s, self.every_s, self.now = after_s, every_s, now
         self.next_draw = now() + after_s
-        self.first = None                            # (wall time, done) of the first update
+        self.first = None                            # (wall time, done, count) at the first update
         self.width = 0                               # of the line on the screen (0: none)
 
     def update(self, done: float, count: tuple[int, int] | None = None) -> None:
         t = self.now()
         if self.first is None:                       # the rate counts from here: not the
-            self.first = (t, done)                   # start-up before the work's first report
+            self.first = (t, done, count[0] if count else 0)   # start-up before the first report
         if t < self.next_draw:
             return
         self.next_draw = t + self.every_s
         self._draw(self.text(done, t, count))
 
     def text(self, done: float, t: float, count=None) -> str:
-        """At wall time t, e.g. simulated 4.2 of 20.0 s, 2.1x real time, ETA 0:08."""
-        t0, done0 = self.first
+        """At wall time t, e.g. simulated 4.2 of 20.0 s, 2.1x real time, ETA 0:08. With a count,
+        the ETA is the count's (rollouts that fail end early: fewer seconds are left than
+        the total says)."""
+        t0, done0, count0 = self.first
         rate = (done - done0) / (t - t0) if t > t0 else 0.0
-        eta = f"ETA {clock((self.total - done) / rate)}" if rate > 0 else "ETA -"
+        left = (self.total - done) / rate if rate > 0 else None
+        if count:
+            per_s = (count[0] - count0) / (t - t0) if t > t0 else 0.0
+            left = (count[1] - count[0]) / per_s if per_s > 0 else None
+        eta = f"ETA {clock(left)}" if left is not None else "ETA -"
         counted = f"{self.count_name} {count[0]}/{count[1]}, " if count else ""
         return f"{counted}simulated {done:.1f} of {self.total:.1f} s, {rate:.1f}x real time, {eta}"
 

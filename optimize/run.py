@@ -42,19 +42,23 @@ class Setup:
 
 @dataclass
 class GenerationReport:
-    """One generation, for the progress line. best: best fitness so far; median and
-    failures (reason -> count): this generation's; eta_s: None without a generation or
-    evaluation limit; lost: the workers that died in it (evaluators.LostWorker)."""
+    """One generation, for the progress line. best: the best fitness of a candidate whose
+    rollouts all finished (none failed), so far in this session; median: of this generation's
+    finished rollouts' fitness (both None while none finished: a failed rollout's fitness is
+    the penalty less its survival, no measure of the gait); failures (reason -> count) of its
+    `rollouts`; eta_s: None without a generation or evaluation limit; lost: the workers that
+    died in it (evaluators.LostWorker)."""
     generation: int
     generations: int | None
     evaluations: int
-    best: float
-    median: float
+    best: float | None
+    median: float | None
     failures: Counter
     rollouts_per_s: float
     eta_s: float | None
     lost: list = field(default_factory=list)
     survived: tuple[int, int] | None = None   # with scenarios: (rollouts survived, rollouts)
+    rollouts: int = 0
 
 
 @dataclass
@@ -248,10 +252,11 @@ def stored_setup(meta: dict, path, nothing_to: str) -> Setup:
 def _run(setup: Setup, driver, writer, settings: EvaluatorSettings, fn, progress) -> RunSummary:
     evaluator = make_evaluator(settings.backend, fn, setup.spec, settings.workers, settings.address)
     start, failures, stop, first = time.perf_counter(), Counter(), "", writer.generations
-    rerun = 0
+    rerun, best = 0, None
     try:
         while not (stop := driver.stop()):
-            report = _generation(setup, driver, evaluator, writer, progress)
+            report = _generation(setup, driver, evaluator, writer, progress, best)
+            best = report.best
             failures.update(report.failures)
             rerun += sum(lost.rerun for lost in report.lost)
         writer.wait()                    # the last generation's commit (and its progress)
@@ -264,10 +269,11 @@ def _run(setup: Setup, driver, writer, settings: EvaluatorSettings, fn, progress
                     writer.generations - first, failures, time.perf_counter() - start, rerun)
 
 
-def _generation(setup: Setup, driver, evaluator, writer, progress=None) -> GenerationReport:
+def _generation(setup: Setup, driver, evaluator, writer, progress=None,
+                best=None) -> GenerationReport:
     """One generation: ask, evaluate, tell, then hand it to the writer; progress(report) is
     called once it is committed (in the writer's thread: a progress line never names a
-    generation that a kill right after it would lose)."""
+    generation that a kill right after it would lose). best: the report's best before it."""
     from storage.schema import RolloutRecord
     generation, first = driver.generation, driver.evaluations
     S = len(setup.spec.scenarios)
@@ -292,12 +298,16 @@ def _generation(setup: Setup, driver, evaluator, writer, progress=None) -> Gener
     writer.wait()                        # the previous generation's commit, overlapped
     seconds = time.perf_counter() - t0
     failures = Counter(o.failure for o in outcomes if o.failure)
+    finished = np.array([not o.failure for o in outcomes])
+    whole = finished.reshape(len(X), S).all(1) if S else finished    # candidates, none failed
+    best = min([best, *F[whole]], key=lambda f: math.inf if f is None else f)
     report = GenerationReport(
         generation=generation, generations=driver.stop_rules.generations,
-        evaluations=driver.evaluations, best=driver.best_f,
-        median=float(np.median(F)), failures=failures,
+        evaluations=driver.evaluations, best=None if best is None else float(best),
+        median=float(np.median(own[finished])) if finished.any() else None, failures=failures,
         rollouts_per_s=len(outcomes) / seconds, eta_s=_eta(driver, seconds, len(F)), lost=lost,
-        survived=(len(outcomes) - sum(failures.values()), len(outcomes)) if S else None)
+        survived=(len(outcomes) - sum(failures.values()), len(outcomes)) if S else None,
+        rollouts=len(outcomes))
     writer.write_generation(generation, records, driver.state(),
                             rerun_rollouts=sum(w.rerun for w in lost),
                             on_commit=(lambda: progress(report)) if progress else None)

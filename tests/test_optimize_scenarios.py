@@ -203,8 +203,9 @@ def test_the_progress_line_shows_the_survival_rate():
     from collections import Counter
     from optimize.commands.optimize_cmd import progress_line
     from optimize.run import GenerationReport
-    r = GenerationReport(0, 2, 4, 1.0, 2.0, Counter(heading=4), 10.0, None, survived=(12, 16))
-    assert "failed 4 (heading 4)  survived 12/16 scenario rollouts (75%)  10.0 rollouts/s" in progress_line(r)
+    r = GenerationReport(0, 2, 4, 1.0, 2.0, Counter(heading=4), 10.0, None, survived=(12, 16),
+                         rollouts=16)
+    assert "failed 4/16 (heading 4)  survived 12/16 scenario rollouts (75%)  10.0 rollouts/s" in progress_line(r)
 
 
 def test_a_run_without_scenarios_keeps_the_old_layout(tmp_path):

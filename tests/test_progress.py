@@ -122,3 +122,38 @@ def test_simulate_piped_or_json_shows_no_progress():
     text, code = on_a_terminal(SIMULATE + ["--json"])
     assert code == 0 and "simulated " not in text
     assert json.loads(text.splitlines()[0])["simulated"] == pytest.approx(60.0)
+
+
+# ------------------------------------------------------------------ optimize's generation line
+
+def test_the_generation_line_shows_finished_rollouts_never_a_penalty(tmp_path):
+    """best and median are the finished rollouts' (read back from the run file), the failed
+    ones a count of all; a generation where none finished shows "-"."""
+    import numpy as np
+    from optimize.commands.optimize_cmd import progress_line
+    from optimize.run import optimize
+    from storage.reader import Run
+    from test_optimize_run import cheap_rollouts, experiment
+    reports = []
+    optimize(experiment(), tmp_path / "run.h5", fn=cheap_rollouts, progress=reports.append)
+    r = Run(tmp_path / "run.h5").rollouts()
+    best = None
+    assert len(reports) == 4
+    for g, report in enumerate(reports):
+        rows = r["generation"] == g
+        ok = rows & (r["failure"] == "")
+        assert sum(report.failures.values()) == int(np.sum(rows & ~ok)) and report.rollouts == 6
+        if ok.any():
+            assert report.median == float(np.median(r["fitness"][ok]))
+            best = min(best if best is not None else np.inf, float(r["fitness"][ok].min()))
+        else:
+            assert report.median is None
+        assert report.best == best
+        line = progress_line(report)
+        assert f"failed {int(np.sum(rows & ~ok))}/6" in line
+        assert f"median {'-' if report.median is None else f'{report.median:.6g}'}" in line
+    penalty = experiment().penalty
+    assert any(report.failures for report in reports)        # the test has failed rollouts...
+    for report in reports:                                    # ...none of which is shown
+        assert all(abs(float(word) - penalty) > 1e3 for word in progress_line(report).split()
+                   if word.replace(".", "").replace("e+", "").isdigit())

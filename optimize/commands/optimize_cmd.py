@@ -11,6 +11,7 @@ import functools
 import sys
 
 from optimize.cli_values import add_engine_argument, at_least, dumps
+from optimize.progress import clock
 
 from optimize.evaluators import BACKENDS
 
@@ -35,15 +36,15 @@ def add_arguments(p) -> None:
     add_evaluator_arguments(p)
 
 
-def _duration(seconds: float) -> str:
-    m, s = divmod(int(round(seconds)), 60)
-    h, m = divmod(m, 60)
-    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
+def _number(value: float | None) -> str:
+    """A fitness in the line's column: "-" while no rollout finished."""
+    return f"{'-' if value is None else f'{value:.6g}':<11}"
 
 
 def progress_line(r) -> str:
-    """One generation as a line: gen, evals, best, median, failures by reason, the survival
-    rate across scenarios (with scenarios), rollouts/s, ETA."""
+    """One generation as a line: gen, evals, the best finished candidate so far, the median of
+    the generation's finished rollouts (never a failed one's penalty), failed rollouts of all
+    by reason, the survival rate across scenarios (with scenarios), rollouts/s, ETA."""
     total = f"/{r.generations}" if r.generations else ""
     failed = sum(r.failures.values())
     reasons = ", ".join(f"{k} {v}" for k, v in sorted(r.failures.items()))
@@ -51,10 +52,10 @@ def progress_line(r) -> str:
     if r.survived is not None:
         ok, n = r.survived
         survived = f"  survived {ok}/{n} scenario rollouts ({ok / n:.0%})"
-    line = (f"gen {r.generation + 1:>4}{total}  evals {r.evaluations:>6}  best {r.best:<11.6g} "
-            f"median {r.median:<11.6g} failed {failed}{f' ({reasons})' if reasons else ''}"
-            f"{survived}  {r.rollouts_per_s:.1f} rollouts/s")
-    return line + (f"  ETA {_duration(r.eta_s)}" if r.eta_s is not None else "")
+    line = (f"gen {r.generation + 1:>4}{total}  evals {r.evaluations:>6}  best {_number(r.best)} "
+            f"median {_number(r.median)} failed {failed}/{r.rollouts}"
+            f"{f' ({reasons})' if reasons else ''}{survived}  {r.rollouts_per_s:.1f} rollouts/s")
+    return line + (f"  ETA {clock(r.eta_s)}" if r.eta_s is not None else "")
 
 
 def print_progress(report, quiet: bool = False) -> None:
@@ -83,7 +84,7 @@ def print_summary(summary, as_json: bool) -> None:
     evals = (f"candidates {summary.evaluations} x {summary.scenarios} scenarios" if summary.scenarios
              else f"rollouts {summary.evaluations}")
     print(f"{summary.path}: {head}; generations {summary.generations}, {evals}, "
-          f"best fitness {summary.best_fitness:.6g} ({_duration(summary.wall_s)})")
+          f"best fitness {summary.best_fitness:.6g} ({clock(summary.wall_s)})")
     if summary.failures:
         print("failures: " + ", ".join(f"{k} {v}" for k, v in sorted(summary.failures.items())))
     if summary.rerun_rollouts:
