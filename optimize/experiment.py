@@ -432,12 +432,14 @@ def load_experiment(path: str | Path | None, overrides=()) -> Experiment:
 # The experiment `musclegait optimize` runs when given no file: experiments/quickstart.toml
 # (a test keeps the two identical).
 DEFAULT_EXPERIMENT = """\
-# Quickstart: CMA-ES on the PD gains of fWalk's legs, small enough for a laptop (a few minutes
-# on 2 cores). `musclegait optimize` without a file runs this experiment.
+# Quickstart: CMA-ES on the PD gains of fWalk's legs, small enough for a laptop (about 10 s on
+# 2 cores). `musclegait optimize` without a file runs this experiment. Gains within 0.7-1.4x
+# fWalk's and a step of 0.15 of that range keep most rollouts walking (leg crossing ends the
+# others): the best and the median feedback torque fall over the 8 generations.
 name = "quickstart"
 gait = "fWalk"
 actuation = "torque"
-duration = 4.0
+duration = 3.0
 seed = 1
 
 [objective]
@@ -450,24 +452,24 @@ leg_crossing = true
 
 [[parameters]]
 select = "pd.[lr]Hip.k?"
-bounds = [0.5, 2.0]
+bounds = [0.7, 1.4]
 relative = "factor"
 
 [[parameters]]
 select = "pd.[lr]Knee.k?"
-bounds = [0.5, 2.0]
+bounds = [0.7, 1.4]
 relative = "factor"
 
 [[parameters]]
 select = "pd.[lr]Ankle.k?"
-bounds = [0.5, 2.0]
+bounds = [0.7, 1.4]
 relative = "factor"
 
 [driver]
 kind = "cma"
 popsize = 8
-sigma0 = 0.2
-stop = { generations = 6 }
+sigma0 = 0.15
+stop = { generations = 8 }
 
 [evaluator]
 backend = "process"
