@@ -2,24 +2,30 @@
 
 Crash safety (measured on h5py 3.16 / HDF5 2.0):
 - the file is written in SWMR mode, so readers (`storage.reader.Run`) follow it live;
-- `write_generation` appends a whole generation, flushes, then writes `committed_generations`
-  and flushes again: a reader, or a resume after SIGKILL, trusts only committed rows;
+- `write_generation` appends a whole generation, flushes and syncs it to disk, then writes
+  `committed_generations`, flushes and syncs again: a reader, or a resume after SIGKILL,
+  trusts only committed rows, and a generation is reported committed only once it is on disk;
 - trajectory chunks never straddle generations, so a compressed chunk of a committed
   generation is never rewritten;
 - a SIGKILLed writer leaves the SWMR flag set (no read-write open possible); `open_append`
   then copies the committed part into a fresh file and atomically replaces the old one;
 - an OFD lock on the file (Linux; it does not block HDF5's own locks) keeps a second writer out;
-- a new file is built under a temporary name and published by a hard link, which fails when the
-  name exists: of two writers creating the same file, exactly one gets it (RunFileExists);
-- before a generation is written its size is checked against the free space of the file's
-  disk: a full disk stops the run with one line (DiskFull), the committed generations intact
-  and the file closed cleanly (HDF5 cannot recover from a write that fails half-way);
+- a new file is built in memory (HDF5's core driver), written to a temporary name with plain
+  writes and published by a hard link, which fails when the name exists: of two writers
+  creating the same file, exactly one gets it (RunFileExists);
+- HDF5 cannot recover from a write that fails half-way (it may crash later), so before a
+  generation is written the disk blocks for its bytes (an upper bound) are reserved past the
+  file's end (fallocate, FALLOC_FL_KEEP_SIZE): a full disk, or one that another process fills
+  meanwhile, stops the run with one line (DiskFull) before HDF5 writes anything, the committed
+  generations intact and the file closed cleanly (where a file system cannot reserve, only
+  its free space is checked);
 - temporary files that a killed writer left (`.NAME.PID.tmp`) are removed by the next writer.
 By default a generation is committed in a background thread (compression is the main cost), so
 logging overlaps the next generation's evaluation; `wait()` blocks until it is on disk.
 """
 from __future__ import annotations
 
+import ctypes
 import errno
 import fcntl
 import json
@@ -155,35 +161,19 @@ class RunWriter:
             raise
         try:
             need = NEW_FILE_BYTES + len(attrs["experiment_text"]) + _nbytes(g)
-            _check_space(path, need, lambda free: (f"no space left on {path.parent}{free} for "
-                                                   "a new run file", "free space and run it again"))
-            try:
-                with h5py.File(tmp, "w", libver="latest") as f:
-                    f.attrs.update(attrs)
-                    geom.write(f.create_group(GEOMETRY), g)
-                    f.create_dataset(COMMITTED, data=np.int64(0))
-                    sizes = {"D": len(param_names), "K": len(term_names)}
-                    t = f.create_group(ROLLOUTS)
-                    columns = {**ROLLOUT_COLUMNS, **(SCENARIO_COLUMNS if scenarios else {})}
-                    for name, (dt, shape) in columns.items():
-                        _table(t, name, dt, tuple(sizes[s] for s in shape), TABLE_CHUNK_ROWS)
-                    if scenarios:
-                        g = f.create_group(SCENARIOS)
-                        g.attrs["aggregate"] = str(aggregate)
-                        for k, col in enumerate(("name", "conditions")):
-                            g.create_dataset(col, data=_objects(s[k] for s in scenarios),
-                                             dtype=h5py.string_dtype())
-                    t = f.create_group(GENERATIONS)
-                    for name, (dt, shape) in GENERATION_COLUMNS.items():
-                        _table(t, name, dt, shape, TABLE_CHUNK_ROWS)
-                    t = f.create_group(TRAJECTORY)
-                    for c in channels:
-                        ds = _table(t, c.name, c.dtype, resolve_shape(c.shape, dims),
-                                    TRAJ_CHUNK_ROWS, **COMPRESSION)
-                        ds.attrs.update(dims=json.dumps(c.shape), unit=c.unit, doc=c.doc)
+            full = lambda free: (f"no space left on {path.parent}{free} for a new run file",  # noqa: E731
+                                 "free space and run it again")
+            _check_space(path, need, full)
+            image = _new_file_image(attrs, g, dims, channels, param_names, term_names, scenarios,
+                                    aggregate)
+            try:                                      # plain writes: a full disk cannot break HDF5
+                _write_all(lock, image)
+                _reserve(lock, path, SPACE_MARGIN, full)   # for the open below and its SWMR flag
             except OSError as exc:
+                if exc.errno == errno.ENOSPC:
+                    raise DiskFull(*full("")) from None
                 raise MusclegaitError(f"{path}: cannot create the run file "
-                                      f"({_hdf5_reason(exc)})") from None
+                                      f"({exc.strerror})") from None
             if overwrite:
                 os.replace(tmp, path)
             else:
@@ -217,8 +207,8 @@ class RunWriter:
         try:
             _remove_stale_tmp(path)
             hint = _resume_hint(path, meta["committed_generations"], meta["meta"])
-            _check_space(path, SPACE_MARGIN, lambda free: (f"no space left on {path.parent}"
-                                                           f"{free}", hint))
+            full = lambda free: (f"no space left on {path.parent}{free}", hint)  # noqa: E731
+            _reserve(lock, path, SPACE_MARGIN, full)
             try:
                 f = _open_rw(path)
             except _SwmrFlagSet:                      # left by a killed writer
@@ -226,6 +216,7 @@ class RunWriter:
                              lambda free: (f"no space left on {path.parent}{free} to "
                                            f"rebuild {path.name} (left by a killed writer)", hint))
                 lock = _rebuild(path, lock)
+                _reserve(lock, path, SPACE_MARGIN, full)
                 f = _open_rw(path)
             return cls(path, f, lock, background)
         except BaseException:
@@ -261,9 +252,9 @@ class RunWriter:
         batch = self._prepare(int(generation), list(records), checkpoint)
         batch["gen_row"]["rerun_rollouts"] = np.array([int(rerun_rollouts)])
         hint = _resume_hint(self.path, self._generations, self.meta)
-        _check_space(self.path, _batch_bytes(batch) + SPACE_MARGIN,
-                     lambda free: (f"no space left on {self.path.parent}{free} for "
-                                   f"generation {batch['generation']}", hint))
+        _reserve(self._lock, self.path, _batch_bytes(batch) + SPACE_MARGIN,
+                 lambda free: (f"no space left on {self.path.parent}{free} for "
+                               f"generation {batch['generation']}", hint))
         if self.background:
             self._job = threading.Thread(target=self._commit_in_thread, args=(batch, on_commit),
                                          name=f"RunWriter generation {batch['generation']}")
@@ -297,11 +288,17 @@ class RunWriter:
             f, self._f = self._f, None
             try:
                 f.close()
-            except Exception:
-                if not self._failed:
+                _release(self._lock)
+            except Exception as exc:
+                if not (self._failed or _is_enospc(exc)):
                     raise
                 self._broken = True                   # HDF5 could not close it: see DiskFull
                 _BROKEN.append(f)
+                if not self._failed:                  # the disk filled under the close itself
+                    self._failed = True
+                    raise self._hard(DiskFull(
+                        f"no space left on {self.path.parent} closing {self.path.name}",
+                        _resume_hint(self.path, self._generations, self.meta))) from None
             finally:
                 os.close(self._lock)
 
@@ -363,8 +360,10 @@ class RunWriter:
             _append(f[GENERATIONS], self._generations, b["gen_row"])
             _append(f[TRAJECTORY], b["start"], b["traj"])
             f.flush()
+            os.fsync(self._lock)                      # the generation on disk, then its commit
             f[COMMITTED][()] = self._generations + 1
             f.flush()
+            os.fsync(self._lock)
         except (OSError, RuntimeError) as exc:        # HDF5's state may be broken after this
             self._failed = True
             if _is_enospc(exc):
@@ -426,6 +425,46 @@ class RunWriter:
                 raise MusclegaitError(f"{where}: channel {name} has shape "
                                       f"{np.shape(traj[name])}, expected {(n, *shape)}")
         return traj
+
+
+def _new_file_image(attrs: dict, g: dict, dims: dict, channels, param_names, term_names,
+                    scenarios, aggregate: str) -> bytes:
+    """The bytes of a new, empty run file, built in memory (HDF5's core driver): written to
+    disk with plain writes, a disk that fills meanwhile fails a write HDF5 never sees."""
+    with h5py.File(f"run-file-{os.getpid()}-{id(attrs)}", "w", driver="core",
+                   backing_store=False, libver="latest") as f:
+        f.attrs.update(attrs)
+        geom.write(f.create_group(GEOMETRY), g)
+        f.create_dataset(COMMITTED, data=np.int64(0))
+        sizes = {"D": len(param_names), "K": len(term_names)}
+        t = f.create_group(ROLLOUTS)
+        columns = {**ROLLOUT_COLUMNS, **(SCENARIO_COLUMNS if scenarios else {})}
+        for name, (dt, shape) in columns.items():
+            _table(t, name, dt, tuple(sizes[s] for s in shape), TABLE_CHUNK_ROWS)
+        if scenarios:
+            t = f.create_group(SCENARIOS)
+            t.attrs["aggregate"] = str(aggregate)
+            for k, col in enumerate(("name", "conditions")):
+                t.create_dataset(col, data=_objects(s[k] for s in scenarios),
+                                 dtype=h5py.string_dtype())
+        t = f.create_group(GENERATIONS)
+        for name, (dt, shape) in GENERATION_COLUMNS.items():
+            _table(t, name, dt, shape, TABLE_CHUNK_ROWS)
+        t = f.create_group(TRAJECTORY)
+        for c in channels:
+            ds = _table(t, c.name, c.dtype, resolve_shape(c.shape, dims), TRAJ_CHUNK_ROWS,
+                        **COMPRESSION)
+            ds.attrs.update(dims=json.dumps(c.shape), unit=c.unit, doc=c.doc)
+        f.flush()
+        return f.id.get_file_image()
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    """Write `data` at the start of the file `fd` and sync it (OSError as the disk says)."""
+    view, at = memoryview(data), 0
+    while at < len(view):
+        at += os.pwrite(fd, view[at:], at)
+    os.fsync(fd)
 
 
 def _names(names, what: str) -> list[str]:
@@ -607,16 +646,61 @@ def _open_rw(path: Path) -> h5py.File:
                                   f"({_hdf5_reason(exc)})") from None
 
 
+_FALLOC_KEEP_SIZE, _FALLOC_PUNCH_HOLE = 0x01, 0x02          # linux/falloc.h
+
+
+def _fallocate():
+    """libc's fallocate(2), or None where there is none."""
+    try:
+        f = ctypes.CDLL(None, use_errno=True).fallocate
+    except (OSError, AttributeError):
+        return None
+    f.argtypes, f.restype = [ctypes.c_int, ctypes.c_int, ctypes.c_int64, ctypes.c_int64], ctypes.c_int
+    return f
+
+
+_FALLOCATE = _fallocate()
+
+
+def _reserve(fd: int, path: Path, need: int, message) -> None:
+    """Allocate `need` bytes of disk past the end of the file `fd` without changing its size
+    (fallocate, FALLOC_FL_KEEP_SIZE), so HDF5's writes that follow land on blocks the file
+    owns: a disk filled meanwhile by another process cannot fail one half-way, which HDF5
+    does not survive. DiskFull(*message(" (X MB free, Y MB needed)")) when the disk cannot
+    give them; where the file system cannot reserve, only its free space is checked."""
+    if _FALLOCATE is not None:
+        if _FALLOCATE(fd, _FALLOC_KEEP_SIZE, os.fstat(fd).st_size, need) == 0:
+            return
+        if ctypes.get_errno() == errno.ENOSPC:         # (what is left of an earlier reservation
+            raise _disk_full(path, need, message)     # stays for the close)
+    _check_space(path, need, message)
+
+
+def _release(fd: int) -> None:
+    """Give back what `_reserve` allocated past the end of the file (best effort)."""
+    if _FALLOCATE is not None:
+        _FALLOCATE(fd, _FALLOC_KEEP_SIZE | _FALLOC_PUNCH_HOLE, os.fstat(fd).st_size, 1 << 40)
+
+
 def _check_space(path: Path, need: int, message) -> None:
     """DiskFull(*message(" (X MB free, Y MB needed)")) unless `need` bytes are free on the disk
     of `path`'s folder (for an unprivileged user)."""
+    free = _free(path)
+    if free is not None and free < need:
+        raise _disk_full(path, need, message)
+
+
+def _free(path: Path) -> int | None:
     try:
         st = os.statvfs(path.parent)
     except OSError:
-        return
-    free = st.f_bavail * st.f_frsize
-    if free < need:
-        raise DiskFull(*message(f" ({_mb(free)} free, {_mb(need)} needed)"))
+        return None
+    return st.f_bavail * st.f_frsize
+
+
+def _disk_full(path: Path, need: int, message) -> DiskFull:
+    free = _free(path)
+    return DiskFull(*message(f" ({_mb(free or 0)} free, {_mb(need)} needed)"))
 
 
 def _mb(n: int) -> str:
@@ -721,9 +805,15 @@ def _rebuild(path: Path, lock: int) -> int:
                     out = dst.create_group(group)
                     for name, ds in src[group].items():
                         _copy_rows(ds, out, name, n)
-        except OSError as exc:
-            raise MusclegaitError(f"{path}: cannot rebuild the file left by a killed writer "
-                                  f"({_hdf5_reason(exc)})") from None
+        except (OSError, RuntimeError) as exc:      # HDF5 may be broken after it: hard_exit
+            if _is_enospc(exc):
+                error = DiskFull(f"no space left on {path.parent} to rebuild {path.name} (left "
+                                 "by a killed writer)", "free space and run it again")
+            else:
+                error = MusclegaitError(f"{path}: cannot rebuild the file left by a killed "
+                                        f"writer ({_hdf5_reason(exc)})")
+            error.hard_exit = True
+            raise error from None
         os.replace(tmp, path)
     except BaseException:
         os.close(new_lock)
