@@ -44,7 +44,7 @@ class ProgressLine:
         t = self.now()
         if self.first is None:                       # the rate counts from here: not the
             self.first = (t, done, count[0] if count else 0)   # start-up before the first report
-        if t < self.next_draw:
+        if t < self.next_draw or t == self.first[0]:         # no pace to show yet
             return
         self.next_draw = t + self.every_s
         self._draw(self.text(done, t, count))
