@@ -11,6 +11,7 @@ from gaits.library import load_gait
 from optimize.actuation import build_model
 from optimize.experiment import parse_experiment
 from optimize.objectives import MEASURE_MISS, Accumulator
+from optimize.run import prepare
 from storage.gait_metrics import gait_metrics
 from storage.geometry import from_biped
 
@@ -58,7 +59,9 @@ def test_bad_settings_are_one_line():
     with pytest.raises(MusclegaitError, match="objective.toe_clearance.height: unknown key"):
         parse_experiment(BASE + '[objective]\ntoe_clearance = { height = 0.01 }\n')
     with pytest.raises(MusclegaitError, match="joint_damping: is the passive viscosity of muscle-driven"):
-        parse_experiment('joint_damping = 2.0\n' + BASE + '[objective]\nslip = 1.0\n')
+        parse_experiment('joint_damping = 2.0\nactuation = "torque"\n' + BASE + '[objective]\nslip = 1.0\n')
+    with pytest.raises(MusclegaitError, match="joint_damping: .*muscle-driven joints .the gait's actuation is torque"):
+        prepare(parse_experiment('joint_damping = 2.0\n' + BASE + '[objective]\nslip = 1.0\n'))   # fWalk's
     with pytest.raises(MusclegaitError, match=r"joint_damping: must be in \[0, 100\]"):
         parse_experiment('joint_damping = -1.0\nactuation = "muscle-56"\n' + BASE + '[objective]\nslip = 1.0\n')
 
