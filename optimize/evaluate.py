@@ -26,12 +26,12 @@ FILE_KEYS = ("duration", "seed", "aggregate", "failures", "scenarios")
 
 def evaluate(source: str, scenarios_file: str, rollout: str = "best", *, actuation: str | None = None,
              backend: str = "process", workers: int = 0, address: str | None = None,
-             engine: str | None = None) -> dict:
+             engine: str | None = None, progress: bool = False) -> dict:
     """The outcome of `source` (a gait name or TOML file, or a run file's rollout) under every
     scenario of `scenarios_file`: survival rate, mean outcome, aggregated fitness, and each
     scenario's outcome. actuation: a gait's (None: its own; a run file's rollouts run on the
     run's). engine: what runs the rollouts (None: a run file's own, else the default;
-    simkit.engine.ENGINES)."""
+    simkit.engine.ENGINES). progress: a progress line on stderr (optimize.progress)."""
     import h5py
     from optimize.evaluators import make_evaluator
     from optimize.worker import simulate_chunk
@@ -45,12 +45,15 @@ def evaluate(source: str, scenarios_file: str, rollout: str = "best", *, actuati
     spec, aggregate = _with_scenarios(spec, text, scenarios_file, gait)
     if engine is not None:
         spec = dataclasses.replace(spec, engine=check_engine(engine))
-    evaluator = make_evaluator(backend, simulate_chunk, spec, workers, address)
+    from optimize.progress import reporting
     from optimize.scenarios import scenario_jobs
-    try:
-        outcomes = evaluator.evaluate(scenario_jobs(x[None], len(spec.scenarios)))
-    finally:
-        evaluator.close()
+    jobs = scenario_jobs(x[None], len(spec.scenarios))
+    with reporting(simulate_chunk, progress, len(jobs), spec.duration) as fn:
+        evaluator = make_evaluator(backend, fn, spec, workers, address)
+        try:
+            outcomes = evaluator.evaluate(jobs)
+        finally:
+            evaluator.close()
     return _report(source, rollout_id, scenarios_file, spec, aggregate, outcomes)
 
 

@@ -1,14 +1,25 @@
 """Progress of long work, for a person watching it.
 
 `clock(seconds)` writes a duration as m:ss or h:mm:ss: every progress line's ETA and the
-summaries' wall times. `ProgressLine` keeps one line on stderr rewritten in place while a
-simulation runs (simulated seconds, rate, ETA), on a terminal only (`wanted`) and only once
+summaries' wall times. `ProgressLine` keeps one line on stderr rewritten in place while
+simulations run (simulated seconds, rate, ETA), on a terminal only (`wanted`) and only once
 the work has run `after_s` seconds: short work, `--json` and piped output stay silent.
-`optimize` instead prints one line per generation, whatever stderr is (a log a file keeps).
+`SimulatedTime` feeds it from a rollout in this process (`simulate`); `reporting` from the
+rollouts of worker processes (`evaluate`): each batch's `Sender` (a rollout accumulator in the
+worker) sends datagrams to a `Receiver` thread here, so the batches stay as large as without a
+line. `optimize` instead prints one line per generation, whatever stderr is (a log a file keeps).
 """
 from __future__ import annotations
 
+import contextlib
+import functools
+import itertools
+import os
+import shutil
+import socket
 import sys
+import tempfile
+import threading
 import time
 
 
@@ -28,8 +39,10 @@ def wanted(as_json: bool = False) -> bool:
 class ProgressLine:
     """`update(done)` with the simulated seconds done of `total`; `close()` at the end clears
     the line. Shown from `after_s` seconds after it was made, redrawn at most every `every_s`;
-    the rate (simulated seconds per wall second) counts from the first update.
-    `count` (done, of) adds a count before the seconds, e.g. rollouts 12/50."""
+    the rate (simulated seconds per wall second) counts from the first update, the ETA is what
+    is left at that rate. update's `total` replaces the total (rollouts that fail end early:
+    less is left than planned); `count` (done, of) is shown before the seconds under
+    `count_name`, e.g. rollouts 12/50."""
 
     def __init__(self, total: float, *, count_name: str = "", stream=None, after_s: float = 2.0,
                  every_s: float = 0.25, now=time.monotonic):
@@ -37,29 +50,26 @@ class ProgressLine:
         self.stream = sys.stderr if stream is None else stream
         self.after_s, self.every_s, self.now = after_s, every_s, now
         self.next_draw = now() + after_s
-        self.first = None                            # (wall time, done, count) at the first update
+        self.first = None                            # (wall time, done) at the first update
         self.width = 0                               # of the line on the screen (0: none)
 
-    def update(self, done: float, count: tuple[int, int] | None = None) -> None:
+    def update(self, done: float, count: tuple[int, int] | None = None,
+               total: float | None = None) -> None:
         t = self.now()
+        if total is not None:
+            self.total = total
         if self.first is None:                       # the rate counts from here: not the
-            self.first = (t, done, count[0] if count else 0)   # start-up before the first report
-        if t < self.next_draw or t == self.first[0]:         # no pace to show yet
+            self.first = (t, done)                   # start-up before the first report
+        if t < self.next_draw or done <= self.first[1]:      # no pace to show yet
             return
         self.next_draw = t + self.every_s
         self._draw(self.text(done, t, count))
 
     def text(self, done: float, t: float, count=None) -> str:
-        """At wall time t, e.g. simulated 4.2 of 20.0 s, 2.1x real time, ETA 0:08. With a count,
-        the ETA is the count's (rollouts that fail end early: fewer seconds are left than
-        the total says)."""
-        t0, done0, count0 = self.first
+        """At wall time t, e.g. simulated 4.2 of 20.0 s, 2.1x real time, ETA 0:08."""
+        t0, done0 = self.first
         rate = (done - done0) / (t - t0) if t > t0 else 0.0
-        left = (self.total - done) / rate if rate > 0 else None
-        if count:
-            per_s = (count[0] - count0) / (t - t0) if t > t0 else 0.0
-            left = (count[1] - count[0]) / per_s if per_s > 0 else None
-        eta = f"ETA {clock(left)}" if left is not None else "ETA -"
+        eta = f"ETA {clock((self.total - done) / rate)}" if rate > 0 else "ETA -"
         counted = f"{self.count_name} {count[0]}/{count[1]}, " if count else ""
         return f"{counted}simulated {done:.1f} of {self.total:.1f} s, {rate:.1f}x real time, {eta}"
 
@@ -89,3 +99,100 @@ class SimulatedTime:
 
     def result(self) -> dict:
         return {}
+
+
+# ------------------------------------------------------------------ from worker processes
+
+_batches = itertools.count()             # this process's batches, for the Sender's key
+
+
+class Sender:
+    """A `simkit.rollout` accumulator in a worker: every `every_s` of wall time, and once its
+    batch of `rows` rollouts of `duration` s is done, it sends the Receiver at `address` (a Unix
+    datagram socket) "key simulated left rows running": the rollout-seconds simulated, those
+    left to the rollouts still running, and how many run (none once the batch is done: a
+    rollout that failed is done). Sending never blocks nor fails the rollouts: a datagram the
+    socket cannot take (a full buffer, a Ray worker on another machine) is dropped."""
+
+    def __init__(self, address: str, rows: int, duration: float, every_s: float = 0.25):
+        self.address, self.rows, self.duration, self.every_s = address, rows, duration, every_s
+        self.key = f"{os.getpid()}.{next(_batches)}"
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.t, self.alive, self.simulated, self.next_send = 0.0, rows, 0.0, 0.0
+
+    def update(self, model, obs) -> None:
+        self.alive = len(obs.rows)                   # the rows simulated since the last one
+        self.simulated += (obs.t - self.t) * self.alive
+        self.t = obs.t
+        if (now := time.monotonic()) >= self.next_send:
+            self.next_send = now + self.every_s
+            self._send(self.alive)
+
+    def result(self) -> dict:
+        self._send(0)
+        self.sock.close()
+        return {}
+
+    def _send(self, running: int) -> None:
+        left = running * (self.duration - self.t)
+        message = f"{self.key} {self.simulated!r} {left!r} {self.rows} {running}"
+        with contextlib.suppress(OSError):
+            self.sock.sendto(message.encode(), self.address)
+
+
+class Receiver:
+    """The driver's end: a Unix datagram socket in a temporary folder, read by a thread that
+    draws `line` from the Senders' latest word per batch: `jobs` rollouts of `duration` s in
+    all, those no batch has reported yet counted as left whole."""
+
+    def __init__(self, line: ProgressLine, jobs: int, duration: float):
+        self.line, self.jobs, self.duration = line, jobs, duration
+        self.folder = tempfile.mkdtemp(prefix="musclegait-progress-")
+        self.address = os.path.join(self.folder, "socket")
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(self.address)
+        self.sock.settimeout(0.1)
+        self.batches: dict[str, tuple[float, float, int, int]] = {}   # key -> Sender's word
+        self.stopped = threading.Event()
+        self.thread = threading.Thread(target=self._listen, name="musclegait progress",
+                                       daemon=True)
+        self.thread.start()
+
+    def _listen(self) -> None:
+        while not self.stopped.is_set():
+            with contextlib.suppress(socket.timeout):
+                key, simulated, left, rows, running = self.sock.recv(256).decode().split()
+                self.batches[key] = (float(simulated), float(left), int(rows), int(running))
+            if self.batches:                 # the pace counts from the first batch's word
+                self._draw()
+
+    def _draw(self) -> None:
+        b = self.batches.values()
+        simulated = sum(s for s, _, _, _ in b)
+        started = sum(n for _, _, n, _ in b)
+        left = sum(rest for _, rest, _, _ in b) + max(0, self.jobs - started) * self.duration
+        finished = sum(n - running for _, _, n, running in b)
+        self.line.update(simulated, count=(finished, self.jobs), total=simulated + left)
+
+    def close(self) -> None:
+        self.stopped.set()
+        self.thread.join()
+        self.sock.close()
+        shutil.rmtree(self.folder, ignore_errors=True)
+        self.line.close()
+
+
+@contextlib.contextmanager
+def reporting(fn, on: bool, jobs: int, duration: float):
+    """The worker function to hand an evaluator: `fn` itself, or (on) `fn` with a progress
+    address (fn(spec, X, progress=address): optimize.worker.simulate_chunk) whose Senders
+    draw a line here for `jobs` rollouts of `duration` s."""
+    if not on:
+        yield fn
+        return
+    receiver = Receiver(ProgressLine(jobs * duration, count_name="rollouts"), jobs, duration)
+    try:
+        yield functools.partial(fn, progress=receiver.address)
+    finally:
+        receiver.close()

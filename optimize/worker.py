@@ -91,7 +91,7 @@ class _Job:
     scenario: object
 
 
-def _rollout(spec: RolloutSpec, model, jobs: list) -> list:
+def _rollout(spec: RolloutSpec, model, jobs: list, progress: str | None = None) -> list:
     import simkit
     record = simkit.Record(groups=list(spec.record[0]), rate_hz=spec.record[1]) if spec.record else None
     controllers = [j.controller for j in jobs]
@@ -103,29 +103,34 @@ def _rollout(spec: RolloutSpec, model, jobs: list) -> list:
             own = spec.objective["target_speed"]["speed"]
             speed = [own if j.scenario.target_speed is None else j.scenario.target_speed for j in jobs]
             settings = {"target_speed": {"speed": np.array(speed)}}
+    accumulators = [Accumulator(spec.objective, model, len(jobs), settings)]
+    if progress:                                         # a progress line's address
+        from optimize.progress import Sender
+        accumulators.append(Sender(progress, len(jobs), spec.duration))
     return simkit.rollout(model, controllers, spec.duration, record=record, muscles=muscles,
                           conditions=conditions, monitors=make_monitors(spec.failures, model),
-                          accumulators=[Accumulator(spec.objective, model, len(jobs), settings)])
+                          accumulators=accumulators)
 
 
-def _rollouts_or_none(spec: RolloutSpec, model, jobs: list) -> list:
+def _rollouts_or_none(spec: RolloutSpec, model, jobs: list, progress=None) -> list:
     """RolloutResults of the batch (in batches of at most BATCH_LIMIT); if one raises, of each
     of its rows alone, None for a row that raises."""
     if len(jobs) > BATCH_LIMIT:
         return [r for s in range(0, len(jobs), BATCH_LIMIT)
-                for r in _rollouts_or_none(spec, model, jobs[s:s + BATCH_LIMIT])]
+                for r in _rollouts_or_none(spec, model, jobs[s:s + BATCH_LIMIT], progress)]
     try:
-        return _rollout(spec, model, jobs)
+        return _rollout(spec, model, jobs, progress)
     except Exception as exc:
         if len(jobs) > 1:
-            return [r for j in jobs for r in _rollouts_or_none(spec, model, [j])]
+            return [r for j in jobs for r in _rollouts_or_none(spec, model, [j], progress)]
         print(f"musclegait worker: a rollout raised {type(exc).__name__}: {exc}", file=sys.stderr)
         return [None]
 
 
-def simulate_chunk(spec: RolloutSpec, X: np.ndarray) -> list[ScoredRollout]:
+def simulate_chunk(spec: RolloutSpec, X: np.ndarray, progress: str | None = None) -> list[ScoredRollout]:
     """Simulate the rows of X (n, D), or jobs (n, D + 1) with scenarios, as one batch; returns n
-    ScoredRollouts in row order."""
+    ScoredRollouts in row order. progress: the address of an optimize.progress.Receiver that
+    the batch tells how far it is."""
     gait, model, mset = model_for(spec)
     scenarios = [None] * len(X)
     if spec.scenarios:
@@ -134,7 +139,7 @@ def simulate_chunk(spec: RolloutSpec, X: np.ndarray) -> list[ScoredRollout]:
     jobs = [_Job(spec.space.controller(gait.controller, x), spec.space.muscles(mset, x), s)
             for x, s in zip(X, scenarios)]
     start = time.perf_counter()
-    results = _rollouts_or_none(spec, model, jobs)
+    results = _rollouts_or_none(spec, model, jobs, progress)
     wall = (time.perf_counter() - start) / len(jobs)
     error = ScoredRollout(fitness=fitness({}, spec.objective, "error", 0.0, spec.penalty),
                           failure="error", failure_time=0.0, wall_time=wall)

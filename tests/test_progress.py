@@ -6,6 +6,7 @@ import io
 import json
 import os
 import pty
+import select
 import subprocess
 import sys
 
@@ -81,22 +82,31 @@ SIMULATE = [sys.executable, "-m", "optimize.cli", "simulate", "fWalk", "--durati
 
 
 def on_a_terminal(argv: list[str]) -> tuple[str, int]:
-    """(what argv wrote, exit status) with stdout and stderr both a pseudo-terminal."""
+    """(what argv wrote, exit status) with stdout and stderr both a pseudo-terminal, read until
+    argv exits (not until the pty closes: a worker pool's processes may hold it a while)."""
     pid, fd = pty.fork()
     if pid == 0:                          # the child: its stdio is the pty
         os.execv(argv[0], argv)
-    out = bytearray()
-    while True:
-        try:
-            data = os.read(fd, 4096)
-        except OSError:                   # EIO: the child closed the pty
-            break
-        if not data:
-            break
-        out.extend(data)
-    _, status = os.waitpid(pid, 0)
+    out, status = bytearray(), None
+    while status is None:
+        ready = select.select([fd], [], [], 0.1)[0]
+        if ready and (data := _read(fd)):
+            out.extend(data)
+            continue
+        done, code = os.waitpid(pid, os.WNOHANG)
+        if done:
+            status = code
+            while select.select([fd], [], [], 0.1)[0] and (data := _read(fd)):
+                out.extend(data)
     os.close(fd)
     return out.decode(), os.waitstatus_to_exitcode(status)
+
+
+def _read(fd: int) -> bytes:
+    try:
+        return os.read(fd, 4096)
+    except OSError:                       # EIO: every process closed the pty
+        return b""
 
 
 @pytest.mark.timeout(300)
@@ -157,3 +167,73 @@ def test_the_generation_line_shows_finished_rollouts_never_a_penalty(tmp_path):
     for report in reports:                                    # ...none of which is shown
         assert all(abs(float(word) - penalty) > 1e3 for word in progress_line(report).split()
                    if word.replace(".", "").replace("e+", "").isdigit())
+
+
+# ------------------------------------------------------------------ from worker processes
+
+def test_a_batch_tells_the_driver_its_rollout_seconds():
+    """What a Sender says adds up: 3 rollouts of 1 s, one failing at 0.5 s, simulated 2.5
+    rollout-seconds; the line counts the failed one done and shrinks the total to 2.5 s."""
+    import time
+    from types import SimpleNamespace
+    from optimize.progress import Receiver, Sender
+    out = io.StringIO()
+    receiver = Receiver(ProgressLine(3.0, count_name="rollouts", stream=out, after_s=0.0,
+                                     every_s=0.0), jobs=3, duration=1.0)
+    sender = Sender(receiver.address, rows=3, duration=1.0, every_s=0.0)
+    for t, alive in ((0.0, 3), (0.5, 3), (0.75, 2), (1.0, 2)):
+        sender.update(None, SimpleNamespace(t=t, rows=list(range(alive))))
+        time.sleep(0.05)
+    sender.result()
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and list(receiver.batches.values()) != [(2.5, 0.0, 3, 0)]:
+        time.sleep(0.05)
+    (key, word), = receiver.batches.items()
+    assert word == (2.5, 0.0, 3, 0) and key.startswith(f"{os.getpid()}.")
+    receiver._draw()
+    assert out.getvalue().split("\r")[-1].startswith("rollouts 3/3, simulated 2.5 of 2.5 s, ")
+    receiver.close()
+    assert out.getvalue().endswith("\r")                 # cleared at the end
+
+
+SCENARIOS = """
+duration = 1.0
+seed = 3
+[[scenarios]]
+name = "pushed"
+[scenarios.random]
+count = 6
+pushes = [{ body = "torso", force = [[-300, 300], 0, 0], phase = [0, 1], start = [0.2, 0.5], duration = 0.1 }]
+"""
+
+
+@pytest.mark.timeout(600)
+def test_the_progress_line_leaves_evaluate_s_outcomes_as_they_are(tmp_path):
+    from optimize.evaluate import evaluate
+    (tmp_path / "s.toml").write_text(SCENARIOS)
+    plain = evaluate("fWalk", str(tmp_path / "s.toml"), workers=2)
+    shown = evaluate("fWalk", str(tmp_path / "s.toml"), workers=2, progress=True)
+    assert shown == plain
+
+
+EVALUATE = [sys.executable, "-m", "optimize.cli", "evaluate", "fWalk", "--scenarios",
+            "experiments/scenarios/heldout_pushes_slopes.toml", "--workers", "2"]   # 50 x 5 s
+
+
+@pytest.mark.timeout(600)
+def test_evaluate_shows_rollouts_and_seconds_on_a_terminal():
+    text, code = on_a_terminal(EVALUATE)
+    assert code == 0
+    drawn = [part for part in text.split("\r") if part.startswith("rollouts ")]
+    assert drawn, text
+    counts, totals = [], []
+    for part in drawn:
+        count, seconds, pace, eta = part.split(", ")
+        done, of = map(int, count.removeprefix("rollouts ").split("/"))
+        simulated, total = map(float, seconds.removeprefix("simulated ").removesuffix(" s").split(" of "))
+        assert of == 50 and 0 <= done <= 50 and 0 < simulated <= total <= 250.0
+        assert pace.endswith("x real time") and eta.startswith("ETA ")
+        counts.append(done), totals.append(total)
+    assert counts == sorted(counts)                      # rollouts end, none comes back
+    assert totals == sorted(totals, reverse=True)        # failures shorten what is left
+    assert text[text.index("fWalk under 50 scenarios"):].count("rollouts ") == 0

@@ -24,8 +24,9 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from optimize.evaluate import evaluate, format_report
+    from optimize.progress import wanted
     report = evaluate(args.source, args.scenarios, args.rollout, actuation=args.actuation,
                       backend=args.backend, workers=args.workers, address=args.address,
-                      engine=args.engine)
+                      engine=args.engine, progress=wanted(args.json))
     print(dumps(report, indent=2) if args.json else format_report(report))
     return 0
