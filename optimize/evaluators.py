@@ -43,6 +43,12 @@ from simkit.types import DEFAULT_ENGINE
 MAX_ATTEMPTS = 3
 # fork is unsafe in a process running threads (h5py, Ray); forkserver is where there is one.
 START_METHOD = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+# The pool's queues hold named semaphores, which multiprocessing's resource tracker (a process
+# the first of them starts, with this interpreter's -W options) unlinks when the driver cannot:
+# after a `kill -9` of it. It then warns "There appear to be 5 leaked semaphore objects to
+# clean up at shutdown" on the driver's terminal, after the shell has its prompt back: it is
+# started told to keep that (and its other "resource_tracker: ..." notes) to itself.
+QUIET_TRACKER = "ignore:resource_tracker:UserWarning"
 
 
 def cores() -> int:
@@ -70,8 +76,7 @@ def _call(fn, spec, X):
 _WATCHED: int | None = None             # in a Ray worker: the raylet's PID, once watched
 
 
-# the evaluators, by the experiment's `evaluator.backend` (make_evaluator builds them)
-BACKENDS = ("serial", "process", "ray")
+from optimize.backends import BACKENDS      # the evaluators, by the experiment's `evaluator.backend`
 
 
 @dataclass(frozen=True)
@@ -116,6 +121,8 @@ class ProcessEvaluator:
         self._busy = False                             # an evaluation is under way
 
     def _new_pool(self) -> ProcessPoolExecutor:
+        if QUIET_TRACKER not in sys.warnoptions:      # before the pool starts the tracker
+            sys.warnoptions.append(QUIET_TRACKER)
         return ProcessPoolExecutor(self.workers,
                                    mp_context=multiprocessing.get_context(START_METHOD),
                                    initializer=worker_init, initargs=(os.getpid(),))
