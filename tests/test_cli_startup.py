@@ -1,5 +1,5 @@
-"""The command line starts fast: `--help` loads no command and no NumPy, a command loads only its
-own module, and each still parses its own arguments."""
+"""The command line starts fast: `--help` loads no command and no NumPy, a command's `--help` only
+its own module (no NumPy either), and each still parses its own arguments."""
 from __future__ import annotations
 
 import json
@@ -10,7 +10,8 @@ import pytest
 
 from optimize.cli import COMMANDS, main
 
-# What a fresh interpreter has imported after main(argv): the command modules and NumPy.
+# What a fresh interpreter has imported after main(argv): the command modules and the heavy
+# packages (NumPy and what imports it: 0.1-0.4 s of a start).
 PROBE = """
 import json, sys
 from optimize.cli import main
@@ -19,12 +20,14 @@ try:
 except SystemExit as exc:
     code = exc.code
 print(json.dumps({{"code": code, "modules": sorted(m for m in sys.modules
-                   if m.startswith("optimize.commands.") or m == "numpy")}}))
+                   if m.startswith("optimize.commands.") or m in HEAVY)}}))
 """
+HEAVY = ("numpy", "numba", "h5py", "simkit", "storage")     # what no --help needs
 
 
 def imported_by(argv: list[str]) -> dict:
-    out = subprocess.run([sys.executable, "-c", PROBE.format(argv=argv)], capture_output=True,
+    code = f"HEAVY = {HEAVY!r}\n" + PROBE.format(argv=argv)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True,
                          text=True, check=True).stdout
     return json.loads(out.splitlines()[-1])
 
@@ -34,10 +37,13 @@ def test_help_lists_every_command_and_imports_none_of_them():
     assert probe == {"code": 0, "modules": []}
 
 
-def test_a_commands_help_imports_that_command_only():
-    probe = imported_by(["browse", "--help"])
+@pytest.mark.parametrize("name", COMMANDS)
+def test_a_commands_help_imports_that_command_only_and_no_numpy(name):
+    probe = imported_by([name, "--help"])
     assert probe["code"] == 0
-    assert probe["modules"] == ["optimize.commands.browse"]
+    own = f"optimize.commands.{COMMANDS[name][0]}"
+    # resume shares optimize's evaluator options
+    assert set(probe["modules"]) - {own} <= ({"optimize.commands.optimize_cmd"} if name == "resume" else set())
 
 
 def test_help_names_every_command(capsys):

@@ -2,9 +2,8 @@
 rate and mean outcome on a scenario set it was not optimized on (`optimize.evaluate`)."""
 from __future__ import annotations
 
+from optimize.backends import BACKENDS
 from optimize.cli_values import add_engine_argument, add_rollout_argument, at_least, dumps
-
-from optimize.evaluators import BACKENDS
 
 
 def add_arguments(p) -> None:

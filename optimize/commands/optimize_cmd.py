@@ -10,10 +10,9 @@ from __future__ import annotations
 import functools
 import sys
 
+from optimize.backends import BACKENDS
 from optimize.cli_values import add_engine_argument, at_least, dumps
 from optimize.progress import clock
-
-from optimize.evaluators import BACKENDS
 
 
 def add_evaluator_arguments(p) -> None:
