@@ -4,7 +4,8 @@ Without `--generations` it runs until the stored experiment's stop rules (after 
 killed optimizer); with `--generations N` exactly N more generations (to extend a finished run).
 The continuation is bit-identical to a run that was never interrupted. A file in which no
 generation was committed (the optimizer killed during its first) runs its stored experiment
-from the start, with its stored seed.
+from the start, with its stored seed. The file is checked whole before anything is written; a
+damaged one, or one of format 1 (whose checkpoints are pickles, never loaded), is one line.
 """
 from __future__ import annotations
 
