@@ -15,10 +15,7 @@ import contextlib
 import functools
 import itertools
 import os
-import shutil
-import socket
 import sys
-import tempfile
 import threading
 import time
 
@@ -116,6 +113,7 @@ class Sender:
 
     def __init__(self, address: str, rows: int, duration: float, every_s: float = 0.25):
         self.address, self.rows, self.duration, self.every_s = address, rows, duration, every_s
+        import socket                    # here: 7 ms of an import that simulate and optimize make
         self.key = f"{os.getpid()}.{next(_batches)}"
         self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
@@ -147,6 +145,8 @@ class Receiver:
     all, those no batch has reported yet counted as left whole."""
 
     def __init__(self, line: ProgressLine, jobs: int, duration: float):
+        import socket                    # here: 10 ms of an import that simulate and optimize make
+        import tempfile
         self.line, self.jobs, self.duration = line, jobs, duration
         self.folder = tempfile.mkdtemp(prefix="musclegait-progress-")
         self.address = os.path.join(self.folder, "socket")
@@ -161,7 +161,7 @@ class Receiver:
 
     def _listen(self) -> None:
         while not self.stopped.is_set():
-            with contextlib.suppress(socket.timeout):
+            with contextlib.suppress(TimeoutError):
                 key, simulated, left, rows, running = self.sock.recv(256).decode().split()
                 self.batches[key] = (float(simulated), float(left), int(rows), int(running))
             if self.batches:                 # the pace counts from the first batch's word
@@ -179,7 +179,9 @@ class Receiver:
         self.stopped.set()
         self.thread.join()
         self.sock.close()
-        shutil.rmtree(self.folder, ignore_errors=True)
+        with contextlib.suppress(OSError):
+            os.remove(self.address)
+            os.rmdir(self.folder)
         self.line.close()
 
 

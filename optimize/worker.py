@@ -21,6 +21,7 @@ import numpy as np
 from optimize.failures import make_monitors
 from optimize.objectives import Accumulator, fitness
 from optimize.params import ParamSpace
+from optimize.progress import Sender
 from optimize.scenarios import split_jobs
 from simkit.rollout import BATCH_LIMIT, DIVERGED
 from storage.schema import ScoredRollout
@@ -105,7 +106,6 @@ def _rollout(spec: RolloutSpec, model, jobs: list, progress: str | None = None) 
             settings = {"target_speed": {"speed": np.array(speed)}}
     accumulators = [Accumulator(spec.objective, model, len(jobs), settings)]
     if progress:                                         # a progress line's address
-        from optimize.progress import Sender
         accumulators.append(Sender(progress, len(jobs), spec.duration))
     return simkit.rollout(model, controllers, spec.duration, record=record, muscles=muscles,
                           conditions=conditions, monitors=make_monitors(spec.failures, model),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from optimize.backends import BACKENDS
 from optimize.cli_values import add_engine_argument, add_rollout_argument, at_least, dumps
+from optimize.progress import wanted
 
 
 def add_arguments(p) -> None:
@@ -23,7 +24,6 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from optimize.evaluate import evaluate, format_report
-    from optimize.progress import wanted
     report = evaluate(args.source, args.scenarios, args.rollout, actuation=args.actuation,
                       backend=args.backend, workers=args.workers, address=args.address,
                       engine=args.engine, progress=wanted(args.json))
