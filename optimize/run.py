@@ -43,11 +43,11 @@ class Setup:
 @dataclass
 class GenerationReport:
     """One generation, for the progress line. best: the best fitness of a candidate whose
-    rollouts all finished (none failed), so far in this session; median: of this generation's
-    finished rollouts' fitness (both None while none finished: a failed rollout's fitness is
-    the penalty less its survival, no measure of the gait); failures (reason -> count) of its
-    `rollouts`; eta_s: None without a generation or evaluation limit; lost: the workers that
-    died in it (evaluators.LostWorker)."""
+    rollouts all finished (none failed), since optimize or resume started; median: of this
+    generation's finished rollouts' fitness (both None while none finished: a failed rollout's
+    fitness is the penalty less its survival, no measure of the gait); failures (reason ->
+    count) of its `rollouts`; eta_s: None without a generation or evaluation limit; lost: the
+    workers that died in it (evaluators.LostWorker)."""
     generation: int
     generations: int | None
     evaluations: int

@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 from gaits.errors import MusclegaitError
+from optimize.progress import ProgressLine, SimulatedTime
 
 SIMULATE_FAILURES = ("com_drop", "heading", "diverged")    # with their default thresholds
 
@@ -101,7 +102,6 @@ def _run(gait, model, duration, heading, pushes, failures, record, progress=Fals
     import simkit
     from optimize.failures import FAILURES, make_monitors
     from optimize.objectives import Accumulator
-    from optimize.progress import ProgressLine, SimulatedTime
     terms = {"feedback_torque": {"weight": 1.0}}
     if model.muscles is not None:
         terms["metabolic"] = {"weight": 1.0, "energy_model": "umberger2010", "basal": True}
