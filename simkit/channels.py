@@ -18,10 +18,13 @@ GROUPS: dict[str, dict[str, tuple[str, ...]]] = {
     "excitations": {"excitation": ("nm",)},
     "activations": {"activation": ("nm",), "desired_activation": ("nm",)},
     "muscle_forces": {"muscle_force": ("nm",), "muscle_length": ("nm",)},
+    "fibres": {"fibre_length": ("nm",), "fibre_length_norm": ("nm",), "fibre_velocity": ("nm",),
+               "pennation": ("nm",), "tendon_strain": ("nm",), "tendon_force": ("nm",)},
     "metabolics": {"metabolic_power": ("nm",)},
     "reflex_terms": {"reflex_terms": ("foot", "reflex_term")},      # a reflex controller's
 }
-MUSCLE_GROUPS = ("excitations", "activations", "muscle_forces", "metabolics", "reflex_terms")
+MUSCLE_GROUPS = ("excitations", "activations", "muscle_forces", "fibres", "metabolics",
+                 "reflex_terms")
 
 
 def recordable_groups(model=None) -> tuple[str, ...]:

@@ -252,6 +252,12 @@ def _frame(model: Model, obs: Observation, groups, sim) -> tuple:
     if m is not None:
         values.update(excitation=m.excitation, activation=m.activation, desired_activation=m.desired,
                       muscle_force=m.force, muscle_length=m.length)
+        if "fibres" in groups:
+            from simkit.muscle.stage import tendon_state
+            pennation, strain, tendon = tendon_state(m, sim.params.muscle)
+            values.update(fibre_length=m.fibre_length, fibre_length_norm=m.fibre_length_norm,
+                          fibre_velocity=m.fibre_velocity, pennation=pennation,
+                          tendon_strain=strain, tendon_force=tendon)
         if "metabolics" in groups:
             from simkit.metabolics import muscle_power
             values["metabolic_power"] = muscle_power(model.muscles, m).total

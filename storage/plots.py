@@ -5,7 +5,8 @@ convergence: best and median fitness per generation (and best so far), one or mo
 joints: joint angles (rotation-vector components in the parent frame) against their targets
 (from the body poses, without targets, when the controller group is not logged);
 torques: PD feedback torques (world frame); muscles: desired activation, excitation and
-activation per muscle (the report's fig. 15); reflexes: a reflex controller's law terms per leg
+activation per muscle (the report's fig. 15), and with the fibres group its fibre (l_CE/l_opt,
+v_CE/l_opt, pennation) and tendon (strain, force); reflexes: a reflex controller's law terms per leg
 muscle with its excitation; grf: ground reaction forces per foot;
 gaitcycle: hip, knee and ankle over 0-100 % of the gait cycle, both sides, our strides' mean ± SD
 against a recorded trial's, toe-offs marked (`storage.analysis.compare_run` and
@@ -110,22 +111,42 @@ def torques_figure(run: Run, rollout: int, names=None) -> Figure:
     return Figure(_title(run, rec, "feedback torques (world frame)"), panels, 3)
 
 
+FIBRE_CHANNELS = ("fibre_length", "fibre_length_norm", "fibre_velocity", "pennation",
+                  "tendon_strain", "tendon_force")
+
+
 def muscles_figure(run: Run, rollout: int, names=None) -> Figure:
-    """Desired activation, excitation and activation of each muscle (those logged)."""
-    shown = [c for c in ("desired_activation", "excitation", "activation")
-             if c in run.meta["channels"]]
+    """Desired activation, excitation and activation of each muscle (those logged); with the
+    fibres group, beside each its fibre (l_CE/l_opt, v_CE/l_opt, pennation) and its tendon
+    (strain in %, force in kN)."""
+    logged = run.meta["channels"]
+    shown = [c for c in ("desired_activation", "excitation", "activation") if c in logged]
+    fibres = all(c in logged for c in FIBRE_CHANNELS)
     if not run.meta["dims"]["nm"]:
         raise MusclegaitError(f"{run.path}: the muscles plot needs a muscle-actuated run; this "
                               "one has no muscles (torque actuation)")
-    if not shown:
-        raise MusclegaitError(f"{run.path}: the muscles plot needs the excitations or "
-                              "activations channel group, which this run did not log")
-    rec = run.rollout(rollout, shown)
-    t = rec.trajectory["time"]
-    panels = [Panel(name, "", [Line(t, rec.trajectory[c][:, m], c.replace("_", " "), f"C{i}")
-                               for i, c in enumerate(shown)], ylim=(-0.05, 1.05))
-              for m, name in _select(run.geometry()["muscle_names"], names, "muscle")]
-    return Figure(_title(run, rec, "muscle activation"), panels, 4)
+    if not shown and not fibres:
+        raise MusclegaitError(f"{run.path}: the muscles plot needs the excitations, activations "
+                              "or fibres channel group, which this run did not log")
+    rec = run.rollout(rollout, shown + list(FIBRE_CHANNELS if fibres else ()))
+    tr, t = rec.trajectory, rec.trajectory["time"]
+    panels = []
+    for m, name in _select(run.geometry()["muscle_names"], names, "muscle"):
+        if shown:
+            panels.append(Panel(name, "", [Line(t, tr[c][:, m], c.replace("_", " "), f"C{i}")
+                                           for i, c in enumerate(shown)], ylim=(-0.05, 1.05)))
+        if fibres:
+            norm = tr["fibre_length_norm"][:, m]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                rate = tr["fibre_velocity"][:, m] * norm / tr["fibre_length"][:, m]
+            panels += [Panel(f"{name}: fibre", "l_opt, l_opt/s, rad",
+                             [Line(t, norm, "l_CE/l_opt", "C3"), Line(t, rate, "v_CE/l_opt", "C4"),
+                              Line(t, tr["pennation"][:, m], "pennation", "C5", "dashed")]),
+                       Panel(f"{name}: tendon", "%, kN",
+                             [Line(t, 100 * tr["tendon_strain"][:, m], "strain %", "C6"),
+                              Line(t, tr["tendon_force"][:, m] / 1000, "force kN", "C7")])]
+    what = "muscle activation" + (", fibres and tendons" if fibres else "")
+    return Figure(_title(run, rec, what), panels, (len(shown) > 0) + 2 * fibres if fibres else 4)
 
 
 def reflexes_figure(run: Run, rollout: int, names=None) -> Figure:
@@ -184,7 +205,8 @@ def grf_figure(run: Run, rollout: int) -> Figure:
 ROLLOUT_FIGURES = {"joints": (joints_figure, ("joint_quat",)),
                    "torques": (torques_figure, ("torque",)),
                    "grf": (grf_figure, ("foot_force",)),
-                   "muscles": (muscles_figure, ("desired_activation", "excitation", "activation")),
+                   "muscles": (muscles_figure, ("desired_activation", "excitation", "activation",
+                                                "fibre_length_norm")),
                    "metabolics": (metabolics_figure, ("metabolic_power",)),
                    "reflexes": (reflexes_figure, ("reflex_terms",))}
 

@@ -91,6 +91,12 @@ STORED = {
     "desired_activation": ("f4", "", "desired activation (from torques)"),
     "muscle_force": ("f4", "N", "muscle-tendon force"),
     "muscle_length": ("f4", "m", "muscle-tendon length"),
+    "fibre_length": ("f4", "m", "fibre length l_CE"),
+    "fibre_length_norm": ("f4", "", "fibre length l_CE / l_opt"),
+    "fibre_velocity": ("f4", "m/s", "fibre velocity (negative: shortening)"),
+    "pennation": ("f4", "rad", "pennation angle of the fibres"),
+    "tendon_strain": ("f4", "", "tendon strain l_T / l_slack - 1"),
+    "tendon_force": ("f4", "N", "tendon force"),
     "metabolic_power": ("f4", "W", "metabolic power per muscle (Umberger 2010, no basal rate)"),
     "reflex_terms": ("f4", "", "the reflex laws' terms per side (excitation units)"),
 }

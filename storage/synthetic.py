@@ -76,6 +76,12 @@ def trajectory(geometry: dict, groups, seconds: float, rate_hz: float, seed: int
         "desired_activation": lambda: act,
         "muscle_force": lambda: 1000.0 * act,
         "muscle_length": lambda: 0.3 + smooth(d["nm"], scale=0.02),
+        "fibre_length": lambda: 0.08 + smooth(d["nm"], scale=0.01),
+        "fibre_length_norm": lambda: 0.9 + smooth(d["nm"], scale=0.1),
+        "fibre_velocity": lambda: smooth(d["nm"], scale=0.2),
+        "pennation": lambda: 0.2 + smooth(d["nm"], scale=0.02),
+        "tendon_strain": lambda: 0.02 + smooth(d["nm"], scale=0.01),
+        "tendon_force": lambda: 1000.0 * act,
         "metabolic_power": lambda: 5.0 + 60.0 * act ** 2,
         "reflex_terms": lambda: smooth(2, len(FIXED_DIMS["reflex_term"]), scale=0.3),
     }

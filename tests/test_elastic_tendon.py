@@ -327,3 +327,91 @@ def test_an_unknown_tendon_code_raises():
     mm = dataclasses.replace(model.muscles, tendon=7)
     with pytest.raises(ValueError, match="unknown tendon code 7"):
         fibre(mm, MuscleParams.defaults(mm, 1), np.ones((1, mm.nm)), np.zeros((1, mm.nm)))
+
+
+# ------------------------------------------------------------------ in the muscle stage
+
+@pytest.fixture(scope="module")
+def reflex_on_elastic():
+    """The calibrated reflex gait on wang2012-elastic (NumPy engine)."""
+    import simkit
+    from gaits.library import load_gait
+    from gaits.muscles import load_muscles
+    gait = load_gait("gaits/bipv2/reflex-wang2012-damping-2.toml")
+    mset = load_muscles("wang2012-elastic-damping-2", gait.biped)
+    return gait, mset, simkit.build(gait, muscles=mset, engine="numpy")
+
+
+def test_the_stage_integrates_each_elastic_fibre(reflex_on_elastic):
+    """In a rollout the elastic fibres are a state: logged every step, l_CE(t + dt) = l_CE(t) +
+    dt v_CE(t) (explicit Euler, none at its bound), the tendon's force is f_T of its strain, and
+    the muscle force applied is the tendon's."""
+    import simkit
+    from simkit.muscle.model import ELASTIC
+    gait, mset, model = reflex_on_elastic
+    rec = simkit.rollout(model, [gait.controller], 0.1,
+                         record=simkit.Record(("fibres", "muscle_forces"), 1 / model.dt))[0].trajectory
+    mm = model.muscles
+    k = mm.compliant
+    assert len(k) and (mm.tendons[k] == ELASTIC).all()
+    l, v = rec["fibre_length"][:, k].astype(float), rec["fibre_velocity"][:, k].astype(float)
+    assert np.abs(v).max() > 0.01                              # m/s: the fibres do move
+    np.testing.assert_allclose(l[1:], l[:-1] + model.dt * v[:-1], rtol=0, atol=2e-7)  # float32
+    f_t = M.evaluate(M.FT, 1.0 + rec["tendon_strain"][:, k].astype(float))[0] * mm.fmax[k]
+    np.testing.assert_allclose(rec["tendon_force"][:, k], f_t, rtol=1e-5, atol=1e-2)
+    np.testing.assert_array_equal(rec["tendon_force"], rec["muscle_force"])
+
+
+def test_a_batch_of_elastic_sets_equals_its_single_runs_bit_for_bit(reflex_on_elastic):
+    """Three bipeds whose muscles have different tendon slack lengths and pennation angles
+    (per-biped sets), stepped together on the NumPy engine, equal each one run alone."""
+    import dataclasses
+
+    import simkit
+    gait, mset, model = reflex_on_elastic
+    sets = [dataclasses.replace(mset, muscles=tuple(
+        dataclasses.replace(m, l_slack=m.l_slack * (1 + 0.02 * b),
+                            pennation_deg=m.pennation_deg + (b if m.pennation_deg else 0))
+        for m in mset.muscles)) for b in range(3)]
+    record = simkit.Record(("q_qd", "fibres"), 200)
+    batch = simkit.rollout(model, [gait.controller] * 3, 0.15, muscles=sets, record=record)
+    for b in range(3):
+        alone = simkit.rollout(model, [gait.controller], 0.15, muscles=[sets[b]], record=record)[0]
+        for name, values in alone.trajectory.items():
+            assert np.array_equal(values, batch[b].trajectory[name]), (b, name)
+    assert not np.array_equal(batch[0].trajectory["fibre_length"], batch[2].trajectory["fibre_length"])
+
+
+def test_export_osim_writes_millard_muscles_with_our_parameters(tmp_path):
+    """export-osim writes wang2012-elastic's muscles as Millard2012EquilibriumMuscles: at a walking
+    pose with activation 0.6, OpenSim's equilibrium tendon force of each (equilibrateMuscles;
+    the inextensible ones' rigid-tendon force) is ours within 1e-6 Fmax."""
+    from gaits.library import load_biped
+    from gaits.muscles import load_muscles
+    from storage.interop.opensim_model import write_osim
+    biped = load_biped("bipV2")
+    mset = load_muscles("wang2012-elastic", biped)
+    model = osim.Model(str(write_osim(biped, tmp_path / "w.osim", mset)))
+    state = model.initSystem()
+    pose = {"hip_flexion_l": 0.4, "knee_angle_l": 0.6, "ankle_angle_l": -0.2, "knee_angle_r": 0.3}
+    for name, value in pose.items():
+        model.getCoordinateSet().get(name).setValue(state, value)
+    controls = model.updControls(state)
+    muscles = [osim.Millard2012EquilibriumMuscle.safeDownCast(model.getMuscles().get(i))
+               for i in range(model.getMuscles().getSize())]
+    assert len(muscles) == len(mset.muscles) and all(m is not None for m in muscles)
+    for m in muscles:
+        m.setControls(osim.Vector(1, 0.6), controls)
+    model.setControls(state, controls)
+    model.equilibrateMuscles(state)
+    model.realizeDynamics(state)
+    a = np.array([0.6])
+    for om, m in zip(muscles, mset.muscles):
+        L = np.array([om.getLength(state)])
+        p = (m.fmax, m.l_opt, m.l_slack, math.radians(m.pennation_deg))
+        assert om.get_ignore_tendon_compliance() == (m.tendon == "inextensible")
+        if m.tendon == "elastic":
+            ours = E.step(a, None, L, *p, DT)[0].force[0]
+        else:
+            ours = E.rigid_step(a, L, np.zeros(1), *p).force[0]
+        assert abs(om.getTendonForce(state) - ours) < 1e-6 * m.fmax, m.name

@@ -29,8 +29,8 @@ def same_record(got, want):
 
 def test_channel_registry_matches_the_contract():
     assert list(GROUPS) == ["body_poses", "q_qd", "com", "feedback_torques", "controller",
-                            "contact", "excitations", "activations", "muscle_forces", "metabolics",
-                            "reflex_terms"]
+                            "contact", "excitations", "activations", "muscle_forces", "fibres",
+                            "metabolics", "reflex_terms"]
     shapes = {"body_pos": ("nb", "xyz"), "torque": ("nj", "xyz"), "stance": (),
               "foot_cop": ("foot", "xyz"), "activation": ("nm",), "q": ("nq",)}
     assert {c: CHANNELS[c].shape for c in shapes} == shapes

@@ -87,8 +87,11 @@ def test_plotly_figure_carries_the_trajectories(runs):
     assert dashed and not any(t["showlegend"] for t in dashed)       # targets: no legend entry
     muscles = views.rollout_figure(runs[0], 5, "muscles")
     names = {t["name"] for t in muscles["data"]}
-    assert names == {"desired activation", "excitation", "activation"}
+    assert names == {"desired activation", "excitation", "activation",       # and the fibres group's
+                     "l_CE/l_opt", "v_CE/l_opt", "pennation", "strain %", "force kN"}
     assert muscles["layout"]["yaxis"]["range"] == [-0.05, 1.05]
+    strain = [t for t in muscles["data"] if t["name"] == "strain %"][0]
+    np.testing.assert_allclose(strain["y"], 100 * rec.trajectory["tendon_strain"][:, 0], rtol=1e-6)
 
 
 def test_convergence_figure_matches_generations_and_nan_becomes_null(runs):

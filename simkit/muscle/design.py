@@ -20,6 +20,20 @@ pose.
 Fmax gives each muscle twice the 99th-percentile feedback torque of torque-actuated fWalk about
 its DOF (10 s) at its arm, with OpenSim-like floors (gait2392 / Rajagopal; bipV2M.rbs); l_opt
 is OpenSim-like; l_slack = mean l_MTU over that gait − l_opt, so the fibre sits near l_opt.
+
+The elastic variants (muscle-56-elastic, wang2012-elastic; `elastic_variant`) give the leg
+muscles Millard et al. 2013's muscle with gait2392's pennation and tendon slack to optimal fibre
+length ratio r (Delp et al. 1990, as OpenSim's gait2392_millard2012muscle.osim; `GAIT2392`,
+Fmax-weighted over the gait2392 muscles of each action, `LEG_GROUPS`), fitted to our routes over
+that torque-driven fWalk: l_opt cos(alpha_opt) + l_slack = the stride's longest l_MTU (the relaxed
+fibre reaches l_opt there, and a loaded tendon only shortens it: the fibres work on the ascending
+limb and plateau of f_L), with l_slack = r l_opt unless the stride's l_MTU range is more than
+half of l_opt cos(alpha_opt) (the relaxed fibre would then go below 0.5 l_opt): there l_opt is
+twice that range and l_slack the rest, a shorter tendon than gait2392's. A muscle whose elastic
+tendon would be too stiff for explicit Euler at bipV2's dt (`simkit.muscle.elastic.
+euler_stiffness` > 2: l_slack below ~0.8 l_opt) gets the inextensible tendon, as OpenSim's
+ignore_tendon_compliance. The trunk, neck, shoulder and elbow muscles keep the switching tendon
+(gait2392 has no arm or neck muscles).
 """
 from __future__ import annotations
 
@@ -181,6 +195,81 @@ def _route(j: Joint, slot: int, e, sign: float, r: dict, side: str):
             ViaPoint(j.child, to_local(j.child_pos, point(r_c, phi_c)))]
 
 
+# gait2392 (OpenSim's gait2392_millard2012muscle.osim, Delp et al. 1990), right side: muscle ->
+# (Fmax N, l_opt m, l_slack m, pennation at l_opt deg)
+GAIT2392 = {
+    "glut_max1": (573, 0.142, 0.125, 5.0), "glut_max2": (819, 0.147, 0.127, 0.0),
+    "glut_max3": (552, 0.144, 0.145, 5.0), "iliacus": (1073, 0.100, 0.100, 7.0),
+    "psoas": (1113, 0.100, 0.160, 8.0), "glut_med1": (819, 0.0535, 0.078, 8.0),
+    "glut_med2": (573, 0.0845, 0.053, 0.0), "glut_med3": (653, 0.0646, 0.053, 19.0),
+    "glut_min1": (270, 0.068, 0.016, 10.0), "glut_min2": (285, 0.056, 0.026, 0.0),
+    "glut_min3": (323, 0.038, 0.051, 1.0), "add_long": (627, 0.138, 0.110, 6.0),
+    "add_brev": (429, 0.133, 0.020, 0.0), "add_mag1": (381, 0.087, 0.060, 5.0),
+    "add_mag2": (343, 0.121, 0.120, 3.0), "add_mag3": (488, 0.131, 0.249, 5.0),
+    "peri": (444, 0.026, 0.115, 10.0), "gem": (164, 0.024, 0.039, 0.0),
+    "quad_fem": (381, 0.054, 0.024, 0.0), "semimem": (1288, 0.080, 0.359, 15.0),
+    "semiten": (410, 0.201, 0.2555, 5.0), "bifemlh": (896, 0.109, 0.326, 0.0),
+    "bifemsh": (804, 0.173, 0.089, 23.0), "rect_fem": (1169, 0.114, 0.310, 5.0),
+    "vas_med": (1294, 0.089, 0.126, 5.0), "vas_int": (1365, 0.087, 0.136, 3.0),
+    "vas_lat": (1871, 0.084, 0.157, 5.0), "med_gas": (1558, 0.060, 0.390, 17.0),
+    "lat_gas": (683, 0.064, 0.380, 8.0), "soleus": (3549, 0.050, 0.250, 25.0),
+    "tib_post": (1588, 0.031, 0.310, 12.0), "tib_ant": (905, 0.098, 0.223, 5.0),
+    "per_brev": (435, 0.050, 0.161, 5.0), "per_long": (943, 0.049, 0.345, 10.0),
+    "flex_dig": (310, 0.034, 0.400, 7.0), "flex_hal": (322, 0.043, 0.380, 10.0),
+    "ext_dig": (512, 0.102, 0.345, 8.0), "ext_hal": (162, 0.111, 0.305, 6.0),
+}
+# the gait2392 muscles of each leg muscle's action (the 56 set's by joint and action, wang2012's
+# by name)
+LEG_GROUPS = {
+    "Hip_ext": ("glut_max1", "glut_max2", "glut_max3"), "Hip_flex": ("iliacus", "psoas"),
+    "Hip_abd": ("glut_med1", "glut_med2", "glut_med3"),
+    "Hip_add": ("add_long", "add_brev", "add_mag1", "add_mag2", "add_mag3"),
+    "Hip_exrot": ("peri", "gem", "quad_fem"), "Hip_inrot": ("glut_min1", "glut_min2", "glut_min3"),
+    "Knee_ext": ("vas_med", "vas_int", "vas_lat"), "Knee_flex": ("bifemsh",),
+    "Ankle_pf": ("soleus",), "Ankle_df": ("tib_ant",), "Ankle_ev": ("per_brev", "per_long"),
+    "Ankle_inv": ("tib_post",), "ToeJoint_flex": ("flex_dig", "flex_hal"),
+    "ToeJoint_ext": ("ext_dig", "ext_hal"),
+    "GLU": ("glut_max1", "glut_max2", "glut_max3"), "HFL": ("iliacus", "psoas"),
+    "HAM": ("semimem", "semiten", "bifemlh"), "RF": ("rect_fem",),
+    "VAS": ("vas_med", "vas_int", "vas_lat"), "GAS": ("med_gas", "lat_gas"),
+    "SOL": ("soleus",), "TA": ("tib_ant",),
+}
+ELASTIC_SETS = {"muscle-56": "muscle-56-elastic", "wang2012": "wang2012-elastic"}
+
+
+def gait2392_tendon(group) -> tuple[float, float]:
+    """(l_slack / l_opt, pennation deg) of a LEG_GROUPS entry: Fmax-weighted over its muscles."""
+    rows = [GAIT2392[m] for m in LEG_GROUPS[group]]
+    weight = sum(f for f, *_ in rows)
+    ratio = sum(f * ls / lo for f, lo, ls, _ in rows) / weight
+    return ratio, sum(f * pen for f, _, _, pen in rows) / weight
+
+
+FIBRE_SPAN = 0.5            # of l_opt: the relaxed fibre's range over the stride, at most
+
+
+def elastic_variant(mset: MuscleSet, length_range, dt: float = 0.0005) -> MuscleSet:
+    """`mset` with Millard muscles in the legs (see the module docstring); length_range(muscle)
+    -> its (shortest, longest) l_MTU over torque-driven fWalk (m)."""
+    from simkit.muscle.elastic import euler_stiffness
+    out = []
+    for m in mset.muscles:
+        key = m.name[1:] if m.name[0] in "lr" else m.name      # its action: "lHip_ext" -> "Hip_ext"
+        if key not in LEG_GROUPS:
+            out.append(m)                                       # the set's (switching) tendon
+            continue
+        ratio, pen = gait2392_tendon(key)
+        ratio, pen = round(ratio, 3), round(pen, 1)
+        cos_a = math.cos(math.radians(pen))
+        shortest, longest = length_range(m)
+        l_opt = round(max(longest / (ratio + cos_a), (longest - shortest) / (FIBRE_SPAN * cos_a)), 4)
+        l_slack = round(longest - l_opt * cos_a, 4)
+        stiff = euler_stiffness(l_opt / l_slack, math.radians(pen), dt) > 2.0
+        out.append(replace(m, l_opt=l_opt, l_slack=l_slack, pennation_deg=pen,
+                           tendon="inextensible" if stiff else "elastic"))
+    return replace(mset, name=ELASTIC_SETS[mset.name], muscles=tuple(out))
+
+
 def muscle_56(biped, torque_p99: dict, mean_length) -> MuscleSet:
     """The 56-muscle set. torque_p99[(joint, slot)] = (p99 of +, |p1| of -) feedback torque (N m);
     mean_length(muscle) -> its mean l_MTU over torque-driven fWalk (m)."""
@@ -207,7 +296,8 @@ def muscle_56(biped, torque_p99: dict, mean_length) -> MuscleSet:
 
 
 def _gait_statistics(biped_gait, seconds=10.0):
-    """(torque percentiles per DOF, MTU-length function) from a torque-driven rollout.
+    """(torque percentiles per DOF, functions of a muscle giving its mean and (shortest,
+    longest) MTU length) from a torque-driven rollout.
 
     The files this writes are data shipped with the project, so every number here must have the
     same bits on every CPU. A 10 s walk is chaotic: a last-bit difference in its start grows to
@@ -243,17 +333,21 @@ def _gait_statistics(biped_gait, seconds=10.0):
         r = v.pos
         return p + (R[:, :, 0] * r[0] + R[:, :, 1] * r[1] + R[:, :, 2] * r[2])
 
-    def mean_length(m):
-        """Mean l_MTU (the via-point segments' lengths summed) over the rollout; math.fsum: the
-        correctly rounded sum, whatever the order."""
+    def lengths(m):
+        """l_MTU (the via-point segments' lengths summed) over the rollout, (T,)."""
         ends = [point(v) for v in m.via]
         length = 0.0
         for a, b in zip(ends, ends[1:]):
             d = b - a
             length = length + np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+        return length
+
+    def mean_length(m):
+        """Mean l_MTU over the rollout; math.fsum: the correctly rounded sum, whatever the order."""
+        length = lengths(m)
         return math.fsum(length) / len(length)
 
-    return p99, mean_length
+    return p99, mean_length, lambda m: (float(lengths(m).min()), float(lengths(m).max()))
 
 
 def _dot3(a, b) -> float:
@@ -316,15 +410,24 @@ def main():
     from gaits import toml_io
     from gaits.library import load_gait
     gait = load_gait("fWalk")
-    p99, mean_length = _gait_statistics(gait)
+    p99, mean_length, length_range = _gait_statistics(gait)
     m56 = muscle_56(gait.biped, p99, mean_length)
     OUT.mkdir(exist_ok=True)
     header = "Generated by `python -m simkit.muscle.design` (see its docstring for the routes)."
     pair, six = elbow_sets(m56)
     wang = wang2012(m56, mean_length)
-    for mset in (m56, wang, pair, six):
+    elastic = [elastic_variant(m, length_range) for m in (m56, wang)]
+    for mset in (m56, wang, pair, six, *elastic):
         toml_io.write(mset, OUT / f"{mset.name}.toml", header=header)
         print(f"wrote {OUT / mset.name}.toml: {len(mset.muscles)} muscles")
+    for base in ELASTIC_SETS.values():         # at the person-like joint damper, as the gaits'
+        name = f"{base}-damping-2"
+        (OUT / f"{name}.toml").write_text(
+            f'# {name}: {base} with a joint damper of {PERSON_DAMPING:g} N m s/rad (as '
+            f'{"muscle-56" if "56" in base else "wang2012"}-damping-2).\n'
+            f'format = "musclegait-muscles/1"\nname = "{name}"\nextends = "{base}"\n'
+            f'joint_damping = {PERSON_DAMPING}\n' + ("" if "56" in base else "\n" + _damped_rows(wang)))
+        print(f"wrote {OUT / name}.toml")
     for name, joints in (("muscle-56-but-hips", ("lHip", "rHip")),
                          ("muscle-56-but-back", ("pelvis_torso",))):
         (OUT / f"{name}.toml").write_text(derived("muscle-56", name, joints))
@@ -336,16 +439,20 @@ def main():
         f'format = "musclegait-muscles/1"\nname = "{LOW_DAMPING}"\nextends = "muscle-56"\n'
         f'joint_damping = {PERSON_DAMPING}\n')
     print(f"wrote {OUT / LOW_DAMPING}.toml")
-    # wang2012's entries carry their own damping: the derived set replaces each
-    rows = "\n".join(f'[[actuation]]\njoint = "{a.joint}"\nmode = "muscle"\ndamping = {PERSON_DAMPING}\n'
-                     + (f"torque_dofs = {list(a.torque_dofs)}\n" if a.torque_dofs else "")
-                     for a in wang.actuation)
     (OUT / f"{REFLEX_SET}.toml").write_text(
         f'# {REFLEX_SET}: wang2012 with a joint damper of {PERSON_DAMPING:g} N m s/rad; the calibrated\n'
         f'# reflex gait (Geyer & Herr 2010) for it is gaits/bipv2/reflex-{REFLEX_SET}.toml.\n'
         f'format = "musclegait-muscles/1"\nname = "{REFLEX_SET}"\nextends = "wang2012"\n'
-        f'joint_damping = {PERSON_DAMPING}\n\n{rows}')
+        f'joint_damping = {PERSON_DAMPING}\n\n{_damped_rows(wang)}')
     print(f"wrote {OUT / REFLEX_SET}.toml")
+
+
+def _damped_rows(wang: MuscleSet) -> str:
+    """wang2012's actuation entries at PERSON_DAMPING (its entries carry their own damping: a
+    derived set replaces each)."""
+    return "\n".join(f'[[actuation]]\njoint = "{a.joint}"\nmode = "muscle"\ndamping = {PERSON_DAMPING}\n'
+                     + (f"torque_dofs = {list(a.torque_dofs)}\n" if a.torque_dofs else "")
+                     for a in wang.actuation)
 
 
 def derived(base_name: str, name: str, torque_joints) -> str:

@@ -8,6 +8,7 @@ joint's child per newton of tension (the project's sign: torques act on the chil
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -86,22 +87,27 @@ class MuscleModel:
     def nm(self) -> int:
         return len(self.names)
 
-    @property
+    @cached_property
     def switching(self) -> np.ndarray:
         """(nm,) bool: the muscles with the report's switching tendon."""
         return self.tendons == SWITCHING
 
-    @property
+    @cached_property
+    def mixed(self) -> bool:
+        """Some muscle has another tendon model than the set's."""
+        return bool((self.tendons != self.tendon).any())
+
+    @cached_property
     def compliant(self) -> np.ndarray:
         """Indices of the muscles with the elastic tendon (a fibre-length state each)."""
         return np.flatnonzero(self.tendons == ELASTIC)
 
-    @property
+    @cached_property
     def inextensible(self) -> np.ndarray:
         """Indices of the Millard muscles with the inextensible tendon."""
         return np.flatnonzero(self.tendons == INEXTENSIBLE)
 
-    @property
+    @cached_property
     def millard(self) -> bool:
         """Any muscle is Millard et al. 2013's (elastic or inextensible tendon)."""
         return bool(np.isin(self.tendons, (ELASTIC, INEXTENSIBLE)).any())

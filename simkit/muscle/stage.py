@@ -172,7 +172,8 @@ def delayed(mm, state: MuscleState, desired: np.ndarray) -> tuple[np.ndarray, Mu
     head = (state.head + 1) % H
     hist[head] = desired.T
     u = hist.reshape(H * mm.nm, -1).take(mm.delay_rows[head], axis=0).T
-    return u, MuscleState(hist, head, state.activation if state.started else desired.copy(), True)
+    return u, MuscleState(hist, head, state.activation if state.started else desired.copy(), True,
+                          state.fibre_length)
 
 
 def activate(mm, a: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
@@ -194,10 +195,11 @@ def fibre(mm, params: MuscleParams, length: np.ndarray, velocity: np.ndarray):
     if mm.tendon not in TENDON.values():
         raise ValueError(f"unknown tendon code {mm.tendon!r} (known: {dict(TENDON)})")
     stiff = length - params.l_slack
-    if mm.tendon == RIGID and not mm.switching.any():
+    mixed = getattr(mm, "mixed", False)            # (a record of `tendon` alone: one model)
+    if mm.tendon == RIGID and not mixed:
         return stiff, velocity
     compliant = length - params.l_opt >= params.l_slack
-    if not mm.switching.all():
+    if mixed:
         compliant &= mm.switching
     return np.where(compliant, params.l_opt, stiff), np.where(compliant, 0.0, velocity)
 
@@ -245,7 +247,7 @@ def muscle_step(mm, params: MuscleParams, state: MuscleState, kin, torque: np.nd
 def _excited(mm, params, state: MuscleState, paths, u: np.ndarray, dt: float):
     """muscle_step from given excitations: no delay buffer; the first step starts a = u."""
     if not state.started:
-        state = MuscleState(state.history, state.head, u.copy(), True)
+        state = MuscleState(state.history, state.head, u.copy(), True, state.fibre_length)
     return _contract(mm, params, state, paths, u, u, dt)
 
 
@@ -269,7 +271,7 @@ def _millard(mm, params, state: MuscleState, a_now, out: MuscleOutputs, dt: floa
     gets its pennation, tendon strain and tendon force. Both read a_now, the activation before
     this step's update: explicit Euler on (a, l_CE) from the step's start, which measured against
     OpenSim has half the error of reading the updated one (the report's tendons read that)."""
-    B = a.shape[0]
+    B = a_now.shape[0]
     pen = np.zeros((B, mm.nm)) if params.pennation is None else params.pennation
     cols = {name: getattr(out, name).copy() for name in _FIBRE_FIELDS}
     cols["pennation"] = np.zeros((B, mm.nm))
@@ -298,6 +300,16 @@ def _millard(mm, params, state: MuscleState, a_now, out: MuscleOutputs, dt: floa
 
 _FIBRE_FIELDS = ("force", "fibre_length", "fibre_velocity", "force_length", "active_force",
                  "passive_force", "fibre_length_norm")
+
+
+def tendon_state(out: MuscleOutputs, params: MuscleParams):
+    """(pennation, tendon strain, tendon force), (B, nm) each, of one step's outputs of either
+    engine: the Millard stage's own, else those of the report's tendons (no pennation, l_T =
+    l_MTU - l_CE)."""
+    if out.pennation is not None:
+        return out.pennation, out.tendon_strain, out.tendon_force
+    strain = (out.length - out.fibre_length) / params.l_slack - 1.0
+    return np.zeros_like(out.force), strain, out.force
 
 
 def stage(model, params, data):

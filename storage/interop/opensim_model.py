@@ -7,13 +7,17 @@ rotations and three translations. Shapes become display geometry (a capsule is a
 spheres), simkit's contact spheres ContactSpheres, the ground plane a ContactHalfSpace (geometry
 only: no contact forces are exported).
 
-Muscles are RigidTendonMuscles whose curves are `simkit.muscle.curves`, written as OpenSim
-ExpressionBasedFunctions (OpenSim >= 4.5.2): F = Fmax (a f_al(l~) f_v(v~) + f_pl(l~)), pennation
-0, l~ = (l_MTU - l_slack)/l_opt, v~ = v_MTU/(l_opt v_max) (Lee et al. 2014; report eq. 1–6).
-Our rigid tendon is this exactly, but for OpenSim capping f_pl at 10. Our switching tendon
-(l_CE = l_opt and v_CE = 0 while l_MTU - l_opt >= l_slack) is the same with l~ clamped at 1,
-hence no passive force, while OpenSim applies f_v(v_MTU) in that regime too. Activation is the
-muscle's control: delays and activation dynamics stay ours.
+Muscles with the report's tendons are RigidTendonMuscles whose curves are `simkit.muscle.curves`,
+written as OpenSim ExpressionBasedFunctions (OpenSim >= 4.5.2): F = Fmax (a f_al(l~) f_v(v~) +
+f_pl(l~)), pennation 0, l~ = (l_MTU - l_slack)/l_opt, v~ = v_MTU/(l_opt v_max) (Lee et al. 2014;
+report eq. 1–6). Our rigid tendon is this exactly, but for OpenSim capping f_pl at 10. Our
+switching tendon (l_CE = l_opt and v_CE = 0 while l_MTU - l_opt >= l_slack) is the same with l~
+clamped at 1, hence no passive force, while OpenSim applies f_v(v_MTU) in that regime too.
+Muscles with the elastic or inextensible tendon are Millard2012EquilibriumMuscles
+(`simkit.muscle.elastic` is that model: its default curves, fiber_damping 0.1, v_max 10 l_opt/s,
+the pennation angle at l_opt; ignore_tendon_compliance for the inextensible one). Activation is the
+muscle's control (ignore_activation_dynamics): delays and activation dynamics stay ours (a
+Millard muscle then floors activation at 0.01, its activation model's minimum).
 """
 from __future__ import annotations
 
@@ -25,9 +29,9 @@ import numpy as np
 
 from gaits.errors import MusclegaitError
 from gaits.muscles import check_against
-from gaits.schema import Biped, Muscle, MuscleSet
+from gaits.schema import MILLARD_TENDONS, Biped, Muscle, MuscleSet
 from gaits.toml_io import CHECKS
-from simkit.muscle import curves
+from simkit.muscle import curves, millard
 from storage.interop.opensim_coords import NAME, euler_angles, layout
 from storage.outputs import atomic_output
 
@@ -84,7 +88,8 @@ def model_xml(biped: Biped, muscles: MuscleSet | None = None) -> str:
         _joint(joints, j)
     forces = _el(_el(model, "ForceSet", name="forceset"), "objects")
     for m in (muscles.muscles if muscles else ()):
-        _muscle(forces, m, muscles.tendon)
+        tendon = muscles.tendon_of(m)
+        (_millard_muscle if tendon in MILLARD_TENDONS else _muscle)(forces, m, tendon)
     contact = _el(_el(model, "ContactGeometrySet", name="contactgeometryset"), "objects")
     half = _el(contact, "ContactHalfSpace", name="ground_contact")
     _el(half, "socket_frame", "/ground")
@@ -247,8 +252,9 @@ def _transform_axis(st, name, axis, coordinate):
         _el(_el(t, "LinearFunction", name="function"), "coefficients", "1 0")
 
 
-def _muscle(forces, m, tendon):
-    e = _el(forces, "RigidTendonMuscle", name=m.name)
+def _muscle_head(forces, kind, m):
+    """The <kind> element of muscle m with its controls and path."""
+    e = _el(forces, kind, name=m.name)
     _el(e, "min_control", "0")
     _el(e, "max_control", "1")
     points = _el(_el(_el(e, "GeometryPath", name="path"), "PathPointSet"), "objects")
@@ -256,6 +262,28 @@ def _muscle(forces, m, tendon):
         p = _el(points, "PathPoint", name=f"{m.name}-P{k + 1}")
         _el(p, "socket_parent_frame", f"/bodyset/{v.body}")
         _el(p, "location", _vec(v.pos))
+    return e
+
+
+def _millard_muscle(forces, m, tendon):
+    """A Millard2012EquilibriumMuscle with `simkit.muscle.elastic`'s parameters."""
+    e = _muscle_head(forces, "Millard2012EquilibriumMuscle", m)
+    _el(e, "max_isometric_force", repr(float(m.fmax)))
+    _el(e, "optimal_fiber_length", repr(float(m.l_opt)))
+    _el(e, "tendon_slack_length", repr(float(m.l_slack)))
+    _el(e, "pennation_angle_at_optimal", repr(math.radians(m.pennation_deg)))
+    _el(e, "max_contraction_velocity", repr(millard.V_MAX))
+    _el(e, "ignore_tendon_compliance", "true" if tendon == "inextensible" else "false")
+    _el(e, "ignore_activation_dynamics", "true")
+    _el(e, "fiber_damping", repr(millard.DAMPING))
+    _el(e, "minimum_activation", "0")
+    _el(e, "maximum_pennation_angle", repr(millard.MAX_PENNATION))
+    _el(_el(e, "ActiveForceLengthCurve", name=f"{m.name}_ActiveForceLengthCurve"),
+        "minimum_value", repr(millard.ACTIVE["ylow"]))
+
+
+def _muscle(forces, m, tendon):
+    e = _muscle_head(forces, "RigidTendonMuscle", m)
     _el(e, "max_isometric_force", repr(float(m.fmax)))
     _el(e, "optimal_fiber_length", repr(float(m.l_opt)))
     _el(e, "tendon_slack_length", repr(float(m.l_slack)))
