@@ -426,7 +426,8 @@ def test_a_chunk_larger_than_the_batch_limit_runs_as_batches_with_the_same_resul
     whole = simulate_chunk(setup.spec, X)
     monkeypatch.setattr(worker, "BATCH_LIMIT", 2)
     sizes, run_batch = [], worker._rollout
-    monkeypatch.setattr(worker, "_rollout", lambda spec, model, jobs: sizes.append(len(jobs)) or run_batch(spec, model, jobs))
+    monkeypatch.setattr(worker, "_rollout", lambda spec, model, jobs, progress=None:
+                        sizes.append(len(jobs)) or run_batch(spec, model, jobs, progress))
     split = simulate_chunk(setup.spec, X)
     assert sizes == [2, 2, 1]
     assert [(r.fitness, r.terms, r.failure, r.duration) for r in whole] == \
