@@ -5,7 +5,9 @@ the schema dataclass, nested tables for nested dataclasses, arrays for tuples (a
 `[phase, value]`); a key left out takes the schema's default. Two tables may instead be a
 string naming another file: a gait's `biped` (a built-in biped name such as "bipV2", or a path
 ending in .toml, relative to the gait file) and a controller's `start` (a state TOML file).
-A start state's `joints` is a table keyed by joint name, in the biped's joint order.
+A start state's `joints` is a table keyed by joint name, in the biped's joint order. A gait's
+`actuation` names what drives its joints: "torque" (the default), a built-in muscle set or a
+muscle-set file (relative to the gait file).
 
 Reading checks unknown keys, types and values (numbers finite), and that a gait's controller
 names only joints its biped has; problems raise FormatError(path, None, key path, problem).
@@ -13,6 +15,7 @@ names only joints its biped has; problems raise FormatError(path, None, key path
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import re
@@ -26,7 +29,8 @@ import tomli_w
 from gaits import builtin
 from gaits.errors import FormatError, MusclegaitError
 from gaits.schema import (ACTUATION_MODES, BIARTICULAR_MODES, DISTRIBUTIONS, JOINT_TYPES,
-                          MAX_MUSCLE_DELAY, SHAPE_KINDS, STANCES, STATE_STANCES, TENDON_MODELS,
+                          MAX_MUSCLE_DELAY, MILLARD_TENDONS, SHAPE_KINDS, STANCES, STATE_STANCES,
+                          TENDON_MODELS,
                           Biped, Body, Component, ConState, Controller, Feedback, Gait, GaitState,
                           Joint, JointActuation, Muscle, MuscleSet, PDGain, Shape, Trajectory,
                           breadth_first, resolve_joint)
@@ -102,6 +106,8 @@ def parse(data: dict, cls, path):
         except MusclegaitError as exc:
             raise FormatError(path, None, None, str(exc)) from None
     out = _from_toml(cls, data, "", Path(path))
+    if cls is Gait:
+        out = _with_actuation_file(out, Path(path))
     if reflex is not None:
         from gaits.reflex import reflex_controller
         try:
@@ -184,61 +190,106 @@ def _item_types(args, n):
 
 
 def _from_toml(tp, value, where: str, path: Path):
-    def fail(problem):
-        return FormatError(path, None, where or "(document)", problem)
+    return _reader(tp)(value, where, path)
 
+
+def _fail(path: Path, where: str, problem: str) -> FormatError:
+    return FormatError(path, None, where or "(document)", problem)
+
+
+@functools.cache
+def _reader(tp):
+    """The conversion of a TOML value to type `tp`, worked out once per type: reader(value,
+    where, path). (Introspecting the types per value made reading fWalk and muscle-56 take
+    50 ms; worked out once, 20 ms.)"""
     if dataclasses.is_dataclass(tp):
-        if isinstance(value, str) and tp in FILE_REFERENCES:
-            return FILE_REFERENCES[tp](value, where, path)
-        if not isinstance(value, dict):
-            raise fail("expected a table")
-        return _dataclass(tp, value, where, path)
+        return _dataclass_reader(tp)
     args = typing.get_args(tp)
-    if typing.get_origin(tp) is types.UnionType:
-        return _from_toml(args[0], value, where, path)
+    if typing.get_origin(tp) is types.UnionType:            # X | None
+        return _reader(args[0])
     if _named(tp):
-        if not isinstance(value, dict):
-            raise fail("expected a table of named entries")
-        return tuple((k, _from_toml(_named(tp), v, f"{where}.{k}", path)) for k, v in value.items())
+        return _named_reader(_reader(_named(tp)))
     if typing.get_origin(tp) is tuple:
+        if args[1:] == (...,):
+            return _array_reader(_reader(args[0]))
+        return _fixed_array_reader(tuple(_reader(t) for t in args))
+    if tp is float:
+        return _read_float
+    return _scalar_reader(tp)
+
+
+def _named_reader(item):
+    def read_named(value, where, path):
+        if not isinstance(value, dict):
+            raise _fail(path, where, "expected a table of named entries")
+        return tuple((k, item(v, f"{where}.{k}", path)) for k, v in value.items())
+    return read_named
+
+
+def _array_reader(item):
+    def read_array(value, where, path):
         if not isinstance(value, list):
-            raise fail("expected an array")
-        items = _item_types(args, len(value))
+            raise _fail(path, where, "expected an array")
+        return tuple(item(v, f"{where}[{i}]", path) for i, v in enumerate(value))
+    return read_array
+
+
+def _fixed_array_reader(items):
+    def read_fixed_array(value, where, path):
+        if not isinstance(value, list):
+            raise _fail(path, where, "expected an array")
         if len(items) != len(value):
-            raise fail(f"expected an array of {len(items)} items, got {len(value)}")
-        return tuple(_from_toml(t, v, f"{where}[{i}]", path)
-                     for i, (t, v) in enumerate(zip(items, value)))
-    if tp is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+            raise _fail(path, where, f"expected an array of {len(items)} items, got {len(value)}")
+        return tuple(item(v, f"{where}[{i}]", path) for i, (item, v) in enumerate(zip(items, value)))
+    return read_fixed_array
+
+
+def _read_float(value, where, path):
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
         if not math.isfinite(value):                  # TOML has nan and inf
-            raise fail(f"must be a finite number, got {value!r}")
+            raise _fail(path, where, f"must be a finite number, got {value!r}")
         return float(value)
-    if isinstance(value, tp) and not (tp is int and isinstance(value, bool)):
-        return value
-    raise fail(f"expected {_TYPE_NAMES[tp]}, got {value!r}")
+    raise _fail(path, where, f"expected {_TYPE_NAMES[float]}, got {value!r}")
+
+
+def _scalar_reader(tp):
+    def read_scalar(value, where, path):
+        if isinstance(value, tp) and not (tp is int and isinstance(value, bool)):
+            return value
+        raise _fail(path, where, f"expected {_TYPE_NAMES[tp]}, got {value!r}")
+    return read_scalar
 
 
 _TYPE_NAMES = {float: "a number", int: "an integer", str: "a string", bool: "true or false",
                dict: "a table"}
 
 
-def _dataclass(cls, data: dict, where: str, path: Path):
+def _dataclass_reader(cls):
     fields = {f.name: f for f in dataclasses.fields(cls)}
+    required = [name for name, f in fields.items()
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
     hints = typing.get_type_hints(cls)
-    key = (lambda name: f"{where}.{name}" if where else name)
-    for name in data:
-        if name not in fields:
-            raise FormatError(path, None, key(name),
-                              f"unknown key (expected one of: {', '.join(fields)})")
-    for name, f in fields.items():
-        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
-        if required and name not in data:
-            raise FormatError(path, None, key(name), "missing")
-    obj = cls(**{name: _from_toml(hints[name], value, key(name), path)
-                 for name, value in data.items()})
-    problem = CHECKS[cls](obj) if cls in CHECKS else None
-    if problem:
-        raise FormatError(path, None, key(problem[0]), problem[1])
-    return obj
+    readers = {name: _reader(hints[name]) for name in fields}
+
+    def read_dataclass(value, where, path):
+        if isinstance(value, str) and cls in FILE_REFERENCES:
+            return FILE_REFERENCES[cls](value, where, path)
+        if not isinstance(value, dict):
+            raise _fail(path, where, "expected a table")
+        key = (lambda name: f"{where}.{name}" if where else name)
+        for name in value:
+            if name not in fields:
+                raise FormatError(path, None, key(name),
+                                  f"unknown key (expected one of: {', '.join(fields)})")
+        for name in required:
+            if name not in value:
+                raise FormatError(path, None, key(name), "missing")
+        obj = cls(**{name: readers[name](v, key(name), path) for name, v in value.items()})
+        problem = CHECKS[cls](obj) if cls in CHECKS else None
+        if problem:
+            raise FormatError(path, None, key(problem[0]), problem[1])
+        return obj
+    return read_dataclass
 
 
 def _biped_reference(ref: str, where: str, path: Path) -> Biped:
@@ -255,6 +306,18 @@ def _state_reference(ref: str, where: str, path: Path) -> GaitState:
 
 
 FILE_REFERENCES = {Biped: _biped_reference, GaitState: _state_reference}
+
+
+def _with_actuation_file(gait: Gait, path: Path) -> Gait:
+    """The gait with its actuation's muscle-set file (relative to the gait file) as a path
+    from the working folder; a file that is not there is one line."""
+    if not gait.actuation.endswith(".toml"):
+        return gait
+    muscles = path.parent / gait.actuation
+    if not muscles.is_file():
+        raise FormatError(path, None, "actuation", f"no muscle-set file {muscles} (a path is "
+                                                   f"relative to the gait file)")
+    return dataclasses.replace(gait, actuation=str(muscles))
 
 
 # ------------------------------------------------------------------ value checks
@@ -398,10 +461,20 @@ def _check_controller(c: Controller):
         return "starting_stance", f"expected left or right, got {c.starting_stance!r}"
     if c.stance_hip_max_velocity < 0:
         return "stance_hip_max_velocity", f"must be >= 0 rad/s (got {c.stance_hip_max_velocity:g})"
+    for s in c.states:                   # -1, the default: state 0 (SimBiCon's setFSMStateTo)
+        if not -1 <= s.next_state < len(c.states):
+            return f"states[{s.index}].next_state", f"no state {s.next_state} (the states: " \
+                f"{', '.join(map(str, range(len(c.states))))}; -1 or none given: state 0)"
 
 
 def _check_gait(g: Gait):
-    """The controller may name only the biped's joints (and 'root')."""
+    """The controller may name only the biped's joints (and 'root'); the actuation is torque, a
+    built-in muscle set or a muscle-set file."""
+    from gaits.muscles import MUSCLE_SETS        # (here: gaits.muscles reads its files with this module)
+    if g.actuation != "torque" and g.actuation.lower() not in map(str.lower, MUSCLE_SETS) \
+            and not g.actuation.endswith(".toml"):
+        return "actuation", f"expected torque, a muscle set ({', '.join(MUSCLE_SETS)}) or a " \
+                            f"muscle-set .toml file, got {g.actuation!r}"
     joints = [j.name for j in g.biped.joints]
     for i, gain in enumerate(g.controller.pd):
         if gain.joint != "root" and gain.joint not in joints:
@@ -434,6 +507,11 @@ def _check_muscle(m: Muscle):
         return "via", f"muscle {m.name!r}: {problem}"
     if m.fast_twitch is not None and not 0 <= m.fast_twitch <= 1:
         return "fast_twitch", f"muscle {m.name!r}: must be in [0, 1]"
+    if m.tendon is not None and m.tendon not in TENDON_MODELS:
+        return "tendon", f"muscle {m.name!r}: expected one of {', '.join(TENDON_MODELS)}, got {m.tendon!r}"
+    if not 0 <= m.pennation_deg < 90:
+        return "pennation_deg", f"muscle {m.name!r}: must be in [0, 90) degrees (got " \
+                                f"{m.pennation_deg:g}): at 90 the fibres pull across the tendon"
 
 
 def via_problem(via, first: int = 0) -> str | None:
@@ -470,6 +548,11 @@ def _check_muscle_set(s: MuscleSet):
         return "biarticular", f"expected one of {', '.join(BIARTICULAR_MODES)}, got {s.biarticular!r}"
     if s.tendon not in TENDON_MODELS:
         return "tendon", f"expected one of {', '.join(TENDON_MODELS)}, got {s.tendon!r}"
+    for m in s.muscles:
+        if m.pennation_deg and s.tendon_of(m) not in MILLARD_TENDONS:
+            return "muscles", f"muscle {m.name!r}: pennation_deg {m.pennation_deg:g} needs a " \
+                              f"tendon of {' or '.join(MILLARD_TENDONS)} (the {s.tendon_of(m)} " \
+                              f"tendon's muscle has no pennation)"
     if s.distribution not in DISTRIBUTIONS:
         return "distribution", f"expected one of {', '.join(DISTRIBUTIONS)}, got {s.distribution!r}"
     if not s.joint_damping >= 0:

@@ -37,12 +37,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaits.errors import MusclegaitError
+from optimize.cluster_watch import Watchdog, descendants
 from optimize.worker import RolloutSpec, model_for
 from simkit.engine import engine_of
 
 MAX_ATTEMPTS = 3
 # fork is unsafe in a process running threads (h5py, Ray); forkserver is where there is one.
 START_METHOD = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+# The pool's queues hold named semaphores, which multiprocessing's resource tracker (a process
+# the first of them starts, with this interpreter's -W options) unlinks when the driver cannot:
+# after a `kill -9` of it. It then warns "There appear to be 5 leaked semaphore objects to
+# clean up at shutdown" on the driver's terminal, after the shell has its prompt back: it is
+# started told to keep that (and its other "resource_tracker: ..." notes) to itself.
+QUIET_TRACKER = "ignore:resource_tracker:UserWarning"
 
 
 def cores() -> int:
@@ -70,8 +77,7 @@ def _call(fn, spec, X):
 _WATCHED: int | None = None             # in a Ray worker: the raylet's PID, once watched
 
 
-# the evaluators, by the experiment's `evaluator.backend` (make_evaluator builds them)
-BACKENDS = ("serial", "process", "ray")
+from optimize.backends import BACKENDS      # the evaluators, by the experiment's `evaluator.backend`
 
 
 @dataclass(frozen=True)
@@ -116,6 +122,8 @@ class ProcessEvaluator:
         self._busy = False                             # an evaluation is under way
 
     def _new_pool(self) -> ProcessPoolExecutor:
+        if QUIET_TRACKER not in sys.warnoptions:      # before the pool starts the tracker
+            sys.warnoptions.append(QUIET_TRACKER)
         return ProcessPoolExecutor(self.workers,
                                    mp_context=multiprocessing.get_context(START_METHOD),
                                    initializer=worker_init, initargs=(os.getpid(),))
@@ -205,7 +213,8 @@ def _dead_workers(processes) -> str:
 class RayEvaluator:
     """Ray tasks, one per chunk, collected with `ray.wait`; a task lost with its worker or node
     is resubmitted. address: "auto" | "HOST:PORT" joins a cluster, None starts a local Ray with
-    `workers` CPUs (0 = all cores)."""
+    `workers` CPUs (0 = all cores), without the dashboard, and a watchdog
+    (optimize.cluster_watch) that ends its processes when this process ends, however it ends."""
 
     def __init__(self, fn, spec, workers: int = 0, address: str | None = None):
         try:
@@ -216,15 +225,19 @@ class RayEvaluator:
         _ray_logs_to_stderr()
         if address and address != "auto":
             _check_reachable(address)
+        self.watchdog = None if address or not os.path.isdir("/proc/self") else Watchdog()
+        self._before = descendants(os.getpid()) if self.watchdog else set()
         try:
             if address:
                 ray.init(address=address, include_dashboard=False)
             else:
                 ray.init(address="local", num_cpus=workers or cores(), include_dashboard=False)
         except Exception as exc:           # ConnectionError, AuthenticationError, RuntimeError...
+            self._close_watchdog()
             where = f"at {address!r}" if address else "locally"
             raise MusclegaitError(f"cannot start or join Ray {where}: "
                                   f"{str(exc).splitlines()[0]}") from None
+        self._watch_cluster()
         self.workers = workers or int(ray.cluster_resources().get("CPU", 1))
         self.task = ray.remote(max_retries=0)(_call)      # lost tasks: resubmitted below
         self.fn_ref, self.spec_ref = ray.put(fn), ray.put(spec)
@@ -251,10 +264,23 @@ class RayEvaluator:
                 attempts[i] += 1
                 self.lost.append(LostWorker(_ray_worker(exc, chunks[i]), len(chunks[i])))
                 pending[self.task.remote(self.fn_ref, self.spec_ref, X[chunks[i]])] = i
+        self._watch_cluster()                # the workers it started since
         return [r for i in range(len(chunks)) for r in done[i]]
+
+    def _watch_cluster(self) -> None:
+        """Hand the watchdog the processes the local cluster has started (this process's
+        descendants that were not there before it)."""
+        if self.watchdog:
+            self.watchdog.watch(descendants(os.getpid()) - self._before)
+
+    def _close_watchdog(self) -> None:
+        if self.watchdog:
+            self.watchdog.close()
+            self.watchdog = None
 
     def close(self) -> None:
         self.ray.shutdown()
+        self._close_watchdog()               # it ends what shutdown left
 
 
 def _ray_logs_to_stderr() -> None:

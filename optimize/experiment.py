@@ -1,6 +1,6 @@
 """The experiment file (TOML): what to optimize, how, and where to run it.
 
-    name = "fwalk_pd_cma"           gait = "fWalk"        actuation = "torque"
+    name = "fwalk_pd_cma"           gait = "fWalk"        actuation = "torque" (default: the gait's)
     duration = 10.0                 dt = 0.0005           seed = 1
     engine = "compiled" | "numpy"   (what runs the rollouts: simkit.engine; same results to rounding)
     joint_damping = 2.0             (N m s/rad, muscle actuation: replaces the set's joint_damping)
@@ -10,7 +10,7 @@
     [driver]      kind = "cma" | "random", popsize, sigma0, restarts, restart_strategy
     [driver.stop] generations, evaluations, target, stagnation
     [evaluator]   backend = "serial" | "process" | "ray", workers (0 = all cores), address
-    [logging]     groups = [...], rate_hz, subset = "all" | "best" | "none"
+    [logging]     groups = [...], rate_hz (<= 1/dt), subset = "all" | "best" | "none"
     aggregate = "mean" | "worst" | { kind = "cvar", fraction = 0.25 }
     [[scenarios]] name, pushes, heading_deg, turn, slope_deg, friction, ... | [scenarios.random]
                   (optimize.scenarios: every candidate runs under every scenario)
@@ -88,7 +88,7 @@ class Experiment:
     failure -> settings; text: the TOML to store in the run file (overrides applied)."""
     name: str
     gait: str
-    actuation: str
+    actuation: str | None            # None: the gait's own (run.prepare resolves it)
     duration: float
     dt: float
     seed: int
@@ -355,7 +355,7 @@ def parse_experiment(text: str, source: str = "<experiment>", overrides=()) -> E
                    "must be a plain file name (not empty, no / or \\, no leading '.' or "
                    "space): it names the run file, runs/<name>-<UTC time>.h5"),
         gait=t.get("gait", str),
-        actuation=t.get("actuation", str, "torque", _actuation,
+        actuation=t.get("actuation", str, None, _actuation,
                         f"must be torque, a muscle set ({', '.join(MUSCLE_SETS)}) or a .toml file"),
         duration=t.get("duration", float, 10.0, lambda v: 0 < v <= MAX_DURATION,
                        f"must be in (0, {MAX_DURATION:g}] s (ten minutes of walking: each rollout's "
@@ -375,6 +375,9 @@ def parse_experiment(text: str, source: str = "<experiment>", overrides=()) -> E
         evaluator=_evaluator(t.table("evaluator")),
         logging=_logging(t.table("logging")))
     fields["failures"], fields["penalty"], fields["survival"] = parse_failures(t.table("failures"))
+    if fields["logging"].rate_hz > 1 / fields["dt"]:
+        raise t.error("logging.rate_hz", f"must be at most {1 / fields['dt']:g} Hz, the simulation's "
+                                         f"rate (1/dt: a rollout logs at most once a step)")
     if fields["joint_damping"] is not None and fields["actuation"] == "torque":
         raise t.error("joint_damping", "is the passive viscosity of muscle-driven joints (actuation is torque)")
     fields["scenarios"], fields["aggregate"] = _scenarios(t, fields, source)
@@ -407,10 +410,14 @@ def _scenarios(t: Table, fields: dict, source: str) -> tuple[tuple[Scenario, ...
 def stored_experiment(meta: dict, path) -> Experiment:
     """The experiment a run file holds (`storage.reader.Run(path).meta`), with the engine its
     rollouts ran on: the one recorded in its meta, or "numpy" for files written before the
-    compiled engine (which all ran on NumPy), so that `resume` continues them bit for bit."""
+    compiled engine (which all ran on NumPy), so that `resume` continues them bit for bit; and,
+    where the experiment names no actuation, the one its meta records (its gait's when it ran;
+    torque for files written before gaits named theirs)."""
     import dataclasses
     experiment = parse_experiment(meta["experiment_text"], f"{path} (stored experiment)")
-    return dataclasses.replace(experiment, engine=check_engine(meta["meta"].get("engine", "numpy")))
+    actuation = experiment.actuation or meta["meta"].get("actuation", "torque")
+    return dataclasses.replace(experiment, actuation=actuation,
+                               engine=check_engine(meta["meta"].get("engine", "numpy")))
 
 
 def load_experiment(path: str | Path | None, overrides=()) -> Experiment:
@@ -426,12 +433,14 @@ def load_experiment(path: str | Path | None, overrides=()) -> Experiment:
 # The experiment `musclegait optimize` runs when given no file: experiments/quickstart.toml
 # (a test keeps the two identical).
 DEFAULT_EXPERIMENT = """\
-# Quickstart: CMA-ES on the PD gains of fWalk's legs, small enough for a laptop (a few minutes
-# on 2 cores). `musclegait optimize` without a file runs this experiment.
+# Quickstart: CMA-ES on the PD gains of fWalk's legs, small enough for a laptop (about 10 s on
+# 2 cores). `musclegait optimize` without a file runs this experiment. Gains within 0.7-1.4x
+# fWalk's and a step of 0.15 of that range keep most rollouts walking (leg crossing ends the
+# others): the best and the median feedback torque fall over the 8 generations.
 name = "quickstart"
 gait = "fWalk"
 actuation = "torque"
-duration = 4.0
+duration = 3.0
 seed = 1
 
 [objective]
@@ -444,24 +453,24 @@ leg_crossing = true
 
 [[parameters]]
 select = "pd.[lr]Hip.k?"
-bounds = [0.5, 2.0]
+bounds = [0.7, 1.4]
 relative = "factor"
 
 [[parameters]]
 select = "pd.[lr]Knee.k?"
-bounds = [0.5, 2.0]
+bounds = [0.7, 1.4]
 relative = "factor"
 
 [[parameters]]
 select = "pd.[lr]Ankle.k?"
-bounds = [0.5, 2.0]
+bounds = [0.7, 1.4]
 relative = "factor"
 
 [driver]
 kind = "cma"
 popsize = 8
-sigma0 = 0.2
-stop = { generations = 6 }
+sigma0 = 0.15
+stop = { generations = 8 }
 
 [evaluator]
 backend = "process"

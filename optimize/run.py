@@ -42,19 +42,23 @@ class Setup:
 
 @dataclass
 class GenerationReport:
-    """One generation, for the progress line. best: best fitness so far; median and
-    failures (reason -> count): this generation's; eta_s: None without a generation or
-    evaluation limit; lost: the workers that died in it (evaluators.LostWorker)."""
+    """One generation, for the progress line. best: the best fitness of a candidate whose
+    rollouts all finished (none failed), since optimize or resume started; median: of this
+    generation's finished rollouts' fitness (both None while none finished: a failed rollout's
+    fitness is the penalty less its survival, no measure of the gait); failures (reason ->
+    count) of its `rollouts`; eta_s: None without a generation or evaluation limit; lost: the
+    workers that died in it (evaluators.LostWorker)."""
     generation: int
     generations: int | None
     evaluations: int
-    best: float
-    median: float
+    best: float | None
+    median: float | None
     failures: Counter
     rollouts_per_s: float
     eta_s: float | None
     lost: list = field(default_factory=list)
     survived: tuple[int, int] | None = None   # with scenarios: (rollouts survived, rollouts)
+    rollouts: int = 0
 
 
 @dataclass
@@ -73,20 +77,24 @@ class RunSummary:
 
 
 def prepare(experiment: Experiment) -> Setup:
-    """Load the gait, resolve the parameters against it, derive the worker spec and geometry."""
+    """Load the gait, resolve the actuation (the experiment's, else the gait's own) and the
+    parameters against it, derive the worker spec and geometry."""
+    import dataclasses
     from gaits.library import load_gait
     from storage.geometry import from_biped
     try:
         gait = load_gait(experiment.gait)
     except MusclegaitError as exc:
         raise MusclegaitError(f"{experiment.source}: gait: {exc}") from None
-    from optimize.actuation import TORQUE, muscle_set
-    mset = None
-    if experiment.actuation != TORQUE:
-        try:
-            mset = muscle_set(gait, experiment.actuation, experiment.joint_damping)
-        except MusclegaitError as exc:
-            raise MusclegaitError(f"{experiment.source}: actuation: {exc}") from None
+    from optimize.actuation import TORQUE, actuation_of, muscle_set
+    experiment = dataclasses.replace(experiment, actuation=actuation_of(gait, experiment.actuation))
+    if experiment.joint_damping is not None and experiment.actuation == TORQUE:
+        raise MusclegaitError(f"{experiment.source}: joint_damping: is the passive viscosity of "
+                              f"muscle-driven joints (the gait's actuation is torque)")
+    try:
+        mset = muscle_set(gait, experiment.actuation, experiment.joint_damping)
+    except MusclegaitError as exc:
+        raise MusclegaitError(f"{experiment.source}: actuation: {exc}") from None
     from optimize.objectives import MUSCLE_OBJECTIVES
     needs = [t for t in experiment.objective if t in MUSCLE_OBJECTIVES]
     if needs and mset is None:
@@ -135,7 +143,8 @@ def optimize(experiment: Experiment, out=None, *, backend=None, workers=None, ad
             param_names=setup.space.names, term_names=list(experiment.objective),
             groups=setup.spec.record[0] if setup.spec.record else [],
             rate_hz=experiment.logging.rate_hz,
-            meta={"source": experiment.source, "engine": experiment.engine},
+            meta={"source": experiment.source, "engine": experiment.engine,
+                  "actuation": setup.experiment.actuation},
             scenarios=[(s.name, s.describe()) for s in experiment.scenarios],
             aggregate=experiment.aggregate.describe())
     except RunFileExists:
@@ -164,14 +173,17 @@ def resume(path, generations: int | None = None, *, backend=None, workers=None, 
     with no committed generation (its optimizer killed in the first) starts its stored
     experiment afresh: the same seed gives the results of a run never interrupted."""
     from storage.reader import Run
+    from storage.schema import PICKLED_CHECKPOINTS, pickled_checkpoints
     from storage.writer import RunWriter
-    run = Run(path)
+    run = Run(path)                      # the whole layout checked: nothing written to a bad file
     meta = run.meta
     setup = stored_setup(meta, path, "resume (browse, plot, replay or export it)")
+    if meta["version"] <= PICKLED_CHECKPOINTS:
+        raise MusclegaitError(f"{path}: {pickled_checkpoints(meta['version'])}")
     experiment = setup.experiment
     settings = evaluator_settings(experiment.evaluator, backend, workers, address)
     if meta["committed_generations"]:
-        driver = _checkpoint(run, meta["committed_generations"])
+        driver = _checkpoint(run, setup, meta["committed_generations"])
     else:                                # killed in its first generation: start it afresh
         driver = drivers.DRIVERS[experiment.driver.kind](setup.space, experiment.driver, experiment.seed)
     if generations is not None:
@@ -184,15 +196,16 @@ def resume(path, generations: int | None = None, *, backend=None, workers=None, 
         return _run(setup, driver, writer, settings, fn, progress)
 
 
-def _checkpoint(run, committed: int):
-    """The driver stored with the last committed generation; one line when it cannot be read."""
-    data = run.checkpoint(-1)
+def _checkpoint(run, setup: Setup, committed: int):
+    """The driver in the state stored with the last committed generation (data only: see
+    optimize.drivers.state); one line when it is not a state of the experiment's driver."""
+    arrays, attrs = run.checkpoint(-1)
+    e = setup.experiment
     try:
-        return drivers.loads(data)
-    except Exception as exc:             # a damaged or edited file: pickle raises anything
+        return drivers.DRIVERS[e.driver.kind].from_state(setup.space, e.driver, e.seed, arrays, attrs)
+    except drivers.BadState as exc:
         raise MusclegaitError(f"{run.path}: the checkpoint of its last committed generation (of "
-                              f"{committed}) cannot be read ({type(exc).__name__}: {exc}); the "
-                              "file is damaged") from None
+                              f"{committed}) cannot be resumed ({exc}); the file is damaged") from None
 
 
 def _existing_out(path: Path) -> str:
@@ -239,10 +252,11 @@ def stored_setup(meta: dict, path, nothing_to: str) -> Setup:
 def _run(setup: Setup, driver, writer, settings: EvaluatorSettings, fn, progress) -> RunSummary:
     evaluator = make_evaluator(settings.backend, fn, setup.spec, settings.workers, settings.address)
     start, failures, stop, first = time.perf_counter(), Counter(), "", writer.generations
-    rerun = 0
+    rerun, best = 0, None
     try:
         while not (stop := driver.stop()):
-            report = _generation(setup, driver, evaluator, writer, progress)
+            report = _generation(setup, driver, evaluator, writer, progress, best)
+            best = report.best
             failures.update(report.failures)
             rerun += sum(lost.rerun for lost in report.lost)
         writer.wait()                    # the last generation's commit (and its progress)
@@ -255,10 +269,11 @@ def _run(setup: Setup, driver, writer, settings: EvaluatorSettings, fn, progress
                     writer.generations - first, failures, time.perf_counter() - start, rerun)
 
 
-def _generation(setup: Setup, driver, evaluator, writer, progress=None) -> GenerationReport:
+def _generation(setup: Setup, driver, evaluator, writer, progress=None,
+                best=None) -> GenerationReport:
     """One generation: ask, evaluate, tell, then hand it to the writer; progress(report) is
     called once it is committed (in the writer's thread: a progress line never names a
-    generation that a kill right after it would lose)."""
+    generation that a kill right after it would lose). best: the report's best before it."""
     from storage.schema import RolloutRecord
     generation, first = driver.generation, driver.evaluations
     S = len(setup.spec.scenarios)
@@ -283,13 +298,17 @@ def _generation(setup: Setup, driver, evaluator, writer, progress=None) -> Gener
     writer.wait()                        # the previous generation's commit, overlapped
     seconds = time.perf_counter() - t0
     failures = Counter(o.failure for o in outcomes if o.failure)
+    finished = np.array([not o.failure for o in outcomes])
+    whole = finished.reshape(len(X), S).all(1) if S else finished    # candidates, none failed
+    best = min([best, *F[whole]], key=lambda f: math.inf if f is None else f)
     report = GenerationReport(
         generation=generation, generations=driver.stop_rules.generations,
-        evaluations=driver.evaluations, best=driver.best_f,
-        median=float(np.median(F)), failures=failures,
+        evaluations=driver.evaluations, best=None if best is None else float(best),
+        median=float(np.median(own[finished])) if finished.any() else None, failures=failures,
         rollouts_per_s=len(outcomes) / seconds, eta_s=_eta(driver, seconds, len(F)), lost=lost,
-        survived=(len(outcomes) - sum(failures.values()), len(outcomes)) if S else None)
-    writer.write_generation(generation, records, driver.dumps(),
+        survived=(len(outcomes) - sum(failures.values()), len(outcomes)) if S else None,
+        rollouts=len(outcomes))
+    writer.write_generation(generation, records, driver.state(),
                             rerun_rollouts=sum(w.rerun for w in lost),
                             on_commit=(lambda: progress(report)) if progress else None)
     return report

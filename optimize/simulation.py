@@ -6,23 +6,25 @@ import time
 from pathlib import Path
 
 from gaits.errors import MusclegaitError
+from optimize.progress import ProgressLine, SimulatedTime
 
 SIMULATE_FAILURES = ("com_drop", "heading", "diverged")    # with their default thresholds
 
 
 def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushes=(),
              out: str | None = None, rate_hz: float = 100.0, groups=None,
-             actuation: str = "torque", failures=SIMULATE_FAILURES, metrics: bool = False,
-             engine: str | None = None) -> dict:
-    """Run one rollout; returns the outcome dict printed by the command. engine: what runs it
-    (simkit.engine.ENGINES; None: the default)."""
+             actuation: str | None = None, failures=SIMULATE_FAILURES, metrics: bool = False,
+             engine: str | None = None, progress: bool = False) -> dict:
+    """Run one rollout; returns the outcome dict printed by the command. actuation: torque or a
+    muscle set (None: the gait's own); engine: what runs it (simkit.engine.ENGINES; None: the
+    default)."""
     _check_options(duration, heading, out, rate_hz, failures)
-    gait, model, mset, calibrated = _prepared(gait_name, actuation, engine, pushes)
+    gait, actuation, model, mset, calibrated = _prepared(gait_name, actuation, engine, pushes)
     record = _user_record(model, groups, rate_hz) if out else None
     writer = _open_writer(out, gait, model, record, actuation, mset) if out else None
     try:
         result, wall = _run(gait, model, duration, heading, pushes, failures,
-                            _with_metric_groups(record) if metrics else record)
+                            _with_metric_groups(record) if metrics else record, progress)
         outcome = _outcome(gait, model, actuation, calibrated, duration, result, wall)
         if metrics:
             outcome["metrics"] = _metrics(gait, model, result, heading)
@@ -52,23 +54,28 @@ def _check_options(duration, heading, out, rate_hz, failures) -> None:
 
 
 def _prepared(gait_name, actuation, engine, pushes):
-    """(Gait, Model, MuscleSet or None, the shipped calibration used or None)."""
+    """(Gait, its actuation, Model, MuscleSet or None, the shipped calibration used or None).
+    A built-in gait given another actuation runs its shipped calibration for it, if any."""
     from gaits.builtin import gait_for
     from gaits.library import load_gait
-    from optimize.actuation import build_model, muscle_set
-    source, calibrated = gait_for(gait_name, actuation)
+    from optimize.actuation import actuation_of, build_model, muscle_set
+    source, calibrated = gait_for(gait_name, actuation) if actuation else (gait_name, None)
     gait = load_gait(source)
+    actuation = actuation_of(gait, actuation)
     mset = muscle_set(gait, actuation)
     model = build_model(gait, mset, engine=engine)
     for p in pushes:
         if p.body not in model.body_names:
             raise MusclegaitError(f"--push: no body {p.body!r}; bodies: {', '.join(model.body_names)}")
-    return gait, model, mset, calibrated
+    return gait, actuation, model, mset, calibrated
 
 
 def _user_record(model, groups, rate_hz):
     """The simkit.Record of --groups (default groups when None), checked against the model."""
     import simkit
+    if rate_hz > 1 / model.dt:
+        raise MusclegaitError(f"--rate must be at most {1 / model.dt:g} Hz, the simulation's rate "
+                              f"(1/dt: a rollout logs at most once a step), got {rate_hz:g}")
     record = simkit.Record(rate_hz=rate_hz) if groups is None else simkit.Record(tuple(groups), rate_hz)
     available = simkit.rollout_channel_groups(model)
     unknown = set(record.groups) - set(available)
@@ -88,9 +95,10 @@ def _with_metric_groups(record):
     return simkit.Record(groups, record.rate_hz if record else 100.0)
 
 
-def _run(gait, model, duration, heading, pushes, failures, record):
+def _run(gait, model, duration, heading, pushes, failures, record, progress=False):
     """(RolloutResult, wall seconds) of the one rollout, with the report's objective (and, with
-    muscles, the metabolic cost of transport: Umberger 2010 with the basal rate)."""
+    muscles, the metabolic cost of transport: Umberger 2010 with the basal rate); progress: a
+    progress line on stderr while it runs (optimize.progress)."""
     import simkit
     from optimize.failures import FAILURES, make_monitors
     from optimize.objectives import Accumulator
@@ -98,11 +106,16 @@ def _run(gait, model, duration, heading, pushes, failures, record):
     if model.muscles is not None:
         terms["metabolic"] = {"weight": 1.0, "energy_model": "umberger2010", "basal": True}
     objective = Accumulator(terms, model, 1)
+    line = ProgressLine(duration) if progress else None
     t0 = time.perf_counter()
-    result = simkit.rollout(model, [gait.controller], duration,
-                            monitors=make_monitors({n: FAILURES[n].settings for n in failures}, model),
-                            accumulators=[objective], record=record, pushes=tuple(pushes),
-                            desired_heading=heading)[0]
+    try:
+        result = simkit.rollout(model, [gait.controller], duration,
+                                monitors=make_monitors({n: FAILURES[n].settings for n in failures}, model),
+                                accumulators=[objective, *([SimulatedTime(line)] if line else [])],
+                                record=record, pushes=tuple(pushes), desired_heading=heading)[0]
+    finally:
+        if line:
+            line.close()
     return result, time.perf_counter() - t0
 
 
@@ -146,7 +159,8 @@ def _open_writer(out, gait, model, record, actuation, mset):
     return RunWriter.create(out, experiment_text=f"# musclegait simulate {gait.name} --actuation {actuation}\n", seed=0,
                             geometry=from_biped(gait.biped, muscles, body_names=model.body_names),
                             param_names=[], term_names=[], groups=list(record.groups),
-                            rate_hz=record.rate_hz, meta={"command": "simulate", "gait": gait.name})
+                            rate_hz=record.rate_hz,
+                            meta={"command": "simulate", "gait": gait.name, "actuation": actuation})
 
 
 def _write(writer, result, wall):

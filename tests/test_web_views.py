@@ -87,8 +87,11 @@ def test_plotly_figure_carries_the_trajectories(runs):
     assert dashed and not any(t["showlegend"] for t in dashed)       # targets: no legend entry
     muscles = views.rollout_figure(runs[0], 5, "muscles")
     names = {t["name"] for t in muscles["data"]}
-    assert names == {"desired activation", "excitation", "activation"}
+    assert names == {"desired activation", "excitation", "activation",       # and the fibres group's
+                     "l_CE/l_opt", "v_CE/l_opt", "pennation", "strain %", "force kN"}
     assert muscles["layout"]["yaxis"]["range"] == [-0.05, 1.05]
+    strain = [t for t in muscles["data"] if t["name"] == "strain %"][0]
+    np.testing.assert_allclose(strain["y"], 100 * rec.trajectory["tendon_strain"][:, 0], rtol=1e-6)
 
 
 def test_convergence_figure_matches_generations_and_nan_becomes_null(runs):
@@ -298,6 +301,12 @@ def test_guard_refuses_foreign_hosts_origins_and_session_parameters():
     assert refused(path="/ws", Host="127.0.0.1:8080")[0] == 400      # no upgrade: no traceback
     assert refused(query=["sessionURL"], Host="127.0.0.1:8080")[0] == 400
     assert refused(query=["secret"], Host="127.0.0.1:8080")[0] == 400
+    for page in ("/", "/index.html", "/INDEX.HTML"):             # the page takes none at all
+        for q in (["wsChannel", "iframe"], ["wsProxy"], ["utm_source"]):
+            assert refused(path=page, query=q, Host="127.0.0.1:8080")[0] == 400, (page, q)
+    font = "/__trame_vuetify3/fonts/materialdesignicons-webfont.woff2"
+    assert refused(path=font, query=["v"], Host="127.0.0.1:8080") is None     # ?v=7.4.47
+    assert refused(path=font, query=["wsChannel"], Host="127.0.0.1:8080")[0] == 400
     wide = guard.host_names("0.0.0.0", ["proxy.example"])
     assert socket.gethostname().lower() in wide and "proxy.example" in wide
     assert "attacker.example" not in wide

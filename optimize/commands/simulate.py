@@ -1,5 +1,5 @@
-"""`musclegait simulate GAIT [--actuation torque|SET]`: one rollout of a gait, its outcome printed
-(the rollout itself: `optimize.simulation.simulate`)."""
+"""`musclegait simulate GAIT [--actuation torque|SET]`: one rollout of a gait on its own actuation
+(or the one given), its outcome printed (the rollout itself: `optimize.simulation.simulate`)."""
 from __future__ import annotations
 
 import math
@@ -8,20 +8,21 @@ from gaits.builtin import GAITS
 from gaits.errors import MusclegaitError
 from gaits.muscles import MUSCLE_SETS
 from optimize.cli_values import add_engine_argument, dumps, finite, positive
+from optimize.progress import wanted
 from optimize.simulation import SIMULATE_FAILURES
 
 
 def add_arguments(p):
     p.add_argument("gait", help=f"a built-in gait ({', '.join(GAITS)}) or a gait TOML file")
-    p.add_argument("--actuation", default="torque",
-                   help=f"torque (default), a built-in muscle set ({', '.join(MUSCLE_SETS)}) or a "
-                        "muscle-set TOML")
+    p.add_argument("--actuation", metavar="torque|SET",
+                   help=f"torque, a built-in muscle set ({', '.join(MUSCLE_SETS)}) or a muscle-set "
+                        "TOML (default: the one the gait file names, else torque)")
     p.add_argument("--duration", type=positive, default=10.0, help="seconds to simulate (default 10)")
     p.add_argument("--heading", type=finite, default=0.0, help="target heading, rad about +y (0 = +z)")
     p.add_argument("--push", action="append", default=[], metavar="BODY,FX,FY,FZ,T0,DT",
                    help="a push: force (N, world) on BODY from T0 for DT seconds; repeatable")
     p.add_argument("--out", help="write the rollout to this run file (.h5) for browse/plot/replay")
-    p.add_argument("--rate", type=positive, default=100.0, help="logging rate for --out (Hz)")
+    p.add_argument("--rate", type=positive, default=100.0, help="logging rate for --out (Hz, at most 2000: once a step)")
     p.add_argument("--groups", help="channel groups to log with --out, comma-separated (default: "
                                     "body_poses,com,feedback_torques,controller,contact; also q_qd)")
     p.add_argument("--failures", default=",".join(SIMULATE_FAILURES),
@@ -56,7 +57,8 @@ def run(args) -> int:
     groups = None if args.groups is None else [g.strip() for g in args.groups.split(",") if g.strip()]
     failures = [f.strip() for f in args.failures.split(",") if f.strip()]
     outcome = simulate(args.gait, args.duration, args.heading, pushes, args.out, args.rate, groups,
-                       args.actuation, failures, args.metrics, engine=args.engine)
+                       args.actuation, failures, args.metrics, engine=args.engine,
+                       progress=wanted(args.json))
     if args.json:
         print(dumps(outcome))
         return 0
