@@ -27,6 +27,7 @@ from pathlib import Path
 import tomli_w
 
 from gaits import builtin
+from gaits.builtin import MUSCLE_SETS
 from gaits.errors import FormatError, MusclegaitError
 from gaits.schema import (ACTUATION_MODES, BIARTICULAR_MODES, DISTRIBUTIONS, JOINT_TYPES,
                           MAX_MUSCLE_DELAY, MILLARD_TENDONS, SHAPE_KINDS, STANCES, STATE_STANCES,
@@ -470,7 +471,6 @@ def _check_controller(c: Controller):
 def _check_gait(g: Gait):
     """The controller may name only the biped's joints (and 'root'); the actuation is torque, a
     built-in muscle set or a muscle-set file."""
-    from gaits.muscles import MUSCLE_SETS        # (here: gaits.muscles reads its files with this module)
     if g.actuation != "torque" and g.actuation.lower() not in map(str.lower, MUSCLE_SETS) \
             and not g.actuation.endswith(".toml"):
         return "actuation", f"expected torque, a muscle set ({', '.join(MUSCLE_SETS)}) or a " \

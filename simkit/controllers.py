@@ -62,9 +62,9 @@ class ControllerFamily(Protocol):
     def with_heading(self, values, heading):
         """`values` with the desired heading (B,) replaced (a scheduled turn)."""
 
-    # optional, for the compiled engine (simkit.compiled.stages):
-    # def compiled(self): the family's compiled side (record, take, state, desired_heading,
-    #                     gives_torque), whose kernel module registers its record's kernels
+    # optional, for the compiled engine: kernel_module, the name of the module holding the
+    # family's compiled side `COMPILED` (record, take, state, desired_heading, gives_torque)
+    # and registering its record's kernels (simkit.compiled.stages.register_controller)
 
 
 class SimbiconFamily:
@@ -93,9 +93,7 @@ class SimbiconFamily:
     def with_heading(self, values, heading):
         return dataclasses.replace(values, desired_heading=heading)
 
-    def compiled(self):
-        from simkit.control.kernel import COMPILED   # imports Numba (~0.5 s): the compiled engine only
-        return COMPILED
+    kernel_module = "simkit.control.kernel"   # its compiled side (simkit.compiled.engine imports it)
 
 
 def _reflex():

@@ -142,9 +142,7 @@ class ReflexFamily:
     def with_heading(self, values: ReflexValues, heading: np.ndarray) -> ReflexValues:
         return dataclasses.replace(values, simbicon=dataclasses.replace(values.simbicon, desired_heading=heading))
 
-    def compiled(self):
-        from simkit.reflex_kernel import COMPILED   # imports Numba (~0.5 s): the compiled engine only
-        return COMPILED
+    kernel_module = "simkit.reflex_kernel"   # its compiled side (simkit.compiled.engine imports it)
 
     def stage(self, model, params, data, targets: bool = False):
         spec, values, state = params.control_spec, params.control, data.control

@@ -66,8 +66,9 @@ class ConstantFamily:
     def with_heading(self, values, heading):
         return dataclasses.replace(values, desired_heading=heading)
 
-    def compiled(self):
-        return ConstantCompiled()
+    kernel_module = __name__          # its compiled side: COMPILED below
+
+
 
 
 # ---- the compiled side
@@ -90,6 +91,9 @@ class ConstantCompiled:
 
     def desired_heading(self, rec):
         return rec.heading
+
+
+COMPILED = ConstantCompiled()
 
 
 @kernel(inline="always")

@@ -8,6 +8,7 @@ steps at a time. What an observation reads comes back as a fresh `simkit.data.Da
 from __future__ import annotations
 
 import functools
+import importlib
 import sys
 import time
 import weakref
@@ -43,12 +44,14 @@ def kernels() -> SimpleNamespace:
 
 
 def compiled_family(family):
-    """The compiled side of a controller family, or one line saying it has none."""
-    side = getattr(family, "compiled", None)
-    if side is None:
+    """The compiled side of a controller family (its `kernel_module`'s COMPILED, the module
+    imported here: it imports Numba, and it registers the family's kernels), or one line
+    saying it has none."""
+    name = getattr(family, "kernel_module", None)
+    if name is None:
         raise MusclegaitError(f"the compiled engine has no kernels for the {family.name!r} controller "
                               f"family: use engine = \"numpy\" (--engine numpy)")
-    return side()
+    return importlib.import_module(name).COMPILED
 
 
 def warm(model=None, controllers=None) -> dict:
