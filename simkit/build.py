@@ -11,9 +11,8 @@ from gaits.schema import (Biped, Gait, JointActuation, MuscleSet, body_order, br
                           foot_bodies)
 from simkit import contact as contact_law
 from simkit import spatial
-from simkit.engine import check_engine
 from simkit.types import (ACTUATION_CODES, BALL, HINGE, JOINT_CODES, MUSCLE, NQ_OF, NV_OF, PASSIVE,
-                          ROOT_NQ, ROOT_NV, UNIVERSAL, JointSprings, Model, DEFAULT_ENGINE)
+                          ROOT_NQ, ROOT_NV, UNIVERSAL, JointSprings, Model, DEFAULT_ENGINE, check_engine)
 
 CORNER_RADIUS = 0.01        # radius of the spheres placed at the foot boxes' bottom corners
 # s: the time steps `build` takes. The step is explicit (semi-implicit Euler), so it must resolve

@@ -32,7 +32,7 @@ from simkit.data import Data
 from simkit.memory import keep_freed_memory
 from simkit.params import Params, turned
 
-from simkit.types import DEFAULT_ENGINE
+from simkit.types import DEFAULT_ENGINE, check_engine  # (names: simkit.types.ENGINE_NAMES)
 
 
 class Sim(Protocol):
@@ -121,13 +121,6 @@ class CompiledEngine:
 
 
 ENGINES: dict[str, Engine] = {e.name: e for e in (CompiledEngine(), NumpyEngine())}
-
-
-def check_engine(name: str) -> str:
-    """name if it is an engine, else a MusclegaitError naming the engines."""
-    if name not in ENGINES:
-        raise MusclegaitError(f"unknown engine {name!r} (engines: {', '.join(ENGINES)})")
-    return name
 
 
 def engine_of(name: str | None) -> Engine:

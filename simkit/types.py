@@ -6,6 +6,7 @@ from functools import cached_property
 
 import numpy as np
 
+from gaits.errors import MusclegaitError
 from gaits.schema import ACTUATION_MODES, JOINT_TYPES, Biped
 
 JOINT_CODES = {kind: i for i, kind in enumerate(JOINT_TYPES)}     # gaits.schema's names, in order
@@ -20,6 +21,15 @@ def coordinate_sizes(joint_types) -> tuple[int, int]:
     codes = [JOINT_CODES[t] for t in joint_types]
     return ROOT_NQ + sum(NQ_OF[c] for c in codes), ROOT_NV + sum(NV_OF[c] for c in codes)
 DEFAULT_ENGINE = "compiled"               # what runs a model's rollouts (simkit.engine.ENGINES)
+ENGINE_NAMES = ("compiled", "numpy")      # the registry's names, checked by build (which the
+                                          # registry's engines import: no cycle through it)
+
+
+def check_engine(name: str) -> str:
+    """name if it is an engine, else a MusclegaitError naming the engines."""
+    if name not in ENGINE_NAMES:
+        raise MusclegaitError(f"unknown engine {name!r} (engines: {', '.join(ENGINE_NAMES)})")
+    return name
 
 
 ACTUATION_CODES = {mode: i for i, mode in enumerate(ACTUATION_MODES)}   # joint actuation modes

@@ -125,6 +125,15 @@ def test_compiled_results_do_not_depend_on_the_cpu_target_or_blas_kernel(tmp_pat
     assert _distance({"NUMBA_CPU_NAME": "generic", "NUMBA_CACHE_DIR": str(tmp_path)}) == host
 
 
+def test_the_registry_holds_every_engine_name_and_the_default():
+    from simkit.engine import ENGINES, engine_of
+    from simkit.types import DEFAULT_ENGINE, ENGINE_NAMES
+    assert tuple(ENGINES) == ENGINE_NAMES and DEFAULT_ENGINE in ENGINES
+    assert engine_of(None) is ENGINES[DEFAULT_ENGINE]
+    assert all(ENGINES[n].name == n for n in ENGINE_NAMES)
+    assert simkit.build(load_gait("fWalk")).engine == DEFAULT_ENGINE
+
+
 def test_unknown_engine_is_one_line(capsys):
     with pytest.raises(MusclegaitError, match="unknown engine 'gpu'"):
         simkit.build(load_gait("fWalk"), engine="gpu")
