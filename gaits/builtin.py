@@ -1,5 +1,6 @@
-"""Where the built-in bipeds and gaits live: names (case-insensitive) -> their TOML files.
-Read by `gaits.library` (load by name) and `gaits.toml_io` (a gait's `biped = "bipV2"`)."""
+"""Where the built-in bipeds, gaits and muscle sets live: names (case-insensitive) -> their TOML
+files. Read by `gaits.library` (load by name), `gaits.muscles` (a muscle set by name) and
+`gaits.toml_io` (a gait's `biped = "bipV2"`, its `actuation = "muscle-56"`)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,6 +10,11 @@ from gaits.errors import MusclegaitError
 GAIT_DIR = Path(__file__).parent / "bipv2"
 BIPEDS = ("bipV2",)
 GAITS = ("fWalk", "iWalk", "bWalk", "fJog", "fJollyJog", "sadWalk", "stylizedWalk")
+MUSCLE_DIR = GAIT_DIR / "muscles"
+MUSCLE_SETS = ("muscle-56", "muscle-56-but-hips", "muscle-56-but-back", "muscle-56-damping-2",
+               "wang2012", "wang2012-damping-2", "elbow-pair", "elbow-6",
+               "muscle-56-elastic", "muscle-56-elastic-damping-2", "wang2012-elastic",
+               "wang2012-elastic-damping-2")
 
 
 def biped_path(name_or_path) -> Path:

@@ -12,15 +12,10 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from gaits.builtin import MUSCLE_DIR, MUSCLE_SETS
 from gaits.errors import FormatError, MusclegaitError
 from gaits.schema import Biped, JointActuation, Muscle, MuscleSet
 from gaits.toml_io import FORMATS, from_toml, load_toml, parse
-
-MUSCLE_DIR = Path(__file__).parent / "bipv2" / "muscles"
-MUSCLE_SETS = ("muscle-56", "muscle-56-but-hips", "muscle-56-but-back", "muscle-56-damping-2",
-               "wang2012", "wang2012-damping-2", "elbow-pair", "elbow-6",
-               "muscle-56-elastic", "muscle-56-elastic-damping-2", "wang2012-elastic",
-               "wang2012-elastic-damping-2")
 
 
 def muscle_set_path(name_or_path) -> Path:

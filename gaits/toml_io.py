@@ -28,6 +28,7 @@ import tomli_w
 
 from gaits import builtin
 from gaits.errors import FormatError, MusclegaitError
+from gaits.reflex import ReflexController, controller_table, reflex_controller, split_controller
 from gaits.schema import (ACTUATION_MODES, BIARTICULAR_MODES, DISTRIBUTIONS, JOINT_TYPES,
                           MAX_MUSCLE_DELAY, MILLARD_TENDONS, SHAPE_KINDS, STANCES, STATE_STANCES,
                           TENDON_MODELS,
@@ -100,7 +101,6 @@ def parse(data: dict, cls, path):
         raise FormatError(path, None, "format", f"expected {FORMATS[cls]!r}, got {kind!r}")
     reflex = None
     if cls is Gait and isinstance(data.get("controller"), dict):
-        from gaits.reflex import split_controller
         try:
             data["controller"], reflex = split_controller(data["controller"])
         except MusclegaitError as exc:
@@ -109,7 +109,6 @@ def parse(data: dict, cls, path):
     if cls is Gait:
         out = _with_actuation_file(out, Path(path))
     if reflex is not None:
-        from gaits.reflex import reflex_controller
         try:
             out = dataclasses.replace(out, controller=reflex_controller(out.controller, reflex))
         except MusclegaitError as exc:
@@ -125,7 +124,6 @@ def from_toml(cls, data: dict, path) -> object:
 def dumps(obj, *, header: str = "", biped_ref: str | None = None) -> str:
     """TOML text of a Biped, GaitState, Controller or Gait, after `header` as comment lines.
     A gait's biped is written as the reference `biped_ref` if given, else inline."""
-    from gaits.reflex import ReflexController, controller_table
     reflex = isinstance(obj, Gait) and isinstance(obj.controller, ReflexController)
     plain = dataclasses.replace(obj, controller=obj.controller.base) if reflex else obj
     data = {"format": FORMATS[type(obj)], **_to_toml(type(obj), plain)}
@@ -470,10 +468,9 @@ def _check_controller(c: Controller):
 def _check_gait(g: Gait):
     """The controller may name only the biped's joints (and 'root'); the actuation is torque, a
     built-in muscle set or a muscle-set file."""
-    from gaits.muscles import MUSCLE_SETS        # (here: gaits.muscles reads its files with this module)
-    if g.actuation != "torque" and g.actuation.lower() not in map(str.lower, MUSCLE_SETS) \
+    if g.actuation != "torque" and g.actuation.lower() not in map(str.lower, builtin.MUSCLE_SETS) \
             and not g.actuation.endswith(".toml"):
-        return "actuation", f"expected torque, a muscle set ({', '.join(MUSCLE_SETS)}) or a " \
+        return "actuation", f"expected torque, a muscle set ({', '.join(builtin.MUSCLE_SETS)}) or a " \
                             f"muscle-set .toml file, got {g.actuation!r}"
     joints = [j.name for j in g.biped.joints]
     for i, gain in enumerate(g.controller.pd):

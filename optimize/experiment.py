@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gaits.errors import FormatError, MusclegaitError
+from optimize.drivers import DRIVERS, DriverSettings, StopRules
 from optimize.failures import FAILURES, REQUIRED_FAILURES
 from optimize.objectives import OBJECTIVES
 from simkit.build import MAX_DT, MIN_DT
@@ -45,26 +46,6 @@ SUBSETS = ("all", "best", "none")   # whose trajectories are kept: every rollout
 LOG_GROUPS = tuple(GROUPS)
 RESTART_STRATEGIES = ("ipop", "bipop")
 _REQUIRED = object()
-
-
-@dataclass(frozen=True)
-class StopRules:
-    """Stop when any limit is reached: generations, evaluations (rollouts), best fitness <= target,
-    or `stagnation` generations without a new best. None = no such limit."""
-    generations: int | None = None
-    evaluations: int | None = None
-    target: float | None = None
-    stagnation: int | None = None
-
-
-@dataclass(frozen=True)
-class DriverSettings:
-    kind: str                        # a key of optimize.drivers.DRIVERS
-    popsize: int
-    stop: StopRules
-    sigma0: float = 0.2              # cma: initial step, in units of each parameter's scale
-    restarts: int = 0                # cma: restarts after convergence (population grows)
-    restart_strategy: str = "ipop"   # cma: "ipop" | "bipop"
 
 
 @dataclass(frozen=True)
@@ -258,7 +239,6 @@ def _parameters(entries, source: str) -> tuple[ParamSpec, ...]:
 
 
 def _driver(t: Table) -> DriverSettings:
-    from optimize.drivers import DRIVERS
     kind = t.choice("kind", tuple(DRIVERS))
     s = t.table("stop")
     count = (lambda v: v >= 1, "must be >= 1")

@@ -24,7 +24,7 @@ import numpy as np
 from gaits.errors import MusclegaitError
 from optimize import drivers
 from optimize.evaluators import make_evaluator
-from optimize.experiment import EvaluatorSettings, Experiment, StopRules, stored_experiment
+from optimize.experiment import EvaluatorSettings, Experiment, stored_experiment
 from optimize.params import ParamSpace
 from optimize.scenarios import check_bodies, scenario_jobs
 from optimize.worker import RolloutSpec, simulate_chunk, spec_for
@@ -189,7 +189,7 @@ def resume(path, generations: int | None = None, *, backend=None, workers=None, 
     if generations is not None:
         if generations < 1:
             raise MusclegaitError(f"--generations must be >= 1 (got {generations})")
-        driver.stop_rules = StopRules(generations=driver.generation + generations)
+        driver.stop_rules = drivers.StopRules(generations=driver.generation + generations)
     if stop := driver.stop():
         return _summary(setup, driver, str(path), stop, meta["committed_generations"], 0, Counter(), 0.0)
     with RunWriter.open_append(path) as writer:

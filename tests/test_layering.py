@@ -28,24 +28,53 @@ def test_package_imports_only_packages_to_its_left(package):
     assert {f: b for f, b in bad.items() if b} == {}
 
 
+def module_name(path: Path) -> str:
+    """simkit/control/fsm.py -> simkit.control.fsm; a package's __init__.py -> the package."""
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def ancestors(module: str) -> list[str]:
+    """optimize.drivers.base -> [optimize, optimize.drivers]: the packages importing it runs."""
+    parts = module.split(".")
+    return [".".join(parts[:i]) for i in range(1, len(parts))]
+
+
 def module_graph() -> dict[str, set[str]]:
-    """Module -> the project modules it imports (at the top or inside functions); package
-    `__init__` files, which only re-export, are left out."""
-    files = {".".join(f.relative_to(ROOT).with_suffix("").parts): f
-             for p in ORDER for f in (ROOT / p).rglob("*.py") if f.name != "__init__.py"}
+    """Module -> the project modules it imports (at the top or inside functions). A package is a
+    module too (its `__init__.py`), and importing a.b.c imports a and a.b first, so each import
+    counts for the packages above its target as well, except those the importer sits in (they
+    are already being imported when its code runs)."""
+    files = {module_name(f): f for p in ORDER for f in (ROOT / p).rglob("*.py")}
     graph = {}
     for name, f in files.items():
+        inside = set(ancestors(name)) | ({name} if f.name == "__init__.py" else set())
         out = set()
+
+        def imports(target):
+            out.update(m for m in ancestors(target) + [target] if m in files and m not in inside)
+
         for node in ast.walk(ast.parse(f.read_text(), filename=str(f))):
             if isinstance(node, ast.Import):
-                out.update(a.name for a in node.names if a.name in files)
-            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
                 for a in node.names:
-                    full = f"{node.module}.{a.name}"
-                    if full in files or node.module in files:
-                        out.add(full if full in files else node.module)
+                    imports(a.name)
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                imports(node.module)
+                for a in node.names:                       # `from pkg import module`
+                    if f"{node.module}.{a.name}" in files:
+                        imports(f"{node.module}.{a.name}")
+        out.discard(name)
         graph[name] = out
     return graph
+
+
+def test_the_graph_sees_packages():
+    """An import through a package's __init__ is an edge, and a module's own packages are none."""
+    graph = module_graph()
+    assert "optimize.drivers" in graph["optimize.experiment"]             # its __init__
+    assert "optimize.drivers.base" in graph["optimize.drivers"]
+    assert "optimize.drivers" not in graph["optimize.drivers.cma_es"]
+    assert "simkit.control.fsm" in graph["simkit.control"]
 
 
 def test_no_import_cycles_between_modules():

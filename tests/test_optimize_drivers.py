@@ -11,8 +11,7 @@ import cma
 import numpy as np
 import pytest
 
-from optimize.drivers import DRIVERS, BadState
-from optimize.experiment import DriverSettings, StopRules
+from optimize.drivers import DRIVERS, BadState, DriverSettings, StopRules
 from optimize.params import Param, ParamSpace
 
 

@@ -12,15 +12,35 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import dataclass
 from importlib.metadata import version
 
 import numpy as np
 
 from optimize.drivers.state import BadState, decode, encode, take, take_array
-from optimize.experiment import StopRules
 
 _VERSIONED = ("numpy", "cma")
 STOP_RULES = ("generations", "evaluations", "target", "stagnation")
+
+
+@dataclass(frozen=True)
+class StopRules:
+    """Stop when any limit is reached: generations, evaluations (rollouts), best fitness <= target,
+    or `stagnation` generations without a new best. None = no such limit."""
+    generations: int | None = None
+    evaluations: int | None = None
+    target: float | None = None
+    stagnation: int | None = None
+
+
+@dataclass(frozen=True)
+class DriverSettings:
+    kind: str                        # a key of optimize.drivers.DRIVERS
+    popsize: int
+    stop: StopRules
+    sigma0: float = 0.2              # cma: initial step, in units of each parameter's scale
+    restarts: int = 0                # cma: restarts after convergence (population grows)
+    restart_strategy: str = "ipop"   # cma: "ipop" | "bipop"
 
 
 class Driver:

@@ -26,9 +26,8 @@ import warnings
 
 import numpy as np
 
-from optimize.drivers.base import Driver
+from optimize.drivers.base import Driver, DriverSettings
 from optimize.drivers.state import BadState, take, take_array
-from optimize.experiment import DriverSettings
 
 # The fields of a pycma 4 CMAEvolutionStrategy (paths from the ES) that change as it runs.
 ES_FIELDS = (

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from optimize.drivers.base import Driver
+from optimize.drivers.base import Driver, DriverSettings
 from optimize.drivers.state import take
-from optimize.experiment import DriverSettings
 
 
 class RandomSearch(Driver):
