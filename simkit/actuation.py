@@ -16,7 +16,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from simkit import spatial
+from simkit import muscle, spatial
 from simkit.cache import per_model
 from simkit.forces import control_forces, dof_sources
 from simkit.kinematics import Kinematics
@@ -66,6 +66,5 @@ def stage(model: Model, params, data):
     data.qfrc_control = None if data.torque is None else torque_forces(model, data.kin, data.torque)
     data.qfrc_spring = None if model.springs is None else spring_forces(model, data.q, data.qd, data.kin)
     if model.muscles is not None:
-        from simkit import muscle          # imported here: only models with muscles need it
         data = muscle.stage(model, params, data)
     return data

@@ -2,15 +2,19 @@
 padded DOF table, and places contact spheres on the foot boxes' bottom corners and the toes."""
 from __future__ import annotations
 
+import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
 
 from gaits.errors import MusclegaitError
+from gaits.muscles import joint_actuation
 from gaits.schema import (Biped, Gait, JointActuation, MuscleSet, body_order, breadth_first,
                           foot_bodies)
 from simkit import contact as contact_law
 from simkit import spatial
+from simkit.kinematics import forward_kinematics
+from simkit.muscle import build_muscles, crossing_arms, generalized_arms, muscle_paths
 from simkit.types import (ACTUATION_CODES, BALL, HINGE, JOINT_CODES, MUSCLE, NQ_OF, NV_OF, PASSIVE,
                           ROOT_NQ, ROOT_NV, UNIVERSAL, JointSprings, Model, DEFAULT_ENGINE, check_engine)
 
@@ -228,10 +232,6 @@ def _reference_pose(biped: Biped, d) -> np.ndarray:
 def _with_muscles(model: Model, mset: MuscleSet, options: dict) -> Model:
     """The model with the set's MuscleModel, the muscle-driven joints' passive damping and the
     DOFs they leave to the controller (`torque_dofs`)."""
-    import dataclasses
-
-    from gaits.muscles import joint_actuation
-    from simkit.muscle import build_muscles
     damping, kept = model.damping.copy(), []
     for k, name in enumerate(model.joint_names):
         act = joint_actuation(mset, name)
@@ -254,8 +254,6 @@ def _with_muscles(model: Model, mset: MuscleSet, options: dict) -> Model:
 def _check_dofs_covered(model: Model, set_name: str) -> None:
     """Every DOF of a muscle-driven joint, but its torque_dofs, has a muscle acting on it at the
     reference pose."""
-    from simkit.kinematics import forward_kinematics
-    from simkit.muscle import crossing_arms, generalized_arms, muscle_paths
     kin = forward_kinematics(model, model.q_ref[None], np.zeros((1, model.nv)))
     mm = model.muscles
     world = kin.pos[0, mm.point_body] + np.einsum("pij,pj->pi", kin.R[0, mm.point_body],

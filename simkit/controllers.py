@@ -38,6 +38,8 @@ from typing import Protocol
 from gaits.errors import MusclegaitError
 from gaits.reflex import ReflexController
 from gaits.schema import Controller
+from simkit import control
+from simkit.reflex import ReflexFamily
 
 
 class ControllerFamily(Protocol):
@@ -68,35 +70,26 @@ class SimbiconFamily:
     name = "simbicon"
 
     def compile(self, model, controllers):
-        from simkit.control import compile_controllers
-        return compile_controllers(model, controllers)
+        return control.compile_controllers(model, controllers)
 
     def init(self, spec, params, B: int):
-        from simkit.control import init_control
-        return init_control(spec, params, B)
+        return control.init_control(spec, params, B)
 
     def start(self, controller):
         return controller.start
 
     def stage(self, model, params, data, targets: bool = False):
-        from simkit.control import stage
-        return stage(model, params, data, targets=targets)
+        return control.stage(model, params, data, targets=targets)
 
     def phase_stage(self, model, params, data):
-        from simkit.control import phase_stage
-        return phase_stage(model, params, data)
+        return control.phase_stage(model, params, data)
 
     def with_heading(self, values, heading):
         return dataclasses.replace(values, desired_heading=heading)
 
 
-def _reflex():
-    from simkit.reflex import ReflexFamily
-    return ReflexFamily()
-
-
 SIMBICON = SimbiconFamily()
-REFLEX = _reflex()
+REFLEX = ReflexFamily()
 _FAMILIES: dict[type, ControllerFamily] = {Controller: SIMBICON, ReflexController: REFLEX}
 
 

@@ -24,6 +24,8 @@ import numpy as np
 
 from gaits.errors import MusclegaitError
 from simkit import pipeline
+from simkit.compiled.engine import CompiledSim
+from simkit.controllers import REFLEX, SIMBICON
 from simkit.data import Data
 from simkit.memory import keep_freed_memory
 from simkit.params import Params, turned
@@ -86,9 +88,7 @@ def start(model, params: Params, q: np.ndarray, qd: np.ndarray, t: float = 0.0,
     """A Sim of `model.engine` at the start state q (B, nq), qd (B, nv) and time t."""
     if model.engine == "numpy":
         return NumpySim(model, params, q, qd, t, targets)
-    from simkit.controllers import REFLEX, SIMBICON
     if params.controller not in (None, SIMBICON, REFLEX):
         raise MusclegaitError(f"the compiled engine runs SimBiCon and reflex controllers, not "
                               f"{params.controller.name!r}: use engine = \"numpy\" (--engine numpy)")
-    from simkit.compiled.engine import CompiledSim
     return CompiledSim(model, params, q, qd, t, targets)

@@ -28,6 +28,7 @@ from simkit import batch
 from simkit.contact import Ground
 from simkit.controllers import SIMBICON, family_of
 from simkit.forces import Pushes
+from simkit.muscle import MuscleParams
 from simkit.types import Model
 
 
@@ -83,7 +84,6 @@ def make_params(model: Model, controllers, *, pushes=(), desired_heading: np.nda
     cparams.desired_heading[:] = desired_heading
     mparams = None
     if model.muscles is not None:
-        from simkit.muscle import MuscleParams
         mparams = (MuscleParams.defaults(model.muscles, len(controllers)) if muscles is None
                    else MuscleParams.of(model.muscles, muscles))
     return Params(control=cparams, muscle=mparams, pushes=Pushes.of(model, pushes, len(controllers)),

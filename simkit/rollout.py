@@ -15,7 +15,10 @@ from simkit.conditions import realize
 from simkit.controllers import family_of
 from simkit.data import Data
 from simkit.forces import Push
+from simkit.metabolics import muscle_power
+from simkit.muscle.stage import tendon_state
 from simkit.params import make_params
+from simkit.reflex import recorded_terms
 from simkit.spatial import heading_angle, wrap_angle
 from simkit.state import from_gait_state, reference_state
 from simkit.types import Model, State
@@ -253,16 +256,13 @@ def _frame(model: Model, obs: Observation, groups, sim) -> tuple:
         values.update(excitation=m.excitation, activation=m.activation, desired_activation=m.desired,
                       muscle_force=m.force, muscle_length=m.length)
         if "fibres" in groups:
-            from simkit.muscle.stage import tendon_state
             pennation, strain, tendon = tendon_state(m, sim.params.muscle)
             values.update(fibre_length=m.fibre_length, fibre_length_norm=m.fibre_length_norm,
                           fibre_velocity=m.fibre_velocity, pennation=pennation,
                           tendon_strain=strain, tendon_force=tendon)
         if "metabolics" in groups:
-            from simkit.metabolics import muscle_power
             values["metabolic_power"] = muscle_power(model.muscles, m).total
     if "reflex_terms" in groups:
-        from simkit.reflex import recorded_terms
         values["reflex_terms"] = recorded_terms(sim.params, sim.data)
     names = (channels.TIME,) + tuple(c for g in groups for c in channels.GROUPS[g])
     return obs.rows, {k: np.array(values[k]) for k in names}

@@ -6,6 +6,7 @@ from functools import cached_property
 
 import numpy as np
 
+from gaits.errors import MusclegaitError
 from gaits.schema import ACTUATION_MODES, JOINT_TYPES, Biped
 
 JOINT_CODES = {kind: i for i, kind in enumerate(JOINT_TYPES)}     # gaits.schema's names, in order
@@ -26,7 +27,6 @@ DEFAULT_ENGINE = "compiled"
 def check_engine(name: str) -> str:
     """name if it is an engine, else a MusclegaitError naming the engines."""
     if name not in ENGINES:
-        from gaits.errors import MusclegaitError
         raise MusclegaitError(f"unknown engine {name!r} (engines: {', '.join(ENGINES)})")
     return name
 

@@ -47,6 +47,8 @@ from pathlib import Path
 import numpy as np
 
 from gaits.errors import MusclegaitError
+from storage.interop import mot, opensim_coords
+from storage.outputs import atomic_output
 
 THRESHOLD = 20.0        # N: vertical force of a foot on the ground
 MIN_STANCE = 0.1        # s: shorter contacts are touches, not stances
@@ -272,7 +274,6 @@ def absent(coords: dict, stem: str) -> list[str]:
 def reference_gait(ik=None, grf=None, convention: str = "auto") -> Gait:
     """A recorded trial: coordinates from `ik` (default the shipped subject01), events from the
     GRF file when given (or with the default ik), else from kinematics."""
-    from storage.interop import mot
     if ik is None:
         ik, grf = REFERENCE_IK, (REFERENCE_GRF if grf is None else grf)
     table = mot.read(ik)
@@ -323,8 +324,7 @@ def _map_events(ev: Events, t_from, t_to) -> Events:
 def run_gait(run, rollout: int, events: str = "contact") -> Gait:
     """A logged rollout (storage.reader.Run) as a Gait. events: 'contact' (foot_force),
     'stance' (the controller's swaps) or 'kinematics' (Zeni, from the coordinates)."""
-    from storage.interop import opensim_coords
-    from storage.interop.export import run_biped
+    from storage.interop.export import run_biped   # import cost: h5py, 0.1 s (see compare_run)
     logged = run.meta["channels"]
     needs = []
     if "q" not in logged and "body_pos" not in logged:
@@ -512,6 +512,8 @@ def compare_run(path, rollout="best", reference=None, reference_grf=None, settle
     """`musclegait compare`: one rollout of a run file against a recorded trial (default the
     shipped subject01 IK and GRF). Without --reference-grf a given --reference gets its events
     from kinematics."""
+    # import cost: h5py and the run-file reader, 0.1 s, which the tracking term
+    # (optimize.objectives) in worker processes, reading no run file, would pay
     from storage.browse import resolve_rollout
     from storage.reader import Run
     ref = reference_gait(reference, reference_grf, convention)
@@ -575,7 +577,6 @@ def plot_comparison(result: dict, out) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from storage.outputs import atomic_output
     out = Path(out)
     names = [n for n in PLOTTED if n in result["curves"]]
     fig, axes = plt.subplots(len(names), 2, figsize=(10, 2.8 * len(names)), squeeze=False, sharex=True)
@@ -695,7 +696,6 @@ def tracking_rms(ours: dict, reference: dict) -> float:
 def trajectory_gait(biped, trajectory: dict, name: str = "rollout") -> Gait:
     """An in-memory rollout trajectory (simkit's {time, q, foot_force}, e.g. Record groups q_qd
     and contact) as a Gait with contact events: what `run_gait` makes of the logged rollout."""
-    from storage.interop import opensim_coords
     lay = opensim_coords.layout(biped)
     t = np.asarray(trajectory["time"], float)
     c = opensim_coords.coordinates(lay, np.asarray(trajectory["q"], float))

@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from gaits.errors import MusclegaitError
+from gaits.reflex import MUSCLE_TERMS, TERMS
+from storage import analysis
 from storage.interop.export import rotation_vectors, with_joint_orientations
 from storage.outputs import atomic_output
 from storage.reader import Run
@@ -152,7 +154,6 @@ def muscles_figure(run: Run, rollout: int, names=None) -> Figure:
 def reflexes_figure(run: Run, rollout: int, names=None) -> Figure:
     """Per leg muscle of a reflex controller, its excitation and the law terms that make it
     (gaits.reflex.MUSCLE_TERMS), each as it enters: subtracted terms negative."""
-    from gaits.reflex import MUSCLE_TERMS, TERMS
     if "reflex_terms" not in run.meta["channels"]:
         raise MusclegaitError(f"{run.path}: the reflexes plot needs the reflex_terms channel group "
                               "(a reflex controller's rollout, recorded with it)")
@@ -281,7 +282,6 @@ def gaitcycle(run: Run, rollout: int, out, reference=None, reference_grf=None) -
     """Gait cycles of one rollout against a recorded trial (default the shipped subject01 IK and
     GRF, as `musclegait compare`): `storage.analysis.compare_run` then `plot_comparison`. Needs
     the q_qd (or body_poses) and contact (or controller) channel groups."""
-    from storage import analysis
     if reference_grf and not reference:
         raise MusclegaitError("--reference-grf needs --reference (the trial's coordinates)")
     result = analysis.compare_run(run.path, rollout, reference, reference_grf)

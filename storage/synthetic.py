@@ -9,7 +9,8 @@ import numpy as np
 
 from simkit.types import coordinate_sizes
 from storage.geometry import check, dims
-from storage.schema import FIXED_DIMS, RolloutRecord, channels_of, resolve_shape
+from storage.schema import FIXED_DIMS, GROUPS, RolloutRecord, channels_of, resolve_shape
+from storage.writer import RunWriter
 
 
 def fake_geometry(n_bodies: int = 4, n_muscles: int = 3) -> dict:
@@ -122,8 +123,6 @@ def write_run(path, *, generations: int = 2, per_generation: int = 3, groups=Non
               rate_hz: float = 100.0, seconds: float = 1.0, geometry: dict | None = None,
               term_names=("effort", "tracking")) -> list:
     """A complete run file of synthetic rollouts (all channel groups by default); its records."""
-    from storage.schema import GROUPS
-    from storage.writer import RunWriter
     geometry = geometry or fake_geometry()
     groups = list(GROUPS) if groups is None else list(groups)
     out = []

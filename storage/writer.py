@@ -45,6 +45,7 @@ import numpy as np
 
 from gaits.errors import MusclegaitError
 from storage import geometry as geom
+from storage.reader import Run, _being_written
 from storage.schema import (COMMITTED, COMPRESSION, FORMAT, GENERATION_COLUMNS, GENERATIONS,
                             GEOMETRY, MUSCLE_GROUPS, PICKLED_CHECKPOINTS, ROLLOUT_COLUMNS, ROLLOUTS,
                             SCENARIO_COLUMNS, SCENARIOS, TABLE_CHUNK_ROWS, TRAJ_CHUNK_ROWS,
@@ -195,7 +196,6 @@ class RunWriter:
     def open_append(cls, path, *, background: bool = True) -> "RunWriter":
         """Continue a run file after its last committed generation, also one left by a killed
         writer (whose uncommitted tail is dropped)."""
-        from storage.reader import Run
         meta = Run(path).meta                         # clear errors for bad files
         if meta["version"] <= PICKLED_CHECKPOINTS:
             raise MusclegaitError(f"{path}: {pickled_checkpoints(meta['version'])}")
@@ -629,7 +629,6 @@ class _SwmrFlagSet(Exception):
 def _open_rw(path: Path) -> h5py.File:
     """h5py's read-write open, waiting out readers that hold HDF5's file lock for a moment (a
     `browse` or a web page poll: each holds it only while it reads)."""
-    from storage.reader import _being_written
     deadline = time.monotonic() + OPEN_RETRY_S
     while True:
         try:

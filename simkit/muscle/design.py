@@ -43,7 +43,15 @@ from pathlib import Path
 
 import numpy as np
 
+from gaits import toml_io
+from gaits.library import load_gait
 from gaits.schema import Joint, JointActuation, Muscle, MuscleSet, ViaPoint
+import simkit
+from simkit import spatial
+from simkit.compiled.engine import kernels
+from simkit.muscle.elastic import euler_stiffness
+from simkit.state import from_gait_state
+from simkit.types import BALL, HINGE, State
 
 OUT = Path(__file__).parents[2] / "gaits" / "bipv2" / "muscles"
 
@@ -251,7 +259,6 @@ FIBRE_SPAN = 0.5            # of l_opt: the relaxed fibre's range over the strid
 def elastic_variant(mset: MuscleSet, length_range, dt: float = 0.0005) -> MuscleSet:
     """`mset` with Millard muscles in the legs (see the module docstring); length_range(muscle)
     -> its (shortest, longest) l_MTU over torque-driven fWalk (m)."""
-    from simkit.muscle.elastic import euler_stiffness
     out = []
     for m in mset.muscles:
         key = m.name[1:] if m.name[0] in "lr" else m.name      # its action: "lHip_ext" -> "Hip_ext"
@@ -306,8 +313,6 @@ def _gait_statistics(biped_gait, seconds=10.0):
     kernels (chosen per CPU) sum in their own order: the start state is `_start_state`'s, the
     rollout the compiled engine's, the kinematics after it the compiled engine's, and the sums
     over components are written out elementwise."""
-    import simkit
-    from simkit.compiled.engine import kernels
     gait = biped_gait
     model = simkit.build(gait, engine="compiled")
     res = simkit.rollout(model, [gait.controller], seconds, initial=_start_state(model, gait),
@@ -356,8 +361,7 @@ def _dot3(a, b) -> float:
 
 def _mat_t_vec(q, v):
     """R(q)^T v for a unit quaternion q (w, x, y, z), written out."""
-    from simkit.spatial import quat_to_mat
-    R = quat_to_mat(np.asarray(q, float))
+    R = spatial.quat_to_mat(np.asarray(q, float))
     return tuple(_dot3(R[:, i], v) for i in range(3))
 
 
@@ -365,9 +369,6 @@ def _start_state(model, gait):
     """`simkit.state.from_gait_state` of the gait's start state, with the dot products and
     norms written out (that function's `@` and `np.linalg.norm` go through BLAS); the design's
     test checks the two agree to rounding."""
-    from simkit import spatial
-    from simkit.state import from_gait_state
-    from simkit.types import BALL, HINGE, State
     gs = gait.controller.start
     ref = from_gait_state(model, gs)                     # checks the joints; q_ref for the rest
     q, qd = ref.q[0].copy(), np.zeros(model.nv)
@@ -407,8 +408,6 @@ def _start_state(model, gait):
 
 
 def main():
-    from gaits import toml_io
-    from gaits.library import load_gait
     gait = load_gait("fWalk")
     p99, mean_length, length_range = _gait_statistics(gait)
     m56 = muscle_56(gait.biped, p99, mean_length)

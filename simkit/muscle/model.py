@@ -15,7 +15,9 @@ import numpy as np
 from gaits.errors import MusclegaitError
 from gaits.muscles import crossed_joints, joint_actuation, path_joints
 from gaits.schema import BIARTICULAR_MODES, MAX_MUSCLE_DELAY, TENDON_MODELS, MuscleSet
+from simkit.kinematics import forward_kinematics
 from simkit.muscle import elastic
+from simkit.muscle.paths import muscle_paths
 
 DELAY_FOOT, DELAY_SHANK, DELAY_OTHER = 0.020, 0.010, 0.005   # Geijtenbeek et al. 2013
 # the codes of gaits.schema's names, in their order (one definition: the schema's tuples)
@@ -230,8 +232,6 @@ def _check_tendons(model, mm: MuscleModel, set_name: str) -> None:
     """Each elastic tendon's explicit Euler step is stable at the model's dt
     (`elastic.euler_stiffness`), and no Millard muscle's tendon is too short for its path: at
     the reference pose the relaxed MTU (a = 0) must balance below Fmax."""
-    from simkit.kinematics import forward_kinematics
-    from simkit.muscle.paths import muscle_paths
     for i in mm.compliant:
         stiff = elastic.euler_stiffness(mm.l_opt[i] / mm.l_slack[i], mm.pennation[i], model.dt)
         if stiff > EULER_LIMIT:

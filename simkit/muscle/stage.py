@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from simkit import batch
 from simkit.muscle import curves, elastic
 from simkit.muscle.model import CLIP, MEAN, POSITIVE, RIGID, SWITCHING, TENDON  # noqa: F401 (the compiled stage reads them here)
 from simkit.muscle.paths import component_dot, crossing_arms, muscle_paths, path_wrenches
@@ -109,8 +110,7 @@ class MuscleOutputs:
     tendon_force: np.ndarray | None = None   # the tendon's tension (N) (= force)
 
     def take(self, rows) -> MuscleOutputs:
-        from simkit.batch import take
-        return take(self, rows)
+        return batch.take(self, rows)
 
 
 def desired_force(mm, arms: np.ndarray, torque: np.ndarray, kin=None) -> np.ndarray:

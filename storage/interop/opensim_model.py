@@ -31,6 +31,7 @@ from gaits.errors import MusclegaitError
 from gaits.muscles import check_against
 from gaits.schema import MILLARD_TENDONS, Biped, Muscle, MuscleSet
 from gaits.toml_io import CHECKS
+import simkit
 from simkit.muscle import curves, millard
 from storage.interop.opensim_coords import NAME, euler_angles, layout
 from storage.outputs import atomic_output
@@ -69,7 +70,6 @@ def write_osim(biped: Biped, out, muscles: MuscleSet | None = None) -> Path:
 
 def model_xml(biped: Biped, muscles: MuscleSet | None = None) -> str:
     """The .osim XML text; MusclegaitError when OpenSim cannot represent the biped or a muscle."""
-    import simkit
     lay = layout(biped)
     if muscles is not None:
         check_muscles(biped, muscles)

@@ -29,6 +29,7 @@ from pathlib import Path
 
 from gaits.errors import MusclegaitError
 from storage import replay
+from storage.web import guard, page
 from storage.reader import Run
 from storage.web import views
 from storage.web.views import READ_ERRORS
@@ -216,8 +217,6 @@ def build(paths, poll_s: float = 1.0, host: str = "127.0.0.1", allow_hosts=()):
     (`storage.web.guard`: served to `host` and `allow_hosts` only), not started."""
     os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
     from trame.app import get_server
-
-    from storage.web import guard, page
 
     server = get_server("musclegait", client_type="vue3")
     title = "musclegait: " + ", ".join(Path(p).name for p in paths)

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from gaits.errors import MusclegaitError
+from storage import analysis
 from storage.plots import Figure, Line, Panel
 
 # matplotlib's tab10 cycle ("C0".."C9"), which plotly's default colorway also is
@@ -114,7 +115,6 @@ GAITCYCLE_NEEDS = "q_qd (or body_poses) and contact (or controller)"
 
 @functools.lru_cache(maxsize=1)
 def _reference():
-    from storage import analysis
     return analysis.reference_gait()                # compare_run's default: subject01 IK + GRF
 
 
@@ -124,7 +124,6 @@ def gaitcycle_figure(run, rollout: int) -> Figure | str:
     dotted (reference); x 0-100 % of the cycle, 101 points. What `compare_run(run.path,
     rollout)` computes, from this (already open) run. A one-line message (str) where the rollout
     has no gait cycle to show."""
-    from storage import analysis
     logged = set(run.meta["channels"])
     if not ({"q", "body_pos"} & logged and {"foot_force", "stance"} & logged):
         return (f"gait cycle: {Path(run.path).name} did not log the channel groups it needs, "

@@ -16,6 +16,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from storage import plots
+from storage.browse import resolve_rollout
+from storage.reader import Run
+from storage.web import views
+
 CHROMIUM = "/usr/bin/chromium"
 COUNT_IMAGES = """() => { window.__images = 0;
   const img = document.querySelector('[data-testid=scene] img'); new MutationObserver(() => window.__images++).observe(img,
@@ -30,9 +35,6 @@ PLOT_DRAWN = """(title) => {
 
 def server_side(run, rollout: int) -> list[tuple]:
     import msgpack
-
-    from storage import plots
-    from storage.web import views
     rows = []
     for kind in plots.rollout_kinds(run):
         t = time.perf_counter()
@@ -92,8 +94,6 @@ def main(argv=None) -> int:
     parser.add_argument("run", metavar="RUN.h5")
     parser.add_argument("--rollout", default="best", metavar="best|ID")
     args = parser.parse_args(argv)
-    from storage.browse import resolve_rollout
-    from storage.reader import Run
     run = Run(args.run)
     rollout = resolve_rollout(run, args.rollout)
     rows = server_side(run, rollout)
