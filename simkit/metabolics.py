@@ -2,6 +2,8 @@
 
 Shapes: B bipeds, nm muscles; states are (B, nm), per-muscle constants (nm,). The fibre velocity
 v_ce is in m/s with OpenSim's sign: negative = shortening (concentric), positive = lengthening.
+`muscle_power` reads the muscle stage's fibre: with an elastic tendon its own l_CE, v_CE and
+active force (simkit.muscle.elastic), with the report's tendons the MTU's or none.
 
 Models (`MODELS`, chosen by name with `energy_model`):
 - `umberger2003`: Umberger, Gerritsen & Martin 2003 (Comput Methods Biomech Biomed Engin

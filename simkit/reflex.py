@@ -4,7 +4,8 @@ muscles the laws name (Geyer & Herr 2010).
 
 Sensors, sampled at every controller call into a ring buffer per biped (exact to the step):
 per side, each named muscle's F / Fmax and l_CE / l_opt (from the muscle stage of the previous
-step; the first call, before any, reads F = 0 and l_CE = l_opt), the knee's inner angle and
+step: with an elastic tendon its tendon's force and its fibre's state; the first call, before
+any, reads F = 0 and l_CE = l_opt), the knee's inner angle and
 rate, the leg's vertical ground force / body weight, the thigh's forward angle and its rate, the
 COM ahead of the other foot; the trunk's forward lean and its rate, the COM's forward speed. A
 law reads its signals `delay` s old (round(delay / dt) steps, at least one; muscle signals one

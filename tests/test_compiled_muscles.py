@@ -128,7 +128,8 @@ def _compare(model, mparams, steps, rtol=RTOL):
 
 # ------------------------------------------------------------------ every shipped set
 
-@pytest.mark.parametrize("name", MUSCLE_SETS)
+# (the elastic sets run on the NumPy engine only, for now: tests/test_elastic_tendon.py)
+@pytest.mark.parametrize("name", [n for n in MUSCLE_SETS if "elastic" not in n])
 def test_every_shipped_set_matches_numpy_over_more_than_the_delay_buffer(name, walk):
     """Three bipeds with different Fmax/l_opt/l_slack, N_STEPS > H steps (the delay buffer wraps).
     The static distribution (wang2012) agrees to 1e-10: its solve is conditioned by STATIC_EPS."""

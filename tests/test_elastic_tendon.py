@@ -415,3 +415,41 @@ def test_export_osim_writes_millard_muscles_with_our_parameters(tmp_path):
         else:
             ours = E.rigid_step(a, L, np.zeros(1), *p).force[0]
         assert abs(om.getTendonForce(state) - ours) < 1e-6 * m.fmax, m.name
+
+
+def test_reflexes_and_metabolics_read_the_elastic_fibre(reflex_on_elastic):
+    """After 0.2 s of the reflex gait on wang2012-elastic: the reflex sensors' l_CE/l_opt and
+    F/Fmax of each elastic muscle are its fibre state's and its tendon's (not the rigid-tendon
+    (l_MTU - l_slack)/l_opt), and Umberger 2010's mechanical work rate is -F_CE v_CE of the fibre
+    (shortening), not of the MTU."""
+    from simkit import engine
+    from simkit.metabolics import muscle_power
+    from simkit.params import make_params
+    from simkit.reflex import PER_SIDE, _NM, signals
+    from simkit.state import from_gait_state
+    gait, mset, model = reflex_on_elastic
+    params = make_params(model, [gait.controller])
+    start = from_gait_state(model, gait.controller.start)
+    sim = engine.start(model, params, start.q, start.qd)
+    sim.run(400)
+    data, mm = sim.data, model.muscles
+    out, spec = data.muscle_out, sim.params.control_spec
+    sensed = signals(spec, sim.params, data)
+    for s in range(2):
+        idx = spec.muscles[s]
+        elastic = np.isin(idx, mm.compliant)
+        assert elastic.any()
+        o = s * PER_SIDE
+        np.testing.assert_array_equal(sensed[0, o + _NM:o + 2 * _NM][elastic],
+                                      out.fibre_length[0, idx][elastic] / mm.l_opt[idx][elastic])
+        np.testing.assert_array_equal(sensed[0, o:o + _NM][elastic],
+                                      out.tendon_force[0, idx][elastic] / mm.fmax[idx][elastic])
+        rigid = (out.length[0, idx] - mm.l_slack[idx]) / mm.l_opt[idx]
+        assert not np.allclose(sensed[0, o + _NM:o + 2 * _NM][elastic], rigid[elastic], atol=1e-3)
+    work = muscle_power(mm, out).work[0]
+    k = mm.compliant
+    shortening = out.fibre_velocity[0, k] < 0
+    assert shortening.any()
+    np.testing.assert_allclose(work[k][shortening], -(out.active_force[0, k] * out.fibre_velocity[0, k])
+                               [shortening] * 1.0, rtol=1e-12)
+    assert not np.allclose(out.fibre_velocity[0, k], out.velocity[0, k], atol=1e-3)

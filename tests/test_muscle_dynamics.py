@@ -130,7 +130,8 @@ def test_batch_with_muscles_equals_single_runs_bit_for_bit():
 def test_every_shipped_set_runs(name):
     """simulate fWalk --actuation SET runs and reports how long it survived and why it stopped."""
     from optimize.simulation import simulate
-    out = simulate("fWalk", duration=0.3, actuation=name)
+    out = simulate("fWalk", duration=0.3, actuation=name,      # elastic tendons: NumPy only, for now
+                   engine="numpy" if "elastic" in name else None)
     assert out["actuation"] == name and out["simulated"] > 0.05
     assert out["survived"] or out["failure"] in ("com_drop", "heading", "diverged")
 
