@@ -453,3 +453,26 @@ def test_reflexes_and_metabolics_read_the_elastic_fibre(reflex_on_elastic):
     np.testing.assert_allclose(work[k][shortening], -(out.active_force[0, k] * out.fibre_velocity[0, k])
                                [shortening] * 1.0, rtol=1e-12)
     assert not np.allclose(out.fibre_velocity[0, k], out.velocity[0, k], atol=1e-3)
+
+
+def test_the_fibres_group_on_either_engine_for_the_reports_tendons():
+    """muscle-56 (switching tendons) logs the fibres group on both engines: no pennation, the
+    tendon's force the muscle's, its strain (l_MTU - l_CE) / l_slack - 1, the engines alike."""
+    import simkit
+    from gaits.library import load_gait
+    from gaits.muscles import load_muscles
+    gait = load_gait("fWalk")
+    mset = load_muscles("muscle-56", gait.biped)
+    l_slack = np.array([m.l_slack for m in mset.muscles])
+    record = simkit.Record(("fibres", "muscle_forces"), 400)
+    runs = {}
+    for engine in ("numpy", "compiled"):
+        model = simkit.build(gait, muscles=mset, engine=engine)
+        runs[engine] = tr = simkit.rollout(model, [gait.controller], 0.1, record=record)[0].trajectory
+        assert not tr["pennation"].any()
+        np.testing.assert_array_equal(tr["tendon_force"], tr["muscle_force"])
+        np.testing.assert_allclose(tr["tendon_strain"],
+                                   (tr["muscle_length"].astype(float) - tr["fibre_length"]) / l_slack - 1,
+                                   rtol=0, atol=1e-5)
+    for name in runs["numpy"]:
+        np.testing.assert_allclose(runs["compiled"][name], runs["numpy"][name], rtol=1e-6, atol=1e-6)
