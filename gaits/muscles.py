@@ -12,12 +12,10 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from gaits.builtin import MUSCLE_SETS
+from gaits.builtin import MUSCLE_DIR, MUSCLE_SETS
 from gaits.errors import FormatError, MusclegaitError
 from gaits.schema import Biped, JointActuation, Muscle, MuscleSet
 from gaits.toml_io import FORMATS, from_toml, load_toml, parse
-
-MUSCLE_DIR = Path(__file__).parent / "bipv2" / "muscles"
 
 
 def muscle_set_path(name_or_path) -> Path:

@@ -26,12 +26,11 @@ from typing import Protocol
 
 import numpy as np
 
-from gaits.errors import MusclegaitError
 from simkit import pipeline
+from simkit.compiled import engine as compiled   # (no Numba until its kernels are asked for)
 from simkit.data import Data
 from simkit.memory import keep_freed_memory
 from simkit.params import Params, turned
-
 from simkit.types import DEFAULT_ENGINE, check_engine  # (names: simkit.types.ENGINE_NAMES)
 
 
@@ -112,12 +111,10 @@ class CompiledEngine:
     name = "compiled"
 
     def start(self, model, params, q, qd, t=0.0, targets=False) -> Sim:
-        from simkit.compiled.engine import CompiledSim   # Numba loads on first use (~0.5 s)
-        return CompiledSim(model, params, q, qd, t, targets)
+        return compiled.CompiledSim(model, params, q, qd, t, targets)
 
     def warm(self, model=None, controllers=None) -> dict:
-        from simkit.compiled.engine import warm
-        return warm(model, controllers)
+        return compiled.warm(model, controllers)
 
 
 ENGINES: dict[str, Engine] = {e.name: e for e in (CompiledEngine(), NumpyEngine())}
