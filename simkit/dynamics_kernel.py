@@ -277,215 +277,113 @@ def _tail(T, W, i):
         p[par, r] += p[i, r] + ((U[j, 0, r] * k0 + U[j, 1, r] * k1) + U[j, 2, r] * k2)
 
 
-@kernel(inline="always")
-def _cross(a0, a1, a2, b0, b1, b2):
-    """a x b."""
-    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
-
-
-@kernel(inline="always")
-def _velocity_product(T, i, S, s, V, vel, qd_pad, c_hat):
-    """c_hat[i]: the velocity-product acceleration, root to leaves. Root: [0; vel x ω]; a
-    child: c_parent + (V_parent + s_pf) x_m s_i (s_pf: a parent-fixed first axis's share)."""
-    w0, w1, w2 = V[i, 0], V[i, 1], V[i, 2]
-    if i == 0:
-        c_hat[0, 0] = 0.0
-        c_hat[0, 1] = 0.0
-        c_hat[0, 2] = 0.0
-        c_hat[0, 3], c_hat[0, 4], c_hat[0, 5] = _cross(vel[0, 0], vel[0, 1], vel[0, 2], w0, w1, w2)
-        return
-    j = i - 1
-    par = T.parent[i]
-    l0, l1, l2 = V[par, 0], V[par, 1], V[par, 2]
-    l3, l4, l5 = V[par, 3], V[par, 4], V[par, 5]
-    if T.parent_fixed[j]:
-        qb = qd_pad[j, 0]
-        l0 += S[j, 0, 0] * qb
-        l1 += S[j, 1, 0] * qb
-        l2 += S[j, 2, 0] * qb
-        l3 += S[j, 3, 0] * qb
-        l4 += S[j, 4, 0] * qb
-        l5 += S[j, 5, 0] * qb
-    m0, m1, m2, m3, m4, m5 = s[i, 0], s[i, 1], s[i, 2], s[i, 3], s[i, 4], s[i, 5]
-    x0, x1, x2 = _cross(l0, l1, l2, m0, m1, m2)
-    y0, y1, y2 = _cross(l0, l1, l2, m3, m4, m5)
-    z0, z1, z2 = _cross(l3, l4, l5, m0, m1, m2)
-    c_hat[i, 0] = c_hat[par, 0] + x0
-    c_hat[i, 1] = c_hat[par, 1] + x1
-    c_hat[i, 2] = c_hat[par, 2] + x2
-    c_hat[i, 3] = c_hat[par, 3] + (y0 + z0)
-    c_hat[i, 4] = c_hat[par, 4] + (y1 + z1)
-    c_hat[i, 5] = c_hat[par, 5] + (y2 + z2)
-
-
-@kernel(inline="always")
-def _rotated_inertia(T, i, R):
-    """Ic = R diag(I) R^T of body i, its six entries (k00, k11, k22, k01, k02, k12)."""
-    I0, I1, I2 = T.inertia[i, 0], T.inertia[i, 1], T.inertia[i, 2]
-    r00, r01, r02 = R[i, 0, 0], R[i, 0, 1], R[i, 0, 2]
-    r10, r11, r12 = R[i, 1, 0], R[i, 1, 1], R[i, 1, 2]
-    r20, r21, r22 = R[i, 2, 0], R[i, 2, 1], R[i, 2, 2]
-    return (r00 * I0 * r00 + r01 * I1 * r01 + r02 * I2 * r02,
-            r10 * I0 * r10 + r11 * I1 * r11 + r12 * I2 * r12,
-            r20 * I0 * r20 + r21 * I1 * r21 + r22 * I2 * r22,
-            r00 * I0 * r10 + r01 * I1 * r11 + r02 * I2 * r12,
-            r00 * I0 * r20 + r01 * I1 * r21 + r02 * I2 * r22,
-            r10 * I0 * r20 + r11 * I1 * r21 + r12 * I2 * r22)
-
-
-@kernel(inline="always")
-def _spatial_inertia(A, m, k00, k11, k22, k01, k02, k12, c0, c1, c2):
-    """A = [[Ic + m (|c|^2 1 - c c^T), m [c]x], [-m [c]x, m 1]] at the world origin."""
-    mc0, mc1, mc2 = m * c0, m * c1, m * c2
-    A[0, 0] = k00 + (mc1 * c1 + mc2 * c2)
-    A[1, 1] = k11 + (mc0 * c0 + mc2 * c2)
-    A[2, 2] = k22 + (mc0 * c0 + mc1 * c1)
-    A[0, 1] = A[1, 0] = k01 - mc0 * c1
-    A[0, 2] = A[2, 0] = k02 - mc0 * c2
-    A[1, 2] = A[2, 1] = k12 - mc1 * c2
-    # m [c]x = [[0, -m c2, m c1], [m c2, 0, -m c0], [-m c1, m c0, 0]]
-    A[0, 3] = A[3, 0] = 0.0
-    A[1, 4] = A[4, 1] = 0.0
-    A[2, 5] = A[5, 2] = 0.0
-    A[0, 4] = A[4, 0] = -mc2
-    A[0, 5] = A[5, 0] = mc1
-    A[1, 3] = A[3, 1] = mc2
-    A[1, 5] = A[5, 1] = -mc0
-    A[2, 3] = A[3, 2] = -mc1
-    A[2, 4] = A[4, 2] = mc0
-    for a in range(3, 6):
-        for b in range(3, 6):
-            A[a, b] = 0.0
-    A[3, 3] = m
-    A[4, 4] = m
-    A[5, 5] = m
-
-
-@kernel(inline="always")
-def _inertia_times(m, k00, k11, k22, k01, k02, k12, c0, c1, c2, x0, x1, x2, y0, y1, y2):
-    """I [x; y] of a body (mass m, Ic, CoM c) at the world origin: f = m (y + x x c),
-    n = Ic x + c x f; returns (n, f)."""
-    a0, a1, a2 = _cross(x0, x1, x2, c0, c1, c2)
-    f0, f1, f2 = m * (y0 + a0), m * (y1 + a1), m * (y2 + a2)
-    b0, b1, b2 = _cross(c0, c1, c2, f0, f1, f2)
-    return ((k00 * x0 + k01 * x1 + k02 * x2) + b0, (k01 * x0 + k11 * x1 + k12 * x2) + b1,
-            (k02 * x0 + k12 * x1 + k22 * x2) + b2, f0, f1, f2)
-
-
-@kernel(inline="always")
-def _body_terms(T, i, R, pos, V, f_ext, W):
-    """Body i's spatial inertia IA[i] and bias force p = v x* (I v) + I c_hat - f_ext,
-    v x* [n; f] = [w x n + v x f; w x f]."""
-    IA, p, c_hat = W.IA, W.p, W.c_hat
-    m = T.mass[i]
-    k00, k11, k22, k01, k02, k12 = _rotated_inertia(T, i, R)
-    c0, c1, c2 = pos[i, 0], pos[i, 1], pos[i, 2]
-    _spatial_inertia(IA[i], m, k00, k11, k22, k01, k02, k12, c0, c1, c2)
-    w0, w1, w2 = V[i, 0], V[i, 1], V[i, 2]
-    n0, n1, n2, f0, f1, f2 = _inertia_times(m, k00, k11, k22, k01, k02, k12, c0, c1, c2,
-                                            w0, w1, w2, V[i, 3], V[i, 4], V[i, 5])
-    g0, g1, g2, g3, g4, g5 = _inertia_times(m, k00, k11, k22, k01, k02, k12, c0, c1, c2, c_hat[i, 0],
-                                            c_hat[i, 1], c_hat[i, 2], c_hat[i, 3], c_hat[i, 4], c_hat[i, 5])
-    wn0, wn1, wn2 = _cross(w0, w1, w2, n0, n1, n2)
-    vf0, vf1, vf2 = _cross(V[i, 3], V[i, 4], V[i, 5], f0, f1, f2)
-    wf0, wf1, wf2 = _cross(w0, w1, w2, f0, f1, f2)
-    p[i, 0] = (wn0 + vf0) + g0 - f_ext[i, 0]
-    p[i, 1] = (wn1 + vf1) + g1 - f_ext[i, 1]
-    p[i, 2] = (wn2 + vf2) + g2 - f_ext[i, 2]
-    p[i, 3] = wf0 + g3 - f_ext[i, 3]
-    p[i, 4] = wf1 + g4 - f_ext[i, 4]
-    p[i, 5] = wf2 + g5 - f_ext[i, 5]
-
-
-@kernel(inline="always")
-def _root_acceleration(T, R, pos, tau, W, qdd):
-    """The root: IA0 a0 = f0 - p0, f0 = [R0 tau_ang + c0 x tau_lin; tau_lin]; then
-    S0 qdd0 = a0 - a_base, a_base = [0; 0, g, 0]."""
-    LU, rhs, p, acc = W.LU, W.r, W.p, W.acc
-    for r in range(6):
-        for c in range(6):
-            LU[r, c] = W.IA[0, r, c]
-    t0, t1, t2 = tau[0], tau[1], tau[2]
-    c0, c1, c2 = pos[0, 0], pos[0, 1], pos[0, 2]
-    for r in range(3):
-        rhs[r] = -p[0, r] + ((R[0, r, 0] * tau[3] + R[0, r, 1] * tau[4] + R[0, r, 2] * tau[5]))
-    x0, x1, x2 = _cross(c0, c1, c2, t0, t1, t2)
-    rhs[0] += x0
-    rhs[1] += x1
-    rhs[2] += x2
-    rhs[3] = -p[0, 3] + t0
-    rhs[4] = -p[0, 4] + t1
-    rhs[5] = -p[0, 5] + t2
-    solve6(LU, rhs)
-    for r in range(6):
-        acc[0, r] = rhs[r]
-    d0, d1, d2 = rhs[0], rhs[1], rhs[2]
-    for r in range(3):
-        qdd[3 + r] = R[0, 0, r] * d0 + R[0, 1, r] * d1 + R[0, 2, r] * d2
-    y0, y1, y2 = _cross(c0, c1, c2, d0, d1, d2)
-    qdd[0] = rhs[3] - y0
-    qdd[1] = (rhs[4] - T.gravity) - y1
-    qdd[2] = rhs[5] - y2
-
-
-@kernel(inline="always")
-def _dof_row(Wm, kk, j, row, a0, a1, a2, a3, a4, a5):
-    """qdd of DOF row `row` of joint j: k - K a_parent (summed as NumPy's pairs)."""
-    return kk[j, row] - (((Wm[j, row, 0] * a0 + Wm[j, row, 1] * a1) + (Wm[j, row, 2] * a2 + Wm[j, row, 3] * a3))
-                         + (Wm[j, row, 4] * a4 + Wm[j, row, 5] * a5))
-
-
-@kernel(inline="always")
-def _joint_acceleration(T, i, S, anchor, W, qdd):
-    """Body i (root to leaves): qdd = k - K a_parent, a = a_parent + S qdd (SHIFTED_BALL: qdd' =
-    k' - K' a_parent, qdd = Q^T qdd', a = a_parent + [qdd'; r x qdd'])."""
-    acc, Wm, kk = W.acc, W.Wm, W.k
-    j = i - 1
-    par = T.parent[i]
-    kind = T.kind[j]
-    a0, a1, a2 = acc[par, 0], acc[par, 1], acc[par, 2]
-    a3, a4, a5 = acc[par, 3], acc[par, 4], acc[par, 5]
-    if kind == SINGLE:
-        sl = T.slot[j]
-        q0 = _dof_row(Wm, kk, j, 0, a0, a1, a2, a3, a4, a5)
-        qdd[T.dof[j, sl]] = q0
-        if T.has_child[i]:
-            for r in range(6):
-                acc[i, r] = acc[par, r] + S[j, r, sl] * q0
-        return
-    q0 = _dof_row(Wm, kk, j, 0, a0, a1, a2, a3, a4, a5)
-    q1 = _dof_row(Wm, kk, j, 1, a0, a1, a2, a3, a4, a5)
-    q2 = _dof_row(Wm, kk, j, 2, a0, a1, a2, a3, a4, a5)
-    if kind == SHIFTED_BALL:
-        for a in range(3):
-            qdd[T.dof[j, a]] = S[j, 0, a] * q0 + S[j, 1, a] * q1 + S[j, 2, a] * q2
-        if T.has_child[i]:
-            x0, x1, x2 = _cross(anchor[j, 0], anchor[j, 1], anchor[j, 2], q0, q1, q2)
-            acc[i, 0] = a0 + q0
-            acc[i, 1] = a1 + q1
-            acc[i, 2] = a2 + q2
-            acc[i, 3] = a3 + x0
-            acc[i, 4] = a4 + x1
-            acc[i, 5] = a5 + x2
-        return
-    for a in range(3):
-        dof = T.dof[j, a]
-        if dof >= 0:
-            qdd[dof] = q0 if a == 0 else (q1 if a == 1 else q2)
-    if T.has_child[i]:
-        for r in range(6):
-            acc[i, r] = acc[par, r] + ((S[j, r, 0] * q0 + S[j, r, 1] * q1) + S[j, r, 2] * q2)
-
-
 @kernel
 def aba_arrays(T, R, pos, anchor, S, s, V, vel, qd_pad, tau, f_ext, W, qdd):
     """`aba` on the Kin fields it reads: R (nb,3,3), pos (nb,3), anchor (nj,3), S (nj,6,3),
     s (nb,6), V (nb,6), vel (nb,3), qd_pad (nj,3)."""
     nb = T.nb
-    for i in range(nb):                       # root to leaves: c_hat, inertias, bias forces
-        _velocity_product(T, i, S, s, V, vel, qd_pad, W.c_hat)
-        _body_terms(T, i, R, pos, V, f_ext, W)
-    for i in range(nb - 1, 0, -1):            # leaves to root: each joint into its parent
+    IA, p, c_hat, acc = W.IA, W.p, W.c_hat, W.acc
+    Wm, kk = W.Wm, W.k
+
+    # root to leaves: c_hat, body inertias at the origin, bias forces
+    for i in range(nb):
+        w0, w1, w2 = V[i, 0], V[i, 1], V[i, 2]
+        v0, v1, v2 = V[i, 3], V[i, 4], V[i, 5]
+        if i == 0:
+            # free root: c = [0; vel x omega]
+            e0, e1, e2 = vel[0, 0], vel[0, 1], vel[0, 2]
+            c_hat[0, 0] = 0.0
+            c_hat[0, 1] = 0.0
+            c_hat[0, 2] = 0.0
+            c_hat[0, 3] = e1 * w2 - e2 * w1
+            c_hat[0, 4] = e2 * w0 - e0 * w2
+            c_hat[0, 5] = e0 * w1 - e1 * w0
+        else:
+            j = i - 1
+            par = T.parent[i]
+            # c = (V_parent + s_pf) x_m s
+            l0, l1, l2 = V[par, 0], V[par, 1], V[par, 2]
+            l3, l4, l5 = V[par, 3], V[par, 4], V[par, 5]
+            if T.parent_fixed[j]:
+                qb = qd_pad[j, 0]
+                l0 += S[j, 0, 0] * qb
+                l1 += S[j, 1, 0] * qb
+                l2 += S[j, 2, 0] * qb
+                l3 += S[j, 3, 0] * qb
+                l4 += S[j, 4, 0] * qb
+                l5 += S[j, 5, 0] * qb
+            m0, m1, m2, m3, m4, m5 = s[i, 0], s[i, 1], s[i, 2], s[i, 3], s[i, 4], s[i, 5]
+            c_hat[i, 0] = c_hat[par, 0] + (l1 * m2 - l2 * m1)
+            c_hat[i, 1] = c_hat[par, 1] + (l2 * m0 - l0 * m2)
+            c_hat[i, 2] = c_hat[par, 2] + (l0 * m1 - l1 * m0)
+            c_hat[i, 3] = c_hat[par, 3] + ((l1 * m5 - l2 * m4) + (l4 * m2 - l5 * m1))
+            c_hat[i, 4] = c_hat[par, 4] + ((l2 * m3 - l0 * m5) + (l5 * m0 - l3 * m2))
+            c_hat[i, 5] = c_hat[par, 5] + ((l0 * m4 - l1 * m3) + (l3 * m1 - l4 * m0))
+
+        # Ic = R diag(I) R^T
+        m = T.mass[i]
+        I0, I1, I2 = T.inertia[i, 0], T.inertia[i, 1], T.inertia[i, 2]
+        r00, r01, r02 = R[i, 0, 0], R[i, 0, 1], R[i, 0, 2]
+        r10, r11, r12 = R[i, 1, 0], R[i, 1, 1], R[i, 1, 2]
+        r20, r21, r22 = R[i, 2, 0], R[i, 2, 1], R[i, 2, 2]
+        k00 = r00 * I0 * r00 + r01 * I1 * r01 + r02 * I2 * r02
+        k11 = r10 * I0 * r10 + r11 * I1 * r11 + r12 * I2 * r12
+        k22 = r20 * I0 * r20 + r21 * I1 * r21 + r22 * I2 * r22
+        k01 = r00 * I0 * r10 + r01 * I1 * r11 + r02 * I2 * r12
+        k02 = r00 * I0 * r20 + r01 * I1 * r21 + r02 * I2 * r22
+        k12 = r10 * I0 * r20 + r11 * I1 * r21 + r12 * I2 * r22
+        c0, c1, c2 = pos[i, 0], pos[i, 1], pos[i, 2]
+        # I = [[Ic + m (|c|^2 1 - c c^T), m [c]x], [-m [c]x, m 1]]
+        A = IA[i]
+        mc0, mc1, mc2 = m * c0, m * c1, m * c2
+        A[0, 0] = k00 + (mc1 * c1 + mc2 * c2)
+        A[1, 1] = k11 + (mc0 * c0 + mc2 * c2)
+        A[2, 2] = k22 + (mc0 * c0 + mc1 * c1)
+        A[0, 1] = A[1, 0] = k01 - mc0 * c1
+        A[0, 2] = A[2, 0] = k02 - mc0 * c2
+        A[1, 2] = A[2, 1] = k12 - mc1 * c2
+        # m [c]x = [[0, -m c2, m c1], [m c2, 0, -m c0], [-m c1, m c0, 0]]
+        A[0, 3] = A[3, 0] = 0.0
+        A[1, 4] = A[4, 1] = 0.0
+        A[2, 5] = A[5, 2] = 0.0
+        A[0, 4] = A[4, 0] = -mc2
+        A[0, 5] = A[5, 0] = mc1
+        A[1, 3] = A[3, 1] = mc2
+        A[1, 5] = A[5, 1] = -mc0
+        A[2, 3] = A[3, 2] = -mc1
+        A[2, 4] = A[4, 2] = mc0
+        for a in range(3, 6):
+            for b in range(3, 6):
+                A[a, b] = 0.0
+        A[3, 3] = m
+        A[4, 4] = m
+        A[5, 5] = m
+
+        # h = I v: f = m (v + w x c), n = Ic w + c x f
+        f0 = m * (v0 + (w1 * c2 - w2 * c1))
+        f1 = m * (v1 + (w2 * c0 - w0 * c2))
+        f2 = m * (v2 + (w0 * c1 - w1 * c0))
+        n0 = (k00 * w0 + k01 * w1 + k02 * w2) + (c1 * f2 - c2 * f1)
+        n1 = (k01 * w0 + k11 * w1 + k12 * w2) + (c2 * f0 - c0 * f2)
+        n2 = (k02 * w0 + k12 * w1 + k22 * w2) + (c0 * f1 - c1 * f0)
+        # g = I c_hat
+        x0, x1, x2 = c_hat[i, 0], c_hat[i, 1], c_hat[i, 2]
+        g3 = m * (c_hat[i, 3] + (x1 * c2 - x2 * c1))
+        g4 = m * (c_hat[i, 4] + (x2 * c0 - x0 * c2))
+        g5 = m * (c_hat[i, 5] + (x0 * c1 - x1 * c0))
+        g0 = (k00 * x0 + k01 * x1 + k02 * x2) + (c1 * g5 - c2 * g4)
+        g1 = (k01 * x0 + k11 * x1 + k12 * x2) + (c2 * g3 - c0 * g5)
+        g2 = (k02 * x0 + k12 * x1 + k22 * x2) + (c0 * g4 - c1 * g3)
+        # p = v x* h + g - f_ext, v x* [n; f] = [w x n + v x f; w x f]
+        p[i, 0] = ((w1 * n2 - w2 * n1) + (v1 * f2 - v2 * f1)) + g0 - f_ext[i, 0]
+        p[i, 1] = ((w2 * n0 - w0 * n2) + (v2 * f0 - v0 * f2)) + g1 - f_ext[i, 1]
+        p[i, 2] = ((w0 * n1 - w1 * n0) + (v0 * f1 - v1 * f0)) + g2 - f_ext[i, 2]
+        p[i, 3] = (w1 * f2 - w2 * f1) + g3 - f_ext[i, 3]
+        p[i, 4] = (w2 * f0 - w0 * f2) + g4 - f_ext[i, 4]
+        p[i, 5] = (w0 * f1 - w1 * f0) + g5 - f_ext[i, 5]
+
+    # leaves to root: eliminate each joint into its parent
+    for i in range(nb - 1, 0, -1):
         kind = T.kind[i - 1]
         if kind == SINGLE:
             _single(T, S, tau, W, i)
@@ -495,9 +393,76 @@ def aba_arrays(T, R, pos, anchor, S, s, V, vel, qd_pad, tau, f_ext, W, qdd):
         else:
             _head_padded(T, S, tau, W, i)
             _tail(T, W, i)
-    _root_acceleration(T, R, pos, tau, W, qdd)
-    for i in range(1, nb):                    # root to leaves: the accelerations
-        _joint_acceleration(T, i, S, anchor, W, qdd)
+
+    # root: IA0 a0 = f0 - p0, f0 = [R0 tau_ang + c0 x tau_lin; tau_lin]
+    LU, rhs = W.LU, W.r
+    for r in range(6):
+        for c in range(6):
+            LU[r, c] = IA[0, r, c]
+    t0, t1, t2 = tau[0], tau[1], tau[2]
+    c0, c1, c2 = pos[0, 0], pos[0, 1], pos[0, 2]
+    for r in range(3):
+        rhs[r] = -p[0, r] + ((R[0, r, 0] * tau[3] + R[0, r, 1] * tau[4] + R[0, r, 2] * tau[5]))
+    rhs[0] += c1 * t2 - c2 * t1
+    rhs[1] += c2 * t0 - c0 * t2
+    rhs[2] += c0 * t1 - c1 * t0
+    rhs[3] = -p[0, 3] + t0
+    rhs[4] = -p[0, 4] + t1
+    rhs[5] = -p[0, 5] + t2
+    solve6(LU, rhs)
+    for r in range(6):
+        acc[0, r] = rhs[r]
+    # S0 qdd0 = a0 - a_base, a_base = [0; 0, g, 0]
+    d0, d1, d2 = rhs[0], rhs[1], rhs[2]
+    e0, e1, e2 = rhs[3], rhs[4] - T.gravity, rhs[5]
+    for r in range(3):
+        qdd[3 + r] = R[0, 0, r] * d0 + R[0, 1, r] * d1 + R[0, 2, r] * d2
+    qdd[0] = e0 - (c1 * d2 - c2 * d1)
+    qdd[1] = e1 - (c2 * d0 - c0 * d2)
+    qdd[2] = e2 - (c0 * d1 - c1 * d0)
+
+    # root to leaves: qdd = k - K a_parent, a = a_parent + S qdd (SHIFTED_BALL: qdd' =
+    # k' - K' a_parent, qdd = Q^T qdd', a = a_parent + [qdd'; r x qdd'])
+    for i in range(1, nb):
+        j = i - 1
+        par = T.parent[i]
+        kind = T.kind[j]
+        a0, a1, a2 = acc[par, 0], acc[par, 1], acc[par, 2]
+        a3, a4, a5 = acc[par, 3], acc[par, 4], acc[par, 5]
+        if kind == SINGLE:
+            sl = T.slot[j]
+            q0 = kk[j, 0] - (((Wm[j, 0, 0] * a0 + Wm[j, 0, 1] * a1) + (Wm[j, 0, 2] * a2 + Wm[j, 0, 3] * a3))
+                             + (Wm[j, 0, 4] * a4 + Wm[j, 0, 5] * a5))
+            qdd[T.dof[j, sl]] = q0
+            if T.has_child[i]:
+                for r in range(6):
+                    acc[i, r] = acc[par, r] + S[j, r, sl] * q0
+            continue
+        q0 = kk[j, 0] - (((Wm[j, 0, 0] * a0 + Wm[j, 0, 1] * a1) + (Wm[j, 0, 2] * a2 + Wm[j, 0, 3] * a3))
+                         + (Wm[j, 0, 4] * a4 + Wm[j, 0, 5] * a5))
+        q1 = kk[j, 1] - (((Wm[j, 1, 0] * a0 + Wm[j, 1, 1] * a1) + (Wm[j, 1, 2] * a2 + Wm[j, 1, 3] * a3))
+                         + (Wm[j, 1, 4] * a4 + Wm[j, 1, 5] * a5))
+        q2 = kk[j, 2] - (((Wm[j, 2, 0] * a0 + Wm[j, 2, 1] * a1) + (Wm[j, 2, 2] * a2 + Wm[j, 2, 3] * a3))
+                         + (Wm[j, 2, 4] * a4 + Wm[j, 2, 5] * a5))
+        if kind == SHIFTED_BALL:
+            for a in range(3):
+                qdd[T.dof[j, a]] = S[j, 0, a] * q0 + S[j, 1, a] * q1 + S[j, 2, a] * q2
+            if T.has_child[i]:
+                r0, r1, r2 = anchor[j, 0], anchor[j, 1], anchor[j, 2]
+                acc[i, 0] = a0 + q0
+                acc[i, 1] = a1 + q1
+                acc[i, 2] = a2 + q2
+                acc[i, 3] = a3 + (r1 * q2 - r2 * q1)
+                acc[i, 4] = a4 + (r2 * q0 - r0 * q2)
+                acc[i, 5] = a5 + (r0 * q1 - r1 * q0)
+            continue
+        for a in range(3):
+            dof = T.dof[j, a]
+            if dof >= 0:
+                qdd[dof] = q0 if a == 0 else (q1 if a == 1 else q2)
+        if T.has_child[i]:
+            for r in range(6):
+                acc[i, r] = acc[par, r] + ((S[j, r, 0] * q0 + S[j, r, 1] * q1) + S[j, r, 2] * q2)
 
 
 @kernel

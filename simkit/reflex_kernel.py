@@ -247,31 +247,31 @@ COMPILED = ReflexCompiled()
 
 
 @kernel(inline="always")
-def start(rec, b):
-    simbicon.start(rec.simbicon, b)
+def start(C, b):
+    simbicon.start(C.simbicon, b)
 
 
 @kernel(inline="always")
-def forward(rec, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u):
+def forward(C, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u):
     """SimBiCon's torques, then the reflexes' excitations from the last muscle step's outputs."""
-    simbicon.forward(rec.simbicon, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u)
-    reflex_step(rec.T, rec.P, rec.S, b, K, q, qd, foot_force, mout, MU.P.fmax[b], t, u)
+    simbicon.forward(C.simbicon, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u)
+    reflex_step(C.T, C.P, C.S, b, K, q, qd, foot_force, mout, MU.P.fmax[b], t, u)
     return True
 
 
 @kernel(inline="always")
-def advance(rec, b, foot_force, dt):
-    return simbicon.advance(rec.simbicon, b, foot_force, dt)
+def advance(C, b, foot_force, dt):
+    return simbicon.advance(C.simbicon, b, foot_force, dt)
 
 
 @kernel(inline="always")
-def phase(rec, b):
-    return simbicon.phase(rec.simbicon, b)
+def phase(C, b):
+    return simbicon.phase(C.simbicon, b)
 
 
 @kernel(inline="always")
-def turn(rec, b, heading):
-    simbicon.turn(rec.simbicon, b, heading)
+def turn(C, b, heading):
+    simbicon.turn(C.simbicon, b, heading)
 
 
 register_controller(ReflexRecord, SimpleNamespace(start=start, forward=forward, advance=advance,

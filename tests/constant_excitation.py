@@ -97,31 +97,31 @@ COMPILED = ConstantCompiled()
 
 
 @kernel(inline="always")
-def _start(rec, b):
+def _start(C, b):
     pass
 
 
 @kernel(inline="always")
-def _forward(rec, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u):
-    on = rec.excitation[b] if t >= ON_AT - 1e-9 else 0.0
+def _forward(C, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u):
+    on = C.excitation[b] if t >= ON_AT - 1e-9 else 0.0
     for m in range(u.shape[0]):
         u[m] = on
     return True
 
 
 @kernel(inline="always")
-def _advance(rec, b, foot_force, dt):
+def _advance(C, b, foot_force, dt):
     return False
 
 
 @kernel(inline="always")
-def _phase(rec, b):
-    return rec.phase[b], rec.stance[b]
+def _phase(C, b):
+    return C.phase[b], C.stance[b]
 
 
 @kernel(inline="always")
-def _turn(rec, b, heading):
-    rec.heading[b] = heading
+def _turn(C, b, heading):
+    C.heading[b] = heading
 
 
 register_controller(ConstantRecord, SimpleNamespace(start=_start, forward=_forward, advance=_advance,

@@ -8,7 +8,8 @@ and Numba caches each combination under its own signature.
 
 Controllers dispatch on the record's namedtuple class: a controller family's kernel module
 registers its record type and its kernels with `register_controller(Record, kernels)`, where
-`kernels` has these njit functions (C: the family's record; b: the biped):
+`kernels` has these njit functions, with these argument names (C: the family's record; b: the
+biped; the step inlines their Python functions, so a record is copied once per call):
 
     start(C, b)                                   the start state (= family.init)
     forward(C, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u) -> bool
@@ -92,43 +93,35 @@ def _present(X):
 def _control_start(C, b):
     if _is_none(C):
         return lambda C, b: None
-    start = _kernels(C).start
-    return lambda C, b: start(C, b)
+    return _kernels(C).start.py_func          # inlined itself: one copy of the record, not two
 
 
 @overload(control_forward, inline="always")
 def _control_forward(C, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u):
     if _is_none(C):
         return lambda C, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u: False
-    forward = _kernels(C).forward
-
-    def impl(C, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u):
-        return forward(C, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u)
-    return impl
+    return _kernels(C).forward.py_func
 
 
 @overload(control_advance, inline="always")
 def _control_advance(C, b, foot_force, dt):
     if _is_none(C):
         return lambda C, b, foot_force, dt: False
-    advance = _kernels(C).advance
-    return lambda C, b, foot_force, dt: advance(C, b, foot_force, dt)
+    return _kernels(C).advance.py_func
 
 
 @overload(control_phase, inline="always")
 def _control_phase(C, b):
     if _is_none(C):
         return lambda C, b: (0.0, 0)
-    phase = _kernels(C).phase
-    return lambda C, b: phase(C, b)
+    return _kernels(C).phase.py_func
 
 
 @overload(control_turn, inline="always")
 def _control_turn(C, b, heading):
     if _is_none(C):
         return lambda C, b, heading: None
-    turn = _kernels(C).turn
-    return lambda C, b, heading: turn(C, b, heading)
+    return _kernels(C).turn.py_func
 
 
 @overload(muscle_forward, inline="always")

@@ -257,29 +257,33 @@ def state_stance(rule, old):
 
 # ---------------------------------------------------------------- the controller
 
-@kernel(inline="always")
-def _rot(R, i, x, y, z):
-    """R[i] v, each row summed as NumPy's (a + b) + c."""
-    return ((R[i, 0, 0] * x + R[i, 0, 1] * y) + R[i, 0, 2] * z,
-            (R[i, 1, 0] * x + R[i, 1, 1] * y) + R[i, 1, 2] * z,
-            (R[i, 2, 0] * x + R[i, 2, 1] * y) + R[i, 2, 2] * z)
+@kernel
+def compute_torques(CT, CB, b, fsm_state, phase, stance, strength, K, foot_force, torque,
+                    targets, want_targets, W):
+    """SimBiCon torques of biped b (= simkit.control.compute_torques; SimBiCon notes §4.2–4.7).
 
-
-@kernel(inline="always")
-def _rot_t(R, i, x, y, z):
-    """R[i]^T v (world to the body's frame), summed as NumPy's (a + b) + c."""
-    return ((R[i, 0, 0] * x + R[i, 1, 0] * y) + R[i, 2, 0] * z,
-            (R[i, 0, 1] * x + R[i, 1, 1] * y) + R[i, 2, 1] * z,
-            (R[i, 0, 2] * x + R[i, 1, 2] * y) + R[i, 2, 2] * z)
-
-
-@kernel(inline="always")
-def _character_frame(CT, CB, b, stance, K, fr):
-    """Step 1 (SimBiCon notes §4.2): the heading q_h = swing–twist of the pelvis about +y into
-    fr[0], the root frame (rot(desiredHeading, y) with heading control, else q_h) into fr[1];
-    returns (hw, hy) of q_h and d = x_com - x_stanceFoot, v = v_com in the character frame."""
+    fsm_state (int), phase (float), stance (int 0 left, 1 right): its FSM state; strength
+    (nj,) its persistent joint strengths, updated in place (SimBiCon notes §8.6: a joint with a
+    trajectory in the current state takes that trajectory's strength, the others keep
+    theirs); K (Kin) its kinematics (reads quat, R, pos, V[:, :3], com, com_vel); foot_force
+    (2, 3) ground force on [left, right] foot + toes of the previous step. Writes torque
+    (nj, 3): world-frame torque on each joint's child body (its parent gets −torque); when
+    want_targets, targets (nj, 4): each joint's target orientation relative to its current
+    parent (for recording; else untouched). W: make_control_work(CT)."""
+    nj = CT.nj
+    nb = CT.nb
+    S = CT.S
+    Sm = CT.Sm
+    Km = CT.Km
+    st = fsm_state
+    code = 2 * fsm_state + stance
+    val = W.val
     quat = K.quat
+    Rb = K.R
+    V = K.V
     root = CT.root_body
+
+    # 1. character frame (SimBiCon notes §4.2): heading q_h = swing–twist of the pelvis about +y
     qw = quat[root, 0]
     qy = quat[root, 2]
     n = math.sqrt(qw * qw + qy * qy)
@@ -289,6 +293,7 @@ def _character_frame(CT, CB, b, stance, K, fr):
     else:                                     # upside down (w = y = 0): the identity
         hw = 1.0
         hy = 0.0
+    fr = W.frames
     fr[0, 0] = hw
     fr[0, 1] = 0.0
     fr[0, 2] = hy
@@ -302,22 +307,22 @@ def _character_frame(CT, CB, b, stance, K, fr):
     else:
         for i in range(4):
             fr[1, i] = fr[0, i]
-    c = hw * hw - hy * hy                     # q_h* applied
+    # d = x_com - x_stanceFoot, v = v_com in the character frame (q_h* applied)
+    c = hw * hw - hy * hy
     s = 2.0 * hw * hy
     foot = CT.feet[stance]
     wx = K.com[0] - K.pos[foot, 0]
     dy = K.com[1] - K.pos[foot, 1]
     wz = K.com[2] - K.pos[foot, 2]
+    dx = c * wx - s * wz
+    dz = s * wx + c * wz
     ux = K.com_vel[0]
+    vy = K.com_vel[1]
     uz = K.com_vel[2]
-    return hw, hy, c * wx - s * wz, dy, s * wx + c * wz, c * ux - s * uz, K.com_vel[1], s * ux + c * uz
+    vx = c * ux - s * uz
+    vz = s * ux + c * uz
 
-
-@kernel(inline="always")
-def _spline_values(CT, CB, b, st, stance, phase, strength, val):
-    """Step 2 (SimBiCon notes §4.3): the state's splines at min(φ, 1), signed per stance, the
-    constants 0 and 1 and the persisted strengths, into the value columns."""
-    Sm, Km = CT.Sm, CT.Km
+    # 2. the state's splines at min(φ, 1) (SimBiCon notes §4.3), signed per stance
     phi = 1.0 if phase > 1.0 else phase
     for i in range(CT.n_cols[st]):
         col = CT.cols[st, i]
@@ -332,15 +337,13 @@ def _spline_values(CT, CB, b, st, stance, phase, strength, val):
         else:
             v = CB.const[b, col - Sm]
         val[col] = v * CT.spline_sign[stance, col]
-    val[CT.S] = 0.0
-    val[CT.S + 1] = 1.0
-    for j in range(CT.nj):
-        val[CT.E + j] = strength[j]
+    val[S] = 0.0
+    val[S + 1] = 1.0
+    E = CT.E
+    for j in range(nj):
+        val[E + j] = strength[j]
 
-
-@kernel(inline="always")
-def _balance_feedback(CT, CB, b, st, val, dx, dy, dz, vx, vy, vz):
-    """Step 3 (SimBiCon notes §4.2): θ += cd·clamp((d − d0)·a) + cv·clamp((v − v0)·a)."""
+    # 3. balance feedback: θ += cd·clamp((d − d0)·a) + cv·clamp((v − v0)·a) (SimBiCon notes §4.2)
     d0x = val[CT.fb_off[st, 0]]
     d0z = val[CT.fb_off[st, 1]]
     v0x = val[CT.fb_off[st, 2]]
@@ -353,12 +356,10 @@ def _balance_feedback(CT, CB, b, st, val, dx, dy, dz, vx, vy, vz):
         pv = ((vx - v0x) * ax + vy * ay) + (vz - v0z) * az
         gd = _clamp(pd, CB.fb_d_min[b, f], CB.fb_d_max[b, f]) * CB.fb_cd[b, f]
         gv = _clamp(pv, CB.fb_v_min[b, f], CB.fb_v_max[b, f]) * CB.fb_cv[b, f]
-        val[CT.S + 2 + f] = val[CT.fb_src[f]] + (gd + gv)
+        val[S + 2 + f] = val[CT.fb_src[f]] + (gd + gv)
 
-
-@kernel(inline="always")
-def _trajectory_targets(CT, st, val, tq):
-    """Step 4: every trajectory's target q = q_C ⋯ q_1, q_c = rot(θ_c, a_c), into tq."""
+    # 4. every trajectory's target: q = q_C ⋯ q_1, q_c = rot(θ_c, a_c)
+    tq = W.tq
     for t in range(CT.n_traj[st]):
         q0 = 1.0
         q1 = 0.0
@@ -378,41 +379,44 @@ def _trajectory_targets(CT, st, val, tq):
         tq[t, 2] = q2
         tq[t, 3] = q3
 
-
-@kernel(inline="always")
-def _row_quats(CT, code, r, K, tq, fr):
-    """The target t of row r (its trajectory's, else the identity) and the frame f it is
-    relative to (a body, the heading or the root frame), as two quaternions."""
-    tr = CT.row_traj[code, r]
-    if tr >= 0:
-        t = (tq[tr, 0], tq[tr, 1], tq[tr, 2], tq[tr, 3])
-    else:
-        t = (1.0, 0.0, 0.0, 0.0)
-    fi = CT.row_frame[code, r]
-    if fi < CT.nb:
-        f = (K.quat[fi, 0], K.quat[fi, 1], K.quat[fi, 2], K.quat[fi, 3])
-    else:
-        f = (fr[fi - CT.nb, 0], fr[fi - CT.nb, 1], fr[fi - CT.nb, 2], fr[fi - CT.nb, 3])
-    return t, f
-
-
-@kernel(inline="always")
-def _pd_rows(CT, CB, b, code, K, val, W, torque, targets, want_targets):
-    """Step 5 (SimBiCon notes §4.4): PD on quaternions for the nj joints and the root row, in
-    the child frame: τ = (2 kp asin|v|/|v| v sgn(w) − kd ω_rel) · strength · scale, clamped;
-    world torques into torque (nj, 3) and W.tau_root, the targets when asked."""
-    quat, Rb, V = K.quat, K.R, K.V
+    # 5. PD on quaternions for the nj joints and the root row (SimBiCon notes §4.4), in the child
+    # frame: τ = (2 kp asin|v|/|v| v sgn(w) − kd ω_rel) · strength · scale, clamped
     for r in range(CT.R):
         child = CT.row_child[r]
-        (t0, t1, t2, t3), (f0, f1, f2, f3) = _row_quats(CT, code, r, K, W.tq, W.frames)
+        tr = CT.row_traj[code, r]
+        if tr >= 0:
+            t0 = tq[tr, 0]
+            t1 = tq[tr, 1]
+            t2 = tq[tr, 2]
+            t3 = tq[tr, 3]
+        else:
+            t0 = 1.0
+            t1 = 0.0
+            t2 = 0.0
+            t3 = 0.0
+        fi = CT.row_frame[code, r]
+        if fi < nb:
+            f0 = quat[fi, 0]
+            f1 = quat[fi, 1]
+            f2 = quat[fi, 2]
+            f3 = quat[fi, 3]
+        else:
+            f0 = fr[fi - nb, 0]
+            f1 = fr[fi - nb, 1]
+            f2 = fr[fi - nb, 2]
+            f3 = fr[fi - nb, 3]
         # desired world orientation of the child, and the error q_child* ⊗ q_desired
         d0, d1, d2, d3 = _qmul(f0, f1, f2, f3, t0, t1, t2, t3)
         e0, e1, e2, e3 = _qmul(quat[child, 0], -quat[child, 1], -quat[child, 2], -quat[child, 3],
                                d0, d1, d2, d3)
         pw = CT.row_parent_w[code, r]
         par = CT.row_parent[r]
-        r0, r1, r2 = _rot_t(Rb, child, V[child, 0] - V[par, 0] * pw, V[child, 1] - V[par, 1] * pw,
-                            V[child, 2] - V[par, 2] * pw)
+        w0 = V[child, 0] - V[par, 0] * pw
+        w1 = V[child, 1] - V[par, 1] * pw
+        w2 = V[child, 2] - V[par, 2] * pw
+        r0 = (Rb[child, 0, 0] * w0 + Rb[child, 1, 0] * w1) + Rb[child, 2, 0] * w2
+        r1 = (Rb[child, 0, 1] * w0 + Rb[child, 1, 1] * w1) + Rb[child, 2, 1] * w2
+        r2 = (Rb[child, 0, 2] * w0 + Rb[child, 1, 2] * w1) + Rb[child, 2, 2] * w2
         sin_t = math.sqrt((e1 * e1 + e2 * e2) + e3 * e3)
         if sin_t > 1.0:
             sin_t = 1.0
@@ -424,56 +428,57 @@ def _pd_rows(CT, CB, b, code, K, val, W, torque, targets, want_targets):
         a0 = _clamp((e1 * fac - kd * r0) * (sr * CB.scale[b, r, 0]), -CB.lim[b, r, 0], CB.lim[b, r, 0])
         a1 = _clamp((e2 * fac - kd * r1) * (sr * CB.scale[b, r, 1]), -CB.lim[b, r, 1], CB.lim[b, r, 1])
         a2 = _clamp((e3 * fac - kd * r2) * (sr * CB.scale[b, r, 2]), -CB.lim[b, r, 2], CB.lim[b, r, 2])
-        o0, o1, o2 = _rot(Rb, child, a0, a1, a2)   # world
-        if r == CT.nj:
+        o0 = (Rb[child, 0, 0] * a0 + Rb[child, 0, 1] * a1) + Rb[child, 0, 2] * a2   # world
+        o1 = (Rb[child, 1, 0] * a0 + Rb[child, 1, 1] * a1) + Rb[child, 1, 2] * a2
+        o2 = (Rb[child, 2, 0] * a0 + Rb[child, 2, 1] * a1) + Rb[child, 2, 2] * a2
+        if r < nj:
+            torque[r, 0] = o0
+            torque[r, 1] = o1
+            torque[r, 2] = o2
+            if want_targets:                  # relative to the current parent
+                if pw == 0.0:
+                    p = CT.row_parent[r]
+                    g0, g1, g2, g3 = _qmul(quat[p, 0], -quat[p, 1], -quat[p, 2], -quat[p, 3],
+                                           d0, d1, d2, d3)
+                    targets[r, 0] = g0
+                    targets[r, 1] = g1
+                    targets[r, 2] = g2
+                    targets[r, 3] = g3
+                else:
+                    targets[r, 0] = t0
+                    targets[r, 1] = t1
+                    targets[r, 2] = t2
+                    targets[r, 3] = t3
+        else:
             W.tau_root[0] = o0
             W.tau_root[1] = o1
             W.tau_root[2] = o2
-            continue
-        torque[r, 0] = o0
-        torque[r, 1] = o1
-        torque[r, 2] = o2
-        if want_targets:                      # relative to the current parent
-            if pw == 0.0:
-                targets[r, 0], targets[r, 1], targets[r, 2], targets[r, 3] = _qmul(
-                    quat[par, 0], -quat[par, 1], -quat[par, 2], -quat[par, 3], d0, d1, d2, d3)
-            else:
-                targets[r, 0] = t0
-                targets[r, 1] = t1
-                targets[r, 2] = t2
-                targets[r, 3] = t3
+    # strengths (SimBiCon notes §8.6): the trajectory's, else the persisted one; the root trajectory's
+    for j in range(nj):
+        strength[j] = val[CT.row_strength[code, j]]
+    s_root = val[CT.row_strength[code, CT.R]]
 
-
-@kernel(inline="always")
-def _makeup_moment(CT, CB, b, torque, tau_root, hw, hy, dx):
-    """−M of step 6: τ_root + Σ τ_(children of the root) (in NumPy's order of the sum), with
-    rootPredictiveTorque's q_h (0, 0, s g d_x)."""
+    # 6. root make-up torque M = −τ_root − Σ τ_(children of the root) through the hips
+    # (SimBiCon notes §4.7): −M = m
     rc = CT.root_children
-    if rc.shape[0] == 3:
-        m0 = (tau_root[0] + torque[rc[1], 0]) + (torque[rc[0], 0] + torque[rc[2], 0])
-        m1 = (tau_root[1] + torque[rc[1], 1]) + (torque[rc[0], 1] + torque[rc[2], 1])
-        m2 = (tau_root[2] + torque[rc[1], 2]) + (torque[rc[0], 2] + torque[rc[2], 2])
+    tr_ = W.tau_root
+    if rc.shape[0] == 3:                      # NumPy's order of the sum
+        m0 = (tr_[0] + torque[rc[1], 0]) + (torque[rc[0], 0] + torque[rc[2], 0])
+        m1 = (tr_[1] + torque[rc[1], 1]) + (torque[rc[0], 1] + torque[rc[2], 1])
+        m2 = (tr_[2] + torque[rc[1], 2]) + (torque[rc[0], 2] + torque[rc[2], 2])
     else:
-        m0 = tau_root[0]
-        m1 = tau_root[1]
-        m2 = tau_root[2]
+        m0 = tr_[0]
+        m1 = tr_[1]
+        m2 = tr_[2]
         for i in range(rc.shape[0]):
             m0 += torque[rc[i], 0]
             m1 += torque[rc[i], 1]
             m2 += torque[rc[i], 2]
     rpts = CB.root_predictive_torque_scale[b]
-    if rpts != 0.0:
+    if rpts != 0.0:                           # rootPredictiveTorque: q_h (0, 0, s g d_x)
         pz = rpts * GRAVITY * dx
         m0 += (hw * (2.0 * hy)) * pz
         m2 += (1.0 - hy * (2.0 * hy)) * pz
-    return m0, m1, m2
-
-
-@kernel(inline="always")
-def _root_makeup(CT, CB, b, stance, K, foot_force, torque, m0, m1, m2, s_root):
-    """Step 6 (SimBiCon notes §4.7): the root make-up torque M = −(m0, m1, m2) shared by the hips
-    by the stance foot's load, with the stance hip's yaw damping, clamped in the thigh frame."""
-    Rb, V = K.R, K.V
     fy0 = foot_force[0, 1]
     fy1 = foot_force[1, 1]
     total = fy0 + fy1
@@ -487,7 +492,7 @@ def _root_makeup(CT, CB, b, stance, K, foot_force, torque, m0, m1, m2, s_root):
     wyd = 0.0
     if damping > 0.0:                         # stance-hip yaw damping, |ω| <= maxVelocity
         mv = CB.stance_hip_max_velocity[b]
-        wyd = _clamp(V[CT.root_body, 1] - V[CT.hip_child[stance], 1], -mv, mv)
+        wyd = _clamp(V[root, 1] - V[CT.hip_child[stance], 1], -mv, mv)
         wyd = damping * wyd * abs(wyd)
     for hh in range(2):
         j = CT.hips[hh]
@@ -497,43 +502,17 @@ def _root_makeup(CT, CB, b, stance, K, foot_force, torque, m0, m1, m2, s_root):
         h2 = torque[j, 2] - m2 * share
         if hh == stance:
             h1 += wyd
+        # clamped in the thigh frame
         th = CT.hip_child[hh]
-        p0, p1, p2 = _rot_t(Rb, th, h0, h1, h2)
-        p0 = _clamp(p0, -CB.lim[b, j, 0], CB.lim[b, j, 0])
-        p1 = _clamp(p1, -CB.lim[b, j, 1], CB.lim[b, j, 1])
-        p2 = _clamp(p2, -CB.lim[b, j, 2], CB.lim[b, j, 2])
-        torque[j, 0], torque[j, 1], torque[j, 2] = _rot(Rb, th, p0, p1, p2)
-
-
-@kernel
-def compute_torques(CT, CB, b, fsm_state, phase, stance, strength, K, foot_force, torque,
-                    targets, want_targets, W):
-    """SimBiCon torques of biped b (= simkit.control.compute_torques; SimBiCon notes §4.2–4.7).
-
-    fsm_state (int), phase (float), stance (int 0 left, 1 right): its FSM state; strength
-    (nj,) its persistent joint strengths, updated in place (SimBiCon notes §8.6: a joint with a
-    trajectory in the current state takes that trajectory's strength, the others keep
-    theirs); K (Kin) its kinematics (reads quat, R, pos, V[:, :3], com, com_vel); foot_force
-    (2, 3) ground force on [left, right] foot + toes of the previous step. Writes torque
-    (nj, 3): world-frame torque on each joint's child body (its parent gets −torque); when
-    want_targets, targets (nj, 4): each joint's target orientation relative to its current
-    parent (for recording; else untouched). W: make_control_work(CT)."""
-    code = 2 * fsm_state + stance
-    val = W.val
-    hw, hy, dx, dy, dz, vx, vy, vz = _character_frame(CT, CB, b, stance, K, W.frames)
-    _spline_values(CT, CB, b, fsm_state, stance, phase, strength, val)
-    _balance_feedback(CT, CB, b, fsm_state, val, dx, dy, dz, vx, vy, vz)
-    _trajectory_targets(CT, fsm_state, val, W.tq)
-    _pd_rows(CT, CB, b, code, K, val, W, torque, targets, want_targets)
-    # strengths (SimBiCon notes §8.6): the trajectory's, else the persisted one; the root trajectory's
-    for j in range(CT.nj):
-        strength[j] = val[CT.row_strength[code, j]]
-    s_root = val[CT.row_strength[code, CT.R]]
-    m0, m1, m2 = _makeup_moment(CT, CB, b, torque, W.tau_root, hw, hy, dx)
-    _root_makeup(CT, CB, b, stance, K, foot_force, torque, m0, m1, m2, s_root)
+        p0 = _clamp((Rb[th, 0, 0] * h0 + Rb[th, 1, 0] * h1) + Rb[th, 2, 0] * h2, -CB.lim[b, j, 0], CB.lim[b, j, 0])
+        p1 = _clamp((Rb[th, 0, 1] * h0 + Rb[th, 1, 1] * h1) + Rb[th, 2, 1] * h2, -CB.lim[b, j, 1], CB.lim[b, j, 1])
+        p2 = _clamp((Rb[th, 0, 2] * h0 + Rb[th, 1, 2] * h1) + Rb[th, 2, 2] * h2, -CB.lim[b, j, 2], CB.lim[b, j, 2])
+        torque[j, 0] = (Rb[th, 0, 0] * p0 + Rb[th, 0, 1] * p1) + Rb[th, 0, 2] * p2
+        torque[j, 1] = (Rb[th, 1, 0] * p0 + Rb[th, 1, 1] * p1) + Rb[th, 1, 2] * p2
+        torque[j, 2] = (Rb[th, 2, 0] * p0 + Rb[th, 2, 1] * p1) + Rb[th, 2, 2] * p2
     # the height fade on the pelvis CoM height
-    hf = (_clamp(K.pos[CT.root_body, 1], FADE_H_MIN, FADE_H_MAX) - FADE_H_MIN) / _FADE_SPAN
-    for j in range(CT.nj):
+    hf = (_clamp(K.pos[root, 1], FADE_H_MIN, FADE_H_MAX) - FADE_H_MIN) / _FADE_SPAN
+    for j in range(nj):
         torque[j, 0] *= hf
         torque[j, 1] *= hf
         torque[j, 2] *= hf
