@@ -10,6 +10,7 @@ import dataclasses
 from gaits.errors import MusclegaitError
 from gaits.muscles import MUSCLE_SETS, load_muscles
 from gaits.reflex import REFLEX_MUSCLES, ReflexController
+import simkit
 
 TORQUE = "torque"
 ACTUATIONS = (TORQUE,) + MUSCLE_SETS
@@ -58,5 +59,4 @@ def _check_needs(gait, actuation: str, mset) -> None:
 def build_model(gait, muscles=None, dt: float = 0.0005, engine: str | None = None):
     """The simkit Model of `gait` driven by the MuscleSet `muscles` (None: torques), run by
     `engine` (simkit.engine.ENGINES; None: the default)."""
-    import simkit
     return simkit.build(gait, dt=dt, muscles=muscles, engine=engine)

@@ -4,21 +4,22 @@ which the gait then names — what `export --format gait` writes, so a calibrate
 be simulated, shared and shipped like any gait."""
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
+
+from gaits import toml_io
+from gaits.builtin import BIPEDS
+from gaits.schema import Gait
+from optimize.actuation import muscle_set
+from optimize.run import stored_setup
+from storage.reader import Run
 
 
 def write_candidate(path, rollout: int, out) -> list[Path]:
     """Write rollout `rollout` of optimization run `path` as a gait TOML at `out` (the biped by
     its built-in name when it has one), plus `<out stem>-muscles.toml` if the run optimized
     muscle properties or set the joint damping. Returns the files written."""
-    import dataclasses
-
-    from gaits import toml_io
-    from gaits.builtin import BIPEDS
-    from gaits.schema import Gait
-    from optimize.run import stored_setup
-    from storage.reader import Run
     run = Run(path)
     setup = stored_setup(run.meta, path, "write as a gait (its rollout has no parameters)")
     experiment = setup.experiment
@@ -36,7 +37,6 @@ def write_candidate(path, rollout: int, out) -> list[Path]:
                 actuation=muscles.name if own_set else _relative_to(experiment.actuation, out.parent))
     written = [toml_io.write(gait, out, header=header, biped_ref=ref)]
     if own_set:
-        from optimize.actuation import muscle_set
         mset = setup.space.muscles(muscle_set(setup.gait, experiment.actuation, experiment.joint_damping), x)
         written.append(toml_io.write(mset, muscles, header=header))
     return written

@@ -64,5 +64,5 @@ def at_least(minimum: int):
 
 def dumps(obj, indent: int | None = None) -> str:
     """Strict JSON of dicts/lists of numbers and strings (numpy scalars too); nan/inf -> null."""
-    from storage.browse import jsonable
+    from storage.browse import jsonable   # import cost: h5py and NumPy, 0.3 s, which no --help pays
     return json.dumps(jsonable(obj), indent=indent, allow_nan=False)

@@ -16,10 +16,27 @@ import tomllib
 from collections import Counter
 from pathlib import Path
 
+import h5py
 import numpy as np
 
+from gaits.builtin import gait_for
 from gaits.errors import FormatError, MusclegaitError
+from gaits.library import load_gait
+from gaits.schema import body_order
+from gaits.toml_io import read_text
+from optimize.actuation import actuation_of, muscle_set
+from optimize.evaluators import make_evaluator
+from optimize.experiment import Table, parse_experiment, parse_failures
+from optimize.failures import FAILURES
+from optimize.params import ParamSpace
+from optimize.progress import reporting
+from optimize.run import stored_setup
+from optimize.scenarios import Aggregate, check_bodies, parse_aggregate, parse_scenarios, scenario_jobs
+from optimize.worker import RolloutSpec, simulate_chunk
 from simkit.types import check_engine
+from storage.browse import resolve_rollout
+from storage.reader import Run
+from storage.text import columns, number
 
 FILE_KEYS = ("duration", "seed", "aggregate", "failures", "scenarios")
 
@@ -32,21 +49,15 @@ def evaluate(source: str, scenarios_file: str, rollout: str = "best", *, actuati
     scenario's outcome. actuation: a gait's (None: its own; a run file's rollouts run on the
     run's). engine: what runs the rollouts (None: a run file's own, else the default;
     simkit.engine.ENGINES). progress: a progress line on stderr (optimize.progress)."""
-    import h5py
-    from optimize.evaluators import make_evaluator
-    from optimize.worker import simulate_chunk
     is_run = Path(source).is_file() and h5py.is_hdf5(source)
     if is_run and actuation is not None:
         raise MusclegaitError(f"--actuation is for a gait: the rollouts of run file {source} run "
                               "on the run's own actuation")
     spec, x, rollout_id, gait = _run_spec(source, rollout) if is_run else _gait_spec(source, actuation)
-    from gaits.toml_io import read_text
     text = read_text(scenarios_file, "the scenario file")
     spec, aggregate = _with_scenarios(spec, text, scenarios_file, gait)
     if engine is not None:
         spec = dataclasses.replace(spec, engine=check_engine(engine))
-    from optimize.progress import reporting
-    from optimize.scenarios import scenario_jobs
     jobs = scenario_jobs(x[None], len(spec.scenarios))
     with reporting(simulate_chunk, progress, len(jobs), spec.duration) as fn:
         evaluator = make_evaluator(backend, fn, spec, workers, address)
@@ -58,12 +69,6 @@ def evaluate(source: str, scenarios_file: str, rollout: str = "best", *, actuati
 
 
 def _gait_spec(name: str, actuation: str | None):
-    from gaits.library import load_gait
-    from optimize.actuation import actuation_of, muscle_set
-    from optimize.failures import FAILURES
-    from optimize.params import ParamSpace
-    from optimize.worker import RolloutSpec
-    from gaits.builtin import gait_for
     if actuation:
         name, _ = gait_for(name, actuation)     # a shipped calibration, as `simulate` uses
     gait = load_gait(name)
@@ -76,9 +81,6 @@ def _gait_spec(name: str, actuation: str | None):
 
 
 def _run_spec(path: str, rollout: str):
-    from optimize.run import stored_setup
-    from storage.browse import resolve_rollout
-    from storage.reader import Run
     run = Run(path)
     setup = stored_setup(run.meta, path, "evaluate (evaluate the gait itself)")
     rec = run.rollout(resolve_rollout(run, rollout), channels=[])
@@ -88,15 +90,11 @@ def _run_spec(path: str, rollout: str):
 
 def _with_scenarios(spec, text: str, path: str, gait):
     """The spec under the file's scenarios (and duration, failures), and its aggregator."""
-    from gaits.schema import body_order
-    from optimize.experiment import Table, parse_failures
-    from optimize.scenarios import Aggregate, check_bodies, parse_aggregate, parse_scenarios
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise FormatError(path, None, "", f"not valid TOML: {exc}") from None
     if "gait" in data:                       # an experiment file: its own scenario set
-        from optimize.experiment import parse_experiment
         e = parse_experiment(text, path)
         if not e.scenarios:
             raise FormatError(path, None, "scenarios", "the experiment has no scenarios")
@@ -145,7 +143,6 @@ def _report(source, rollout_id, path, spec, aggregate, outcomes) -> dict:
 
 
 def format_report(r: dict) -> str:
-    from storage.text import columns, number
     who = r["source"] if r["rollout"] is None else f"{r['source']} rollout {r['rollout']}"
     fails = ", ".join(f"{k} {v}" for k, v in r["failures"].items()) or "none"
     terms = ", ".join(f"{k} {number(v)}" for k, v in r["mean_terms_survived"].items())

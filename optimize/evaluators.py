@@ -38,6 +38,7 @@ import numpy as np
 
 from gaits.errors import MusclegaitError
 from optimize.cluster_watch import Watchdog, descendants
+from simkit.compiled.engine import warm
 from simkit.types import DEFAULT_ENGINE
 
 MAX_ATTEMPTS = 3
@@ -332,7 +333,6 @@ def make_evaluator(backend: str, fn, spec, workers: int = 0, address: str | None
     the compiled engine, worker processes load its kernels from the on-disk cache: they are
     made ready here first, so that no worker compiles them on its own."""
     if backend != "serial" and (getattr(spec, "engine", None) or DEFAULT_ENGINE) == "compiled":
-        from simkit.compiled.engine import warm
         warm()
     if backend == "serial":
         return SerialEvaluator(fn, spec)

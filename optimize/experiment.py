@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gaits.errors import FormatError, MusclegaitError
+from gaits.toml_io import read_text
 from optimize.drivers import DRIVERS, DriverSettings, StopRules
 from optimize.failures import FAILURES, REQUIRED_FAILURES
 from optimize.objectives import OBJECTIVES
@@ -403,7 +404,6 @@ def load_experiment(path: str | Path | None, overrides=()) -> Experiment:
     """Read and validate an experiment file; None gives the embedded default (`DEFAULT_EXPERIMENT`)."""
     if path is None:
         return parse_experiment(DEFAULT_EXPERIMENT, "<default experiment: quickstart>", overrides)
-    from gaits.toml_io import read_text
     path = Path(path)
     text = read_text(path, "the experiment file")
     return parse_experiment(text, str(path), overrides)

@@ -28,7 +28,14 @@ import math
 
 import numpy as np
 
+from gaits.errors import MusclegaitError
+from simkit import metabolics
 from simkit.spatial import wrap_angle
+from storage.analysis import (force_events, mean_curves, ours_of, reference_curves, tracked_columns,
+                              tracking_rms)
+from storage.gait_metrics import gait_metrics
+from storage.geometry import from_biped
+from storage.interop import opensim_coords
 
 
 class Term:
@@ -108,7 +115,6 @@ def _forward_speed(obs):
 class _MuscleTerm(Term):
     def __init__(self, model):
         if model.muscles is None:
-            from gaits.errors import MusclegaitError
             raise MusclegaitError(f"objective {self.name}: needs muscle actuation (this model has none)")
 
 
@@ -120,14 +126,12 @@ class ActivationEffort(_MuscleTerm):
 
     def __init__(self, model, p: float, volume_weighted: bool):
         super().__init__(model)
-        from simkit import metabolics
         mm = model.muscles
         self.p = p
         self.volume = metabolics.muscle_mass(mm.fmax, mm.l_opt) if volume_weighted else None
 
     def value(self, model, obs):
-        from simkit.metabolics import activation_effort
-        return activation_effort(obs.muscle.activation, self.p, self.volume)
+        return metabolics.activation_effort(obs.muscle.activation, self.p, self.volume)
 
 
 class MetabolicPower(_MuscleTerm):
@@ -138,14 +142,12 @@ class MetabolicPower(_MuscleTerm):
 
     def __init__(self, model, energy_model: str, basal: bool):
         super().__init__(model)
-        from simkit.metabolics import energy_model as lookup
-        self.energy = lookup(energy_model)
+        self.energy = metabolics.energy_model(energy_model)
         self.mass = model.total_mass
         self.body_mass = self.mass if basal else None
 
     def value(self, model, obs):
-        from simkit.metabolics import muscle_power
-        return muscle_power(model.muscles, obs.muscle, self.energy, self.body_mass).whole_body
+        return metabolics.muscle_power(model.muscles, obs.muscle, self.energy, self.body_mass).whole_body
 
 
 class CostOfTransport(MetabolicPower):
@@ -165,7 +167,6 @@ TRACKING_MISS = 90.0     # deg: the tracking value of a rollout with no whole st
 
 @functools.lru_cache(maxsize=16)
 def _reference_curves(reference: str, reference_grf: str, columns: tuple) -> dict:
-    from storage.analysis import reference_curves
     return reference_curves(reference or None, reference_grf or None, columns)
 
 
@@ -224,8 +225,6 @@ class Tracking(Term):
 
     @classmethod
     def check(cls, settings):
-        from gaits.errors import MusclegaitError
-        from storage.analysis import tracked_columns
         try:
             columns = tracked_columns(settings["coordinates"])
         except MusclegaitError as exc:
@@ -241,8 +240,6 @@ class Tracking(Term):
         return None
 
     def __init__(self, model, reference: str, reference_grf: str, coordinates, settle: float):
-        from storage.interop import opensim_coords
-        from storage.analysis import ours_of, tracked_columns
         self.columns = tracked_columns(coordinates)
         self.reference = _reference_curves(reference, reference_grf, tuple(self.columns))
         self.settle = float(settle)
@@ -254,7 +251,6 @@ class Tracking(Term):
 
     def value(self, model, obs):
         """Gathers the observation (every 1 / rate_hz s); the term's value comes from `finish`."""
-        from storage.interop import opensim_coords
         if self.frames.due(model, obs):
             self.frames.add(obs, q=opensim_coords.coordinates(self.layout, obs.q)[:, self.index],
                             fy=np.array(obs.foot_force[:, :, 1], float))
@@ -265,7 +261,6 @@ class Tracking(Term):
 
     def values(self, batch: int) -> np.ndarray:
         """(batch,) RMS differences (deg) of the gathered rows; TRACKING_MISS without strides."""
-        from storage.analysis import force_events, mean_curves, tracking_rms
         out = np.full(batch, TRACKING_MISS)
         for b, rec in enumerate(self.frames.rows(batch)):
             if rec is None:
@@ -296,7 +291,6 @@ class _GaitMeasure(Term):
     unit = 100.0           # cm per m
 
     def __init__(self, model, **settings):
-        from storage.geometry import from_biped
         self.geometry = from_biped(model.biped, body_names=model.body_names)
         self.frames = _Frames(self.rate_hz)
         self.bound = self.unit * settings[self.limit]
@@ -308,7 +302,6 @@ class _GaitMeasure(Term):
         return np.zeros(len(obs.rows))
 
     def finish(self, mean):
-        from storage.gait_metrics import gait_metrics
         out = np.full(len(mean), MEASURE_MISS)
         for b, rec in enumerate(self.frames.rows(len(mean))):
             if rec is not None and np.isfinite(rec["body_pos"]).all():

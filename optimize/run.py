@@ -12,6 +12,7 @@ in large batches) and the driver is told the aggregate of its per-scenario fitne
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections import Counter
@@ -22,12 +23,20 @@ from pathlib import Path
 import numpy as np
 
 from gaits.errors import MusclegaitError
+from gaits.library import load_gait
+from gaits.schema import body_order
 from optimize import drivers
+from optimize.actuation import TORQUE, actuation_of, muscle_set
 from optimize.evaluators import make_evaluator
 from optimize.experiment import EvaluatorSettings, Experiment, stored_experiment
+from optimize.objectives import MUSCLE_OBJECTIVES
 from optimize.params import ParamSpace
 from optimize.scenarios import check_bodies, scenario_jobs
 from optimize.worker import RolloutSpec, simulate_chunk, spec_for
+from storage.geometry import from_biped
+from storage.reader import Run
+from storage.schema import PICKLED_CHECKPOINTS, RolloutRecord, pickled_checkpoints
+from storage.writer import DiskFull, RunFileExists, RunWriter, locked_by_a_writer
 
 
 @dataclass(frozen=True)
@@ -79,14 +88,10 @@ class RunSummary:
 def prepare(experiment: Experiment) -> Setup:
     """Load the gait, resolve the actuation (the experiment's, else the gait's own) and the
     parameters against it, derive the worker spec and geometry."""
-    import dataclasses
-    from gaits.library import load_gait
-    from storage.geometry import from_biped
     try:
         gait = load_gait(experiment.gait)
     except MusclegaitError as exc:
         raise MusclegaitError(f"{experiment.source}: gait: {exc}") from None
-    from optimize.actuation import TORQUE, actuation_of, muscle_set
     experiment = dataclasses.replace(experiment, actuation=actuation_of(gait, experiment.actuation))
     if experiment.joint_damping is not None and experiment.actuation == TORQUE:
         raise MusclegaitError(f"{experiment.source}: joint_damping: is the passive viscosity of "
@@ -95,13 +100,11 @@ def prepare(experiment: Experiment) -> Setup:
         mset = muscle_set(gait, experiment.actuation, experiment.joint_damping)
     except MusclegaitError as exc:
         raise MusclegaitError(f"{experiment.source}: actuation: {exc}") from None
-    from optimize.objectives import MUSCLE_OBJECTIVES
     needs = [t for t in experiment.objective if t in MUSCLE_OBJECTIVES]
     if needs and mset is None:
         raise MusclegaitError(f"{experiment.source}: objective.{needs[0]}: needs muscle actuation "
                               f"(actuation is torque)")
     space = ParamSpace.build(gait.controller, list(experiment.parameters), muscles=mset)
-    from gaits.schema import body_order
     check_bodies(experiment.scenarios, body_order(gait.biped), experiment.source)
     return Setup(experiment, gait, space, spec_for(experiment, space),
                  from_biped(gait.biped, mset.muscles if mset else None))
@@ -124,7 +127,6 @@ def optimize(experiment: Experiment, out=None, *, backend=None, workers=None, ad
     backend/workers/address override the experiment's evaluator; fn is the worker function
     (see evaluators); progress(GenerationReport) is called once each generation is committed
     (by the writer's background thread, while the next generation runs)."""
-    from storage.writer import DiskFull, RunFileExists, RunWriter
     setup = prepare(experiment)
     settings = evaluator_settings(experiment.evaluator, backend, workers, address)
     if out is None:
@@ -172,9 +174,6 @@ def resume(path, generations: int | None = None, *, backend=None, workers=None, 
     rules, or for exactly `generations` more generations (replacing the stored limits). A file
     with no committed generation (its optimizer killed in the first) starts its stored
     experiment afresh: the same seed gives the results of a run never interrupted."""
-    from storage.reader import Run
-    from storage.schema import PICKLED_CHECKPOINTS, pickled_checkpoints
-    from storage.writer import RunWriter
     run = Run(path)                      # the whole layout checked: nothing written to a bad file
     meta = run.meta
     setup = stored_setup(meta, path, "resume (browse, plot, replay or export it)")
@@ -210,8 +209,6 @@ def _checkpoint(run, setup: Setup, committed: int):
 
 def _existing_out(path: Path) -> str:
     """Why `optimize --out` refuses an existing file, in words that agree with `resume`."""
-    from storage.reader import Run
-    from storage.writer import locked_by_a_writer
     if not path.is_file():
         return f"{path}: already exists and is not a file; choose another --out"
     if locked_by_a_writer(path):
@@ -274,7 +271,6 @@ def _generation(setup: Setup, driver, evaluator, writer, progress=None,
     """One generation: ask, evaluate, tell, then hand it to the writer; progress(report) is
     called once it is committed (in the writer's thread: a progress line never names a
     generation that a kill right after it would lose). best: the report's best before it."""
-    from storage.schema import RolloutRecord
     generation, first = driver.generation, driver.evaluations
     S = len(setup.spec.scenarios)
     t0 = time.perf_counter()

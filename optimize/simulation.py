@@ -1,4 +1,8 @@
-"""One rollout of a gait with its outcome: the library function behind `musclegait simulate`."""
+"""One rollout of a gait with its outcome: the library function behind `musclegait simulate`.
+
+The command imports this module for SIMULATE_FAILURES to build its `--help`, which must load no
+NumPy and no simulator (tests/test_cli_startup.py: 0.3-0.5 s of a start); so the project imports
+sit in the functions that run a rollout."""
 from __future__ import annotations
 
 import math
@@ -41,7 +45,7 @@ def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushe
 
 
 def _check_options(duration, heading, out, rate_hz, failures) -> None:
-    from optimize.failures import FAILURES
+    from optimize.failures import FAILURES  # import cost: see the module docstring
     if not 0 < duration < math.inf:
         raise MusclegaitError(f"--duration must be positive and finite, got {duration}")
     if not math.isfinite(heading):
@@ -56,6 +60,7 @@ def _check_options(duration, heading, out, rate_hz, failures) -> None:
 def _prepared(gait_name, actuation, engine, pushes):
     """(Gait, its actuation, Model, MuscleSet or None, the shipped calibration used or None).
     A built-in gait given another actuation runs its shipped calibration for it, if any."""
+    # import cost: see the module docstring
     from gaits.builtin import gait_for
     from gaits.library import load_gait
     from optimize.actuation import actuation_of, build_model, muscle_set
@@ -72,7 +77,7 @@ def _prepared(gait_name, actuation, engine, pushes):
 
 def _user_record(model, groups, rate_hz):
     """The simkit.Record of --groups (default groups when None), checked against the model."""
-    import simkit
+    import simkit  # import cost: see the module docstring
     if rate_hz > 1 / model.dt:
         raise MusclegaitError(f"--rate must be at most {1 / model.dt:g} Hz, the simulation's rate "
                               f"(1/dt: a rollout logs at most once a step), got {rate_hz:g}")
@@ -90,7 +95,7 @@ METRIC_GROUPS = ("body_poses", "com", "controller", "contact")     # what gait_m
 
 def _with_metric_groups(record):
     """The record the rollout needs for --metrics: the user's groups and METRIC_GROUPS."""
-    import simkit
+    import simkit  # import cost: see the module docstring
     groups = tuple(dict.fromkeys((record.groups if record else ()) + METRIC_GROUPS))
     return simkit.Record(groups, record.rate_hz if record else 100.0)
 
@@ -99,6 +104,7 @@ def _run(gait, model, duration, heading, pushes, failures, record, progress=Fals
     """(RolloutResult, wall seconds) of the one rollout, with the report's objective (and, with
     muscles, the metabolic cost of transport: Umberger 2010 with the basal rate); progress: a
     progress line on stderr while it runs (optimize.progress)."""
+    # import cost: see the module docstring
     import simkit
     from optimize.failures import FAILURES, make_monitors
     from optimize.objectives import Accumulator
@@ -135,6 +141,7 @@ def _outcome(gait, model, actuation, calibrated, duration, result, wall) -> dict
 
 def _metrics(gait, model, result, heading) -> dict:
     """storage.gait_metrics' measures, and with muscles the cost of transport, J/(kg m)."""
+    # import cost: see the module docstring
     from storage.gait_metrics import gait_metrics
     from storage.geometry import from_biped
     out = gait_metrics(result.trajectory, from_biped(gait.biped, body_names=model.body_names), heading)
@@ -145,7 +152,7 @@ def _metrics(gait, model, result, heading) -> dict:
 
 def _kept(trajectory, record):
     """The trajectory as the user's record asked for it (the metrics' extra groups dropped)."""
-    import simkit
+    import simkit  # import cost: see the module docstring
     if record is None:
         return None
     keep = {"time"} | {c for g in record.groups for c in simkit.channels.GROUPS[g]}
@@ -153,6 +160,7 @@ def _kept(trajectory, record):
 
 
 def _open_writer(out, gait, model, record, actuation, mset):
+    # import cost: see the module docstring
     from storage.geometry import from_biped
     from storage.writer import RunWriter
     muscles = None if mset is None else mset.muscles
@@ -164,6 +172,7 @@ def _open_writer(out, gait, model, record, actuation, mset):
 
 
 def _write(writer, result, wall):
+    # import cost: see the module docstring
     import numpy as np
     from storage.schema import RolloutRecord
     rec = RolloutRecord(id=0, generation=0, index=0, params=np.zeros(0), fitness=0.0, terms={},

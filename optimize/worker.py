@@ -18,6 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+import simkit
+from gaits.library import load_gait
+from optimize.actuation import build_model, muscle_set
 from optimize.failures import make_monitors
 from optimize.objectives import Accumulator, fitness
 from optimize.params import ParamSpace
@@ -60,8 +63,6 @@ def model_for(spec: RolloutSpec):
     """(Gait, Model, MuscleSet or None) of the spec, built once per process."""
     key = (spec.gait, spec.actuation, spec.dt, spec.engine, spec.joint_damping)
     if key not in _MODELS:
-        from gaits.library import load_gait
-        from optimize.actuation import build_model, muscle_set
         gait = load_gait(spec.gait)
         mset = muscle_set(gait, spec.actuation, spec.joint_damping)
         _MODELS[key] = gait, build_model(gait, mset, spec.dt, spec.engine), mset
@@ -93,7 +94,6 @@ class _Job:
 
 
 def _rollout(spec: RolloutSpec, model, jobs: list, progress: str | None = None) -> list:
-    import simkit
     record = simkit.Record(groups=list(spec.record[0]), rate_hz=spec.record[1]) if spec.record else None
     controllers = [j.controller for j in jobs]
     muscles = None if jobs[0].muscles is None else [j.muscles for j in jobs]

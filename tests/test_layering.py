@@ -1,5 +1,8 @@
-"""The packages import only those to their left: gaits -> simkit -> storage -> optimize."""
+"""The packages import only those to their left (gaits -> simkit -> storage -> optimize), no
+module imports itself through others (packages' __init__ included), and project imports sit at
+the module top unless a comment says what deferring one saves."""
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -100,3 +103,78 @@ def test_the_benchmark_tools_stay_out_of_the_library():
     by the `bench` command and by itself: no library module depends on a benchmark."""
     users = {m for m, deps in module_graph().items() if any(d.startswith("optimize.bench") for d in deps)}
     assert users and all(m.startswith("optimize.bench.") or m == "optimize.commands.bench" for m in users), users
+
+
+# simkit/compiled is being rebuilt as stages beside their NumPy twins (issue 29); its deferred
+# imports are checked in their new homes once that lands
+NOT_YET = ("simkit/compiled/",)
+WHY = re.compile(r"import cost|\(lazy|\d\s*(ms|s)\b", re.IGNORECASE)
+
+
+def deferred_imports():
+    """(file:line, statement, its reason or "") of each import of a project module inside a
+    function. The reason is a comment on the statement or on the lines right above the run of
+    import statements it belongs to."""
+    out = []
+    for p in ORDER:
+        for f in sorted((ROOT / p).rglob("*.py")):
+            name = str(f.relative_to(ROOT))
+            if name.startswith(NOT_YET):
+                continue
+            src = f.read_text()
+            lines = src.splitlines()
+            for fn in ast.walk(ast.parse(src, filename=name)):
+                if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    out += [(f"{name}:{node.lineno}", lines[node.lineno - 1].strip(), why)
+                            for node, why in _runs(fn, lines)]
+    return out
+
+
+def _runs(fn, lines):
+    """(import node, reason) of the project imports in fn's bodies, by runs of imports."""
+    for holder in ast.walk(fn):
+        for field in ("body", "orelse", "finalbody"):
+            stmts = getattr(holder, field, None)
+            if not isinstance(stmts, list):
+                continue
+            run = []
+            for s in stmts + [None]:
+                if isinstance(s, (ast.Import, ast.ImportFrom)):
+                    run.append(s)
+                    continue
+                if run:
+                    above, k = [], run[0].lineno - 2
+                    while k >= 0 and lines[k].strip().startswith("#"):
+                        above.append(lines[k])
+                        k -= 1
+                    for node in run:
+                        if _project(node):
+                            said = " ".join(above + lines[node.lineno - 1:node.end_lineno])
+                            yield node, said if WHY.search(said) else ""
+                run = []
+
+
+def _project(node) -> bool:
+    if isinstance(node, ast.Import):
+        return any(a.name.split(".")[0] in ORDER for a in node.names)
+    return node.level == 0 and (node.module or "").split(".")[0] in ORDER
+
+
+def test_project_imports_sit_at_the_module_top_unless_a_comment_says_why():
+    """An import inside a function hides a module's dependencies and pays a lookup per call, so
+    project imports sit at the top unless a comment on the import (or right above its run of
+    imports) names what the deferral saves: its import cost, measured ("import cost: h5py,
+    0.1 s", "Numba (~0.5 s)"), or "(lazy: ...)" with the reason. A cycle is no reason:
+    test_no_import_cycles_between_modules counts deferred imports too."""
+    found = deferred_imports()
+    assert found, "the scan finds the commented deferrals (storage.analysis, the commands)"
+    assert [f"{at}: {text}" for at, text, why in found if not why] == []
+
+
+def test_the_deferred_import_scan_reads_comments_on_and_above_the_import():
+    src = ("def f():\n    # import cost: h5py, 0.1 s\n    import numpy\n    from storage import reader\n"
+           "    x = 1\n    from storage import writer\n"
+           "def g():\n    from simkit import muscle   # Numba (~0.5 s) only here\n")
+    fns = [n for n in ast.parse(src).body]
+    got = [(node.lineno, bool(why)) for fn in fns for node, why in _runs(fn, src.splitlines())]
+    assert got == [(4, True), (6, False), (8, True)]

@@ -11,6 +11,12 @@ import time
 
 import numpy as np
 
+from simkit import build, control, kinematics
+from simkit.actuation import torque_forces
+from simkit.mjcf import to_mjcf
+from simkit.params import make_params
+from simkit.state import from_gait_state
+
 
 def coordinate_maps(model, mj) -> tuple[np.ndarray, np.ndarray]:
     """Index arrays: our q[i] = MuJoCo qpos[qmap[i]], our qd[i] = MuJoCo qvel[vmap[i]].
@@ -35,7 +41,6 @@ def coordinate_maps(model, mj) -> tuple[np.ndarray, np.ndarray]:
 
 def _peer(model, **mjcf):
     import mujoco
-    from simkit.mjcf import to_mjcf
     mj = mujoco.MjModel.from_xml_string(to_mjcf(model, **mjcf))
     return mj, coordinate_maps(model, mj)
 
@@ -67,10 +72,6 @@ def with_controller(gait, steps: int, repeat: int) -> dict:
     forces from MuJoCo's contacts of the step before, as SimBiCon reads them):
     {steps_per_s, contacts, distance (m, the pelvis's forward travel)}."""
     import mujoco
-    from simkit import build, control, kinematics
-    from simkit.actuation import torque_forces
-    from simkit.params import make_params
-    from simkit.state import from_gait_state
     model = build(gait)
     mj, (qmap, vmap) = _peer(model)
     foot_of_body = np.full(model.nb, -1)

@@ -16,11 +16,11 @@ import statistics
 import numpy as np
 
 from optimize.cli_values import at_least, dumps
+from optimize.experiment import parse_experiment
+from storage.reader import Run
 
 
 def overhead(path, workers: int) -> dict:
-    from optimize.experiment import parse_experiment
-    from storage.reader import Run
     run = Run(path)
     with run._open() as f:
         committed = np.asarray(f["generations/committed_at"][...])

@@ -14,19 +14,21 @@ for bit (checked). Prints rollouts and biped-steps per CPU second, and their rat
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 
 import numpy as np
 
+from optimize.experiment import load_experiment
+from optimize.run import prepare
+from optimize.scenarios import scenario_jobs
+from optimize.worker import model_for, simulate_chunk
+
 DEFAULT = "experiments/fwalk_robust_cma.toml"
 
 
 def measure(experiment, popsize: int, workers: int, repeat: int) -> dict:
-    import dataclasses
-    from optimize.run import prepare
-    from optimize.scenarios import scenario_jobs
-    from optimize.worker import model_for, simulate_chunk
     setup = prepare(experiment)
     spec = dataclasses.replace(setup.spec, record=None)
     S = len(spec.scenarios)
@@ -68,7 +70,6 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args(argv)
-    from optimize.experiment import load_experiment
     r = measure(load_experiment(args.experiment, args.set), args.popsize, args.workers, args.repeat)
     print(f"{r['candidates']} candidates x {r['scenarios']} scenarios = {r['rollouts']} rollouts "
           f"({r['biped_steps']} biped-steps, {r['survived']} survived), identical both ways: {r['identical']}")

@@ -19,6 +19,7 @@ import h5py
 import numpy as np
 
 from storage import synthetic
+from storage.reader import Run
 from storage.schema import GROUPS, TIME, TRAJ_CHUNK_ROWS
 from storage.writer import RunWriter
 
@@ -80,7 +81,6 @@ def logging_cost(rollouts: int, seconds: float, rate_hz: float, groups) -> dict:
 
 
 def _load(path: str) -> tuple[list[dict], float]:
-    from storage.reader import Run
     run = Run(path)
     recs = [run.rollout(int(i)) for i in run.rollouts()["id"]]
     return [r.trajectory for r in recs if r.trajectory], run.meta["rate_hz"]

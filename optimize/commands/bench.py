@@ -50,6 +50,7 @@ def _steps_for(B: int, requested: int, engine: str = "numpy") -> int:
 def passive_model(engine: str | None = None):
     """The bench's passive biped: bipV2, every joint a spring–damper toward the reference pose
     (the MJCF peer gets the same joint springs)."""
+    # import cost: NumPy and the simulator (~0.5 s), not for --help
     from gaits.library import load_biped
     from gaits.schema import JointActuation, MuscleSet
     from simkit import build
@@ -69,6 +70,7 @@ def spheres_touching(model, kin):
 def _timed_steps(model, params, q, qd, steps: int, count: bool = False):
     """(CPU seconds, mean spheres touching per biped or None) of `steps` steps of the model's
     engine (simkit.engine), in one call (count: one call per step, counting contacts)."""
+    # import cost: NumPy and the simulator (~0.5 s), not for --help
     import numpy as np
     from simkit import engine
     sim = engine.start(model, params, q, qd)
@@ -86,6 +88,7 @@ def _timed_steps(model, params, q, qd, steps: int, count: bool = False):
 
 
 def bench_passive(B: int, steps: int, repeat: int, engine: str) -> dict:
+    # import cost: NumPy and the simulator (~0.5 s), not for --help
     from simkit import Params
     from simkit.state import reference_state
     model = passive_model(engine)
@@ -100,6 +103,7 @@ def bench_passive(B: int, steps: int, repeat: int, engine: str) -> dict:
 def bench_walk(B: int, steps: int, repeat: int, engine: str, actuation: str = "torque") -> dict:
     """A `simkit.rollout` of B fWalk bipeds (what an optimizer's worker runs), less the time of
     a rollout of no step (compiling B controllers, the start state: not per step)."""
+    # import cost: NumPy and the simulator (~0.5 s), not for --help
     from gaits.library import load_gait
     from optimize.actuation import build_model, muscle_set
     from simkit import make_params, rollout
@@ -137,6 +141,7 @@ def bench_mujoco(repeat: int, walking: bool) -> dict | None:
         import mujoco  # noqa: F401
     except ImportError:
         return None
+    # import cost: NumPy and the simulator (~0.5 s), not for --help
     from gaits.library import load_gait
     from optimize.bench import mujoco_peer
     from simkit.state import reference_state
@@ -150,6 +155,7 @@ def bench_mujoco(repeat: int, walking: bool) -> dict | None:
 
 def bench_stages(B: int, repeat: int) -> dict:
     """Median-of-`repeat` µs of CPU per call of each stage of a step, on fWalk's start state."""
+    # import cost: NumPy and the simulator (~0.5 s), not for --help
     import numpy as np
     from gaits.library import load_gait
     from simkit import build, contact, control, dynamics, integrator, kinematics, passive
@@ -221,6 +227,7 @@ def bench_stages_compiled(B: int, repeat: int) -> dict:
     batch wrapper, called from Python: at small B the call's ~5–20 µs of argument unpacking is
     most of it; the step calls the kernels from compiled code), fWalk's start state; `muscles`:
     the 56-muscle set's stage."""
+    # import cost: NumPy, the simulator and Numba (~1.2 s), not for --help
     import numpy as np
     from gaits.library import load_gait
     from optimize.actuation import build_model, muscle_set
@@ -282,11 +289,13 @@ def _run(args) -> int:
     for k in kinds:
         if k not in ROWS:
             raise MusclegaitError(f"--kinds: unknown row {k!r} ({', '.join(ROWS)})")
+    # import cost: NumPy and the simulator (~0.5 s), not for --help
     from simkit.engine import check_engine
     engines = [check_engine(e) for e in args.engines.split(",")]
     kernel = _print_kernel(not args.json)
     ready = None
     if "compiled" in engines:             # before any timing: compiling is not a step
+        # import cost: NumPy and the simulator (~0.5 s), not for --help
         from simkit.compiled.engine import warm
         ready = warm()
         if not args.json:

@@ -20,6 +20,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    # import cost: h5py and NumPy (~0.6 s), not for --help
     from storage import browse
     from storage.reader import Run
     from storage.candidates import candidates, format_candidates

@@ -7,11 +7,10 @@ from __future__ import annotations
 
 from gaits.errors import MusclegaitError
 
-from optimize.cli_values import add_rollout_argument
+from optimize.cli_values import add_rollout_argument, dumps, non_negative
 
 
 def add_arguments(parser) -> None:
-    from optimize.cli_values import non_negative
     parser.add_argument("run", metavar="RUN.h5")
     add_rollout_argument(parser)
     parser.add_argument("--reference", metavar="IK.mot",
@@ -34,7 +33,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from optimize.cli_values import dumps
+    # import cost: NumPy and the simulator (~0.4 s), not for --help
     from storage import analysis
     if args.reference_grf and not args.reference:
         raise MusclegaitError("--reference-grf needs --reference (the trial's coordinates)")

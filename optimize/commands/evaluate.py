@@ -23,6 +23,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    # import cost: NumPy and the simulator (~0.7 s), not for --help
     from optimize.evaluate import evaluate, format_report
     report = evaluate(args.source, args.scenarios, args.rollout, actuation=args.actuation,
                       backend=args.backend, workers=args.workers, address=args.address,

@@ -29,6 +29,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    # import cost: h5py, NumPy and the simulator (~0.8 s), not for --help
     from storage.interop import export
     from storage.browse import resolve_rollout
     from storage.reader import Run
@@ -43,6 +44,7 @@ def run(args) -> int:
     elif args.format == "mot":
         out = export.write_mot(run_, rollout, out, biped_of(args.model) if args.model else None)
     elif args.format == "gait":
+        # import cost: h5py, NumPy and the simulator (~0.8 s), not for --help
         from optimize.candidate import write_candidate
         out = ", ".join(str(p) for p in write_candidate(args.run, rollout, out))
     else:

@@ -17,6 +17,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    # import cost: the gait readers and the simulator (~0.7 s), not for --help
     from gaits.library import biped_of
     from gaits.muscles import load_muscles
     from optimize.actuation import TORQUE
@@ -32,6 +33,7 @@ def run(args) -> int:
 
 def _own_actuation(model) -> str:
     """The actuation a gait names; torque for a biped."""
+    # import cost: the gait readers (~0.1 s), not for --help
     from gaits.library import GAITS, load_gait
     from gaits.schema import Gait
     from gaits.toml_io import FORMATS, load_toml

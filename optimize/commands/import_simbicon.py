@@ -29,6 +29,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    # import cost: the gait readers (~0.1 s), not for --help
     from gaits import toml_io
     from gaits.simbicon import ReadNote
     if args.output is not None and _same_file(args.file, args.output):
@@ -67,6 +68,7 @@ def _same_file(a: Path, b: Path) -> bool:
 
 def _read(args):
     """The object the file holds, and how a gait names its biped (None: not a gait)."""
+    # import cost: the gait readers (~0.1 s), not for --help
     from gaits import library, simbicon
     from gaits.schema import Gait
 

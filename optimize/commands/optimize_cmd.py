@@ -95,6 +95,7 @@ def print_summary(summary, as_json: bool) -> None:
 
 
 def run(args) -> int:
+    # import cost: NumPy and the simulator (~0.7 s), not for --help
     from optimize.experiment import load_experiment
     from optimize.run import optimize
     overrides = list(args.set)

@@ -32,6 +32,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    # import cost: h5py and NumPy (~0.6 s), not for --help
     from storage import plots
     from storage.browse import resolve_rollout
     from storage.reader import Run

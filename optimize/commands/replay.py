@@ -20,6 +20,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    # import cost: h5py and NumPy (~0.6 s; PyVista when it plays), not for --help
     from storage import replay
     from storage.browse import resolve_rollout
     from storage.reader import Run

@@ -20,6 +20,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    # import cost: NumPy and the simulator (~0.7 s), not for --help
     from optimize.run import resume
     summary = resume(args.run_file, args.generations, backend=args.backend, workers=args.workers,
                      address=args.address, progress=progress_printer(args))

@@ -23,6 +23,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    # import cost: h5py and NumPy (~0.6 s), not for --help
     from storage.reader import Run
     from storage.web.guard import is_loopback
     if not args.poll > 0:
@@ -43,6 +44,7 @@ def run(args) -> int:
               "login); prefer the default 127.0.0.1 and an SSH tunnel", file=sys.stderr)
     check_port(args.host, args.port)
     try:
+        # import cost: h5py, NumPy and trame (~0.8 s), not for --help
         from storage.web.app import build
     except ModuleNotFoundError as exc:
         raise MusclegaitError(f"musclegait serve needs the web extra ({exc.name} is missing): "

@@ -11,6 +11,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    # import cost: h5py and NumPy (~0.6 s), not for --help
     from storage import browse
     from storage.reader import Run
     d = browse.details(Run(args.run), args.rollout)

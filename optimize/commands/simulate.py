@@ -9,7 +9,7 @@ from gaits.errors import MusclegaitError
 from gaits.muscles import MUSCLE_SETS
 from optimize.cli_values import add_engine_argument, dumps, finite, positive
 from optimize.progress import wanted
-from optimize.simulation import SIMULATE_FAILURES
+from optimize.simulation import SIMULATE_FAILURES, simulate
 
 
 def add_arguments(p):
@@ -36,6 +36,7 @@ def add_arguments(p):
 
 
 def parse_push(text: str):
+    # import cost: NumPy and the simulator (~0.5 s), not for --help
     from simkit import Push
     parts = text.split(",")
     if len(parts) != 6:
@@ -52,7 +53,6 @@ def parse_push(text: str):
 
 
 def run(args) -> int:
-    from optimize.simulation import simulate
     pushes = [parse_push(p) for p in args.push]
     groups = None if args.groups is None else [g.strip() for g in args.groups.split(",") if g.strip()]
     failures = [f.strip() for f in args.failures.split(",") if f.strip()]
