@@ -2,29 +2,9 @@
 rollout and the muscle stage need not know which family drives a batch.
 
 A *controller* is one biped's configuration (a `gaits.schema.Controller` for SimBiCon); its
-*family* (`family_of(controller)`) is the code that runs a batch of them:
-
-    spec, params = family.compile(model, controllers)   # static structure (shared by the batch)
-                                                        # + per-biped values (a dataclass of
-                                                        #   B-leading arrays with `take(rows)`
-                                                        #   and a (B,) `desired_heading`)
-    state = family.init(spec, params, B)                # per-biped state with take(rows) and
-                                                        #   the (B,) arrays `stance` (0 left,
-                                                        #   1 right) and `phase` (in [0, 1])
-    family.stage(model, params, data, targets)          # before the physics: data.torque
-                                                        #   (B, nj, 3, on each joint's child,
-                                                        #   world) and/or data.excitation
-                                                        #   (B, nm), data.targets (or None)
-    family.phase_stage(model, params, data)             # after it: data.control (the new state),
-                                                        #   data.swapped (B,) bool
-    family.with_heading(values, heading)                # the values with a new desired heading
-
-`Params.controller` holds the family, `Params.control_spec` and `Params.control` the compiled
-spec and values, `Data.control` the state. Monitors and phase pushes read only `stance` and
-`phase`. A family that drives muscles directly sets `data.excitation` (the muscle stage then
-uses it as the neural excitation u, and skips its own torque-to-force conversion and delay: the
-controller owns its delays); one that gives torques sets `data.torque`, which torque-driven
-joints take and the muscle stage converts (`simkit.muscle.stage`).
+*family* (`family_of(controller)`) is the code that runs a batch of them: the protocol
+`ControllerFamily` (compile, init, start, stage, phase_stage, with_heading; its one statement,
+which the docs include).
 
 Families: SimBiCon (`SIMBICON`, `simkit.control`) and the muscle reflexes of Geyer & Herr 2010
 on top of it (`REFLEX`, `simkit.reflex`, configured by `gaits.reflex.ReflexController`). A new family registers its controller type
@@ -42,27 +22,42 @@ from simkit import control
 from simkit.reflex import ReflexFamily
 
 
+# --8<-- [start:protocol]
 class ControllerFamily(Protocol):
+    """What a family of controllers gives the step, for a batch of B bipeds (rows).
+
+    `Params.controller` holds the family, `Params.control_spec` and `Params.control` its spec
+    and values, `Data.control` its state. A family that drives the muscles directly sets
+    `data.excitation`: the muscle stage takes it as the neural excitation u (clipped to [0, 1])
+    and runs activation, fibre and force from it, skipping its own torque-to-force conversion
+    and delay (the controller owns its delays). One that gives torques sets `data.torque`, which
+    the torque-driven joints take and, without excitations, the muscle stage converts
+    (`simkit.muscle.stage`)."""
     name: str
 
     def compile(self, model, controllers) -> tuple[object, object]:
-        """(spec shared by the batch, per-biped params of len(controllers) rows)."""
+        """(spec, params): the static structure the batch shares, and the per-biped values of
+        len(controllers) rows: a dataclass of B-leading arrays with `take(rows)` and a (B,)
+        `desired_heading`."""
 
     def init(self, spec, params, B: int):
-        """The start state of B bipeds (with `stance`, `phase` (B,) and `take(rows)`)."""
+        """The start state of B bipeds: `take(rows)` and the (B,) arrays `stance` (0 left,
+        1 right) and `phase` (in [0, 1]), all that monitors, the record and phase pushes read."""
 
     def start(self, controller):
         """The controller's start state (a gaits.schema.GaitState-like record with the root's
         pose and velocity and the joints' angles), or None for the model's reference pose."""
 
     def stage(self, model, params, data, targets: bool = False):
-        """Before the physics: data.torque and/or data.excitation, data.targets."""
+        """Before the physics: data.torque (B, nj, 3; on each joint's child, world) and/or
+        data.excitation (B, nm), and data.targets (or None)."""
 
     def phase_stage(self, model, params, data):
-        """After the physics: data.control, data.swapped."""
+        """After the physics: data.control (the new state) and data.swapped ((B,) bool)."""
 
     def with_heading(self, values, heading):
         """`values` with the desired heading (B,) replaced (a scheduled turn)."""
+# --8<-- [end:protocol]
 
 
 class SimbiconFamily:

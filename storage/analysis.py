@@ -1,6 +1,7 @@
 """Gait events and gait-cycle analysis: a simulated gait against recorded human walking.
 
-Shared by `musclegait compare` (and meant for plots and objective terms). Everything is in the
+Shared by `musclegait compare`, `plot gaitcycle` (storage.plots), the web page's gait-cycle
+figure (storage.web.figures) and the tracking term (optimize.objectives). Everything is in the
 reference's convention: gait2392 coordinate names and signs, degrees (`MAPPING` turns our
 OpenSim coordinates, those `musclegait export --format mot` writes, into it).
 
