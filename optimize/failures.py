@@ -54,21 +54,59 @@ class Heading:
 
 
 class LegCrossing:
-    """The feet swap sides: in the heading frame the left foot is right of the right foot
-    (lateral offset below `margin` metres)."""
-    name = "leg_crossing"
-    settings = {"margin": 0.0}
-    default_enabled = True
+    """A foot passes to the other leg's side: in the frame of the COM's travel over the last
+    `window` s (the desired heading until the COM has moved `least_travel` metres in it), the
+    left foot's body lies more than `margin` metres right of the right foot's, for `duration` s
+    on end, or at once when a capsule of one leg sinks more than `depth` metres into one of the
+    other's (`SelfCollision`) while it does.
 
-    def __init__(self, model, margin: float):
+    Not the pelvis's own heading: the pelvis yaws through every stride, and with a long step the
+    fore-aft offset of the feet turned by that yaw alone put a foot "past" the other while the
+    feet were a step width apart (issue 34: docs/leg-crossing-cases.png). The travel frame turns
+    with a commanded turn as the walker does, a stride late."""
+    name = "leg_crossing"
+    settings = {"margin": 0.0, "duration": 0.05, "window": 1.0, "least_travel": 0.1, "depth": 0.02}
+    default_enabled = True
+    SAMPLE = 0.01           # s between the kept COM samples of the travel window
+
+    def __init__(self, model, margin: float, duration: float, window: float,
+                 least_travel: float, depth: float):
         (self.left, _), (self.right, _) = model.foot_bodies      # [left, right] x [foot, toes]
-        self.margin = margin
+        self.margin, self.duration, self.window, self.least = margin, duration, window, least_travel
+        self.collision = SelfCollision(model, depth)
+        self.history: list[tuple[float, np.ndarray]] = []        # (t, (B, 3) COM; nan: stopped)
+        self.since = None                                        # (B,) crossed since (s) or nan
+
+    def travel_heading(self, obs) -> np.ndarray:
+        """(n,) the heading of the COM's travel over the last `window` s (0 = +z)."""
+        if self.since is None:
+            self.since = np.full(len(obs.rows), np.nan)
+        if not self.history or obs.t >= self.history[-1][0] + self.SAMPLE - 1e-9:
+            com = np.full((len(self.since), 3), np.nan)
+            com[obs.rows] = obs.com
+            self.history.append((obs.t, com))
+            while self.history[0][0] < obs.t - self.window - 1e-9:
+                self.history.pop(0)
+        step = obs.com - self.history[0][1][obs.rows]
+        moved = np.hypot(step[:, 0], step[:, 2])
+        return np.where(moved > self.least, np.arctan2(step[:, 0], step[:, 2]), obs.desired_heading)
+
+    def lateral(self, obs) -> np.ndarray:
+        """(n,) the left foot's offset from the right foot along the travel frame's left axis."""
+        heading = self.travel_heading(obs)
+        offset = obs.body_pos[:, self.left] - obs.body_pos[:, self.right]      # (n, 3)
+        # the frame's left axis: +x turned by the heading about +y
+        return offset[:, 0] * np.cos(heading) - offset[:, 2] * np.sin(heading)
 
     def __call__(self, model, obs):
-        offset = obs.body_pos[:, self.left] - obs.body_pos[:, self.right]      # (n, 3)
-        # the heading frame's left axis: +x turned by the heading about +y
-        lateral = offset[:, 0] * np.cos(obs.heading) - offset[:, 2] * np.sin(obs.heading)
-        return lateral < self.margin
+        crossed = self.lateral(obs) < -self.margin
+        since = self.since[obs.rows]
+        since = np.where(crossed, np.where(np.isnan(since), obs.t, since), np.nan)
+        self.since[obs.rows] = since
+        lasted = crossed & (obs.t - since >= self.duration - 1e-9)
+        if not crossed.any():
+            return lasted
+        return lasted | (crossed & self.collision(model, obs))
 
 
 class NonFootContact:

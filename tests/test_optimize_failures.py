@@ -64,15 +64,65 @@ def test_heading_deviation_wraps_around(model):
     assert mon(model, obs).tolist() == [False, False, True]
 
 
-def test_leg_crossing_in_the_heading_frame(model):
-    mon = FAILURES["leg_crossing"](model, margin=0.0)
-    obs = standing(model)
-    assert not mon(model, obs).any()                                # left foot at +x
-    obs.heading[:] = [0.0, np.pi, np.pi / 2]     # turned around: +x is now the biped's right
-    assert mon(model, obs).tolist() == [False, True, False]        # facing +x: lateral is -z
+def walking(model, t, com_z, n=3):
+    """`standing` at time t with the COM moved com_z metres along +z (the feet with it)."""
+    obs = standing(model, n)
+    obs.t, obs.com[:, 2] = t, com_z
+    obs.body_pos[:, :, 2] += com_z
+    return obs
+
+
+def test_leg_crossing_in_the_frame_of_the_com_travel(model):
+    """The feet's lateral order is read across the COM's travel (or the desired heading before
+    the COM has moved), not across the pelvis: a pelvis turned half around changes nothing."""
+    mon = FAILURES["leg_crossing"](model, **FAILURES["leg_crossing"].settings)
     left, right = model.body_names.index("lFoot"), model.body_names.index("rFoot")
-    obs.body_pos[2, left, 2], obs.body_pos[2, right, 2] = 0.2, 0.0   # left foot at +z: its right
-    assert mon(model, obs)[2]
+    obs = standing(model)
+    obs.heading[:] = [0.0, np.pi, np.pi / 2]
+    assert not mon(model, obs).any()                               # left foot at +x: its left
+    mon = FAILURES["leg_crossing"](model, **FAILURES["leg_crossing"].settings)
+    obs = standing(model)
+    obs.desired_heading[:] = [0.0, np.pi, np.pi / 2]    # told to face -z, +x: +x is right, -z
+    obs.body_pos[2, left, 2], obs.body_pos[2, right, 2] = 0.2, 0.0   # row 2: left foot at +z
+    for t in (0.0, 0.03, 0.06):                                   # crossed for 60 ms on end
+        obs.t = t
+        flagged = mon(model, obs)
+    assert flagged.tolist() == [False, True, True]
+    # walking backwards (the COM travels -z), facing +z as told: the travel frame decides
+    mon = FAILURES["leg_crossing"](model, **FAILURES["leg_crossing"].settings)
+    for k in range(10):
+        obs = standing(model)
+        obs.t = k * 0.01
+        obs.com[:, 2] -= 0.06 * k
+        flagged = mon(model, obs)
+        assert flagged.all() == (k >= 7)      # crossed once it moved 0.1 m (k = 2), 50 ms on
+
+
+def test_leg_crossing_is_a_crossing_that_lasts_or_legs_that_meet(model):
+    """A scripted walk along +z whose left foot moves 5 cm right of the right foot: flagged
+    once that lasted `duration` (50 ms); a 30 ms dip is not; a dip while a shank sinks 3 cm
+    into the other leg's (self_collision's depth is 2 cm) is, at once."""
+    settings = FAILURES["leg_crossing"].settings
+    assert settings["duration"] == 0.05 and settings["margin"] == 0.0
+    left, right = model.body_names.index("lFoot"), model.body_names.index("rFoot")
+    shank_l, shank_r = model.body_names.index("lLowerleg"), model.body_names.index("rLowerleg")
+    mon = FAILURES["leg_crossing"](model, **settings)
+    dt, speed, flagged_at = 0.005, 1.2, [None, None, None]
+    crossed = {0: (0.50, 0.60), 1: (0.50, 0.53), 2: (0.50, 0.51)}    # row: crossed in [t0, t1)
+    for k in range(160):
+        t = k * dt
+        obs = walking(model, t, speed * t)
+        for row, (t0, t1) in crossed.items():
+            if t0 <= t < t1:
+                lateral = obs.body_pos[row, left, 0] - obs.body_pos[row, right, 0]
+                obs.body_pos[row, left, 0] -= lateral + 0.05          # left foot 5 cm right
+                if row == 2:                                          # and the shanks 3 cm deep
+                    obs.body_pos[row, shank_r] = obs.body_pos[row, shank_l] + [-0.07, 0, 0]
+        for row in np.flatnonzero(mon(model, obs)):
+            flagged_at[row] = flagged_at[row] or t
+    assert flagged_at[0] == pytest.approx(0.55, abs=dt / 2)
+    assert flagged_at[1] is None
+    assert flagged_at[2] == pytest.approx(0.50, abs=dt / 2)
 
 
 def test_non_foot_contact(model):
@@ -235,9 +285,11 @@ def test_fwalks_early_leg_crossing_is_its_swing_leg_passing_through_the_stance_l
     side = Conditions(slope=math.radians(3.0), slope_direction=math.radians(270.0))
     crossed, t, lateral = run("leg_crossing", side)
     assert lateral[0] > 0.1                                     # not feet that start close
-    assert crossed.failure == "leg_crossing" and 0.28 <= crossed.failure_time <= 0.35
+    # across the COM's travel the order flips at 0.26 s (0.3 s across the pelvis, before issue
+    # 34), with the capsules already deep: leg_crossing ends it at once, not 50 ms later
+    assert crossed.failure == "leg_crossing" and 0.24 <= crossed.failure_time <= 0.3
     collided, _, _ = run("self_collision", side)
-    assert collided.failure == "self_collision" and collided.failure_time < crossed.failure_time
+    assert collided.failure == "self_collision" and collided.failure_time <= crossed.failure_time
 
 
 def test_survival_distance_ranks_falls_by_the_metres_walked():
@@ -275,3 +327,42 @@ def test_survival_distance_ranks_falls_by_the_metres_walked():
         parse_experiment(text.format("metres"))
     with pytest.raises(Exception, match="pace.*set survival"):
         parse_experiment(text.format('time"\npace = "1.2').replace('"1.2"', "1.2"))
+
+
+def test_leg_crossing_passes_a_long_step_the_pelvis_frame_called_crossed():
+    """A replayed false positive (issue 34, docs/leg-crossing-cases.png): the reflex gait from
+    the first held-out noised start (experiments/scenarios/reflex_heldout_noise.toml, noise-0).
+    At 1.12 s the criterion as it was (the feet's order across the pelvis's own heading) called
+    its legs crossed and ended it; the feet were a long step apart fore-aft, and on the left foot's
+    side across the COM's travel. The criterion as shipped lets it walk on."""
+    import tomllib
+    import simkit
+    from optimize.actuation import actuation_of, build_model, muscle_set
+    from optimize.scenarios import parse_scenarios
+    from gaits.library import load_gait
+    from simkit.spatial import heading_angle
+    path = "experiments/scenarios/reflex_heldout_noise.toml"
+    with open(path, "rb") as f:
+        raw = tomllib.load(f)
+    noise0 = parse_scenarios(raw["scenarios"], path, raw["duration"], raw["seed"])[0]
+    gait = load_gait("gaits/bipv2/reflex-wang2012-damping-2.toml")
+    mset = muscle_set(gait, actuation_of(gait, None))
+    model = build_model(gait, mset)
+    (left, _), (right, _) = model.foot_bodies
+    failures = {n: dict(FAILURES[n].settings) for n in ("com_drop", "heading", "leg_crossing")}
+    result, = simkit.rollout(model, [gait.controller], 1.6, muscles=[mset],
+                             conditions=[noise0.conditions], monitors=make_monitors(failures, model),
+                             record=simkit.Record(groups=("body_poses",), rate_hz=200))
+    assert not result.failure
+    tr = result.trajectory
+    root = model.body_names.index(model.biped.root)
+    yaw = heading_angle(tr["body_quat"][:, root])
+    offset = tr["body_pos"][:, left] - tr["body_pos"][:, right]
+    across_pelvis = offset[:, 0] * np.cos(yaw) - offset[:, 2] * np.sin(yaw)
+    k = int(np.argmax(across_pelvis < 0))                  # where the old criterion flagged
+    assert across_pelvis[k] < 0 and tr["time"][k] == pytest.approx(1.12, abs=0.01)
+    step = tr["body_pos"][k, root] - tr["body_pos"][k - 200, root]      # the pelvis's last 1 s
+    travel = np.arctan2(step[0], step[2])
+    along = offset[k, 0] * np.sin(travel) + offset[k, 2] * np.cos(travel)
+    across = offset[k, 0] * np.cos(travel) - offset[k, 2] * np.sin(travel)
+    assert abs(along) > 0.2 and across > 0.02             # a long step, the left foot on the left
