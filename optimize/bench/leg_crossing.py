@@ -1,7 +1,7 @@
 """Which rollouts `leg_crossing` ends, and whether their legs really cross: a top-view picture.
 
     python -m optimize.bench.leg_crossing OUT.png GAIT SCENARIOS.toml [GAIT SCENARIOS.toml ...]
-                                         [--after 1.5] [--max 10]
+                                         [--after 1.5] [--max 10] [--pick LABEL:SCENARIO,...]
 
 Each gait (a name or TOML file, on the actuation it names) runs its scenario file's scenarios with
 the file's failure criteria, except that leg crossing only watches, two ways: as it was before
@@ -155,6 +155,7 @@ def main(argv=None) -> None:
     ap.add_argument("pairs", nargs="+", help="GAIT SCENARIOS.toml, repeated")
     ap.add_argument("--after", type=float, default=1.5)
     ap.add_argument("--max", type=int, default=10)
+    ap.add_argument("--pick", default="", help="draw only these, e.g. fWalk:held-01,fWalk:held-03")
     a = ap.parse_args(argv)
     if len(a.pairs) % 2:
         ap.error("give GAIT SCENARIOS.toml pairs")
@@ -166,6 +167,10 @@ def main(argv=None) -> None:
             print(f"{label} {s.name}: old flags {old:.3f} s, shipped {new:.3f} s; ends "
                   f"{r.failure or 'walking'} {r.failure_time:.2f}", flush=True)
         cases += [(model, label, s, r, old, new) for s, r, old, new in runs if not np.isnan(old)]
+    if a.pick:
+        order = a.pick.split(",")
+        cases = sorted((c for c in cases if f"{c[1]}:{c[2].name}" in order),
+                       key=lambda c: order.index(f"{c[1]}:{c[2].name}"))
     cases = cases[:a.max]
     if not cases:
         print("no rollout flagged")
