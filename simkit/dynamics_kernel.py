@@ -29,6 +29,7 @@ from collections import namedtuple
 import numpy as np
 
 from simkit.compiled.cache import kernel
+from simkit.kinematics_kernel import Kin
 from simkit.types import BALL
 
 PADDED, SINGLE, SHIFTED_BALL = 0, 1, 2      # how `aba` eliminates a joint (AbaTables.kind)
@@ -485,7 +486,6 @@ def aba_batch(T, K, tau, f_ext, W, qdd):
 def kin_batch_from_numpy(kin, com=None, com_vel=None):
     """A Kin (simkit.kinematics_kernel) whose fields are the B-leading arrays of a NumPy Kinematics
     (copies, C-contiguous), for `aba_batch`; com, com_vel (B, 3) default to zeros."""
-    from simkit.kinematics_kernel import Kin
     B = kin.R.shape[0]
     c = lambda a: np.ascontiguousarray(a, dtype=float)
     com = np.zeros((B, 3)) if com is None else com

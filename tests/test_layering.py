@@ -105,9 +105,7 @@ def test_the_benchmark_tools_stay_out_of_the_library():
     assert users and all(m.startswith("optimize.bench.") or m == "optimize.commands.bench" for m in users), users
 
 
-# simkit/compiled is being rebuilt as stages beside their NumPy twins; its deferred
-# imports are checked in their new homes once that lands
-NOT_YET = ("simkit/compiled/",)
+NOT_YET = ()                      # files whose deferred imports are not yet checked
 WHY = re.compile(r"import cost|\(lazy|\d\s*(ms|s)\b", re.IGNORECASE)
 
 

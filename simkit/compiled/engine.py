@@ -17,10 +17,15 @@ from types import SimpleNamespace
 import numpy as np
 
 from gaits.errors import MusclegaitError
+from gaits.library import load_gait
+from gaits.muscles import load_muscles
+from simkit.build import build
 from simkit.compiled import cache
 from simkit.data import Data
 from simkit.kinematics import Kinematics
-from simkit.params import Params
+from simkit.muscle import MuscleOutputs, MuscleParams
+from simkit.params import Params, make_params
+from simkit.state import reference_state
 
 _TABLES = weakref.WeakKeyDictionary()          # Model -> (ModelTables, MuscleTables, SpringTables)
 _READY: set = set()                            # the stage combinations run in this process
@@ -31,6 +36,7 @@ def kernels() -> SimpleNamespace:
     """The kernel modules the step orders (imported here: Numba loads or compiles on first
     use). A machine where Numba cannot run gets one line naming the NumPy engine."""
     try:
+        # import cost: Numba and the kernels (~0.5 s), paid on the engine's first use only
         from simkit import (actuation_kernel, contact_kernel, dynamics_kernel, integrator_kernel,
                             kinematics_kernel, passive_kernel)
         from simkit.compiled import step
@@ -61,8 +67,6 @@ def warm(model=None, controllers=None) -> dict:
     by the driver before it starts worker processes, so that they load instead of each
     compiling. Returns {seconds, cached (whether nothing had to be built), cache (the
     directory)}."""
-    from simkit import make_params
-    from simkit.state import reference_state
     t0 = time.perf_counter()
     cases = [(model, controllers)] if model is not None else _default_cases()
     built = False
@@ -75,9 +79,6 @@ def warm(model=None, controllers=None) -> dict:
 
 
 def _default_cases():
-    from gaits.library import load_gait
-    from gaits.muscles import load_muscles
-    from simkit import build
     gait = load_gait("fWalk")
     torque = build(gait, engine="compiled")
     muscles = build(gait, muscles=load_muscles("elbow-pair", gait.biped), engine="compiled")
@@ -121,11 +122,10 @@ class CompiledSim:
             model, params.control_spec, params.control, B, model.muscles)
         self.MU = None
         if model.muscles is not None:
-            from simkit.muscle import MuscleParams
             mp = params.muscle if params.muscle is not None else MuscleParams.defaults(model.muscles, B)
             self.MU = k.muscles.muscle_record(MT, mp, B)
-        self.PU = self._pushes(params.pushes, B)
-        self.G = self._ground(params.ground, B)
+        self.PU = self._pushes(step, params.pushes, B)
+        self.G = self._ground(step, params.ground, B)
         nv, nb, nj = model.nv, model.nb, model.nj
         nm = MT.nm if MT is not None else 0
         turns = params.turns
@@ -201,8 +201,8 @@ class CompiledSim:
     # --- the batch's records -------------------------------------------------------------
 
     @staticmethod
-    def _pushes(pushes, B: int):
-        from simkit.compiled.step import Pushes
+    def _pushes(step, pushes, B: int):
+        Pushes = step.Pushes
         if pushes is None:
             return Pushes(np.zeros(0, np.int64), np.zeros((B, 0, 3)), np.zeros((B, 0)),
                           np.zeros((B, 0)), np.zeros((B, 0)))
@@ -211,8 +211,8 @@ class CompiledSim:
                       f(pushes.duration), f(pushes.phase))
 
     @staticmethod
-    def _ground(ground, B: int):
-        from simkit.compiled.step import Ground
+    def _ground(step, ground, B: int):
+        Ground = step.Ground
         if ground is None:
             return Ground(False, np.zeros((B, 3, 3)), np.zeros((B, 3)), np.zeros(B), np.zeros(B))
         f = lambda a: np.array(a, float, order="C")
@@ -229,7 +229,6 @@ class CompiledSim:
         torques = self.C is not None and self.family.gives_torque
         muscle_out = None
         if self.MU is not None:
-            from simkit.muscle import MuscleOutputs
             m = O.muscle.copy()
             muscle_out = MuscleOutputs(*(m[:, k] for k in range(12)))
         self.data = Data(t=self.t, q=S.q.copy(), qd=S.qd.copy(), control=control, kin=kin, com=O.com.copy(),

@@ -34,7 +34,7 @@ from gaits.errors import MusclegaitError
 from simkit.compiled.cache import kernel
 from simkit.kinematics_kernel import Kin
 from simkit.muscle import curves
-from simkit.muscle.stage import CLIP, MEAN, POSITIVE, RIGID, STATIC_EPS, STATIC_PASSES, SWITCHING
+from simkit.muscle.stage import CLIP, MEAN, POSITIVE, RIGID, STATIC_EPS, STATIC_PASSES, SWITCHING, MuscleState
 
 OUTPUT_FIELDS = ("desired", "excitation", "activation", "force", "length", "velocity",
                  "fibre_length", "fibre_velocity", "force_length", "active_force",
@@ -179,7 +179,6 @@ def buffers_from_state(state) -> MuscleBuffers:
 
 def buffers_to_state(buf: MuscleBuffers):
     """MuscleBuffers as a simkit.muscle.MuscleState; every biped must share head and started."""
-    from simkit.muscle.stage import MuscleState
     if len(set(buf.head.tolist())) > 1 or len(set(buf.started.tolist())) > 1:
         raise ValueError("the bipeds' heads or started flags differ: no shared MuscleState")
     return MuscleState(np.ascontiguousarray(buf.history.transpose(1, 2, 0)), int(buf.head[0]),
