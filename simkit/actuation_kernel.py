@@ -13,6 +13,7 @@ from simkit.compiled.cache import kernel
 from simkit.passive_kernel import quat_to_rotvec
 from simkit.kinematics_kernel import kin_row
 
+
 _f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
 _i = lambda a: np.ascontiguousarray(a, dtype=np.int64)
 

@@ -12,6 +12,7 @@ import numpy as np
 from simkit.compiled.cache import kernel
 from simkit.kinematics_kernel import kin_row
 
+
 _f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
 _i = lambda a: np.ascontiguousarray(a, dtype=np.int64)
 
@@ -97,7 +98,7 @@ def _force_in_ground_frame(T, n, depth, u0, u1, u2, g_rot, mu_s, mu_d):
 
 
 @kernel(inline="always")
-def _add_wrench(f_ext, b, x0, x1, x2, F0, F1, F2):
+def add_wrench(f_ext, b, x0, x1, x2, F0, F1, F2):
     """f_ext[b] += [x x F, F] (the force F at the world point x)."""
     f_ext[b, 0] += x1 * F2 - x2 * F1
     f_ext[b, 1] += x2 * F0 - x0 * F2
@@ -166,7 +167,7 @@ def contact_forces(T, K, has_ground, g_rot, g_origin, mu_s, mu_d, f_ext, foot_fo
         else:
             F0, F1, F2 = _law(T, n, depth, u0, u1, u2, mu_s, mu_d)
             fn = F1
-        _add_wrench(f_ext, b, x0, x1, x2, F0, F1, F2)
+        add_wrench(f_ext, b, x0, x1, x2, F0, F1, F2)
         ft = T.sphere_foot[n]
         if ft >= 0:
             foot_force[ft, 0] += F0

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from simkit.compiled.cache import kernel
+from simkit.contact_kernel import add_wrench
 from simkit.kinematics_kernel import kin_row
+
 
 @kernel
 def init_push_state(start, phase, push_start, cycle):
@@ -54,14 +56,7 @@ def push_forces(body, force, start, duration, phase, push_start, cycle, has_cont
         if s <= t and t < s + duration[p]:
             any_active = True
             b = body[p]
-            F0, F1, F2 = force[p, 0], force[p, 1], force[p, 2]
-            x0, x1, x2 = pos[b, 0], pos[b, 1], pos[b, 2]
-            f[b, 0] += x1 * F2 - x2 * F1
-            f[b, 1] += x2 * F0 - x0 * F2
-            f[b, 2] += x0 * F1 - x1 * F0
-            f[b, 3] += F0
-            f[b, 4] += F1
-            f[b, 5] += F2
+            add_wrench(f, b, pos[b, 0], pos[b, 1], pos[b, 2], force[p, 0], force[p, 1], force[p, 2])
     return any_active
 
 

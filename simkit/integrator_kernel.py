@@ -9,6 +9,7 @@ import numpy as np
 
 from simkit.compiled.cache import kernel
 
+
 _f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
 _i = lambda a: np.ascontiguousarray(a, dtype=np.int64)
 

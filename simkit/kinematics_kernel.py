@@ -13,6 +13,7 @@ import numpy as np
 from simkit.compiled.cache import kernel
 from simkit.types import BALL, HINGE, UNIVERSAL
 
+
 Kin = namedtuple("Kin", [
     "R",           # (nb, 3, 3) body orientations (local -> world)
     "quat",        # (nb, 4) the same as quaternions (w, x, y, z)

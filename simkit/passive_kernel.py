@@ -10,6 +10,7 @@ import numpy as np
 from simkit.compiled.cache import kernel
 from simkit.kinematics_kernel import kin_row
 
+
 _f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
 _i = lambda a: np.ascontiguousarray(a, dtype=np.int64)
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from gaits.errors import MusclegaitError
+from optimize.cluster_watch import descendants
 from optimize.evaluators import (LostWorker, ProcessEvaluator, RayEvaluator, SerialEvaluator,
                                  make_evaluator)
 
@@ -216,23 +217,6 @@ def start_driver(seconds: float):
                                                                 seconds=seconds)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return proc, set(map(int, proc.stdout.readline().split()))
-
-
-def descendants(pid: int) -> set:
-    """The processes below pid now (from /proc)."""
-    children: dict = {}
-    for d in filter(str.isdigit, os.listdir("/proc")):
-        try:
-            ppid = int(Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()[1])
-        except (OSError, IndexError, ValueError):
-            continue
-        children.setdefault(ppid, []).append(int(d))
-    out, todo = set(), [pid]
-    while todo:
-        for child in children.get(todo.pop(), []):
-            out.add(child)
-            todo.append(child)
-    return out
 
 
 def running(pid: int) -> bool:
