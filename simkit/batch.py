@@ -6,6 +6,12 @@ from dataclasses import fields
 import numpy as np
 
 
+def take_rows(nt, rows):
+    """A namedtuple of B-leading arrays (a compiled record's per-biped part) holding the bipeds
+    `rows`; scalars (and 0-d arrays) are kept."""
+    return type(nt)(*(a[rows] if isinstance(a, np.ndarray) and a.ndim else a for a in nt))
+
+
 def take(obj, rows):
     """A new record of obj's type holding the bipeds `rows` (an index array, mask or slice):
     arrays are indexed on their leading axis, nested records with a `take` method take their

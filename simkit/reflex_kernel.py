@@ -20,6 +20,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from simkit.batch import take_rows
 from simkit.compiled.cache import kernel
 from simkit.compiled.stages import register_controller
 from simkit.control import kernel as simbicon
@@ -223,15 +224,14 @@ class ReflexCompiled:
     """The Python side of the reflexes on the compiled engine: record, rows, state."""
     gives_torque = True
 
-    def record(self, model, spec, values, B: int, muscles) -> ReflexRecord:
+    def record(self, model, spec, values, B: int) -> ReflexRecord:
         T = reflex_tables(spec)
-        return ReflexRecord(simbicon.COMPILED.record(model, spec.simbicon, values.simbicon, B, muscles),
+        return ReflexRecord(simbicon.COMPILED.record(model, spec.simbicon, values.simbicon, B),
                             T, reflex_batch(values), reflex_buffers(T.H, B))
 
     def take(self, C: ReflexRecord, rows) -> ReflexRecord:
-        take = simbicon._take
-        return C._replace(simbicon=simbicon.COMPILED.take(C.simbicon, rows), P=take(C.P, rows),
-                          S=take(C.S, rows))
+        return C._replace(simbicon=simbicon.COMPILED.take(C.simbicon, rows), P=take_rows(C.P, rows),
+                          S=take_rows(C.S, rows))
 
     def state(self, C: ReflexRecord, t: float):
         S = C.S

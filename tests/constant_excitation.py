@@ -79,12 +79,12 @@ ConstantRecord = namedtuple("ConstantRecord", ["excitation", "heading", "stance"
 class ConstantCompiled:
     gives_torque = False
 
-    def record(self, model, spec, values, B, muscles):
+    def record(self, model, spec, values, B):
         return ConstantRecord(np.array(values.excitation, float), np.array(values.desired_heading, float),
                               np.zeros(B, np.int64), np.zeros(B))
 
-    def take(self, rec, rows):
-        return ConstantRecord(*(a[rows] for a in rec))
+    def take(self, C, rows):
+        return batch.take_rows(C, rows)
 
     def state(self, rec, t):
         return State(rec.stance.copy(), rec.phase.copy())

@@ -1,12 +1,15 @@
 """The compiled engine: the whole simulation step in Numba, one biped per loop body.
 
 The NumPy stages of `simkit` (kinematics, control, actuation, contact, forces, passive,
-dynamics, integrator) are the readable reference of every formula; this package computes the
-same step with per-biped loops compiled by Numba, many steps per call, so Python runs once per
+dynamics, integrator, muscles, reflexes) are the readable reference of every formula; each has
+its kernel beside it (`simkit/*_kernel.py`, `simkit/control/kernel.py`,
+`simkit/muscle/kernel.py`), and this package orders them (`step`), dispatches the optional
+ones (`stages`), runs a batch (`engine`) and caches the machine code (`cache`): the same step
+with per-biped loops compiled by Numba, many steps per call, so Python runs once per
 observation instead of a few hundred times per step. Importing it compiles nothing: the
 kernels compile on first use (or load from the on-disk cache, see `simkit.compiled.cache`).
 
-Conventions of every kernel module (`kin`, `physics`, `aba`, `simbicon`, `muscles`, `step`):
+Conventions of every kernel module:
 
 * Tables: a Python builder turns the NumPy engine's static records (Model, ControlSpec,
   MuscleModel, ...) into a module-level `collections.namedtuple` of C-contiguous float64 /

@@ -31,7 +31,6 @@ _ROOT = Path(__file__).resolve().parents[2]           # the folder holding the p
 _PACKAGES = ("gaits", "simkit", "storage", "optimize")
 _KERNELS: list = []                                    # every cacheable dispatcher of `kernel`
 _ENABLED: set = set()                                  # those whose cache is on
-_state = {"key": None, "base": None}
 
 
 @functools.cache
@@ -130,18 +129,17 @@ def compute_key() -> str:
     return h.hexdigest()[:20]
 
 
+@functools.cache
 def cache_root() -> Path:
-    if os.environ.get("NUMBA_CACHE_DIR") and _state["base"] is None:
-        _state["base"] = Path(os.environ["NUMBA_CACHE_DIR"]) / "musclegait"
-    if _state["base"] is None:
-        _state["base"] = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "musclegait" / "numba"
-    return _state["base"]
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return Path(os.environ["NUMBA_CACHE_DIR"]) / "musclegait"
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "musclegait" / "numba"
 
 
+@functools.cache
 def cache_key() -> str:
-    if _state["key"] is None:
-        _state["key"] = compute_key()
-    return _state["key"]
+    """The key, computed once per process (the sources are read when the engine first starts)."""
+    return compute_key()
 
 
 def cache_dir() -> Path:
@@ -169,15 +167,10 @@ def record_build(marker: Path, seconds: float) -> None:
         pass                                           # a read-only cache: say it again next time
 
 
-def _enable(dispatcher) -> None:
-    """Cache `dispatcher` in the current key's directory (numba reads config.CACHE_DIR when a
-    function's cache is made). A directory that cannot be made leaves it uncached."""
+def _enable(dispatcher, folder: Path) -> None:
+    """Cache `dispatcher` in `folder` (numba reads config.CACHE_DIR when a function's cache is
+    made)."""
     from numba import config
-    folder = cache_dir()
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return
     saved = config.CACHE_DIR
     config.CACHE_DIR = str(folder)
     try:
@@ -200,10 +193,17 @@ def enable(dispatchers=None) -> None:
     the cache needs only its own (it carries the code of the kernels it calls). So the engine
     enables its entry points on every start and the rest only when it builds; code that calls
     kernels directly (tests, benchmarks) enables them all first."""
-    for d in (_KERNELS if dispatchers is None else dispatchers):
-        if d not in _ENABLED:
-            _enable(d)
-            _ENABLED.add(d)
+    todo = [d for d in (_KERNELS if dispatchers is None else dispatchers) if d not in _ENABLED]
+    if not todo:
+        return
+    folder = cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return                                         # an unwritable cache: they stay uncached
+    for d in todo:
+        _enable(d, folder)
+        _ENABLED.add(d)
 
 
 def kernel(fn=None, **options):

@@ -1,9 +1,9 @@
 """CompiledSim: the `simkit.engine.Sim` of the compiled engine.
 
 It turns a Model and Params into the step's records (`simkit.compiled.step`): the model's tables
-once per model (`tables_of`), and per batch the controller family's record (its `compiled()`
-side: `record`, `take`, `state`, `desired_heading`), the muscles' record, the pushes and the
-ground; the batch's state lives in B-leading arrays (`step.SimState`), and `step.run` takes k
+once per model (`tables_of`), and per batch the controller family's record (the `COMPILED`
+of its `kernel_module`: `record`, `take`, `state`, `desired_heading`), the muscles' record, the
+pushes and the ground; the batch's state lives in B-leading arrays (`step.SimState`), and `step.run` takes k
 steps at a time. What an observation reads comes back as a fresh `simkit.data.Data` each call."""
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ from gaits.errors import MusclegaitError
 from gaits.library import load_gait
 from gaits.muscles import load_muscles
 from simkit.build import build
+from simkit.batch import take_rows
 from simkit.compiled import cache
 from simkit.data import Data
 from simkit.kinematics import Kinematics
@@ -101,11 +102,6 @@ def tables_of(model):
     return got
 
 
-def _rows(nt, rows):
-    """A namedtuple of B-leading arrays, its rows `rows` (scalars kept)."""
-    return type(nt)(*(a[rows] if isinstance(a, np.ndarray) and a.ndim else a for a in nt))
-
-
 class CompiledSim:
     """A batch of B bipeds run by the compiled kernels (see simkit.engine.Sim)."""
 
@@ -118,8 +114,8 @@ class CompiledSim:
         self.M, MT, self.SP = tables_of(model)
         family = params.controller
         self.family = None if family is None else compiled_family(family)
-        self.C = None if family is None else self.family.record(
-            model, params.control_spec, params.control, B, model.muscles)
+        self.C = None if family is None else self.family.record(model, params.control_spec,
+                                                                params.control, B)
         self.MU = None
         if model.muscles is not None:
             mp = params.muscle if params.muscle is not None else MuscleParams.defaults(model.muscles, B)
@@ -173,28 +169,23 @@ class CompiledSim:
             self._batch()
             call()
             return False
-        if not self.cached:
-            cache.enable()                    # the project's kernels it calls are cached
-            self._batch()
-            print(f"building the compiled engine for {combo.replace('-', ', ').replace('_', ' ')}: its "
-                  f"controller family is outside the project, so its step is not cached", file=sys.stderr,
-                  flush=True)
-            call()
-            _READY.add(combo)
-            return True
+        label = f"building the compiled engine for {combo.replace('-', ', ').replace('_', ' ')}"
         folder = cache.cache_dir()
         marker = folder / f"built-{combo}"
-        built = not marker.exists()
+        built = not self.cached or not marker.exists()
         step = self._k.step
-        cache.enable(None if built else [step.make_batch, step.run])
+        cache.enable(None if built else [step.make_batch, step.run])   # (the step carries its callees)
         self._batch()
-        if built:
-            print(f"building the compiled engine for {combo.replace('-', ', ').replace('_', ' ')}, once: about "
-                  f"{cache.build_estimate()} s (cached in {folder})", file=sys.stderr, flush=True)
+        if not self.cached:
+            print(f"{label}: its controller family is outside the project, so its step is not cached",
+                  file=sys.stderr, flush=True)
+        elif built:
+            print(f"{label}, once: about {cache.build_estimate()} s (cached in {folder})",
+                  file=sys.stderr, flush=True)
         t0 = time.perf_counter()
         call()
         _READY.add(combo)
-        if built:
+        if built and self.cached:
             cache.record_build(marker, time.perf_counter() - t0)
         return built
 
@@ -260,7 +251,7 @@ class CompiledSim:
     def keep(self, mask: np.ndarray) -> None:
         rows = np.asarray(mask)
         self.params = self.params.take(rows)
-        self.S, self.G, self.O = _rows(self.S, rows), _rows(self.G, rows), _rows(self.O, rows)
+        self.S, self.G, self.O = take_rows(self.S, rows), take_rows(self.G, rows), take_rows(self.O, rows)
         self.PU = self.PU._replace(**{f: getattr(self.PU, f)[rows] for f in ("force", "start", "duration", "phase")})
         if self.C is not None:
             self.C = self.family.take(self.C, rows)

@@ -45,6 +45,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from simkit.batch import take_rows
 from simkit.compiled.cache import kernel
 from simkit.compiled.stages import register_controller
 from simkit.control.params import ControlState
@@ -599,14 +600,14 @@ class SimbiconCompiled:
     """The Python side of SimBiCon on the compiled engine: its record, rows and state."""
     gives_torque = True
 
-    def record(self, model, spec, values, B: int, muscles) -> SimbiconRecord:
+    def record(self, model, spec, values, B: int) -> SimbiconRecord:
         T = control_tables(spec)
         state = SimbiconState(np.zeros(B, np.int64), np.zeros(B, np.int64), np.zeros(B), np.zeros(B),
                               np.ones((B, model.nj)))
         return SimbiconRecord(T, control_params(spec, values), state, make_control_work(T))
 
     def take(self, C: SimbiconRecord, rows) -> SimbiconRecord:
-        return C._replace(P=_take(C.P, rows), S=_take(C.S, rows))
+        return C._replace(P=take_rows(C.P, rows), S=take_rows(C.S, rows))
 
     def state(self, C: SimbiconRecord, t: float) -> ControlState:
         S = C.S
@@ -615,11 +616,6 @@ class SimbiconCompiled:
 
     def desired_heading(self, C: SimbiconRecord):
         return C.P.desired_heading
-
-
-def _take(nt, rows):
-    """A namedtuple of B-leading arrays, its rows `rows` (scalars kept)."""
-    return type(nt)(*(a[rows] if isinstance(a, np.ndarray) else a for a in nt))
 
 
 COMPILED = SimbiconCompiled()

@@ -31,6 +31,7 @@ from collections import namedtuple
 import numpy as np
 
 from gaits.errors import MusclegaitError
+from simkit.batch import take_rows
 from simkit.compiled.cache import kernel
 from simkit.kinematics_kernel import Kin
 from simkit.muscle import curves
@@ -116,8 +117,7 @@ def muscle_record(mt: MuscleTables, params, B: int) -> MuscleRecord:
 
 
 def take_record(MU: MuscleRecord, rows) -> MuscleRecord:
-    take = lambda nt: type(nt)(*(a[rows] for a in nt))
-    return MU._replace(P=take(MU.P), S=take(MU.S))
+    return MU._replace(P=take_rows(MU.P, rows), S=take_rows(MU.S, rows))
 
 
 def _c(a, dtype):
