@@ -31,8 +31,9 @@ import numpy as np
 from gaits.errors import MusclegaitError
 from simkit import metabolics
 from simkit.spatial import wrap_angle
-from storage.analysis import (force_events, mean_curves, ours_of, reference_curves, tracked_columns,
-                              tracking_rms)
+from storage import muscle_timing
+from storage.analysis import (MUSCLE_SIGNALS, cmc_curves, force_events, mean_curves, muscle_curves,
+                              ours_of, reference_curves, tracked_columns, tracking_rms)
 from storage.gait_metrics import gait_metrics
 from storage.geometry import from_biped
 from storage.interop import opensim_coords
@@ -277,6 +278,69 @@ class Tracking(Term):
         return out
 
 
+class MuscleTiming(_MuscleTerm):
+    """When the muscles fire, as `musclegait compare` times them (storage.muscle_timing): over
+    the rollout's strides starting `settle` s or later (heel strikes from the foot forces, as
+    compare's), each mapped muscle's mean `signal` curve (activation or excitation, sampled at
+    100 Hz); the term is `window` x the sum over the muscles of the peak's distance outside its
+    EMG window (% of the cycle) + `cmc` x the sum of 1 - r against the group's CMC curve. A row
+    without a whole stride of each side after `settle` gets the worst value the measure can
+    take (muscle_timing.worst_penalty: every peak half a cycle out, every r = -1)."""
+    name = "muscle_timing"
+    settings = {"window": 1.0, "cmc": 0.0, "signal": "activation", "settle": 2.0}
+    rate_hz = 100.0
+
+    @classmethod
+    def check(cls, settings):
+        for key in ("window", "cmc"):
+            if not (settings[key] >= 0 and math.isfinite(settings[key])):
+                return key, f"must be a number >= 0 (got {settings[key]!r})"
+        if not (settings["window"] or settings["cmc"]):
+            return "window", "window and cmc are both 0: the term would measure nothing"
+        if settings["signal"] not in MUSCLE_SIGNALS:
+            return "signal", f"{settings['signal']!r} is none of {', '.join(MUSCLE_SIGNALS)}"
+        if not (settings["settle"] >= 0 and math.isfinite(settings["settle"])):
+            return "settle", f"must be >= 0 (got {settings['settle']!r})"
+        return None
+
+    def __init__(self, model, window: float, cmc: float, signal: str, settle: float):
+        super().__init__(model)
+        self.table = muscle_timing.load_table()
+        names = model.muscles.names
+        timed = muscle_timing.mapped(names, self.table)
+        if not timed:
+            raise MusclegaitError(f"objective {self.name}: none of the muscles ({', '.join(names)}) "
+                                  "maps onto a muscle group (storage.muscle_timing.GROUP_OF)")
+        self.names, self.index = list(timed), np.array([names.index(n) for n in timed])
+        self.window, self.cmc, self.signal, self.settle = float(window), float(cmc), signal, float(settle)
+        self.cmc_curves = cmc_curves()
+        groups = [self.table[g] for _, g in timed.values()]
+        self.worst = muscle_timing.worst_penalty(sum(g.on is not None for g in groups),
+                                                 sum(g.name in self.cmc_curves for g in groups),
+                                                 self.window, self.cmc)
+        self.frames = _Frames(self.rate_hz)
+
+    def value(self, model, obs):
+        """Gathers the observation (every 1 / rate_hz s); the term's value comes from `finish`."""
+        if self.frames.due(model, obs):
+            self.frames.add(obs, u=getattr(obs.muscle, self.signal)[:, self.index],
+                            fy=np.array(obs.foot_force[:, :, 1], float))
+        return np.zeros(len(obs.rows))
+
+    def finish(self, mean):
+        out = np.full(len(mean), self.worst)
+        for b, rec in enumerate(self.frames.rows(len(mean))):
+            if rec is None or not (np.isfinite(rec["u"]).all() and np.isfinite(rec["fy"]).all()):
+                continue
+            t = rec["t"]
+            curves = muscle_curves(t, dict(zip(self.names, rec["u"].T)), force_events(t, rec["fy"]),
+                                   self.table, self.settle)
+            if curves is not None:
+                out[b] = muscle_timing.penalty(muscle_timing.timing(curves, self.table, self.cmc_curves),
+                                               self.window, self.cmc)
+        return out
+
+
 MEASURE_MISS = 10.0    # cm: the value of a gait-measure term when the rollout has no measurable step
 
 
@@ -347,7 +411,8 @@ class Cadence(_GaitMeasure):
 
 OBJECTIVES = {cls.name: cls for cls in (FeedbackTorque, Effort, PoseTracking, TargetSpeed,
                                         HeadingError, ActivationEffort, MetabolicPower,
-                                        CostOfTransport, Tracking, ToeClearance, Slip, Cadence)}
+                                        CostOfTransport, Tracking, MuscleTiming, ToeClearance, Slip,
+                                        Cadence)}
 MUSCLE_OBJECTIVES = tuple(n for n, c in OBJECTIVES.items() if issubclass(c, _MuscleTerm))
 
 

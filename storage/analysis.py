@@ -41,6 +41,7 @@ maximum over 0-50 %), its second (50-100 %) and the valley between them.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from gaits.errors import MusclegaitError
+from storage import muscle_timing
 from storage.interop import mot, opensim_coords
 from storage.outputs import atomic_output
 
@@ -523,6 +525,7 @@ def compare_run(path, rollout="best", reference=None, reference_grf=None, settle
     ours = run_gait(run, rid, events)
     out = compare(ours, ref, settle)
     out["run"], out["rollout"] = str(path), rid
+    out["muscles"], out["muscle_curves"] = run_muscle_timing(run, rid, ours, settle)
     return out
 
 
@@ -574,13 +577,17 @@ def summary_lines(result: dict) -> list[str]:
 
 def plot_comparison(result: dict, out) -> Path:
     """Gait-cycle figure: hip/knee/ankle, both sides, our mean ± SD vs the reference's, toe-offs
-    dashed (ours) and dotted (reference)."""
+    dashed (ours) and dotted (reference); with muscle timing (`run_muscle_timing`) a panel per
+    muscle group: our muscles' mean curves against the EMG windows and the CMC curve."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     out = Path(out)
     names = [n for n in PLOTTED if n in result["curves"]]
-    fig, axes = plt.subplots(len(names), 2, figsize=(10, 2.8 * len(names)), squeeze=False, sharex=True)
+    timed = result.get("muscle_curves")
+    groups = list(result["muscles"]["reference"]) if timed else []
+    rows = len(names) + (len(groups) + 1) // 2
+    fig, axes = plt.subplots(rows, 2, figsize=(10, 2.8 * rows), squeeze=False, sharex=True)
     pct = np.linspace(0.0, 100.0, POINTS)
     for i, name in enumerate(names):
         for j, side in enumerate(SIDES):
@@ -600,9 +607,17 @@ def plot_comparison(result: dict, out) -> Path:
             ax.set_ylabel("deg")
             if i == len(names) - 1:
                 ax.set_xlabel("% gait cycle (heel strike to heel strike; toe-off dashed)")
+    for k, group in enumerate(groups):
+        ax = axes[len(names) + k // 2, k % 2]
+        muscle_timing.draw_group(ax, group, result["muscles"], timed)
+        ax.set_ylabel(result["muscles"]["signal"])
+        if k >= len(groups) - 2:
+            ax.set_xlabel("% gait cycle (EMG window shaded, its peak range darker)")
+    if len(groups) % 2:
+        axes[-1, 1].axis("off")
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(f"{result['ours']} vs {result['reference']}", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.3 / fig.get_figheight()))    # room for the title
     with atomic_output(out, (".png", ".svg", ".pdf")) as tmp:
         fig.savefig(tmp, format=out.suffix.lstrip(".") or "png")
     plt.close(fig)
@@ -707,3 +722,59 @@ def trajectory_gait(biped, trajectory: dict, name: str = "rollout") -> Gait:
     bw = float(biped.total_mass) * GRAVITY
     ev = force_events(t, fy, source="contact forces")
     return Gait(name, t, coords, ev, t, fy / bw, ev, bw, info={"events": ev.source})
+
+
+# ------------------------------------------------------------------ muscle timing
+# (storage.muscle_timing measures; cut here into strides as the coordinates are)
+
+# what `compare` times, the first one logged: activation (the force's drive, what predictive
+# simulations set against EMG, e.g. Song & Geyer 2015), else excitation
+MUSCLE_SIGNALS = ("activation", "excitation")
+
+
+def muscle_curves(time, signals: dict, events: Events, table, settle: float = 0.0) -> dict | None:
+    """{muscle: mean curve over its own side's strides} of the muscles in `signals` ({name:
+    (T,)}) that map onto a group of `table` (muscle_timing.mapped); None if a side they need has
+    no whole stride after `settle`."""
+    keys = {f"{name}_{side}": name for name, (side, _) in muscle_timing.mapped(signals, table).items()}
+    got = mean_curves(time, {k: signals[n] for k, n in keys.items()}, events, list(keys), settle)
+    return None if got is None else {keys[k]: c for k, c in got.items()}
+
+
+@functools.cache
+def cmc_curves() -> dict:
+    """{group: CMC curve (POINTS,)} of the shipped CMC excitations over subject01's one right
+    stride (its GRF heel strikes, 0.618 to 1.853 s; resampled as `normalise` does)."""
+    ref = reference_gait()
+    (a, b, _), = strides(ref.force_events, SIDES.index(muscle_timing.CMC_SIDE), ref.force_time)
+    t0, t1 = ref.force_time[a], ref.force_time[b]
+    t, signals = muscle_timing.cmc_signals(muscle_timing.load_table())
+    if not t[0] <= t0 < t1 <= t[-1]:
+        raise MusclegaitError(f"{muscle_timing.CMC}: covers {t[0]:g}-{t[-1]:g} s, not the right "
+                              f"stride {t0:.3f}-{t1:.3f} s")
+    at = t0 + np.linspace(0.0, 1.0, POINTS) * (t1 - t0)
+    return {g: np.interp(at, t, x) for g, x in signals.items()}
+
+
+def run_muscle_timing(run, rollout: int, gait: Gait, settle: float) -> tuple[dict | None, dict | None]:
+    """(compare's "muscles" entry, the curves for its figure) of a logged rollout: None, None for
+    a run without muscles; a "why" where no muscle signal was logged."""
+    names = [str(n) for n in run.geometry().get("muscle_names", ())]
+    if not names:
+        return None, None
+    logged = run.meta["channels"]
+    signal = next((c for c in MUSCLE_SIGNALS if c in logged), None)
+    if signal is None:
+        return {"signal": None, "why": "record the activations or excitations group, e.g. "
+                                       "`--groups q_qd,contact,activations`"}, None
+    tr = run.rollout(rollout, [signal]).trajectory
+    if len(tr["time"]) != len(gait.time) or not np.allclose(tr["time"], gait.time):
+        raise MusclegaitError(f"{run.path}: rollout {rollout}'s {signal} is not on its coordinates' "
+                              "time axis")
+    table = muscle_timing.load_table()
+    curves = muscle_curves(gait.time, dict(zip(names, np.asarray(tr[signal], float).T)), gait.events,
+                           table, settle) or {}
+    cmc = cmc_curves()
+    result = {"signal": signal, **muscle_timing.timing(curves, table, cmc),
+              "unmapped": [n for n in names if n not in curves]}
+    return result, {"ours": curves, "cmc": cmc}

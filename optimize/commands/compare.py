@@ -34,7 +34,7 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     # import cost: NumPy and the simulator (~0.4 s), not for --help
-    from storage import analysis
+    from storage import analysis, muscle_timing
     if args.reference_grf and not args.reference:
         raise MusclegaitError("--reference-grf needs --reference (the trial's coordinates)")
     result = analysis.compare_run(args.run, args.rollout, args.reference, args.reference_grf,
@@ -42,11 +42,11 @@ def run(args) -> int:
                                   convention=args.reference_signs)
     if args.out:
         result["figure"] = str(analysis.plot_comparison(result, args.out))
-    shown = {k: v for k, v in result.items() if k != "curves"}
+    shown = {k: v for k, v in result.items() if k not in ("curves", "muscle_curves")}
     if args.json:
         print(dumps(shown))
     else:
-        print("\n".join(analysis.summary_lines(result)))
+        print("\n".join(analysis.summary_lines(result) + muscle_timing.summary_lines(result)))
         if args.out:
             print(f"wrote {result['figure']}")
     return 0
