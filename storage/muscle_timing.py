@@ -1,20 +1,22 @@
 """When a gait's muscles fire over the gait cycle, against walking people's EMG and OpenSim's CMC.
 
 References (gaits/reference/, sources in its README):
-* `emg_windows.toml`: per muscle group (SOL, GAS, TA, VAS, GLU, HAM, HFL, RF, HAB; HAD without
-  a window) the on-window(s) and peak range of walking people's EMG in % of the gait cycle
-  (0 % = heel strike; Perry & Burnfield 2010, Winter 1991), and the group's gait2392 muscles;
+* `emg_windows.toml`: per muscle group (SOL, GAS, TA, VAS, GLU, HAM, HFL, RF, HAB; HAD and BFSH
+  without a window) the on-window(s) and peak range of walking people's EMG in % of the gait
+  cycle (0 % = heel strike; Perry & Burnfield 2010, Winter 1991), and the group's gait2392
+  muscles;
 * `subject01_walk1_cmc_controls.sto`: OpenSim's CMC excitations of gait2392 for subject01
   walk 1, right leg; a group's CMC curve is the mean of its gait2392 muscles' excitations
   (storage.analysis cuts it at the trial's right heel strikes, 0.618 and 1.853 s).
 
 Our muscles map onto the groups by name (`GROUP_OF`; `group_of`): a side letter and a stem,
-"lSOL" is the left SOL. The stems of wang2012 (Geyer & Herr 2010's names) are the groups
-themselves; muscle-56's one-joint muscles (one pair per joint axis, simkit.muscle.design) map
-onto the group that acts the same way on that joint: hip extensor GLU, hip flexor HFL, hip
-abductor HAB, adductor HAD, knee extensor VAS, knee flexor HAM (a one-joint knee flexor; the
-hamstrings are the knee flexors whose EMG the table gives), plantarflexor SOL (one-joint, as
-the soleus), dorsiflexor TA. Muscles of other joints (trunk, arms, toes) map onto none.
+"lSOL" is the left SOL. The stems of wang2012 (Geyer & Herr 2010's names) and of sets named
+the same way (lHAB, lBFSH, ...) are the groups themselves; muscle-56's one-joint muscles (one
+pair per joint axis, simkit.muscle.design) map onto the group that acts the same way on that
+joint: hip extensor GLU, hip flexor HFL, hip abductor HAB, adductor HAD, knee extensor VAS,
+knee flexor HAM (one-joint, as BFSH, but the hamstrings are the knee flexors the table gives a
+window), plantarflexor SOL (one-joint, as the soleus), dorsiflexor TA. Muscles of other joints
+(trunk, arms, toes) map onto none.
 
 Per muscle, from its mean curve over its own side's strides (0..100 %, as storage.analysis
 cuts and resamples them; activation, compared with EMG as in Song & Geyer 2015, or excitation):
@@ -53,7 +55,7 @@ MISS_DISTANCE = 50.0    # %: a flat curve's distance (half the cycle, as far as 
 # our muscle stems -> the table's groups (see the module)
 GROUP_OF = {
     # wang2012 (Geyer & Herr 2010) and any set named the same way: the stem is the group
-    **{g: g for g in ("SOL", "GAS", "TA", "VAS", "GLU", "HAM", "HFL", "RF", "HAB", "HAD")},
+    **{g: g for g in ("SOL", "GAS", "TA", "VAS", "GLU", "HAM", "HFL", "RF", "HAB", "HAD", "BFSH")},
     # muscle-56: one-joint muscles per joint direction
     "Hip_ext": "GLU", "Hip_flex": "HFL", "Hip_abd": "HAB", "Hip_add": "HAD",
     "Knee_ext": "VAS", "Knee_flex": "HAM", "Ankle_pf": "SOL", "Ankle_df": "TA",

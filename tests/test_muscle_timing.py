@@ -10,7 +10,7 @@ import pytest
 import simkit
 from gaits.errors import MusclegaitError
 from gaits.library import load_biped, load_gait
-from gaits.muscles import load_muscles
+from gaits.muscles import MUSCLE_SETS, load_muscles
 from optimize.actuation import build_model, muscle_set
 from optimize.cli import main
 from optimize.experiment import parse_experiment
@@ -104,7 +104,7 @@ ACTION = {
     "HAM": {"knee_angle": -1, "hip_flexion": +1}, "RF": {"knee_angle": +1, "hip_flexion": -1},
     "VAS": {"knee_angle": +1}, "GAS": {"ankle_angle": +1, "knee_angle": -1},
     "SOL": {"ankle_angle": +1}, "TA": {"ankle_angle": -1},
-    "HAB": {"hip_adduction": +1}, "HAD": {"hip_adduction": -1},
+    "HAB": {"hip_adduction": +1}, "HAD": {"hip_adduction": -1}, "BFSH": {"knee_angle": -1},
 }
 M56_MAPPED = {f"{s}{stem}": (s, g) for s in "lr" for stem, g in (
     ("Hip_ext", "GLU"), ("Hip_flex", "HFL"), ("Hip_abd", "HAB"), ("Hip_add", "HAD"),
@@ -148,7 +148,7 @@ def test_muscle56_maps_its_leg_muscles_and_no_others():
     assert mt.group_of("lumbar") is None                        # "l" + an unknown stem
 
 
-@pytest.mark.parametrize("set_name", ["wang2012", "muscle-56"])
+@pytest.mark.parametrize("set_name", [s for s in ("wang2012", "muscle-56", "h1922") if s in MUSCLE_SETS])
 def test_mapped_muscles_act_as_their_group(set_name):
     """Each mapped muscle lengthens / shortens with the joints it crosses as its group does
     (an extensor lengthens as the joint flexes), and crosses the group's first joint."""
@@ -281,7 +281,7 @@ def term(**settings) -> dict:
 @pytest.fixture(scope="module")
 def reflex_model():
     gait = load_gait(REFLEX)
-    return gait, build_model(gait, muscle_set(gait, None), engine="numpy")
+    return gait, build_model(gait, muscle_set(gait, gait.actuation), engine="numpy")
 
 
 def test_term_equals_compares_measure(reflex_model):
