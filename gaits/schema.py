@@ -64,6 +64,9 @@ class Joint:
     limits: tuple[float, ...] = ()
 
 
+FEET = ("lFoot", "rFoot")            # the foot bodies SimBiController requires (SimBiCon notes §2.2)
+
+
 @dataclass(frozen=True)
 class Biped:
     """An articulated figure. `joints` is in breadth-first order from the root (the order of
@@ -75,6 +78,8 @@ class Biped:
     joints: tuple[Joint, ...]
     # rotor inertia (kg m^2) added to every joint DOF's diagonal; SimBiCon's bipV2 has none
     armature: float = 0.0
+    # the [left, right] foot bodies (their box shapes carry the contact spheres)
+    feet: tuple[str, str] = FEET
 
     def body(self, name: str) -> Body:
         for b in self.bodies:
@@ -112,19 +117,17 @@ def body_order(biped: "Biped") -> tuple[str, ...]:
     return (biped.root,) + tuple(j.child for j in breadth_first(biped.root, biped.joints))
 
 
-FEET = ("lFoot", "rFoot")            # the foot bodies SimBiController requires (SimBiCon notes §2.2)
-
-
 def foot_bodies(biped: "Biped") -> tuple[tuple[str, str], tuple[str, str]]:
-    """[left, right] (foot, toes) body names: SimBiCon's lFoot and rFoot, each with the child of
-    its first joint as its toes (the foot itself when it has none)."""
+    """[left, right] (foot, toes) body names: the biped's `feet` (SimBiCon's lFoot and rFoot
+    unless it names others), each with the child of its first joint as its toes (the foot itself
+    when it has none)."""
     names = {b.name for b in biped.bodies}
-    for foot in FEET:
+    for foot in biped.feet:
         if foot not in names:
-            raise MusclegaitError(f"biped {biped.name!r}: a SimBiCon biped needs the bodies "
-                                  f"{' and '.join(FEET)} (no {foot!r})")
+            raise MusclegaitError(f"biped {biped.name!r}: it needs the foot bodies "
+                                  f"{' and '.join(biped.feet)} (no {foot!r})")
     return tuple((foot, next((j.child for j in biped.joints if j.parent == foot), foot))
-                 for foot in FEET)
+                 for foot in biped.feet)
 
 
 def resolve_joint(name: str, stance: str) -> str:

@@ -37,6 +37,7 @@ COMMANDS = {
     "export": ("export", "export a rollout to CSV or OpenSim .mot/.sto"),
     "compare": ("compare", "a rollout's gait cycles against recorded human walking (OpenSim .mot)"),
     "export-osim": ("export_osim", "write a biped and its muscles as an OpenSim model (.osim)"),
+    "import-osim": ("import_osim", "a biped and its muscles from a scaled OpenSim model (.osim)"),
     "replay": ("replay", "3D replay of a rollout with PyVista"),
     "serve": ("serve", "web result browser: rollouts, plots, 3D replay, live (read-only)"),
     "import-simbicon": ("import_simbicon", "convert SimBiCon .rbs/.sbc/.rs files to our TOML"),
