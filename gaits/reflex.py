@@ -1,8 +1,10 @@
 """A reflex controller's configuration: muscle reflexes after Geyer & Herr 2010 ("A muscle-reflex
 model that encodes principles of legged mechanics produces human walking dynamics and muscle
-activities", IEEE TNSRE 18(3)), driving a muscle set's sagittal leg muscles by excitations, on
-top of a SimBiCon controller that drives everything else (the torque-driven joints and DOFs:
-hip ab/adduction and rotation with SimBiCon's frontal balance feedback, the back, the arms).
+activities", IEEE TNSRE 18(3)), driving a muscle set's sagittal leg muscles by excitations (and,
+on a set with hip abductors and adductors, the frontal plane after Song & Geyer 2015), on top of
+a SimBiCon controller that drives everything else (the torque-driven joints and DOFs: on
+wang2012 hip ab/adduction and rotation with SimBiCon's frontal balance feedback, the back, the
+arms).
 
 The laws (simkit.reflex computes them; S0 a pre-stimulation, F~ = F / Fmax and l~ = l_CE / l_opt
 of the muscle named, delayed by the law's delay; [x]+ = max(x, 0)):
@@ -33,6 +35,32 @@ swing:
     SOL, GAS, VAS = S0
 muscles of the set that no law names (wang2012's RF): S0 in both phases.
 
+The frontal plane and the knee flexor, after Song & Geyer 2015 as its first author wrote the laws
+out in 3D (osim-rl's loco_reflex_song2019.LocoCtrl, modules M2, M3, M6), for a set with HAB, HAD
+and BFSH per leg (h1922; `OPTIONAL_MUSCLES`, each law off where its muscle is missing):
+
+stance:
+    HAB = S0 + [-PD_f]+ load,  HAD = S0 + [PD_f]+ load    (M3: the trunk's frontal balance)
+          PD_f = trunk_f.gain theta_f + trunk_f.rate theta_f', theta_f the trunk's sideways lean
+          toward this leg's side (target 0), delayed by trunk_f.delay
+    BFSH = S0 + BFSH.gain [phi - knee.offset]+              (M2: no knee hyperextension)
+swing:
+    HAB = S0 + [P_f]+,  HAD = S0 + [-P_f]+                  (M6: the swing leg's sideways placement)
+          P_f = place_f.gain (beta_target - beta) - place_f.rate beta',  beta_target =
+          place_f.offset + place_f.cd d_f + place_f.cv v_f: beta the swing thigh's angle from the
+          vertical out to its side (abduction in the world), d_f the COM's offset from the stance
+          foot toward the swing leg's side, v_f its speed that way, all delayed by place_f.delay
+    BFSH = S0
+Song's LocoCtrl gives HAB and HAD their own gains, equal at his initial values (HAB_3 = HAD_3:
+2 / rad, 0.3 s / rad; HAB_6 = HAD_6: 2 / rad): one gain each here, as the sagittal trunk PD's is
+shared by GLU, HAM and HFL. His target is c0_f = 90 deg (the leg vertical in the world's frontal
+plane: place_f.offset 0) plus cv_f = 5 deg per m/s of sideways speed, with no d term (cd 0: the
+paper's alpha_tgt = alpha_0 + C_d d + C_v v has one) and no rate term (place_f.rate 0); his
+blend of the swing laws into the trailing leg's double support (weighted by the other leg's
+load) is left out, as the sagittal laws here leave it out. The hips' ab/adduction is then
+muscle-driven: SimBiCon's torques keep the hips' rotation, the back, the arms and the ankles'
+inversion.
+
 The constants' values are those of the authors' published walking model (Geyer & Herr 2010;
 its control initialisation): delays 20 ms (ankle), 10 ms (knee), 5 ms (hip); the TA offset
 1 - 0.5 w with w = 0.56. Adapted to bipV2: the trunk is the pelvis (the segment the hip muscles
@@ -52,6 +80,9 @@ from gaits.schema import Controller
 
 # The muscles the laws name, as the set names them per side (l/r prefix): wang2012's.
 REFLEX_MUSCLES = ("GLU", "HFL", "HAM", "VAS", "GAS", "SOL", "TA")
+# The muscles of the frontal-plane and knee-flexor laws (Song & Geyer 2015; h1922 has them): a set
+# may lack them, their laws are then off (wang2012 leaves the hips' ab/adduction to SimBiCon).
+OPTIONAL_MUSCLES = ("HAB", "HAD", "BFSH")
 
 # constant -> (default, unit, meaning)
 CONSTANTS = {
@@ -96,13 +127,26 @@ CONSTANTS = {
     "place.cd": (0.0, "rad/m", "target angle per m of COM ahead of the stance foot"),
     "place.cv": (0.0, "rad s/m", "target angle per m/s of forward COM speed"),
     "place.delay": (0.005, "s", "hip delay"),
+    # the frontal plane and the knee flexor (Song & Geyer 2015; the authors' initial values in
+    # osim-rl's loco_reflex_song2019 with params_3D_init.txt)
+    "trunk_f.gain": (2.0, "1/rad", "stance HAB / HAD: trunk sideways lean P gain"),
+    "trunk_f.rate": (0.3, "s/rad", "stance HAB / HAD: trunk sideways lean D gain"),
+    "trunk_f.delay": (0.005, "s", "hip delay"),
+    "place_f.gain": (2.0, "1/rad", "swing HAB / HAD: P gain toward the target sideways thigh angle"),
+    "place_f.rate": (0.0, "s/rad", "swing HAB / HAD: D gain on the thigh's sideways rate"),
+    "place_f.offset": (0.0, "rad", "target thigh angle out to its side at d_f = v_f = 0"),
+    "place_f.cd": (0.0, "rad/m", "target angle per m of COM toward the swing side of the stance foot"),
+    "place_f.cv": (math.radians(5.0), "rad s/m", "target angle per m/s of COM speed toward the swing side"),
+    "place_f.delay": (0.005, "s", "hip delay"),
+    "BFSH.gain": (2.0, "1/rad", "stance BFSH from knee overextension past knee.offset"),
 }
 # The laws' terms, as logged (channel reflex_terms) and computed by simkit.reflex.law_terms: each
 # per side in the phase where it acts (0 in the other); "trunk" is the stance PD x load (> 0
-# drives GLU and HAM, < 0 HFL), "place" the swing placement P (> 0 drives HFL, < 0 GLU); every
-# other term is the magnitude that enters its muscle's law.
+# drives GLU and HAM, < 0 HFL), "place" the swing placement P (> 0 drives HFL, < 0 GLU),
+# "trunk_f" the frontal PD_f x load (> 0 drives HAD, < 0 HAB), "place_f" the sideways placement
+# P_f (> 0 drives HAB, < 0 HAD); every other term is the magnitude that enters its muscle's law.
 TERMS = ("SOL.F", "TA.L", "SOL_TA", "GAS.F", "VAS.F", "knee", "trunk", "swing_init",
-         "HFL.L", "HAM_HFL", "lean", "GLU.F", "HAM.F", "place")
+         "HFL.L", "HAM_HFL", "lean", "GLU.F", "HAM.F", "place", "trunk_f", "place_f", "BFSH.knee")
 # How each muscle's law uses the terms (for plots): (term, how) with how +1 / -1 (added /
 # subtracted), "+" ([term]+ added) or "-" ([-term]+ added); its pre-stimulation completes it.
 MUSCLE_TERMS = {
@@ -113,6 +157,9 @@ MUSCLE_TERMS = {
     "GAS": (("GAS.F", 1),),
     "SOL": (("SOL.F", 1),),
     "TA": (("TA.L", 1), ("SOL_TA", -1)),
+    "HAB": (("trunk_f", "-"), ("place_f", "+")),
+    "HAD": (("trunk_f", "+"), ("place_f", "-")),
+    "BFSH": (("BFSH.knee", 1),),
 }
 MAX_DELAY = 0.1          # s: longer than any neural loop of a walking person; bounds the buffers
 

@@ -5,9 +5,12 @@ muscles the laws name (Geyer & Herr 2010).
 Sensors, sampled at every controller call into a ring buffer per biped (exact to the step):
 per side, each named muscle's F / Fmax and l_CE / l_opt (from the muscle stage of the previous
 step: with an elastic tendon its tendon's force and its fibre's state; the first call, before
-any, reads F = 0 and l_CE = l_opt), the knee's inner angle and
+any, and a muscle the set lacks read F = 0 and l_CE = l_opt), the knee's inner angle and
 rate, the leg's vertical ground force / body weight, the thigh's forward angle and its rate, the
-COM ahead of the other foot; the trunk's forward lean and its rate, the COM's forward speed. A
+COM ahead of the other foot; in the frontal plane, toward the leg's own side (the heading's
+left for the left leg, its right for the right one), the trunk's lean and its rate, the thigh's
+angle out from the vertical and its rate, the COM's offset from the other foot and its speed;
+then the trunk's forward lean and its rate, the COM's forward speed. A
 law reads its signals `delay` s old (round(delay / dt) steps, at least one; muscle signals one
 step fewer, as they are a step old when sampled). Stance / swing per leg: the foot's vertical
 ground force (of the last contact stage) above 20 N, switching at once; the trunk lean at the
@@ -20,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaits.errors import MusclegaitError
-from gaits.reflex import CONSTANTS, MUSCLE_TERMS, REFLEX_MUSCLES, TERMS, ReflexController
+from gaits.reflex import CONSTANTS, MUSCLE_TERMS, OPTIONAL_MUSCLES, REFLEX_MUSCLES, TERMS, ReflexController
 from simkit import batch
 from simkit.control import ControlInputs, advance_control, compile_controllers, compute_torques, init_control
 from simkit.control.spec import MIN_SWING_FOOT_FORCE
@@ -30,26 +33,30 @@ NAMES = list(CONSTANTS)
 C = {n: i for i, n in enumerate(NAMES)}               # constant -> column of `gains`
 TERM = {n: i for i, n in enumerate(TERMS)}            # law term -> column of law_terms' last axis
 SIDES = "lr"
+LAW_MUSCLES = REFLEX_MUSCLES + OPTIONAL_MUSCLES       # every muscle a law names
 # signals per side: F~ and l~ of each named muscle, knee angle, knee rate, load, thigh angle,
-# thigh rate, COM ahead of the other foot; then lean, lean rate, COM speed
-_NM = len(REFLEX_MUSCLES)
-_KNEE, _KNEE_RATE, _LOAD, _THIGH, _THIGH_RATE, _AHEAD = (2 * _NM + i for i in range(6))
-PER_SIDE = 2 * _NM + 6
+# thigh rate, COM ahead of the other foot; toward the side: trunk lean, its rate, thigh angle,
+# its rate, COM offset from the other foot, COM speed; then lean, lean rate, COM speed
+_NM = len(LAW_MUSCLES)
+(_KNEE, _KNEE_RATE, _LOAD, _THIGH, _THIGH_RATE, _AHEAD,
+ _TRUNK_F, _TRUNK_F_RATE, _THIGH_F, _THIGH_F_RATE, _AHEAD_F, _SPEED_F) = (2 * _NM + i for i in range(12))
+PER_SIDE = 2 * _NM + 12
 LEAN, LEAN_RATE, SPEED = 2 * PER_SIDE, 2 * PER_SIDE + 1, 2 * PER_SIDE + 2
 N_SIGNALS = 2 * PER_SIDE + 3
 
 
 def force(m: str) -> int:
-    return REFLEX_MUSCLES.index(m)
+    return LAW_MUSCLES.index(m)
 
 
 def length(m: str) -> int:
-    return _NM + REFLEX_MUSCLES.index(m)
+    return _NM + LAW_MUSCLES.index(m)
 
 
 @dataclass(frozen=True)
 class ReflexSpec:
-    """What the batch shares: SimBiCon's spec, each side's named muscles' indices (2, 7), the
+    """What the batch shares: SimBiCon's spec, each side's named muscles' indices (2, 10:
+    LAW_MUSCLES, -1 for an optional one the set lacks), the
     knees' q / qd indices, the trunk body, the thigh and foot bodies per side, body weight (N),
     the buffer length H (steps)."""
     simbicon: object
@@ -125,7 +132,8 @@ class ReflexFamily:
         knees = [model.joint_index(f"{s}Knee") for s in SIDES]
         slot = [int(np.flatnonzero(model.scalar_joint == j)[0]) for j in knees]
         rspec = ReflexSpec(
-            simbicon=spec, muscles=np.array([[names.index(f"{s}{m}") for m in REFLEX_MUSCLES] for s in SIDES]),
+            simbicon=spec, muscles=np.array([[names.index(f"{s}{m}") if f"{s}{m}" in names else -1
+                                              for m in LAW_MUSCLES] for s in SIDES]),
             knee_q=model.scalar_q[slot], knee_v=model.scalar_v[slot], trunk=model.body_index("pelvis"),
             thighs=np.array([model.body_index(f"{s}Upperleg") for s in SIDES]),
             feet=np.array([model.body_index(f"{s}Foot") for s in SIDES]),
@@ -168,13 +176,14 @@ def signals(spec: ReflexSpec, params, data) -> np.ndarray:
     out = np.zeros((data.B, N_SIGNALS))
     mo = data.muscle_out
     forward = heading_forward(data.kin, spec.trunk)                      # one heading per step
+    left = np.stack([forward[:, 2], np.zeros(data.B), -forward[:, 0]], -1)   # y x forward
     for s in range(2):
         o, idx = s * PER_SIDE, spec.muscles[s]
-        if mo is None:
-            out[:, o + _NM:o + 2 * _NM] = 1.0
-        else:
-            out[:, o:o + _NM] = mo.force[:, idx] / params.muscle.fmax[:, idx]
-            out[:, o + _NM:o + 2 * _NM] = mo.fibre_length_norm[:, idx]
+        have = np.flatnonzero(idx >= 0)
+        out[:, o + _NM:o + 2 * _NM] = 1.0
+        if mo is not None:
+            out[:, o + have] = mo.force[:, idx[have]] / params.muscle.fmax[:, idx[have]]
+            out[:, o + _NM + have] = mo.fibre_length_norm[:, idx[have]]
         out[:, o + _KNEE] = np.pi - data.q[:, spec.knee_q[s]]          # inner angle: pi straight
         out[:, o + _KNEE_RATE] = -data.qd[:, spec.knee_v[s]]
         out[:, o + _LOAD] = data.foot_force[:, s, 1] / spec.weight
@@ -182,6 +191,12 @@ def signals(spec: ReflexSpec, params, data) -> np.ndarray:
         out[:, o + _THIGH], out[:, o + _THIGH_RATE] = -lean, -rate
         ahead = data.com - data.kin.pos[:, spec.feet[1 - s]]
         out[:, o + _AHEAD] = (ahead * forward).sum(-1)
+        side = left if s == 0 else -left                                 # out to this leg's side
+        out[:, o + _TRUNK_F], out[:, o + _TRUNK_F_RATE] = lean_of(data.kin, spec.trunk, side)
+        lean, rate = lean_of(data.kin, spec.thighs[s], side)
+        out[:, o + _THIGH_F], out[:, o + _THIGH_F_RATE] = -lean, -rate
+        out[:, o + _AHEAD_F] = (ahead * side).sum(-1)
+        out[:, o + _SPEED_F] = (data.com_vel * side).sum(-1)
     out[:, LEAN], out[:, LEAN_RATE] = lean_of(data.kin, spec.trunk, forward)
     out[:, SPEED] = (data.com_vel * forward).sum(-1)
     return out
@@ -255,6 +270,12 @@ def law_terms(spec: ReflexSpec, values: ReflexValues, state: ReflexState) -> np.
         target = (k("place.offset") + k("place.cd") * sig(o + _AHEAD, "place")
                   + k("place.cv") * sig(SPEED, "place"))
         place = k("place.gain") * (target - sig(o + _THIGH, "place")) - k("place.rate") * sig(o + _THIGH_RATE, "place")
+        pd_f = (k("trunk_f.gain") * sig(o + _TRUNK_F, "trunk_f")
+                + k("trunk_f.rate") * sig(o + _TRUNK_F_RATE, "trunk_f"))
+        target_f = (k("place_f.offset") + k("place_f.cd") * sig(o + _AHEAD_F, "place_f")
+                    + k("place_f.cv") * sig(o + _SPEED_F, "place_f"))
+        place_f = (k("place_f.gain") * (target_f - sig(o + _THIGH_F, "place_f"))
+                   - k("place_f.rate") * sig(o + _THIGH_F_RATE, "place_f"))
         in_stance = {
             "SOL.F": k("SOL.gain") * F("SOL", "SOL"),
             "SOL_TA": k("SOL_TA.gain") * F("SOL", "SOL_TA"),
@@ -263,6 +284,8 @@ def law_terms(spec: ReflexSpec, values: ReflexValues, state: ReflexState) -> np.
             "knee": k("knee.gain") * pos(phi - k("knee.offset")) * straightening,
             "trunk": pd * load,                       # load >= 0: [pd]+ load = [pd load]+
             "swing_init": k("swing_init.gain") * trailing,
+            "trunk_f": pd_f * sig(o + _LOAD, "trunk_f"),
+            "BFSH.knee": k("BFSH.gain") * pos(phi - k("knee.offset")),
         }
         in_swing = {
             "HFL.L": k("HFL.gain") * pos(L("HFL", "HFL") - k("HFL.offset")),
@@ -271,6 +294,7 @@ def law_terms(spec: ReflexSpec, values: ReflexValues, state: ReflexState) -> np.
             "GLU.F": k("GLU.gain") * F("GLU", "GLU"),
             "HAM.F": k("HAM.gain") * F("HAM", "HAM"),
             "place": place,
+            "place_f": place_f,
         }
         out[:, s, TERM["TA.L"]] = k("TA.gain") * pos(L("TA", "TA") - k("TA.offset"))
         for name, v in in_stance.items():
@@ -291,7 +315,9 @@ def excitations(spec: ReflexSpec, values: ReflexValues, state: ReflexState, nm: 
     u = np.repeat(s0[:, None], nm, axis=1)
     for s in range(2):
         stance = state.contact[:, s]
-        for j, m in enumerate(REFLEX_MUSCLES):
+        for j, m in enumerate(LAW_MUSCLES):
+            if spec.muscles[s][j] < 0:
+                continue
             x = np.where(stance, stance_s0[m], s0) if m in stance_s0 else s0
             for term, how in MUSCLE_TERMS[m]:
                 t = terms[:, s, TERM[term]]

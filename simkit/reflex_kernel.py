@@ -26,11 +26,12 @@ from simkit.compiled.stages import register_controller
 from simkit.control import kernel as simbicon
 from simkit.control.spec import MIN_SWING_FOOT_FORCE
 from simkit.muscle.kernel import O_FORCE, O_LNORM
-from simkit.reflex import (C, LEAN, LEAN_RATE, N_SIGNALS, PER_SIDE, SPEED, _AHEAD, _KNEE, _KNEE_RATE, _LOAD, _NM,
-                           _THIGH, _THIGH_RATE, ReflexState)
+from simkit.reflex import (C, LEAN, LEAN_RATE, N_SIGNALS, PER_SIDE, SPEED, _AHEAD, _AHEAD_F, _KNEE, _KNEE_RATE,
+                           _LOAD, _NM, _SPEED_F, _THIGH, _THIGH_F, _THIGH_F_RATE, _THIGH_RATE, _TRUNK_F,
+                           _TRUNK_F_RATE, ReflexState)
 
 ReflexTables = namedtuple("ReflexTables", [
-    "muscles",         # (2, 7) int64 the named muscles per side (REFLEX_MUSCLES order)
+    "muscles",         # (2, 10) int64 the named muscles per side (LAW_MUSCLES order; -1: absent)
     "knee_q", "knee_v",  # (2,) int64 the knees' q / qd index
     "trunk",           # int the trunk body
     "thighs", "feet",  # (2,) int64 the thigh and foot bodies per side
@@ -60,8 +61,11 @@ HH_G, HH_O, HH_D = C["HAM_HFL.gain"], C["HAM_HFL.offset"], C["HAM_HFL.delay"]
 LEAN_G = C["lean.gain"]
 GLU_G, GLU_D, HAM_G, HAM_D = C["GLU.gain"], C["GLU.delay"], C["HAM.gain"], C["HAM.delay"]
 PL_G, PL_R, PL_O, PL_CD, PL_CV, PL_D = (C[f"place.{n}"] for n in ("gain", "rate", "offset", "cd", "cv", "delay"))
-# muscles in REFLEX_MUSCLES order
-GLU, HFL, HAM, VAS, GAS, SOL, TA = 0, 1, 2, 3, 4, 5, 6
+TF_G, TF_R, TF_D = C["trunk_f.gain"], C["trunk_f.rate"], C["trunk_f.delay"]
+PF_G, PF_R, PF_O, PF_CD, PF_CV, PF_D = (C[f"place_f.{n}"] for n in ("gain", "rate", "offset", "cd", "cv", "delay"))
+BFSH_G = C["BFSH.gain"]
+# muscles in LAW_MUSCLES order
+GLU, HFL, HAM, VAS, GAS, SOL, TA, HAB, HAD, BFSH = range(10)
 
 
 def reflex_tables(spec) -> ReflexTables:
@@ -98,7 +102,7 @@ def _sample(RT, RS, b, row, K, q, qd, foot_force, mout, fmax, started):
         o = s * PER_SIDE
         for j in range(_NM):
             m = RT.muscles[s, j]
-            if started:
+            if started and m >= 0:
                 h[b, row, o + j] = mout[O_FORCE, m] / fmax[m]
                 h[b, row, o + _NM + j] = mout[O_LNORM, m]
             else:
@@ -116,7 +120,17 @@ def _sample(RT, RS, b, row, K, q, qd, foot_force, mout, fmax, started):
         h[b, row, o + _THIGH] = -lean
         h[b, row, o + _THIGH_RATE] = -rate
         f = RT.feet[1 - s]
-        h[b, row, o + _AHEAD] = (K.com[0] - K.pos[f, 0]) * fx + (K.com[2] - K.pos[f, 2]) * fz
+        dx, dz = K.com[0] - K.pos[f, 0], K.com[2] - K.pos[f, 2]
+        h[b, row, o + _AHEAD] = dx * fx + dz * fz
+        sx, sz = (fz, -fx) if s == 0 else (-fz, fx)          # out to this leg's side (y x forward: left)
+        lean, rate = _lean(K, t, sx, sz)
+        h[b, row, o + _TRUNK_F] = lean
+        h[b, row, o + _TRUNK_F_RATE] = rate
+        lean, rate = _lean(K, RT.thighs[s], sx, sz)
+        h[b, row, o + _THIGH_F] = -lean
+        h[b, row, o + _THIGH_F_RATE] = -rate
+        h[b, row, o + _AHEAD_F] = dx * sx + dz * sz
+        h[b, row, o + _SPEED_F] = K.com_vel[0] * sx + K.com_vel[2] * sz
     lean, rate = _lean(K, t, fx, fz)
     h[b, row, LEAN] = lean
     h[b, row, LEAN_RATE] = rate
@@ -192,6 +206,15 @@ def reflex_step(RT, RB, RS, b, K, q, qd, foot_force, mout, fmax, t, u):
             u[mu[GLU]] = g[P_TRUNK] + _pos(pd) * load - g[SI_G] * trailing
             u[mu[HAM]] = g[P_TRUNK] + _pos(pd) * load
             u[mu[HFL]] = g[P_TRUNK] + _pos(-pd) * load + g[SI_G] * trailing
+            pd_f = (g[TF_G] * _read(RS, b, H, head, st[TF_D], o + _TRUNK_F, False)
+                    + g[TF_R] * _read(RS, b, H, head, st[TF_D], o + _TRUNK_F_RATE, False))
+            trunk_f = pd_f * _read(RS, b, H, head, st[TF_D], o + _LOAD, False)
+            if mu[HAB] >= 0:
+                u[mu[HAB]] = s0 + _pos(-trunk_f)
+            if mu[HAD] >= 0:
+                u[mu[HAD]] = s0 + _pos(trunk_f)
+            if mu[BFSH] >= 0:
+                u[mu[BFSH]] = s0 + g[BFSH_G] * _pos(phi - g[KN_O])
         else:
             target = (g[PL_O] + g[PL_CD] * _read(RS, b, H, head, st[PL_D], o + _AHEAD, False)
                       + g[PL_CV] * _read(RS, b, H, head, st[PL_D], SPEED, False))
@@ -206,6 +229,16 @@ def reflex_step(RT, RB, RS, b, K, q, qd, foot_force, mout, fmax, t, u):
             u[mu[SOL]] = s0
             u[mu[GAS]] = s0
             u[mu[VAS]] = s0
+            target_f = (g[PF_O] + g[PF_CD] * _read(RS, b, H, head, st[PF_D], o + _AHEAD_F, False)
+                        + g[PF_CV] * _read(RS, b, H, head, st[PF_D], o + _SPEED_F, False))
+            place_f = (g[PF_G] * (target_f - _read(RS, b, H, head, st[PF_D], o + _THIGH_F, False))
+                       - g[PF_R] * _read(RS, b, H, head, st[PF_D], o + _THIGH_F_RATE, False))
+            if mu[HAB] >= 0:
+                u[mu[HAB]] = s0 + _pos(place_f)
+            if mu[HAD] >= 0:
+                u[mu[HAD]] = s0 + _pos(-place_f)
+            if mu[BFSH] >= 0:
+                u[mu[BFSH]] = s0
     for m in range(u.shape[0]):
         u[m] = min(max(u[m], 0.0), 1.0)
 

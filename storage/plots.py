@@ -162,7 +162,8 @@ def reflexes_figure(run: Run, rollout: int, names=None) -> Figure:
     t, terms = rec.trajectory["time"], rec.trajectory["reflex_terms"]
     muscles = list(run.geometry()["muscle_names"])
     panels = []
-    for m, name in _select([f"{s}{m}" for s in "lr" for m in MUSCLE_TERMS], names, "reflex muscle"):
+    laws = [f"{s}{m}" for s in "lr" for m in MUSCLE_TERMS if f"{s}{m}" in muscles]   # the set's (h1922: 22)
+    for m, name in _select(laws, names, "reflex muscle"):
         side, law = "lr".index(name[0]), name[1:]
         lines = []
         if "excitation" in rec.trajectory and name in muscles:

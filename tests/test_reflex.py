@@ -1,7 +1,8 @@
 """The reflex controller (gaits.reflex, simkit.reflex): each law against Geyer & Herr 2010's
-formula written out by hand on a synthetic sensor history; delays exact to the step; stance and
-swing switched by the foot's contact; a batch with different gains equals its single runs bit
-for bit; the `reflex.*` parameter group reads and writes the constants."""
+formula (and Song & Geyer 2015's frontal-plane and BFSH laws, on h1922) written out by hand on a
+synthetic sensor history; the frontal sensors against the pose that makes them; delays exact to
+the step; stance and swing switched by the foot's contact; a batch with different gains equals
+its single runs bit for bit; the `reflex.*` parameter group reads and writes the constants."""
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ import simkit
 from gaits.errors import MusclegaitError
 from gaits.library import load_gait
 from gaits.muscles import load_muscles
-from gaits.reflex import CONSTANTS, REFLEX_MUSCLES, ReflexController
+from gaits.reflex import CONSTANTS, OPTIONAL_MUSCLES, REFLEX_MUSCLES, ReflexController
 from simkit import reflex as R
 
 rng = np.random.default_rng(7)
@@ -21,6 +22,13 @@ def wang():
     gait = load_gait("fWalk")
     mset = load_muscles("wang2012", gait.biped)
     model = simkit.build(gait, muscles=mset, engine="numpy")
+    return gait, model
+
+
+@pytest.fixture(scope="module")
+def h1922():
+    gait = load_gait("fWalk")
+    model = simkit.build(gait, muscles=load_muscles("h1922", gait.biped), engine="numpy")
     return gait, model
 
 
@@ -37,6 +45,9 @@ def synthetic(spec, values, contact, since, takeoff):
         hist[..., o + R._THIGH] = rng.uniform(-0.5, 0.5, (spec.history, B))
         hist[..., o + R._THIGH_RATE] = rng.uniform(-3, 3, (spec.history, B))
         hist[..., o + R._AHEAD] = rng.uniform(-0.3, 0.3, (spec.history, B))
+        for col, half in ((R._TRUNK_F, 0.3), (R._TRUNK_F_RATE, 1.0), (R._THIGH_F, 0.3),
+                          (R._THIGH_F_RATE, 2.0), (R._AHEAD_F, 0.2), (R._SPEED_F, 0.5)):
+            hist[..., o + col] = rng.uniform(-half, half, (spec.history, B))
     head = 5
     cs = R.ReflexState(None, hist, head, np.array(contact), np.array(since), np.array(takeoff), 1.0, True)
     return cs
@@ -53,8 +64,8 @@ def by_hand(values, state, b, side, muscle):
         return state.history[(state.head - age) % H, b, column]
 
     o = side * R.PER_SIDE
-    F = lambda m, law: at(o + REFLEX_MUSCLES.index(m), law, True)
-    L = lambda m, law: at(o + len(REFLEX_MUSCLES) + REFLEX_MUSCLES.index(m), law, True)
+    F = lambda m, law: at(o + R.force(m), law, True)
+    L = lambda m, law: at(o + R.length(m), law, True)
     pos = lambda x: max(x, 0.0)
     s0 = g["prestim.base"]
     lean = at(R.LEAN, "trunk", False)
@@ -69,6 +80,15 @@ def by_hand(values, state, b, side, muscle):
         + g["place.cv"] * at(R.SPEED, "place", False)
     place = g["place.gain"] * (target - at(o + R._THIGH, "place", False)) \
         - g["place.rate"] * at(o + R._THIGH_RATE, "place", False)
+    # Song & Geyer 2015's frontal laws: the trunk's sideways lean toward this leg's side x load
+    # in stance, the thigh's sideways angle toward its target in swing
+    pd_f = g["trunk_f.gain"] * at(o + R._TRUNK_F, "trunk_f", False) \
+        + g["trunk_f.rate"] * at(o + R._TRUNK_F_RATE, "trunk_f", False)
+    load_f = at(o + R._LOAD, "trunk_f", False)
+    target_f = g["place_f.offset"] + g["place_f.cd"] * at(o + R._AHEAD_F, "place_f", False) \
+        + g["place_f.cv"] * at(o + R._SPEED_F, "place_f", False)
+    place_f = g["place_f.gain"] * (target_f - at(o + R._THIGH_F, "place_f", False)) \
+        - g["place_f.rate"] * at(o + R._THIGH_F_RATE, "place_f", False)
     if stance:
         u = {"SOL": s0 + g["SOL.gain"] * F("SOL", "SOL"),
              "TA": ta - g["SOL_TA.gain"] * F("SOL", "SOL_TA"),
@@ -77,26 +97,36 @@ def by_hand(values, state, b, side, muscle):
                     - (g["knee.gain"] * pos(phi - g["knee.offset"]) if rate > 0 else 0.0),
              "GLU": g["prestim.trunk"] + pos(pd) * load - (g["swing_init.gain"] if trailing else 0.0),
              "HAM": g["prestim.trunk"] + pos(pd) * load,
-             "HFL": g["prestim.trunk"] + pos(-pd) * load + (g["swing_init.gain"] if trailing else 0.0)}[muscle]
+             "HFL": g["prestim.trunk"] + pos(-pd) * load + (g["swing_init.gain"] if trailing else 0.0),
+             "HAB": s0 + pos(-pd_f) * load_f,
+             "HAD": s0 + pos(pd_f) * load_f,
+             "BFSH": s0 + g["BFSH.gain"] * pos(phi - g["knee.offset"])}[muscle]
     else:
         u = {"HFL": s0 + g["HFL.gain"] * pos(L("HFL", "HFL") - g["HFL.offset"])
                     - g["HAM_HFL.gain"] * pos(L("HAM", "HAM_HFL") - g["HAM_HFL.offset"])
                     + g["lean.gain"] * (state.takeoff_lean[b, side] - g["trunk.offset"]) + pos(place),
              "GLU": s0 + g["GLU.gain"] * F("GLU", "GLU") + pos(-place),
              "HAM": s0 + g["HAM.gain"] * F("HAM", "HAM"),
-             "TA": ta}.get(muscle, s0)
+             "TA": ta,
+             "HAB": s0 + pos(place_f),
+             "HAD": s0 + pos(-place_f)}.get(muscle, s0)
     return min(max(u, 0.0), 1.0)
 
 
-def test_every_law_equals_its_formula(wang):
-    gait, model = wang
+@pytest.mark.parametrize("mset", ["wang", "h1922"])
+def test_every_law_equals_its_formula(mset, request):
+    gait, model = request.getfixturevalue(mset)
     cons = [ReflexController(gait.controller),
             ReflexController(gait.controller).with_values({"SOL.gain": 0.7, "trunk.delay": 0.012,
                                                            "TA.offset": 0.9, "knee.offset": 2.9,
                                                            "HFL.delay": 0.0005, "prestim.VAS": 0.2,
                                                            "place.gain": 2.0, "place.rate": 0.3,
                                                            "place.cd": 0.5, "place.cv": -0.4,
-                                                           "place.delay": 0.008})]
+                                                           "place.delay": 0.008, "trunk_f.gain": 3.0,
+                                                           "trunk_f.rate": 0.5, "trunk_f.delay": 0.011,
+                                                           "place_f.rate": 0.2, "place_f.offset": 0.05,
+                                                           "place_f.cd": 0.6, "place_f.cv": 0.3,
+                                                           "place_f.delay": 0.007, "BFSH.gain": 3.0})]
     family = simkit.controllers.REFLEX
     spec, values = family.compile(model, cons * 2)
     # biped 0/1: left stance, right swing; 2: double support, left trailing; 3: both in swing
@@ -104,16 +134,60 @@ def test_every_law_equals_its_formula(wang):
                       [[0.2, 0.0], [0.3, 0.0], [0.1, 0.6], [0.0, 0.0]], rng.uniform(-0.2, 0.2, (4, 2)))
     u = R.excitations(spec, values, state, model.muscles.nm)
     names = list(model.muscles.names)
+    laws = REFLEX_MUSCLES + (OPTIONAL_MUSCLES if mset == "h1922" else ())
+    assert all(f"l{m}" in names for m in laws) and ("lHAB" in names) == (mset == "h1922")
     checked = 0
     for b in range(4):
         for side in range(2):
-            for m in REFLEX_MUSCLES:
+            for m in laws:
                 j = names.index("lr"[side] + m)
                 assert u[b, j] == pytest.approx(by_hand(values, state, b, side, m), abs=1e-13), (b, side, m)
                 checked += 1
     rf = [names.index("lRF"), names.index("rRF")]           # no law names RF: pre-stimulation
     assert (u[:, rf] == values.gains[:, [list(CONSTANTS).index("prestim.base")]]).all()
-    assert checked == 56
+    assert checked == 8 * len(laws)
+
+
+def test_frontal_sensors_read_the_pose_that_makes_them(h1922):
+    """Toward each leg's own side (bipV2's left is +x at heading 0): the pelvis rolled by theta
+    about the forward axis leans theta toward the right, a left hip abducted by a adds a to the
+    left thigh's sideways angle, a sideways COM speed reads + on its side and - on the other."""
+    from simkit import spatial
+    gait, model = h1922
+    params = simkit.make_params(model, [ReflexController(gait.controller)])
+    theta, a, v = 0.1, 0.2, 0.3
+    q, qd = model.q_ref[None].copy(), np.zeros((1, model.nv))
+    q[0, 3:7] = spatial.axis_angle_quat(np.array([0.0, 0.0, 1.0]), theta)   # up tilts to -x
+    q[0, model.q_index[model.joint_index("lHip")]] = spatial.axis_angle_quat(np.array([0.0, 0.0, 1.0]), a)
+    qd[0, 0] = v                                                          # the root moves to +x
+    data = simkit.pipeline.forward(model, params, simkit.pipeline.init(model, params, q, qd))
+    sig = R.signals(params.control_spec, params, data)[0]
+    left, right = 0, R.PER_SIDE
+    assert sig[left + R._TRUNK_F] == pytest.approx(-theta) and sig[right + R._TRUNK_F] == pytest.approx(theta)
+    assert sig[left + R._THIGH_F] == pytest.approx(theta + a) and sig[right + R._THIGH_F] == pytest.approx(-theta)
+    assert sig[left + R._SPEED_F] == pytest.approx(v) and sig[right + R._SPEED_F] == pytest.approx(-v)
+    feet = [model.body_index(f"{s}Foot") for s in "lr"]
+    apart = data.kin.pos[0, feet[0], 0] - data.kin.pos[0, feet[1], 0]    # the left foot's lead in x
+    assert sig[left + R._AHEAD_F] + sig[right + R._AHEAD_F] == pytest.approx(apart)   # (c - r) + (l - c)
+
+
+def test_the_frontal_laws_right_a_leaning_trunk(h1922):
+    """In stance, a trunk leaning away from the leg excites its HAB (whose arm abducts the hip,
+    lifting the pelvis' far side), one leaning toward it its HAD; in swing, a thigh short of its
+    target angle out to the side excites HAB."""
+    gait, model = h1922
+    spec, values = simkit.controllers.REFLEX.compile(model, [ReflexController(gait.controller)])
+    names = list(model.muscles.names)
+    for lean, fires, quiet in ((-0.1, "lHAB", "lHAD"), (0.1, "lHAD", "lHAB")):
+        state = synthetic(spec, values, [[1, 0]], [[0.0, 0.0]], [[0.0, 0.0]])
+        state.history[..., R._TRUNK_F] = lean
+        state.history[..., R._TRUNK_F_RATE] = 0.0
+        u = R.excitations(spec, values, state, model.muscles.nm)[0]
+        assert u[names.index(fires)] > 0.05 and u[names.index(quiet)] == pytest.approx(0.01)
+    state = synthetic(spec, values, [[0, 1]], [[0.0, 0.0]], [[0.0, 0.0]])
+    state.history[..., [R._THIGH_F, R._THIGH_F_RATE, R._AHEAD_F, R._SPEED_F]] = [-0.2, 0.0, 0.0, 0.0]
+    u = R.excitations(spec, values, state, model.muscles.nm)[0]
+    assert u[names.index("lHAB")] == pytest.approx(0.01 + 2.0 * 0.2) and u[names.index("lHAD")] == pytest.approx(0.01)
 
 
 def test_delays_are_exact_to_the_step(wang):
@@ -203,19 +277,26 @@ def test_bad_constants_and_muscle_sets_are_one_line(wang):
         simkit.rollout(m56, [ReflexController(gait.controller)], 0.01)
 
 
-def test_both_engines_run_it_and_agree(wang):
+@pytest.mark.parametrize("mset", ["wang", "h1922"])
+def test_both_engines_run_it_and_agree(mset, request):
     """The compiled engine's reflexes (simkit/reflex_kernel.py) against the NumPy ones over
-    0.6 s of two bipeds with different constants: excitations to 1e-9, poses to 1e-9 m."""
-    gait, model = wang
-    compiled = simkit.build(gait, muscles=load_muscles("wang2012", gait.biped), engine="compiled")
+    0.6 s of two bipeds with different constants: excitations to 1e-9, poses to 1e-9 m; on
+    h1922 with the frontal and BFSH laws, over 0.45 s (the authors' constants collapse there by
+    0.55 s, where the engines' last-bit differences grow past 1e-9: chaos, not the laws)."""
+    gait, model = request.getfixturevalue(mset)
+    compiled = simkit.build(gait, muscles=load_muscles({"wang": "wang2012"}.get(mset, mset), gait.biped),
+                            engine="compiled")
     cons = [ReflexController(gait.controller),
             ReflexController(gait.controller).with_values({"SOL.gain": 1.5, "VAS.delay": 0.015,
                                                            "HFL.offset": 0.5, "place.gain": 1.5,
                                                            "place.rate": 0.2, "place.cd": 0.4,
-                                                           "place.cv": 0.2})]
+                                                           "place.cv": 0.2, "trunk_f.gain": 4.0,
+                                                           "trunk_f.delay": 0.01, "place_f.rate": 0.3,
+                                                           "place_f.cd": 0.5, "BFSH.gain": 3.0})]
     rec = simkit.Record(("body_poses", "excitations", "controller"), 200.0)
-    ours = simkit.rollout(model, cons, 0.6, record=rec)
-    theirs = simkit.rollout(compiled, cons, 0.6, record=rec)
+    seconds = 0.6 if mset == "wang" else 0.45
+    ours = simkit.rollout(model, cons, seconds, record=rec)
+    theirs = simkit.rollout(compiled, cons, seconds, record=rec)
     for a, b in zip(ours, theirs):
         assert a.failure == b.failure == ""
         np.testing.assert_allclose(b.trajectory["excitation"], a.trajectory["excitation"], rtol=0, atol=1e-9)
@@ -256,23 +337,27 @@ def compose(terms, stance, g):
     if stance:
         u = {"SOL": s0 + T["SOL.F"], "TA": s0 + T["TA.L"] - T["SOL_TA"], "GAS": s0 + T["GAS.F"],
              "VAS": sv + T["VAS.F"] - T["knee"], "GLU": st + pos(T["trunk"]) - T["swing_init"],
-             "HAM": st + pos(T["trunk"]), "HFL": st + pos(-T["trunk"]) + T["swing_init"]}
+             "HAM": st + pos(T["trunk"]), "HFL": st + pos(-T["trunk"]) + T["swing_init"],
+             "HAB": s0 + pos(-T["trunk_f"]), "HAD": s0 + pos(T["trunk_f"]), "BFSH": s0 + T["BFSH.knee"]}
     else:
         u = {"HFL": s0 + T["HFL.L"] - T["HAM_HFL"] + T["lean"] + pos(T["place"]),
              "GLU": s0 + T["GLU.F"] + pos(-T["place"]), "HAM": s0 + T["HAM.F"], "TA": s0 + T["TA.L"],
-             "SOL": s0, "GAS": s0, "VAS": s0}
+             "SOL": s0, "GAS": s0, "VAS": s0, "HAB": s0 + pos(T["place_f"]), "HAD": s0 + pos(-T["place_f"]),
+             "BFSH": s0}
     return {m: min(max(v, 0.0), 1.0) for m, v in u.items()}
 
 
-@pytest.mark.parametrize("engine", ["numpy", "compiled"])
-def test_logged_terms_compose_the_logged_excitations(wang, engine):
+@pytest.mark.parametrize("engine, mset", [("numpy", "wang2012"), ("compiled", "wang2012"),
+                                          ("numpy", "h1922-elastic"), ("compiled", "h1922")])
+def test_logged_terms_compose_the_logged_excitations(engine, mset):
     """The reflex_terms channel (the laws' terms, computed from the engine's sensor buffer)
     rebuilds every named muscle's logged excitation, on the compiled engine whose kernel computes
-    the excitations on its own; the placement term is non-zero in swing."""
+    the excitations on its own (the elastic set on NumPy: the compiled engine has no elastic
+    tendon yet); the placement terms are non-zero in swing."""
     from pathlib import Path
     gait = load_gait(Path(__file__).parents[1] / "experiments" / "reflex" / "start.toml")  # places
     con = gait.controller
-    model = simkit.build(gait, muscles=load_muscles("wang2012", gait.biped), engine=engine)
+    model = simkit.build(gait, muscles=load_muscles(mset, gait.biped), engine=engine)
     rec = simkit.Record(("excitations", "reflex_terms", "contact"), 2000.0)        # every step
     r, = simkit.rollout(model, [con], 1.0, record=rec)
     terms, u = r.trajectory["reflex_terms"], r.trajectory["excitation"]
@@ -283,10 +368,12 @@ def test_logged_terms_compose_the_logged_excitations(wang, engine):
         for s in range(2):
             want = compose(terms[i, s], in_stance[i, s], g)
             for m, v in want.items():
-                assert u[i, names.index("lr"[s] + m)] == pytest.approx(v, abs=2e-6), (i, s, m)
+                if "lr"[s] + m in names:
+                    assert u[i, names.index("lr"[s] + m)] == pytest.approx(v, abs=2e-6), (i, s, m)
     assert in_stance.any(axis=0).all() and (~in_stance).any(axis=0).all()   # both phases, both legs
-    place = terms[:, :, R.TERMS.index("place")]
-    assert np.abs(place[~in_stance]).max() > 0.05 and not place[in_stance].any()
+    for term in ("place", "place_f"):
+        place = terms[:, :, R.TERMS.index(term)]
+        assert np.abs(place[~in_stance]).max() > 0.05 and not place[in_stance].any(), term
 
 
 def test_plot_reflexes_draws_each_muscles_terms(tmp_path):
