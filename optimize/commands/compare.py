@@ -2,7 +2,9 @@
 [--json] [--out FIG.png]`: one rollout's gait cycles against recorded human walking (default: the
 shipped OpenSim example trial subject01, `gaits/reference/`; `storage.analysis`), per side: hip
 flexion, adduction, rotation, knee, ankle, subtalar, pelvis tilt and list, lumbar extension
-(`storage.analysis.COMPARED`; what either record lacks is listed as not compared)."""
+(`storage.analysis.COMPARED`; what either record lacks is listed as not compared); with
+muscle activations or excitations logged, each leg muscle's timing against walking people's EMG
+windows and gait2392's CMC excitations (`storage.muscle_timing`)."""
 from __future__ import annotations
 
 from gaits.errors import MusclegaitError
