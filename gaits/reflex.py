@@ -200,36 +200,30 @@ def check_constant(name: str, value, where: str) -> None:
         raise MusclegaitError(f"{where}.{name}: a pre-stimulation must be in [0, 1] (got {value!r})")
 
 
-def reflex_controller(base: Controller, table: dict, where: str = "controller.reflex") -> ReflexController:
-    """A ReflexController from a gait file's `[controller.reflex]` table of constants."""
-    return ReflexController(base).with_values(dict(table), where)
-
-
-def split_controller(data: dict, where: str = "controller") -> tuple[dict, dict | None]:
-    """A gait file's `[controller]` table without `kind` and `[controller.reflex]`, and the
-    reflex constants (None for a SimBiCon controller: kind absent or "simbicon")."""
-    data = dict(data)
-    kind = data.pop("kind", "simbicon")
-    table = data.pop("reflex", None)
-    if kind not in ("simbicon", "reflex"):
-        raise MusclegaitError(f"{where}.kind: must be simbicon or reflex (got {kind!r})")
-    if kind == "simbicon":
-        if table is not None:
-            raise MusclegaitError(f"{where}.reflex: constants of a reflex controller; set {where}.kind = \"reflex\"")
-        return data, None
-    if table is not None and not isinstance(table, dict):
-        raise MusclegaitError(f"{where}.reflex: must be a table of constants (got {table!r})")
+def read_table(table: dict, tables) -> ReflexController:
+    """A ReflexController from a gait file's `[controller]` table of kind "reflex" (its kind,
+    registered in gaits.toml_io): SimBiCon's keys, read by `tables`, and `[controller.reflex]`,
+    the constants that differ from the defaults (`"SOL.gain" = 1.3` or `SOL = { gain = 1.3 }`)."""
+    table = dict(table)
+    constants = table.pop("reflex", {})
+    if not isinstance(constants, dict):
+        raise MusclegaitError(f"controller.reflex: must be a table of constants (got {constants!r})")
     flat = {}                                 # SOL.gain = 1.2 parses as {"SOL": {"gain": 1.2}}
-    for law, v in (table or {}).items():
+    for law, v in constants.items():
         if isinstance(v, dict):
             flat.update({f"{law}.{k}": x for k, x in v.items()})
         else:
             flat[law] = v
-    return data, flat
+    return ReflexController(tables.read(Controller, table)).with_values(flat, "controller.reflex")
 
 
-def controller_table(con: ReflexController) -> dict:
-    """What a gait file's `[controller]` gets beside the SimBiCon keys: kind and the constants
-    that differ from the defaults."""
+def write_table(con: ReflexController, tables) -> dict:
+    """The `[controller]` table of `con`: the constants that differ from the defaults, and
+    its SimBiCon base's keys."""
     changed = {n: v for (n, (d, _, _)), v in zip(CONSTANTS.items(), con.values) if v != d}
-    return {"kind": "reflex", **({"reflex": changed} if changed else {})}
+    return {**({"reflex": changed} if changed else {}), **tables.write(Controller, con.base)}
+
+
+def check_table(con: ReflexController, biped, tables):
+    """What the biped lacks that the SimBiCon base names (gaits.toml_io.Tables.check)."""
+    return tables.check(con.base, biped)

@@ -7,7 +7,10 @@ string naming another file: a gait's `biped` (a built-in biped name such as "bip
 ending in .toml, relative to the gait file) and a controller's `start` (a state TOML file).
 A start state's `joints` is a table keyed by joint name, in the biped's joint order. A gait's
 `actuation` names what drives its joints: "torque" (the default), a built-in muscle set or a
-muscle-set file (relative to the gait file).
+muscle-set file (relative to the gait file). A gait's `[controller]` table names its kind
+(`kind = "reflex"`; none: "simbicon", the SimBiCon `Controller`): each kind, a controller
+family's configuration type, registers how its table reads and writes
+(`register_controller_kind`, `KINDS`).
 
 Reading checks unknown keys, types and values (numbers finite), and that a gait's controller
 names only joints its biped has; problems raise FormatError(path, None, key path, problem).
@@ -22,13 +25,16 @@ import re
 import tomllib
 import types
 import typing
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import tomli_w
 
 from gaits import builtin
 from gaits.errors import FormatError, MusclegaitError
-from gaits.reflex import ReflexController, controller_table, reflex_controller, split_controller
+from gaits import reflex
+from gaits.reflex import ReflexController
 from gaits.schema import (ACTUATION_MODES, BIARTICULAR_MODES, DISTRIBUTIONS, JOINT_TYPES,
                           MAX_MUSCLE_DELAY, MILLARD_TENDONS, SHAPE_KINDS, STANCES, STATE_STANCES,
                           TENDON_MODELS,
@@ -92,27 +98,14 @@ def read_text(path, what: str = "the file") -> str:
 
 
 def parse(data: dict, cls, path):
-    """A `cls` document from parsed TOML `data` of file `path` (its `format` key checked). A
-    gait whose `[controller]` has kind = "reflex" gets a gaits.reflex.ReflexController around
-    the SimBiCon controller the rest of the table describes."""
+    """A `cls` document from parsed TOML `data` of file `path` (its `format` key checked)."""
     data = dict(data)
     kind = data.pop("format", None)
     if kind != FORMATS[cls]:
         raise FormatError(path, None, "format", f"expected {FORMATS[cls]!r}, got {kind!r}")
-    reflex = None
-    if cls is Gait and isinstance(data.get("controller"), dict):
-        try:
-            data["controller"], reflex = split_controller(data["controller"])
-        except MusclegaitError as exc:
-            raise FormatError(path, None, None, str(exc)) from None
     out = _from_toml(cls, data, "", Path(path))
     if cls is Gait:
         out = _with_actuation_file(out, Path(path))
-    if reflex is not None:
-        try:
-            out = dataclasses.replace(out, controller=reflex_controller(out.controller, reflex))
-        except MusclegaitError as exc:
-            raise FormatError(path, None, None, str(exc)) from None
     return out
 
 
@@ -124,11 +117,7 @@ def from_toml(cls, data: dict, path) -> object:
 def dumps(obj, *, header: str = "", biped_ref: str | None = None) -> str:
     """TOML text of a Biped, GaitState, Controller or Gait, after `header` as comment lines.
     A gait's biped is written as the reference `biped_ref` if given, else inline."""
-    reflex = isinstance(obj, Gait) and isinstance(obj.controller, ReflexController)
-    plain = dataclasses.replace(obj, controller=obj.controller.base) if reflex else obj
-    data = {"format": FORMATS[type(obj)], **_to_toml(type(obj), plain)}
-    if reflex:
-        data["controller"] = {**controller_table(obj.controller), **data["controller"]}
+    data = {"format": FORMATS[type(obj)], **_to_toml(type(obj), obj)}
     if biped_ref is not None:
         data["biped"] = biped_ref
     comments = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines())
@@ -155,7 +144,9 @@ def write(obj, path, *, header: str = "", biped_ref: str | None = None) -> Path:
 def _to_toml(tp, value):
     if dataclasses.is_dataclass(tp):
         hints = typing.get_type_hints(tp)
-        return {f.name: _to_toml(hints[f.name], getattr(value, f.name))
+        write = lambda f, v: FIELD_WRITERS[tp, f.name](v) if (tp, f.name) in FIELD_WRITERS \
+            else _to_toml(hints[f.name], v)                                       # noqa: E731
+        return {f.name: write(f, getattr(value, f.name))
                 for f in dataclasses.fields(tp) if not _is_default(f, getattr(value, f.name))}
     args = typing.get_args(tp)
     if typing.get_origin(tp) is types.UnionType:            # X | None
@@ -267,7 +258,7 @@ def _dataclass_reader(cls):
     required = [name for name, f in fields.items()
                 if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
     hints = typing.get_type_hints(cls)
-    readers = {name: _reader(hints[name]) for name in fields}
+    readers = {name: FIELD_READERS.get((cls, name)) or _reader(hints[name]) for name in fields}
 
     def read_dataclass(value, where, path):
         if isinstance(value, str) and cls in FILE_REFERENCES:
@@ -316,6 +307,99 @@ def _with_actuation_file(gait: Gait, path: Path) -> Gait:
         raise FormatError(path, None, "actuation", f"no muscle-set file {muscles} (a path is "
                                                    f"relative to the gait file)")
     return dataclasses.replace(gait, actuation=str(muscles))
+
+
+# ------------------------------------------------------------------ controller kinds
+
+@dataclass(frozen=True)
+class ControllerKind:
+    """How a gait file's `[controller]` table of one `kind` becomes a controller and back.
+    read(table, tables) -> the controller, from the table without its `kind` key; write(
+    controller, tables) -> that table; check(controller, biped, tables) -> (key, problem) or
+    None, what the gait's biped lacks (the key from the gait document: "controller.pd[0].joint").
+    `tables` (`Tables`) converts dataclasses as this module does. A MusclegaitError that read
+    raises becomes the file's FormatError."""
+    name: str
+    type: type
+    read: Callable
+    write: Callable
+    check: Callable | None = None
+
+
+DEFAULT_KIND = "simbicon"              # a [controller] table without `kind`: written without it too
+KINDS: dict[str, ControllerKind] = {}
+
+
+def register_controller_kind(name: str, controller_type: type, read: Callable, write: Callable,
+                             check: Callable | None = None) -> None:
+    """Read a gait file's `[controller]` table whose `kind = name` as a `controller_type`, and
+    write one back (see ControllerKind)."""
+    KINDS[name] = ControllerKind(name, controller_type, read, write, check)
+
+
+def kind_of(controller) -> ControllerKind:
+    """The registered kind of a controller (by its type); one line for a type none registered."""
+    for base in type(controller).__mro__:
+        for kind in KINDS.values():
+            if kind.type is base:
+                return kind
+    raise MusclegaitError(f"a gait file cannot name {type(controller).__name__} controllers (no "
+                          f"kind registered for it; kinds: {', '.join(KINDS)})")
+
+
+class Tables:
+    """What a controller kind reads and writes with: this module's checked conversion of a
+    dataclass (the schema's, or the kind's own) from and to a TOML table, and the checks of a
+    SimBiCon controller or a start state against the gait's biped."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def read(self, cls, value, key: str = "controller"):
+        """A `cls` read from the TOML `value` at `key` of the gait document."""
+        return _from_toml(cls, value, key, self.path)
+
+    @staticmethod
+    def write(cls, value) -> dict:
+        return _to_toml(cls, value)
+
+    @staticmethod
+    def check(value, biped: Biped):
+        """(key, problem) or None: a Controller or a GaitState (a controller's `start`) that
+        names joints the biped lacks."""
+        if isinstance(value, Controller):
+            return _controller_problem(value, biped)
+        return None if value is None else _start_problem(value, biped)
+
+
+def _read_controller_table(value, where: str, path: Path):
+    """A gait's controller from its `[controller]` table, by the table's kind."""
+    if not isinstance(value, dict):
+        raise _fail(path, where, "expected a table")
+    table = dict(value)
+    name = table.pop("kind", DEFAULT_KIND)
+    if name not in KINDS:
+        raise FormatError(path, None, f"{where}.kind", f"must be {' or '.join(KINDS)} (got {name!r})")
+    other = next((k for k in table if k in KINDS and k != name), None)
+    if other:                      # e.g. [controller.reflex] under a SimBiCon controller
+        raise FormatError(path, None, f"{where}.{other}", f"the settings of a {other} controller; "
+                                                          f"set {where}.kind = \"{other}\"")
+    try:
+        return KINDS[name].read(table, Tables(path))
+    except FormatError:
+        raise
+    except MusclegaitError as exc:
+        raise FormatError(path, None, None, str(exc)) from None
+
+
+def _write_controller_table(controller) -> dict:
+    kind = kind_of(controller)
+    table = kind.write(controller, Tables(Path()))
+    return table if kind.name == DEFAULT_KIND else {"kind": kind.name, **table}
+
+
+FIELD_READERS = {(Gait, "controller"): _read_controller_table}     # (dataclass, field) -> reader
+FIELD_WRITERS = {(Gait, "controller"): _write_controller_table}
 
 
 # ------------------------------------------------------------------ value checks
@@ -466,26 +550,36 @@ def _check_controller(c: Controller):
 
 
 def _check_gait(g: Gait):
-    """The controller may name only the biped's joints (and 'root'); the actuation is torque, a
-    built-in muscle set or a muscle-set file."""
+    """The actuation is torque, a built-in muscle set or a muscle-set file; the controller names
+    only the biped's joints (its kind's check)."""
     if g.actuation != "torque" and g.actuation.lower() not in map(str.lower, builtin.MUSCLE_SETS) \
             and not g.actuation.endswith(".toml"):
         return "actuation", f"expected torque, a muscle set ({', '.join(builtin.MUSCLE_SETS)}) or a " \
                             f"muscle-set .toml file, got {g.actuation!r}"
-    joints = [j.name for j in g.biped.joints]
-    for i, gain in enumerate(g.controller.pd):
+    kind = kind_of(g.controller)
+    return kind.check(g.controller, g.biped, Tables(Path())) if kind.check else None
+
+
+def _controller_problem(con: Controller, biped: Biped):
+    """A SimBiCon controller may name only the biped's joints (and 'root')."""
+    joints = [j.name for j in biped.joints]
+    for i, gain in enumerate(con.pd):
         if gain.joint != "root" and gain.joint not in joints:
-            return f"controller.pd[{i}].joint", f"biped {g.biped.name!r} has no joint {gain.joint!r}"
-    for i, state in enumerate(g.controller.states):
+            return f"controller.pd[{i}].joint", f"biped {biped.name!r} has no joint {gain.joint!r}"
+    for i, state in enumerate(con.states):
         for k, t in enumerate(state.trajectories):
             for stance in STANCES:
                 target = resolve_joint(t.joint, stance)
                 if t.joint != "root" and target not in joints:
                     return (f"controller.states[{i}].trajectories[{k}].joint",
-                            f"{t.joint!r} names joint {target!r}, which biped {g.biped.name!r} lacks")
-    start = g.controller.start
-    if start and [name for name, _ in start.joints] != joints:
-        return "controller.start.joints", f"expected the joints of biped {g.biped.name!r} in " \
+                            f"{t.joint!r} names joint {target!r}, which biped {biped.name!r} lacks")
+    return None if con.start is None else _start_problem(con.start, biped)
+
+
+def _start_problem(start: GaitState, biped: Biped):
+    joints = [j.name for j in biped.joints]
+    if [name for name, _ in start.joints] != joints:
+        return "controller.start.joints", f"expected the joints of biped {biped.name!r} in " \
                                           f"order: {', '.join(joints)}"
 
 
@@ -561,6 +655,12 @@ CHECKS = {Shape: _check_shape, Body: _check_body, Joint: _check_joint, Biped: _c
           Component: _check_component, Trajectory: _check_trajectory, ConState: _check_state,
           Controller: _check_controller, Gait: _check_gait, Muscle: _check_muscle,
           JointActuation: _check_actuation, MuscleSet: _check_muscle_set}
+
+register_controller_kind(DEFAULT_KIND, Controller, lambda table, tables: tables.read(Controller, table),
+                         lambda con, tables: tables.write(Controller, con),
+                         lambda con, biped, tables: tables.check(con, biped))
+register_controller_kind("reflex", ReflexController, reflex.read_table, reflex.write_table,
+                         reflex.check_table)
 
 
 # ------------------------------------------------------------------ layout

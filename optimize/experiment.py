@@ -45,7 +45,6 @@ from optimize.scenarios import Aggregate, Scenario, parse_aggregate, parse_scena
 from storage.schema import GROUPS
 
 SUBSETS = ("all", "best", "none")   # whose trajectories are kept: every rollout, each generation's best, none
-LOG_GROUPS = tuple(GROUPS)
 RESTART_STRATEGIES = ("ipop", "bipop")
 _REQUIRED = object()
 
@@ -281,8 +280,8 @@ def _evaluator(t: Table) -> EvaluatorSettings:
 def _logging(t: Table) -> LoggingSettings:
     groups = t.get("groups", list, list(LoggingSettings.groups))
     for g in groups:
-        if g not in LOG_GROUPS:
-            raise t.error("groups", f"unknown channel group {g!r} (groups: {', '.join(LOG_GROUPS)})")
+        if g not in GROUPS:               # (a controller family may have registered more)
+            raise t.error("groups", f"unknown channel group {g!r} (groups: {', '.join(GROUPS)})")
     log = LoggingSettings(groups=tuple(groups),
                           rate_hz=t.get("rate_hz", float, LoggingSettings.rate_hz, _positive, "must be positive"),
                           subset=t.choice("subset", SUBSETS, "all"))

@@ -15,10 +15,12 @@ read and write its parameters on a `Controller`:
 `<trajectory>` is the trajectory's name (`SWING_Hip`, `root`, `pelvis_torso`) in FSM state 0, or
 `<name>@<state>` in another state. `<component>` is the axis letter (x, y, z) when the component
 turns about a coordinate axis that no other component of the trajectory uses, else its index.
-Groups are a registry (`GROUPS`): a group is one class with `levels`, `index`, `apply` and `on`,
-the object it reads and writes: "controller" (a SimBiCon `Controller`; of a reflex controller,
-its SimBiCon base), "reflex" (a `ReflexController`; none for a SimBiCon gait) or "muscles" (the
-experiment's `MuscleSet`; with torque actuation there is none and the group has no parameters).
+Groups are a registry (`GROUPS`, filled by `register_group`; a controller family registers its
+own): a group is one class with `levels`, `index`, `apply` and `on`, the type of the object it
+reads and writes: the controller itself, or the object of that type one of its fields holds
+(`Controller`: a SimBiCon controller, or a reflex controller's SimBiCon `base`;
+`ReflexController`: none for a SimBiCon gait), or `MuscleSet` (the experiment's muscle set; with
+torque actuation there is none and the group has no parameters).
 """
 from __future__ import annotations
 
@@ -32,7 +34,7 @@ import numpy as np
 from gaits.errors import MusclegaitError
 from gaits.reflex import CONSTANTS as REFLEX_CONSTANTS
 from gaits.reflex import ReflexController
-from gaits.schema import Component, Controller, Feedback
+from gaits.schema import Component, Controller, Feedback, MuscleSet
 
 Address = tuple          # a group's private, picklable locator of one parameter
 
@@ -40,7 +42,7 @@ Address = tuple          # a group's private, picklable locator of one parameter
 class PDGroup:
     """`pd.<joint>.kp|kd`: one gain of a `PDGain` line."""
     levels = ("joint", "gain")
-    on = "controller"
+    on = Controller
 
     def index(self, con: Controller) -> dict[str, tuple[Address, float]]:
         return {f"pd.{g.joint}.{field}": ((i, field), getattr(g, field))
@@ -89,7 +91,7 @@ def _replace_components(con: Controller, new: dict[tuple[int, int, int], Compone
 class KnotGroup:
     """`knot.<trajectory>.<component>.<k>`: the value (not the phase) of a spline knot."""
     levels = ("trajectory", "component", "knot")
-    on = "controller"
+    on = Controller
 
     def index(self, con):
         return {f"knot.{label}.{k}": ((s, t, c, k), value)
@@ -109,7 +111,7 @@ class KnotGroup:
 class FeedbackGroup:
     """`feedback.<trajectory>.<component>.cd|cv`: a linear balance feedback gain."""
     levels = ("trajectory", "component", "gain")
-    on = "controller"
+    on = Controller
 
     def index(self, con):
         return {f"feedback.{label}.{field}": ((s, t, c, field), getattr(comp.feedback, field))
@@ -129,7 +131,7 @@ class StateGroup:
     """`state.<i>.duration`: FSM state i's duration T (s; the phase is t / T, so T sets the
     step time and the cadence)."""
     levels = ("state", "field")
-    on = "controller"
+    on = Controller
 
     def index(self, con):
         return {f"state.{st.index}.duration": ((i,), st.duration) for i, st in enumerate(con.states)}
@@ -144,7 +146,7 @@ class StateGroup:
 class InitGroup:
     """`init.heading`, `init.<root_pos|root_vel|root_omega>.<x|y|z>`: the controller's start state."""
     levels = ("field", "axis")
-    on = "controller"
+    on = Controller
     vectors = ("root_pos", "root_vel", "root_omega")
 
     def index(self, con):
@@ -171,12 +173,10 @@ class InitGroup:
 class MuscleGroup:
     """`muscle.<muscle>.fmax|l_opt|l_slack`: a muscle's Fmax, optimal fibre or tendon slack length."""
     levels = ("muscle", "property")
-    on = "muscles"
+    on = MuscleSet
     fields = ("fmax", "l_opt", "l_slack")
 
     def index(self, mset):
-        if mset is None:
-            return {}
         return {f"muscle.{m.name}.{f}": ((i, f), getattr(m, f))
                 for i, m in enumerate(mset.muscles) for f in self.fields}
 
@@ -190,28 +190,55 @@ class MuscleGroup:
 class ReflexGroup:
     """`reflex.<law>.<constant>`: a constant of a reflex controller's laws (gaits.reflex)."""
     levels = ("law", "constant")
-    on = "reflex"
+    on = ReflexController
 
     def index(self, con):
-        if con is None:
-            return {}
         return {f"reflex.{name}": (name, v) for name, v in zip(REFLEX_CONSTANTS, con.values)}
 
     def apply(self, con, changes):
         return con.with_values(dict(changes))
 
 
-GROUPS = {"pd": PDGroup(), "knot": KnotGroup(), "feedback": FeedbackGroup(), "state": StateGroup(),
-          "init": InitGroup(), "muscle": MuscleGroup(), "reflex": ReflexGroup()}
-NEEDS = {"muscles": "muscle actuation (the experiment's is torque)",
-         "reflex": "a reflex controller (the gait's is SimBiCon's)"}
+GROUPS: dict[str, object] = {}     # group name -> group
+NEEDS: dict[str, str] = {}         # group name -> what a gait needs for its parameters, in words
+
+
+def register_group(name: str, group, needs: str) -> None:
+    """Offer the parameters `<name>.<...>` of `group` (levels, index, apply, on: see the module
+    docstring); `needs` says what an experiment without its subject lacks ("a reflex
+    controller"), for the message that then names no parameter."""
+    if "." in name or not name:
+        raise MusclegaitError(f"parameter group {name!r}: a group's name is one word (no dots)")
+    GROUPS[name] = group
+    NEEDS[name] = needs
+
+
+register_group("pd", PDGroup(), "a SimBiCon controller")
+register_group("knot", KnotGroup(), "a SimBiCon controller")
+register_group("feedback", FeedbackGroup(), "a SimBiCon controller")
+register_group("state", StateGroup(), "a SimBiCon controller")
+register_group("init", InitGroup(), "a SimBiCon controller")
+register_group("muscle", MuscleGroup(), "muscle actuation (the experiment's is torque)")
+register_group("reflex", ReflexGroup(), "a reflex controller")
 
 
 def subjects_of(con, muscles=None) -> dict:
-    """What each group's `on` names: the SimBiCon controller (a reflex controller's base), the
-    reflex controller or None, the muscle set or None."""
-    reflex = con if isinstance(con, ReflexController) else None
-    return {"controller": con.base if reflex else con, "reflex": reflex, "muscles": muscles}
+    """What the groups' `on` name, by type: the controller, the objects of a group's type its
+    fields hold (a reflex controller's SimBiCon `base`), and the muscle set (absent ones: not
+    in the dict)."""
+    subjects = {type(con): con, **{type(v): v for _, v in _parts(con)}}
+    if muscles is not None:
+        subjects[MuscleSet] = muscles
+    return subjects
+
+
+def _parts(con) -> list[tuple[str, object]]:
+    """(field, value) of the controller's fields that hold an object some group reads."""
+    if not dataclasses.is_dataclass(con):
+        return []
+    types = {g.on for g in GROUPS.values()}
+    return [(f.name, getattr(con, f.name)) for f in dataclasses.fields(con)
+            if type(getattr(con, f.name)) in types]
 
 
 @dataclass(frozen=True)
@@ -244,15 +271,15 @@ class Param:
     address: Address
 
 
-def _explain_no_match(subjects: dict, pattern: str) -> str:
+def _explain_no_match(con, subjects: dict, pattern: str) -> str:
     """Why `pattern` names no parameter: the first name level that matches nothing."""
-    con = subjects["controller"]
     group_name, _, rest = pattern.partition(".")
     if group_name not in GROUPS:
         return f"unknown parameter group {group_name!r} (groups: {', '.join(GROUPS)})"
     group = GROUPS[group_name]
-    if subjects[group.on] is None:
-        return f"the {group_name} parameters need {NEEDS[group.on]}"
+    if group.on not in subjects:
+        theirs = "" if group.on is MuscleSet else f" (the gait's controller is a {type(con).__name__})"
+        return f"the {group_name} parameters need {NEEDS[group_name]}{theirs}"
     names = [n.split(".")[1:] for n in group.index(subjects[group.on])]
     wanted = rest.split(".")
     for level, label in enumerate(group.levels):
@@ -260,9 +287,13 @@ def _explain_no_match(subjects: dict, pattern: str) -> str:
         options = sorted({n[level] for n in names if len(n) > level})
         if not any(fnmatch.fnmatchcase(o, part) for o in options):
             shown = ", ".join(options) if options else "none"
-            return f"no {label} {part!r} in {group_name} parameters of {con.name} (have: {shown})"
+            return f"no {label} {part!r} in {group_name} parameters of {_named(con)} (have: {shown})"
         names = [n for n in names if fnmatch.fnmatchcase(n[level], part)]
-    return f"{pattern!r} matches no parameter of {con.name}"
+    return f"{pattern!r} matches no parameter of {_named(con)}"
+
+
+def _named(con) -> str:
+    return getattr(con, "name", None) or f"the {type(con).__name__}"
 
 
 def _resolve(spec: ParamSpec, name: str, value: float, address: Address) -> Param:
@@ -311,13 +342,14 @@ class ParamSpace:
         later spec overrides an earlier one's names."""
         subjects = subjects_of(con, muscles)
         available = {name: (group, addr, value) for group_name, group in GROUPS.items()
+                     if group.on in subjects
                      for name, (addr, value) in group.index(subjects[group.on]).items()}
         chosen: dict[str, Param] = {}
         for spec in specs:
             names = [n for n in available if fnmatch.fnmatchcase(n, spec.select)]
             if not names:
                 raise MusclegaitError(f"{spec.where}: select {spec.select!r}: "
-                                      f"{_explain_no_match(subjects, spec.select)}")
+                                      f"{_explain_no_match(con, subjects, spec.select)}")
             for name in names:
                 chosen[name] = _resolve(spec, name, available[name][2], available[name][1])
         if not chosen:
@@ -325,24 +357,24 @@ class ParamSpace:
         return cls(list(chosen.values()))
 
     def controller(self, base, x: np.ndarray):
-        """A copy of `base` (a Controller or ReflexController) with x (D,) written into the
-        named controller parameters."""
-        if isinstance(base, ReflexController):
-            out = self._apply("reflex", base, x)
-            return dataclasses.replace(out, base=self._apply("controller", out.base, x))
-        return self._apply("controller", base, x)
+        """A copy of the controller `base` with x (D,) written into the named parameters of it
+        and of the objects its fields hold (a reflex controller's SimBiCon base)."""
+        out = self._apply(base, x)
+        parts = {name: self._apply(value, x) for name, value in _parts(out)}
+        return dataclasses.replace(out, **parts) if parts else out
 
     def muscles(self, base, x: np.ndarray):
         """A copy of the MuscleSet `base` with x (D,) written into the named muscle parameters
         (`base` itself when there are none, or no muscles)."""
-        return base if base is None else self._apply("muscles", base, x)
+        return base if base is None else self._apply(base, x)
 
-    def _apply(self, on: str, base, x):
+    def _apply(self, base, x):
+        """`base` with the parameters of the groups on its type written in."""
         by_group: dict[str, list] = defaultdict(list)
         for p, value in zip(self.params, np.asarray(x, float)):
             by_group[p.name.partition(".")[0]].append((p.address, float(value)))
         for group_name, changes in by_group.items():
-            if GROUPS[group_name].on == on:
+            if GROUPS[group_name].on is type(base):
                 base = GROUPS[group_name].apply(base, changes)
         return base
 
@@ -352,5 +384,6 @@ class ParamSpace:
         values = {}
         for group_name in {p.name.partition(".")[0] for p in self.params}:
             group = GROUPS[group_name]
-            values.update({n: v for n, (_, v) in group.index(subjects[group.on]).items()})
+            if group.on in subjects:
+                values.update({n: v for n, (_, v) in group.index(subjects[group.on]).items()})
         return np.array([values[p.name] for p in self.params])

@@ -155,7 +155,7 @@ def _kept(trajectory, record):
     import simkit  # import cost: see the module docstring
     if record is None:
         return None
-    keep = {"time"} | {c for g in record.groups for c in simkit.channels.GROUPS[g]}
+    keep = {"time"} | {c.name for g in record.groups for c in simkit.channels.GROUPS[g]}
     return {k: v for k, v in trajectory.items() if k in keep}
 
 

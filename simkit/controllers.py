@@ -7,19 +7,22 @@ A *controller* is one biped's configuration (a `gaits.schema.Controller` for Sim
 which the docs include).
 
 Families: SimBiCon (`SIMBICON`, `simkit.control`) and the muscle reflexes of Geyer & Herr 2010
-on top of it (`REFLEX`, `simkit.reflex`, configured by `gaits.reflex.ReflexController`). A new family registers its controller type
-with `register(ControllerType, family)`. The compiled engine runs SimBiCon and the reflexes (its
-kernels inline them); other families run on the NumPy engine."""
+on top of it (`REFLEX`, `simkit.reflex`, configured by `gaits.reflex.ReflexController`, logging
+the channel group `reflex_terms`). A new family registers its controller type with
+`register(ControllerType, family)`; its gait-file section, parameter group and logged channels
+with `gaits.toml_io.register_controller_kind`, `optimize.params.register_group` and
+`simkit.channels.register_group`. The compiled engine runs a family that names a
+`kernel_module`; others run on the NumPy engine."""
 from __future__ import annotations
 
 import dataclasses
 from typing import Protocol
 
 from gaits.errors import MusclegaitError
-from gaits.reflex import ReflexController
+from gaits.reflex import TERMS, ReflexController
 from gaits.schema import Controller
-from simkit import control
-from simkit.reflex import ReflexFamily
+from simkit import channels, control
+from simkit.reflex import ReflexFamily, recorded_terms
 
 
 # --8<-- [start:protocol]
@@ -92,6 +95,11 @@ class SimbiconFamily:
 SIMBICON = SimbiconFamily()
 REFLEX = ReflexFamily()
 _FAMILIES: dict[type, ControllerFamily] = {Controller: SIMBICON, ReflexController: REFLEX}
+channels.register_group(      # the reflexes' logged law terms (gaits.reflex.TERMS), per side
+    "reflex_terms", (channels.Channel("reflex_terms", ("foot", "reflex_term"), "f4", "",
+                                      "the reflex laws' terms per side (excitation units)"),),
+    family=REFLEX.name, read=lambda params, data: {"reflex_terms": recorded_terms(params, data)},
+    muscles=True, dims={"reflex_term": TERMS})
 
 
 def register(controller_type: type, family: ControllerFamily) -> None:

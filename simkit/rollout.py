@@ -18,7 +18,6 @@ from simkit.forces import Push
 from simkit.metabolics import muscle_power
 from simkit.muscle.stage import tendon_state
 from simkit.params import make_params
-from simkit.reflex import recorded_terms
 from simkit.spatial import heading_angle, wrap_angle
 from simkit.state import from_gait_state, reference_state
 from simkit.types import Model, State
@@ -130,10 +129,7 @@ def rollout(model: Model, controllers: list, duration: float, *, monitors=(),
     if conditions is not None and (pushes or np.any(desired_heading)):
         raise MusclegaitError("rollout: give conditions, or pushes and desired_heading, not both")
     if record is not None:
-        unknown = [g for g in record.groups if g not in channels.recordable_groups(model)]
-        if unknown:
-            raise MusclegaitError(f"cannot record channel group {unknown[0]!r} (recordable: "
-                                  f"{', '.join(channels.recordable_groups(model))})")
+        _check_groups(model, family_of(controllers).name, record.groups)
     params = make_params(model, controllers, pushes=pushes, desired_heading=desired_heading,
                          muscles=muscles)
     start = _initial_states(model, controllers, initial)
@@ -245,6 +241,18 @@ def _check(model, obs: Observation, monitors, results) -> np.ndarray:
     return failed
 
 
+def _check_groups(model: Model, family: str, groups) -> None:
+    """One line for a group this rollout cannot record (a muscle group without muscles, a
+    controller family's group for another family's controllers, an unknown name)."""
+    recordable = channels.recordable_groups(model, family)
+    for g in groups:
+        if g in channels.FAMILY_GROUPS and channels.FAMILY_GROUPS[g].family != family:
+            raise MusclegaitError(f"channel group {g!r} records a {channels.FAMILY_GROUPS[g].family} "
+                                  f"controller (this rollout's controller is {family})")
+        if g not in recordable:
+            raise MusclegaitError(f"cannot record channel group {g!r} (recordable: {', '.join(recordable)})")
+
+
 def _frame(model: Model, obs: Observation, groups, sim) -> tuple:
     """(rows, {channel: (n, ...)}) of one recorded step: TIME and the channels of `groups`."""
     values = {"time": np.full(len(obs.rows), obs.t), "body_pos": obs.body_pos, "body_quat": obs.body_quat,
@@ -262,9 +270,10 @@ def _frame(model: Model, obs: Observation, groups, sim) -> tuple:
                           tendon_strain=strain, tendon_force=tendon)
         if "metabolics" in groups:
             values["metabolic_power"] = muscle_power(model.muscles, m).total
-    if "reflex_terms" in groups:
-        values["reflex_terms"] = recorded_terms(sim.params, sim.data)
-    names = (channels.TIME,) + tuple(c for g in groups for c in channels.GROUPS[g])
+    for g in groups:
+        if g in channels.FAMILY_GROUPS:                  # a controller family's own channels
+            values.update(channels.FAMILY_GROUPS[g].read(sim.params, sim.data))
+    names = (channels.TIME,) + tuple(c.name for g in groups for c in channels.GROUPS[g])
     return obs.rows, {k: np.array(values[k]) for k in names}
 
 

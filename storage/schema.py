@@ -14,8 +14,8 @@ One file per optimization run (written by `storage.writer.RunWriter`, read by `s
                              scenario; attrs aggregate; its rollouts add SCENARIO_COLUMNS
 
 Per-step channel shapes use named dims: model dims (nb bodies, nj joints, nq/nv coordinates/
-velocities, nm muscles) resolved from the geometry, and fixed dims `xyz` 3, `wxyz` 4, `foot` 2,
-`reflex_term` (the reflex laws' terms, gaits.reflex.TERMS).
+velocities, nm muscles) resolved from the geometry, and fixed dims `xyz` 3, `wxyz` 4, `foot` 2
+and those controller families register (`reflex_term`, the reflex laws' terms; simkit.channels).
 """
 from __future__ import annotations
 
@@ -27,7 +27,6 @@ from typing import NamedTuple
 import numpy as np
 
 from gaits.errors import MusclegaitError
-from gaits.reflex import TERMS
 from simkit import channels
 from simkit.rollout import RolloutBase
 
@@ -45,9 +44,8 @@ ROLLOUTS = "rollouts"
 SCENARIOS = "scenarios"
 TRAJECTORY = "trajectory"
 
-MODEL_DIMS = ("nb", "nj", "nq", "nv", "nm")
-FIXED_DIMS = {"xyz": ("x", "y", "z"), "wxyz": ("w", "x", "y", "z"), "foot": ("left", "right"),
-              "reflex_term": TERMS}
+MODEL_DIMS = channels.MODEL_DIMS
+FIXED_DIMS = channels.DIMS          # live: a controller family may register more
 
 # Trajectory chunks hold TRAJ_CHUNK_ROWS samples; each generation starts on a chunk boundary, so a
 # committed (compressed) chunk is never rewritten by a later generation (crash safety).
@@ -56,57 +54,14 @@ TABLE_CHUNK_ROWS = 256              # rollout/generation tables: uncompressed, r
 COMPRESSION = {"compression": "lzf", "shuffle": True}   # chosen by `python -m optimize.bench.sizes`
 
 
-@dataclass(frozen=True)
-class Channel:
-    """One logged quantity; `shape` is the per-step shape in named dims, e.g. ("nb", "xyz")."""
-    name: str
-    shape: tuple[str, ...]
-    dtype: str
-    unit: str
-    doc: str
-
-
-# What the format adds to simkit's channel registry (simkit.channels: names and shapes):
-# channel -> (dtype, unit, description).
-# `time` is float64, unlike the float32 channels: times are compared with and subtracted from one
-# another (frame sampling, `replay --time`, failure times), where float32's 7 digits leave ~1e-6 s
-# of rounding at 10 s; it costs 4 bytes more per sample.
-STORED = {
-    "time": ("f8", "s", "simulated time of the sample"),
-    "body_pos": ("f4", "m", "body CoM positions, world"),
-    "body_quat": ("f4", "", "body orientations (local to world)"),
-    "q": ("f4", "", "generalized coordinates"),
-    "qd": ("f4", "", "generalized velocities"),
-    "com": ("f4", "m", "whole-body centre of mass, world"),
-    "com_vel": ("f4", "m/s", "centre-of-mass velocity, world"),
-    "torque": ("f4", "N m", "PD feedback torques, world frame"),
-    "phase": ("f4", "", "FSM phase t/T"),
-    "stance": ("i1", "", "stance foot: 0 left, 1 right"),
-    "joint_quat": ("f4", "", "joint orientations (child to parent)"),
-    "target_quat": ("f4", "", "target joint orientations (to parent)"),
-    "foot_force": ("f4", "N", "ground force on foot+toes, world"),
-    "foot_cop": ("f4", "m", "centre of pressure per foot, world"),
-    "excitation": ("f4", "", "excitation u (delayed desired activation)"),
-    "activation": ("f4", "", "muscle activation a"),
-    "desired_activation": ("f4", "", "desired activation (from torques)"),
-    "muscle_force": ("f4", "N", "muscle-tendon force"),
-    "muscle_length": ("f4", "m", "muscle-tendon length"),
-    "fibre_length": ("f4", "m", "fibre length l_CE"),
-    "fibre_length_norm": ("f4", "", "fibre length l_CE / l_opt"),
-    "fibre_velocity": ("f4", "m/s", "fibre velocity (negative: shortening)"),
-    "pennation": ("f4", "rad", "pennation angle of the fibres"),
-    "tendon_strain": ("f4", "", "tendon strain l_T / l_slack - 1"),
-    "tendon_force": ("f4", "N", "tendon force"),
-    "metabolic_power": ("f4", "W", "metabolic power per muscle (Umberger 2010, no basal rate)"),
-    "reflex_terms": ("f4", "", "the reflex laws' terms per side (excitation units)"),
-}
-
-TIME = Channel(channels.TIME, (), *STORED[channels.TIME])
-GROUPS: dict[str, tuple[Channel, ...]] = {
-    group: tuple(Channel(name, shape, *STORED[name]) for name, shape in chans.items())
-    for group, chans in channels.GROUPS.items()}
+# The channels and their groups are simkit's registry (simkit.channels: name, per-step shape,
+# dtype, unit, description), shared, not copied: a group a controller family registers after
+# this module was imported is in them too.
+Channel = channels.Channel
+TIME = channels.TIME_CHANNEL
+GROUPS: dict[str, tuple[Channel, ...]] = channels.GROUPS
 MUSCLE_GROUPS = channels.MUSCLE_GROUPS
-CHANNELS: dict[str, Channel] = {c.name: c for cs in GROUPS.values() for c in cs}
+CHANNELS: dict[str, Channel] = channels.CHANNELS
 
 # Per-rollout table: column -> (dtype, per-row shape); "D" params, "K" objective terms.
 ROLLOUT_COLUMNS = {

@@ -9,7 +9,7 @@ import numpy as np
 
 from simkit.types import coordinate_sizes
 from storage.geometry import check, dims
-from storage.schema import FIXED_DIMS, GROUPS, RolloutRecord, channels_of, resolve_shape
+from storage.schema import GROUPS, RolloutRecord, channels_of, resolve_shape
 from storage.writer import RunWriter
 
 
@@ -84,11 +84,11 @@ def trajectory(geometry: dict, groups, seconds: float, rate_hz: float, seed: int
         "tendon_strain": lambda: 0.02 + smooth(d["nm"], scale=0.01),
         "tendon_force": lambda: 1000.0 * act,
         "metabolic_power": lambda: 5.0 + 60.0 * act ** 2,
-        "reflex_terms": lambda: smooth(2, len(FIXED_DIMS["reflex_term"]), scale=0.3),
     }
     out = {}
-    for c in channels_of(groups):
-        out[c.name] = t if c.name == "time" else make[c.name]().astype(c.dtype)
+    for c in channels_of(groups):                 # a family's channels: smooth signals of their shape
+        signal = make.get(c.name, lambda: smooth(*resolve_shape(c.shape, d), scale=0.3))
+        out[c.name] = t if c.name == "time" else signal().astype(c.dtype)
         assert out[c.name].shape == (n, *resolve_shape(c.shape, d)), c.name
     return out
 

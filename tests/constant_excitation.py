@@ -1,15 +1,21 @@
 """A toy controller family written against the controller protocol (simkit.controllers) on both
 engines: every muscle excited at a constant `excitation` from ON_AT s on, 0 before; no torques.
 The NumPy side is `ConstantFamily`; the compiled side is `ConstantCompiled` (its record) and the
-kernels below (`simkit.compiled.stages`), registered by the last line, as a family of the
-user's own would be."""
+kernels below (`simkit.compiled.stages`); then what the rest of the project reads of it: its
+gait-file section (`[controller] kind = "constant-excitation"`, `excitation = 0.3`, an optional
+`start`), its parameter group (`constant.excitation`) and its logged channel group
+(`constant_excitation`: the excitation it gives, per biped). The last lines register all of it,
+as a family of the user's own would."""
 import dataclasses
 from collections import namedtuple
 from types import SimpleNamespace
 
 import numpy as np
 
-from simkit import batch, controllers
+import optimize.params
+from gaits import toml_io
+from gaits.schema import GaitState
+from simkit import batch, channels, controllers
 from simkit.compiled.cache import kernel
 from simkit.compiled.stages import register_controller
 
@@ -20,7 +26,7 @@ ON_AT = 0.1          # s: the excitation switches on here
 class ConstantExcitation:
     """Every muscle excited at `excitation` from ON_AT s on, 0 before; no torques."""
     excitation: float
-    start: object = None
+    start: GaitState | None = None
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -124,6 +130,44 @@ def _turn(C, b, heading):
     C.heading[b] = heading
 
 
+# ---- the gait file, the optimizer and the run file
+
+def _check(con, biped, tables):
+    """(key, problem) or None: the excitation is a neural one, in [0, 1]; the start state names
+    the biped's joints."""
+    if not 0.0 <= con.excitation <= 1.0:
+        return "controller.excitation", f"must be in [0, 1] (got {con.excitation:g})"
+    return tables.check(con.start, biped)
+
+
+class ConstantGroup:
+    """`constant.excitation`: the excitation level."""
+    levels = ("field",)
+    on = ConstantExcitation
+
+    def index(self, con):
+        return {"constant.excitation": ("excitation", con.excitation)}
+
+    def apply(self, con, changes):
+        return dataclasses.replace(con, **dict(changes))
+
+
+def logged_level(params, data):
+    """The excitation the family gives at data.t, (B,): the `excitation_level` channel."""
+    level = params.control.excitation
+    return {"excitation_level": level if data.t >= ON_AT - 1e-9 else np.zeros_like(level)}
+
+
+LEVEL = channels.Channel("excitation_level", (), "f4", "", "the excitation every muscle is given")
+
+# --8<-- [start:register]
 register_controller(ConstantRecord, SimpleNamespace(start=_start, forward=_forward, advance=_advance,
                                                     phase=_phase, turn=_turn))
 controllers.register(ConstantExcitation, ConstantFamily())
+toml_io.register_controller_kind(ConstantFamily.name, ConstantExcitation,
+                                 lambda table, tables: tables.read(ConstantExcitation, table),
+                                 lambda con, tables: tables.write(ConstantExcitation, con), _check)
+optimize.params.register_group("constant", ConstantGroup(), "a constant-excitation controller")
+channels.register_group("constant_excitation", (LEVEL,), family=ConstantFamily.name,
+                        read=logged_level, muscles=True)
+# --8<-- [end:register]

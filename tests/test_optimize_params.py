@@ -6,7 +6,8 @@ import pytest
 
 from gaits.errors import MusclegaitError
 from gaits.library import load_gait
-from optimize.params import GROUPS, ParamSpace, ParamSpec
+from gaits.schema import Controller
+from optimize.params import GROUPS, ParamSpace, ParamSpec, register_group, subjects_of
 
 
 @pytest.fixture(scope="module")
@@ -25,11 +26,18 @@ def m56():
     return load_muscles("muscle-56", load_gait("fWalk").biped)
 
 
-def test_every_group_offers_parameters_of_fwalk(fwalk, m56):
+def test_every_shipped_group_offers_parameters_of_fwalk(fwalk, m56):
+    """Through a reflex controller over fWalk: its own group and its SimBiCon base's."""
     from gaits.reflex import ReflexController
-    subjects = {"controller": fwalk, "muscles": m56, "reflex": ReflexController(fwalk)}
-    for name, group in GROUPS.items():
-        assert group.index(subjects[group.on]), name
+    subjects = subjects_of(ReflexController(fwalk), m56)
+    assert subjects[Controller] is fwalk
+    for name in ("pd", "knot", "feedback", "state", "init", "muscle", "reflex"):
+        assert GROUPS[name].index(subjects[GROUPS[name].on]), name
+
+
+def test_a_group_name_is_one_word():
+    with pytest.raises(MusclegaitError, match="one word"):
+        register_group("pd.extra", GROUPS["pd"], "a SimBiCon controller")
 
 
 def test_muscle_parameters_round_trip_and_globs(fwalk, m56):

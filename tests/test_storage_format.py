@@ -16,6 +16,7 @@ from storage.geometry import from_biped
 from storage.reader import Run
 from storage.schema import (CHANNELS, FIXED_DIMS, FORMAT, GROUPS, MODEL_DIMS, VERSION,
                             channels_of)
+from simkit.channels import FAMILY_GROUPS
 from storage.writer import RunWriter
 
 
@@ -28,9 +29,12 @@ def same_record(got, want):
 
 
 def test_channel_registry_matches_the_contract():
-    assert list(GROUPS) == ["body_poses", "q_qd", "com", "feedback_torques", "controller",
-                            "contact", "excitations", "activations", "muscle_forces", "fibres",
-                            "metabolics", "reflex_terms"]
+    """The shipped groups, in order; after them only groups a controller family registered (the
+    tests' toy family's, once its module is imported)."""
+    shipped = ["body_poses", "q_qd", "com", "feedback_torques", "controller", "contact",
+               "excitations", "activations", "muscle_forces", "fibres", "metabolics", "reflex_terms"]
+    assert list(GROUPS)[:len(shipped)] == shipped
+    assert set(list(GROUPS)[len(shipped):]) <= set(FAMILY_GROUPS)
     shapes = {"body_pos": ("nb", "xyz"), "torque": ("nj", "xyz"), "stance": (),
               "foot_cop": ("foot", "xyz"), "activation": ("nm",), "q": ("nq",)}
     assert {c: CHANNELS[c].shape for c in shapes} == shapes
