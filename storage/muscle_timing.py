@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gaits.errors import FormatError, MusclegaitError
+from gaits.errors import FormatError
 from gaits.toml_io import load_toml
 from storage.interop import mot
 
@@ -89,18 +89,8 @@ def load_table(path=TABLE) -> dict[str, Group]:
 
 
 def _group(path, name: str, row: dict) -> Group:
-    def percents(key, shape):
-        value = row.get(key)
-        if value is None:
-            return None
-        ok = (isinstance(value, list) and (len(value) == 2 if shape == "pair" else value)
-              and all(_pair(v) for v in (value if shape == "pairs" else [value])))
-        if not ok:
-            raise FormatError(path, None, f"groups.{name}.{key}", "expected "
-                              f"{'[[start, end], ...]' if shape == 'pairs' else '[low, high]'} "
-                              "in 0..100 % of the cycle")
-        return tuple(tuple(map(float, v)) for v in value) if shape == "pairs" else tuple(map(float, value))
-    on, peak = percents("on", "pairs"), percents("peak", "pair")
+    on = _percents(path, f"groups.{name}.on", row.get("on"), pairs=True)
+    peak = _percents(path, f"groups.{name}.peak", row.get("peak"), pairs=False)
     if (on is None) != (peak is None):
         raise FormatError(path, None, f"groups.{name}", "give both `on` and `peak`, or neither")
     cmc = row.get("cmc", [])
@@ -108,6 +98,17 @@ def _group(path, name: str, row: dict) -> Group:
         raise FormatError(path, None, f"groups.{name}.cmc", "expected a list of gait2392 muscle names")
     return Group(name, str(row.get("muscle", name)), on, peak, tuple(cmc),
                  tuple(row.get("sources", ())), str(row.get("note", "")))
+
+
+def _percents(path, where: str, value, pairs: bool):
+    """[[start, end], ...] (pairs) or [low, high] in 0..100 % as tuples; None when absent."""
+    if value is None:
+        return None
+    items = value if pairs and isinstance(value, list) else [value]
+    if not (isinstance(value, list) and items and all(_pair(v) for v in items)):
+        raise FormatError(path, None, where, f"expected {'[[start, end], ...]' if pairs else '[low, high]'} "
+                          "in 0..100 % of the cycle")
+    return tuple(tuple(map(float, v)) for v in items) if pairs else tuple(map(float, value))
 
 
 def _pair(v) -> bool:
@@ -294,38 +295,40 @@ def _windows_text(windows) -> str:
     return ", ".join(f"{a:.0f}-{b:.0f}" for a, b in windows) if windows else "-"
 
 
+def _cell(value: float, fmt: str, width: int, missing: str = "-") -> str:
+    return f"{value:{width}{fmt}}" if np.isfinite(value) else f"{missing:>{width}}"
+
+
 def summary_lines(result: dict) -> list[str]:
-    """`compare`'s text lines for result["muscles"] (what the run's timing hook returns)."""
-    mt = result.get("muscles")
-    if mt is None:
+    """`compare`'s text lines for result["muscles"] (storage.analysis.run_muscle_timing's)."""
+    timed = result.get("muscles")
+    if timed is None:
         return []
-    if not mt.get("signal"):
-        return [f"  muscle timing: not measured ({mt['why']})"]
-    lines = [f"  muscle timing ({mt['signal']}, mean over strides; 0 % = heel strike; on = at or "
+    if not timed.get("signal"):
+        return [f"  muscle timing: not measured ({timed['why']})"]
+    lines = [f"  muscle timing ({timed['signal']}, mean over strides; 0 % = heel strike; on = at or "
              f"above half its range; r against CMC, gait2392 subject01 right stride):",
              f"  {'muscle':<12} {'group':<5} {'peak %':>6} {'window':>13} {'in':>4} {'off by':>6} "
              f"{'on-window(s)':>16} {'on inside':>9} {'r CMC':>6}"]
-    ref = mt["reference"]
-    for name, m in mt["muscles"].items():
-        g = ref[m["group"]]
-        peak = f"{m['peak_percent']:6.0f}" if np.isfinite(m["peak_percent"]) else f"{'flat':>6}"
-        if "in_window" in m:
-            verdict = (f"{'yes' if m['in_window'] else 'no':>4} "
-                       f"{m['distance']:6.0f}" if np.isfinite(m["distance"]) else f"{'no':>4} {'-':>6}")
-            share = f"{m['on_inside']:8.0f}%" if np.isfinite(m["on_inside"]) else f"{'-':>9}"
+    ref = timed["reference"]
+    for name, m in timed["muscles"].items():
+        if "in_window" in m:               # a group with an EMG window
+            verdict = f"{'yes' if m['in_window'] else 'no':>4} {_cell(m['distance'], '.0f', 6)}"
+            share = _cell(m["on_inside"], ".0f", 8) + ("%" if np.isfinite(m["on_inside"]) else " ")
         else:
             verdict, share = f"{'-':>4} {'-':>6}", f"{'-':>9}"
-        r = f"{m['r_cmc']:6.2f}" if np.isfinite(m["r_cmc"]) else f"{'n/a':>6}"
-        lines.append(f"  {name:<12} {m['group']:<5} {peak} {_windows_text(g['on']):>13} {verdict} "
-                     f"{_windows_text(m['on']):>16} {share} {r}")
-    cmc = [f"{g} {r['cmc_peak_percent']:.0f} %" + ("" if r["cmc_in_window"] is None else
-                                                    " (in)" if r["cmc_in_window"] else " (out)")
+        lines.append(f"  {name:<12} {m['group']:<5} {_cell(m['peak_percent'], '.0f', 6, 'flat')} "
+                     f"{_windows_text(ref[m['group']]['on']):>13} {verdict} "
+                     f"{_windows_text(m['on']):>16} {share} {_cell(m['r_cmc'], '.2f', 6, 'n/a')}")
+    cmc = [f"{g} {r['cmc_peak_percent']:.0f} %"
+           + {None: "", True: " (in)", False: " (out)"}[r["cmc_in_window"]]
            for g, r in ref.items() if "cmc_peak_percent" in r]
     if cmc:
         lines.append(f"  CMC peaks: {', '.join(cmc)}")
-    if mt.get("unmapped"):
-        lines.append(f"  not timed: {len(mt['unmapped'])} muscles no group stands for "
-                     f"({', '.join(mt['unmapped'][:4])}{', ...' if len(mt['unmapped']) > 4 else ''})")
+    unmapped = timed.get("unmapped", [])
+    if unmapped:
+        lines.append(f"  not timed: {len(unmapped)} muscles no group stands for "
+                     f"({', '.join(unmapped[:4])}{', ...' if len(unmapped) > 4 else ''})")
     lines.append("  (windows: Perry & Burnfield 2010, Winter 1991: gaits/reference/emg_windows.toml)")
     return lines
 
