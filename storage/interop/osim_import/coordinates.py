@@ -24,7 +24,7 @@ def q_of(model, maps: tuple[JointMap, ...], names, values) -> np.ndarray:
             quat = _chain(jm.axes[:3], c[:, :3])
             origin = c[:, 3:] @ np.array(jm.axes[3:])            # the OpenSim body's origin
             q[:, 3:7] = quat
-            q[:, :3] = origin + spatial.quat_rotate(quat, np.broadcast_to(jm.origin, origin.shape))
+            q[:, :3] = origin + spatial.quat_rotate(quat, np.broadcast_to(jm.com, origin.shape))
         elif jm.type == "ball":
             q[:, model.q_index[k - 1]] = _chain(jm.axes, c)
         else:                                # hinge: its angle; universal: (beta, alpha) = (c1, c2)

@@ -56,7 +56,7 @@ class JointMap:
     type: str                     # free | ball | universal | hinge
     coordinates: tuple[str, ...]
     axes: tuple[tuple[float, float, float], ...]
-    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)   # free: the OpenSim body's origin, our root frame
+    com: tuple[float, float, float] = (0.0, 0.0, 0.0)   # free: the root's CoM from its OpenSim origin, our axes
 
 
 @dataclass(frozen=True)
@@ -121,7 +121,7 @@ def _root_joint(doc: Document) -> OsimJoint:
 def _root_map(j: OsimJoint, com) -> JointMap:
     return JointMap(j.name, "free", tuple(a.coordinate for a in j.rotations + j.translations),
                     tuple(_tuple(ours(a.axis)) for a in j.rotations + j.translations),
-                    _tuple(ours(-com)))
+                    _tuple(ours(com)))
 
 
 def _joint(oj: OsimJoint, bodies) -> tuple[Joint, JointMap, list[str]]:
