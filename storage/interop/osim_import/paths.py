@@ -23,7 +23,8 @@ import math
 import numpy as np
 
 import simkit
-from gaits.schema import Muscle, MuscleSet, ViaPoint
+from gaits.muscles import crossed_joints
+from gaits.schema import JointActuation, Muscle, MuscleSet, ViaPoint
 from simkit.muscle import elastic, millard
 from simkit.muscle.model import EULER_LIMIT
 from storage.interop.osim_import.document import Document
@@ -64,7 +65,8 @@ CURVES = {
 
 
 def muscle_set(doc: Document, skel: Skeleton, name: str) -> tuple[MuscleSet, list[str]]:
-    """The MuscleSet of doc's muscles (every joint muscle-driven) on its imported skeleton, and
+    """The MuscleSet of doc's muscles on its imported skeleton (every joint a muscle crosses
+    muscle-driven, the others torque-driven), and
     the notes on what was approximated or left out, one line each."""
     defaults = {c.name: c.default for j in doc.joints for c in j.coordinates}
     coms = {b.name: b.com for b in doc.bodies}
@@ -85,8 +87,16 @@ def muscle_set(doc: Document, skel: Skeleton, name: str) -> tuple[MuscleSet, lis
         notes.insert(0, f"conditional path points: {counts['kept']} kept (active at the default "
                         f"pose), {counts['dropped']} dropped; moving path points: "
                         f"{counts['moving']} fixed at the default pose")
-    return MuscleSet(name, tuple(muscles), default="muscle", tendon="elastic",
-                     joint_damping=JOINT_DAMPING), notes
+    thelen = sum(m.type != "Millard2012EquilibriumMuscle" for m in doc.muscles)
+    if thelen:
+        notes.append(f"{thelen} Thelen2003Muscles read as Millard2012EquilibriumMuscles (Millard's "
+                     f"curves in place of Thelen's)")
+    crossed = {j for m in muscles for j in crossed_joints(skel.biped, m)}
+    uncrossed = tuple(j.name for j in skel.biped.joints if j.name not in crossed)
+    if uncrossed:
+        notes.append(f"no muscle crosses {', '.join(uncrossed)}: driven by the controller's torque")
+    return MuscleSet(name, tuple(muscles), tuple(JointActuation(j, "torque") for j in uncrossed),
+                     default="muscle", tendon="elastic", joint_damping=JOINT_DAMPING), notes
 
 
 def _via(m, defaults, coms, counts, notes) -> list[ViaPoint]:
@@ -127,9 +137,6 @@ def _tendon(m, notes) -> str:
 def _settings(m) -> list[str]:
     """Notes on the muscle's settings that are not ours (kept at ours)."""
     out = []
-    if m.type != "Millard2012EquilibriumMuscle":
-        out.append(f"muscle {m.name}: {m.type} read as Millard2012EquilibriumMuscle (Millard's "
-                   f"curves in place of its own)")
     if abs(m.v_max - millard.V_MAX) > 1e-9:
         out.append(f"muscle {m.name}: max_contraction_velocity {m.v_max:g} (ours: {millard.V_MAX:g})")
     for key, value in m.properties.items():
