@@ -162,6 +162,27 @@ def test_shipped_sets_equal_a_fresh_design(tmp_path, monkeypatch):
                                  / "muscles" / f.name).read_text(), f.name
 
 
+def test_shipped_h1922_sets_equal_a_fresh_design(tmp_path, monkeypatch):
+    """gaits/bipv2/muscles/h1922*.toml are what `python -m simkit.h1922_design` writes; the
+    sources it names hold: HAB, HAD, BFSH carry gait2392's summed Fmax (Delp et al. 1990), the
+    eight muscles wang2012 has keep its numbers."""
+    from simkit import h1922_design
+    from simkit.muscle import design
+    shipped = design.OUT
+    monkeypatch.setattr(design, "OUT", tmp_path)
+    h1922_design.main()
+    assert sorted(f.name for f in tmp_path.glob("*.toml")) == ["h1922-elastic.toml", "h1922.toml"]
+    for f in tmp_path.glob("*.toml"):
+        assert f.read_text() == (shipped / f.name).read_text(), f.name
+    h1922 = load_muscles("h1922", GAIT.biped)
+    wang = load_muscles("wang2012", GAIT.biped)
+    assert len(h1922.muscles) == 22
+    for name, fmax in (("HAB", 819 + 573 + 653), ("HAD", 627 + 429 + 381 + 343 + 488), ("BFSH", 804)):
+        assert h1922.muscle(f"l{name}").fmax == h1922.muscle(f"r{name}").fmax == fmax
+    for m in wang.muscles:
+        assert h1922.muscle(m.name) == m
+
+
 @pytest.mark.skipif(__import__("platform").machine() not in ("x86_64", "AMD64"),
                     reason="OPENBLAS_CORETYPE names x86-64 kernels")
 @pytest.mark.parametrize("coretype", ["Sandybridge", "Prescott"])
@@ -180,7 +201,7 @@ def test_the_design_does_not_depend_on_the_cpus_blas_kernel(tmp_path, coretype):
                    capture_output=True, cwd=design.Path(design.__file__).parents[2])
     shipped = design.Path(design.__file__).parents[2] / "gaits" / "bipv2" / "muscles"
     written = sorted(tmp_path.glob("*.toml"))
-    assert len(written) == len(MUSCLE_SETS)
+    assert len(written) == len(MUSCLE_SETS) - 2          # h1922 and h1922-elastic: simkit.h1922_design
     for f in written:
         assert f.read_text() == (shipped / f.name).read_text(), f"{coretype}: {f.name}"
 
