@@ -78,6 +78,7 @@ nav:
       - Run files: run-files.md
       - Web browser: serve.md
       - OpenSim: opensim.md
+      - A person's own body: import-osim.md
       - Performance: bench.md
   - Architecture:
       - Overview: architecture.md
