@@ -12,6 +12,8 @@ import pytest
 
 osim = pytest.importorskip("opensim", reason="the opensim package is not installed "
                                               "(pip install -e '.[opensim]')")
+osim.Logger.removeFileSink()                       # no opensim.log in the working directory
+osim.Logger.setLevelString("error")                # nor a warning per missing display mesh
 
 import simkit  # noqa: E402
 from constant_excitation import ConstantExcitation  # noqa: E402
