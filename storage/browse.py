@@ -133,8 +133,8 @@ def format_details(d: dict) -> str:
              "  params:", *(f"    {k} = {v:.6g}" for k, v in d["params"].items()),
              "  terms:", *(f"    {k} = {v:.6g}" for k, v in d["terms"].items()),
              "  channels:" + ("" if d["channels"] else " none")]
-    lines += [f"    {k} {tuple(v)}  {CHANNELS[k].unit if k in CHANNELS else 's'}"
-              for k, v in d["channels"].items()]
+    lines += [f"    {k} {tuple(v)}  {'s' if k == 'time' else CHANNELS[k].unit if k in CHANNELS else '?'}"
+              for k, v in d["channels"].items()]       # ?: a family's channel, its module not imported
     if "scenario" in d:
         sc = d["scenario"]
         lines[1:2] = [f"  scenario {sc['name']} (index {sc['index']}): "

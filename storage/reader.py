@@ -17,11 +17,11 @@ import numpy as np
 from gaits.errors import MusclegaitError
 from storage import geometry as geom
 from storage.schema import (CHANNELS, COMMITTED, GENERATION_COLUMNS, GENERATION_COLUMNS_V1,
-                            GENERATIONS, GEOMETRY, MODEL_DIMS, PICKLED_CHECKPOINTS,
+                            GENERATIONS, GEOMETRY, GROUPS, MODEL_DIMS, PICKLED_CHECKPOINTS,
                             ROLLOUT_COLUMNS, ROLLOUTS, SCENARIO_COLUMNS, SCENARIOS, TRAJECTORY,
-                            Checkpoint, DamagedRunFile, RolloutRecord, channels_of, check_format,
-                            committed_extents, decode_checkpoint, pickled_checkpoints,
-                            resolve_shape)
+                            TIME, Checkpoint, DamagedRunFile, RolloutRecord, channels_of,
+                            check_format, committed_extents, decode_checkpoint,
+                            pickled_checkpoints, resolve_shape)
 
 JSON_ATTRS = {"software": dict, "param_names": list, "term_names": list, "groups": list,
               "channels": list, "dims": dict, "meta": dict}     # attribute -> its JSON's type
@@ -312,13 +312,7 @@ def _check_layout(f) -> None:
     least) its committed rows, and a geometry that agrees with the file's dims: a
     DamagedRunFile naming the first that is not."""
     m, path = _meta(f), f.filename
-    try:
-        channels = channels_of(m["groups"])
-    except MusclegaitError as exc:
-        raise DamagedRunFile(f"{path}: damaged run file ({exc})") from None
-    if m["channels"] != [c.name for c in channels]:
-        raise DamagedRunFile(f"{path}: damaged run file (attribute 'channels' is not the "
-                             "channels of its groups)")
+    channels, foreign = _registered_channels(m, path)
     ext = committed_extents(f)
     sizes = {"D": len(m["param_names"]), "K": len(m["term_names"])}
     rollouts = {**ROLLOUT_COLUMNS, **(SCENARIO_COLUMNS if SCENARIOS in f else {})}
@@ -341,6 +335,10 @@ def _check_layout(f) -> None:
             f"has {len(ds)} rows, {ext[group]} committed" if len(ds) < ext[group] else "")
         if problem:
             raise DamagedRunFile(f"{path}: damaged run file ({where} {problem})")
+    for name in foreign:                 # as stored: their shapes and dtypes are not known here
+        ds = f.get(f"{TRAJECTORY}/{name}")
+        if not isinstance(ds, h5py.Dataset) or ds.ndim == 0 or len(ds) < ext[TRAJECTORY]:
+            raise DamagedRunFile(f"{path}: damaged run file ({TRAJECTORY}/{name} missing or short)")
     try:
         g = geom.check(geom.read(f[GEOMETRY]))
     except (MusclegaitError, KeyError, TypeError, ValueError, OSError) as exc:
@@ -348,6 +346,31 @@ def _check_layout(f) -> None:
     if geom.dims(g) != m["dims"]:
         raise DamagedRunFile(f"{path}: damaged run file (attribute 'dims' {m['dims']} does not "
                              f"match its geometry's {geom.dims(g)})")
+
+
+def _registered_channels(m: dict, path) -> tuple[tuple, list[str]]:
+    """(the Channels of the file's groups that this process knows, the names of the others).
+    A group none registered here is a controller family's whose module is not imported (the
+    family registers it, simkit.channels.register_group): its channels, those the file's
+    `channels` attribute names beyond the known groups', are read as stored."""
+    known = [g for g in m["groups"] if g in GROUPS]
+    channels = channels_of(known)
+    if len(known) == len(m["groups"]):
+        foreign = []
+        fits = m["channels"] == [c.name for c in channels]
+    else:
+        channels = channels or (TIME,)
+        names = [c.name for c in channels]
+        foreign = [c for c in m["channels"] if c not in names]
+        if not foreign:
+            unknown = next(g for g in m["groups"] if g not in GROUPS)
+            raise DamagedRunFile(f"{path}: damaged run file (unknown channel group {unknown!r}, "
+                                 "and no channel of it stored)")
+        fits = [c for c in m["channels"] if c in names] == names
+    if not fits:
+        raise DamagedRunFile(f"{path}: damaged run file (attribute 'channels' is not the "
+                             "channels of its groups)")
+    return channels, foreign
 
 
 def _dtype_is(dt, name: str) -> bool:

@@ -7,7 +7,10 @@ after it switches on, no delay: the controller owns its delays); a batch of two 
 runs bit for bit; the engines agree. A gait file of its kind reads and writes back; an experiment
 optimizing `constant.excitation` runs generations into a run file, whose `excitation_level`
 channel holds what each rollout's family gave: the candidate's value, and the excitation its
-muscles logged."""
+muscles logged; a process without the family's module reads it as stored."""
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -209,3 +212,10 @@ def test_an_experiment_optimizes_it_into_a_run_file_with_its_channel(tmp_path, e
         assert np.array_equal(np.repeat(level[:, None], 4, axis=1), rec.trajectory["excitation"])
         excitations.append(x)
     assert len(set(excitations)) == 6                        # the optimizer's candidates differ
+    # a process that never imported the family reads its channel as stored
+    code = ("import sys, numpy as np; from storage.reader import Run; from storage.schema import GROUPS; "
+            "assert 'constant_excitation' not in GROUPS; "
+            "np.save(sys.argv[2], Run(sys.argv[1]).rollout(5).trajectory['excitation_level'])")
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "toy.h5"), str(tmp_path / "level.npy")],
+                   check=True, cwd=tmp_path)
+    assert np.array_equal(np.load(tmp_path / "level.npy"), level)

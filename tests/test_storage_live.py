@@ -1,5 +1,6 @@
 """A reader follows a live writer; a SIGKILLed writer loses nothing committed and can be resumed."""
 import dataclasses
+import functools
 import json
 import os
 import subprocess
@@ -35,12 +36,16 @@ with RunWriter.create(path, experiment_text="", seed=0, geometry=g, param_names=
         if step:
             sys.stdin.readline()
 """
-TEMPLATE = synthetic.records(0, N, synthetic.fake_geometry(), list(GROUPS), RATE, n_params=2,
+@functools.cache
+def template(groups: tuple) -> list:
+    return synthetic.records(0, N, synthetic.fake_geometry(), list(groups), RATE, n_params=2,
                              term_names=["t"], seconds=SECONDS)
 
 
-def generation(gen: int) -> list:
-    return [dataclasses.replace(r, id=r.id + N * gen, generation=gen) for r in TEMPLATE]
+def generation(gen: int, groups=tuple(GROUPS)) -> list:
+    """The records of generation `gen` logging `groups` (default: every group this process
+    knows; the writer's own process may know fewer, without a family's module imported here)."""
+    return [dataclasses.replace(r, id=r.id + N * gen, generation=gen) for r in template(tuple(groups))]
 
 
 def check_intact(run: Run, generations: int) -> None:
@@ -49,7 +54,7 @@ def check_intact(run: Run, generations: int) -> None:
     assert len(run.rollouts()) == N * generations
     for gen in range(generations):
         assert run.checkpoint(gen) == ({}, {"gen": gen})
-        for want in generation(gen):
+        for want in generation(gen, run.meta["groups"]):
             got = run.rollout(want.id)
             assert got.fitness == want.fitness and got.failure == want.failure
             np.testing.assert_array_equal(got.params, want.params)
@@ -98,9 +103,10 @@ def test_sigkilled_writer_keeps_every_committed_generation(tmp_path, delay):
     committed = run.meta["committed_generations"]
     assert committed >= printed + 1
     check_intact(run, committed)
+    records = generation(committed, run.meta["groups"])
     with RunWriter.open_append(path) as w:        # clears the SWMR flag by rebuilding the file
         assert (w.generations, w.last_generation) == (committed, committed - 1)
-        w.write_generation(committed, generation(committed), checkpoint=({}, {"gen": committed}))
+        w.write_generation(committed, records, checkpoint=({}, {"gen": committed}))
     check_intact(Run(path), committed + 1)
     assert [p.name for p in tmp_path.iterdir()] == ["killed.h5"]
 
