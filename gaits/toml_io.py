@@ -34,7 +34,6 @@ import tomli_w
 from gaits import builtin
 from gaits.errors import FormatError, MusclegaitError
 from gaits import reflex
-from gaits.reflex import ReflexController
 from gaits.schema import (ACTUATION_MODES, BIARTICULAR_MODES, DISTRIBUTIONS, JOINT_TYPES,
                           MAX_MUSCLE_DELAY, MILLARD_TENDONS, SHAPE_KINDS, STANCES, STATE_STANCES,
                           TENDON_MODELS,
@@ -143,11 +142,13 @@ def write(obj, path, *, header: str = "", biped_ref: str | None = None) -> Path:
 
 def _to_toml(tp, value):
     if dataclasses.is_dataclass(tp):
-        hints = typing.get_type_hints(tp)
-        write = lambda f, v: FIELD_WRITERS[tp, f.name](v) if (tp, f.name) in FIELD_WRITERS \
-            else _to_toml(hints[f.name], v)                                       # noqa: E731
-        return {f.name: write(f, getattr(value, f.name))
-                for f in dataclasses.fields(tp) if not _is_default(f, getattr(value, f.name))}
+        hints, out = typing.get_type_hints(tp), {}
+        for f in dataclasses.fields(tp):
+            v = getattr(value, f.name)
+            if not _is_default(f, v):
+                own = FIELD_WRITERS.get((tp, f.name))
+                out[f.name] = own(v) if own else _to_toml(hints[f.name], v)
+        return out
     args = typing.get_args(tp)
     if typing.get_origin(tp) is types.UnionType:            # X | None
         return _to_toml(args[0], value)
@@ -378,7 +379,7 @@ def _read_controller_table(value, where: str, path: Path):
         raise _fail(path, where, "expected a table")
     table = dict(value)
     name = table.pop("kind", DEFAULT_KIND)
-    if name not in KINDS:
+    if not isinstance(name, str) or name not in KINDS:
         raise FormatError(path, None, f"{where}.kind", f"must be {' or '.join(KINDS)} (got {name!r})")
     other = next((k for k in table if k in KINDS and k != name), None)
     if other:                      # e.g. [controller.reflex] under a SimBiCon controller
@@ -659,7 +660,7 @@ CHECKS = {Shape: _check_shape, Body: _check_body, Joint: _check_joint, Biped: _c
 register_controller_kind(DEFAULT_KIND, Controller, lambda table, tables: tables.read(Controller, table),
                          lambda con, tables: tables.write(Controller, con),
                          lambda con, biped, tables: tables.check(con, biped))
-register_controller_kind("reflex", ReflexController, reflex.read_table, reflex.write_table,
+register_controller_kind("reflex", reflex.ReflexController, reflex.read_table, reflex.write_table,
                          reflex.check_table)
 
 

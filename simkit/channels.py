@@ -88,8 +88,8 @@ def register_group(name: str, channels: tuple[Channel, ...], *, family: str, rea
     """Log the channel group `name` (its Channel records) in rollouts of controller family
     `family` (its `name`), from read(params, data) -> {channel: (B, *shape)}; muscles: only a
     model with muscles records it; dims: the fixed dims its shapes name, {dim: entry labels}.
-    Registering the same group again (a module imported twice) replaces it; a name that is
-    another group's, or a channel or dim another group has, is one line."""
+    Registering the same group again (a module imported twice) replaces it; a shipped group's
+    name, another group's channel or a dim with other labels is one line."""
     owned = {c.name for c in GROUPS.get(name, ())}
     clash = [c.name for c in channels if c.name in CHANNELS and c.name not in owned]
     dims = {dim: tuple(labels) for dim, labels in (dims or {}).items()}
