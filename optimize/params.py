@@ -1,7 +1,7 @@
-"""Named optimization parameters of a SimBiCon controller, and the map x <-> Controller.
+"""Named optimization parameters of a controller (and the muscle set), and the map x <-> controller.
 
 Every parameter has a dotted name; a *group* (the part before the first dot) knows how to list,
-read and write its parameters on a `Controller`:
+read and write its parameters on the object it reads (`on`); the shipped groups:
 
     pd.<joint>.kp|kd                                PD gains (joint name or `root`)
     knot.<trajectory>.<component>.<k>               value of knot k of a target spline
