@@ -154,7 +154,7 @@ def _pos(x):
 @kernel
 def reflex_step(RT, RB, RS, b, K, q, qd, foot_force, mout, fmax, t, u):
     """Sense at time t, then biped b's excitations u (nm,) (= simkit.reflex.sense, excitations);
-    mout (12, nm) the previous muscle step's outputs, fmax (nm,) biped b's Fmax."""
+    mout (N_OUTPUTS, nm) the previous muscle step's outputs, fmax (nm,) biped b's Fmax."""
     H = RT.H
     started = RS.started[b]
     if started:

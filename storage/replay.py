@@ -4,7 +4,7 @@ Bodies are the stored geometry's spheres, capsules and boxes posed by `body_pose
 are lines between their via points coloured by activation (when logged); ground forces are
 arrows at each foot's centre of pressure (`contact`); a marker shows the COM; the camera
 follows the COM from the biped's left. Offscreen export (PNG, GIF, MP4) works headless
-through EGL (ecosystem notes §4): no MSAA, one text actor updated in place, sizes multiple of 16.
+through EGL: no MSAA, one text actor updated in place, sizes multiple of 16.
 """
 from __future__ import annotations
 

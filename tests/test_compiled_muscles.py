@@ -93,10 +93,14 @@ def _scaled_sets(mset, B, rng):
 
 
 def _check_outputs(out_c, f_c, out_np, f_np, rtol=RTOL):
-    """Compiled out (B, 12, nm), f (B, nb, 6) against NumPy's MuscleOutputs and f_muscle: rtol,
-    atol rtol times the quantity's largest magnitude (F~ = r . tau / |r|^2 may cancel)."""
+    """Compiled out (B, N_OUTPUTS, nm), f (B, nb, 6) against NumPy's MuscleOutputs and f_muscle:
+    rtol, atol rtol times the quantity's largest magnitude (F~ = r . tau / |r|^2 may cancel).
+    (A set without Millard muscles has no pennation, tendon strain and force in NumPy's.)"""
     for k, name in enumerate(cm.OUTPUT_FIELDS):
         ref = getattr(out_np, name)
+        if ref is None:
+            assert k >= 12
+            continue
         assert np.isfinite(ref).all()
         np.testing.assert_allclose(out_c[:, k], ref, rtol=rtol, atol=rtol * np.abs(ref).max(),
                                    err_msg=name)
@@ -109,42 +113,54 @@ def _compare(model, mparams, steps, rtol=RTOL):
     compiled (out, MuscleBuffers) of every step."""
     mm = model.muscles
     mt = cm.muscle_tables(mm)
-    mb = cm.muscle_batch(mparams)
-    B = mb.fmax.shape[0]
-    ms, W = cm.muscle_buffers(mt, B), cm.make_muscle_work(mt)
+    B = mparams.fmax.shape[0]
+    rec = cm.muscle_record(mt, mparams, B)
+    assert (rec.E is None) == (not mm.millard)
+    ms = rec.S
     state = MuscleState.initial(mm, B)
-    f, out = np.zeros((B, model.nb, 6)), np.zeros((B, 12, mm.nm))
+    f, out = np.zeros((B, model.nb, 6)), np.zeros((B, cm.N_OUTPUTS, mm.nm))
     outs = []
     for kin, com, com_vel, torque in steps:
         kin, com, com_vel, torque = kin.take(slice(B)), com[:B], com_vel[:B], torque[:B]
         state, f_np, out_np = muscle_step(mm, mparams, state, kin, torque, model.dt)
-        cm.muscle_step_batch(mt, mb, ms, _kin_batch(kin, com, com_vel), np.ascontiguousarray(torque),
-                             model.dt, f, out, W)
+        cm.muscle_step_batch(mt, rec.P, ms, rec.E, _kin_batch(kin, com, com_vel),
+                             np.ascontiguousarray(torque), model.dt, f, out, rec.W)
         _check_outputs(out, f, out_np, f_np, rtol)
         ref = cm.buffers_from_state(state)
         assert np.array_equal(ms.head, ref.head) and np.array_equal(ms.started, ref.started)
         np.testing.assert_allclose(ms.activation, ref.activation, rtol=rtol, atol=rtol)
         np.testing.assert_allclose(ms.history, ref.history, rtol=rtol, atol=rtol)
+        if rec.E is not None:                          # the elastic tendons' fibre lengths
+            ref = np.full((B, mm.nm), np.nan) if state.fibre_length is None else state.fibre_length
+            np.testing.assert_allclose(rec.E.fibre_length, ref, rtol=rtol, atol=0)
         outs.append(out.copy())
     return np.array(outs), ms
 
 
 # ------------------------------------------------------------------ every shipped set
 
-# (the elastic sets run on the NumPy engine only, for now: tests/test_elastic_tendon.py)
-@pytest.mark.parametrize("name", [n for n in MUSCLE_SETS if "elastic" not in n])
+@pytest.mark.parametrize("name", list(MUSCLE_SETS))
 def test_every_shipped_set_matches_numpy_over_more_than_the_delay_buffer(name, walk):
     """Three bipeds with different Fmax/l_opt/l_slack, N_STEPS > H steps (the delay buffer wraps).
-    The static distribution (wang2012) agrees to 1e-10: its solve is conditioned by STATIC_EPS."""
+    The static distribution (wang2012) agrees to 1e-10: its solve is conditioned by STATIC_EPS.
+    The elastic sets (Millard's elastic and inextensible tendons, their fibre lengths a state)
+    agree to 1e-10: their fibre velocity solves stop at a residual of 1e-10 Fmax, so an
+    arcsin a bit apart may take one Newton step more."""
     model, mset = _model(name)
-    assert N_STEPS > model.muscles.history
+    mm = model.muscles
+    assert N_STEPS > mm.history
     rng = np.random.default_rng(zlib.crc32(name.encode()))
-    mparams = MuscleParams.of(model.muscles, _scaled_sets(mset, 3, rng))
-    outs, _ = _compare(model, mparams, walk, 1e-10 if model.muscles.static else RTOL)
+    mparams = MuscleParams.of(mm, _scaled_sets(mset, 3, rng))
+    outs, _ = _compare(model, mparams, walk, 1e-10 if (mm.static or mm.millard) else RTOL)
     v_ce = outs[:, :, cm.O_FIBRE_VELOCITY]
-    compliant = outs[:, :, cm.O_LNORM] == 1.0
     assert (v_ce < 0).any() and (v_ce > 0).any()          # both branches of f_v
-    assert compliant.any() and (~compliant).any()         # both tendon states
+    if mm.millard:                                        # the tendons stretch and go slack
+        strain = outs[:, :, cm.OUTPUT_FIELDS.index("tendon_strain")][:, :, mm.compliant]
+        assert (strain > 0.01).any() and (strain < 0).any()
+        assert (outs[:, :, cm.OUTPUT_FIELDS.index("pennation")] > 0.05).any()
+    else:
+        compliant = outs[:, :, cm.O_LNORM] == 1.0
+        assert compliant.any() and (~compliant).any()     # both tendon states
     assert (outs[:, :, cm.O_DESIRED] > 0).any() and (outs[:, :, cm.O_DESIRED] == 0).any()
 
 
@@ -156,10 +172,10 @@ def test_excitation_is_exactly_the_delayed_desired_activation(walk):
     mt = cm.muscle_tables(mm)
     mb = cm.muscle_batch(MuscleParams.defaults(mm, 3))
     ms, W = cm.muscle_buffers(mt, 3), cm.make_muscle_work(mt)
-    f, out = np.zeros((model.nb, 6)), np.zeros((12, mm.nm))
+    f, out = np.zeros((model.nb, 6)), np.zeros((cm.N_OUTPUTS, mm.nm))
     desired, excitation = [], []
     for kin, com, com_vel, torque in walk:
-        cm.muscle_step(mt, mb, 1, ms, kin_from_numpy(kin, com, com_vel, 1), torque[1], model.dt,
+        cm.muscle_step(mt, mb, 1, ms, None, kin_from_numpy(kin, com, com_vel, 1), torque[1], model.dt,
                        f, out, W, False, out[0])
         desired.append(out[cm.O_DESIRED].copy()), excitation.append(out[cm.O_EXCITATION].copy())
     desired, excitation = np.array(desired), np.array(excitation)
@@ -190,6 +206,8 @@ VARIANTS = {                    # name: (set, build_muscles options, MuscleSet f
                                                           tendon="rigid")),
     "static muscle-56": ("muscle-56", None, dict(distribution="static")),
     "static elbow-6": ("elbow-6", dict(tau_act=0.015, tau_deact=0.05), dict(distribution="static")),
+    "inextensible": ("muscle-56", None, dict(tendon="inextensible")),
+    "elastic thelen": ("wang2012-elastic", dict(tau_act=0.01, tau_deact=0.04), {}),
 }
 
 
@@ -201,13 +219,35 @@ def test_variants_match_numpy(variant, walk):
     rng = np.random.default_rng(zlib.crc32(variant.encode()))
     mparams = MuscleParams.of(mm, _scaled_sets(mset, 3, rng))
     n = min(N_STEPS, mm.history + 5)
-    outs, ms = _compare(model, mparams, walk[:n], 1e-10 if mm.static else RTOL)
+    outs, ms = _compare(model, mparams, walk[:n], 1e-10 if (mm.static or mm.millard) else RTOL)
     if mm.direct:                                     # state untouched, F = max(F~, 0) >= 0
         assert not ms.started.any() and not ms.activation.any() and not ms.head.any()
         assert outs[:, :, cm.O_FORCE].max() > 0
     if mm.tendon == RIGID:
         np.testing.assert_array_equal(outs[:, :, cm.O_FIBRE_VELOCITY], outs[:, :, cm.O_VELOCITY])
         assert (outs[:, :, cm.O_PASSIVE] > 0).any()      # stretched past l_opt: f_pl
+
+
+def test_a_set_mixing_millard_and_report_tendons_matches_numpy(walk):
+    """muscle-56-elastic with every third muscle on the report's switching tendon and every
+    fifth on the rigid one: each column runs its own model on both engines."""
+    from gaits.muscles import load_muscles as load
+    mset = load("muscle-56-elastic", GAIT.biped)
+    muscles = list(mset.muscles)
+    for i in range(0, len(muscles), 3):
+        muscles[i] = dataclasses.replace(muscles[i], tendon="switching", pennation_deg=0.0)
+    for i in range(1, len(muscles), 5):
+        muscles[i] = dataclasses.replace(muscles[i], tendon="rigid", pennation_deg=0.0)
+    mset = dataclasses.replace(mset, muscles=tuple(muscles))
+    model = simkit.build(GAIT, muscles=mset)
+    mm = model.muscles
+    assert mm.mixed and len(mm.compliant) and mm.switching.any() and (mm.tendons == RIGID).any()
+    mparams = MuscleParams.of(mm, _scaled_sets(mset, 3, np.random.default_rng(5)))
+    outs, _ = _compare(model, mparams, walk[:mm.history + 5], 1e-10)
+    strain = outs[:, :, cm.OUTPUT_FIELDS.index("tendon_strain")]
+    report = np.flatnonzero(mm.switching)
+    np.testing.assert_array_equal(outs[:, :, cm.OUTPUT_FIELDS.index("pennation")][:, :, report], 0.0)
+    assert (strain[:, :, report] > 0).any()               # a switching tendon past l_opt
 
 
 def test_static_distribution_on_random_states_and_torques(start_states):
@@ -231,7 +271,7 @@ def test_static_distribution_on_random_states_and_torques(start_states):
     assert np.array_equal(np.array(alone), F_np)
     mt = cm.muscle_tables(mm)
     W = cm.make_muscle_work(mt)
-    out = np.zeros((12, mm.nm))
+    out = np.zeros((cm.N_OUTPUTS, mm.nm))
     dropped = []
     for b in range(B):
         K = kin_from_numpy(kin, com, com_vel, b)
@@ -258,15 +298,15 @@ def test_nan_inputs_propagate(walk):
     _, f_np, out_np = muscle_step(mm, MuscleParams.defaults(mm, 1), MuscleState.initial(mm, 1), kin,
                                   torque, model.dt)
     mt = cm.muscle_tables(mm)
-    f, out = np.zeros((1, model.nb, 6)), np.zeros((1, 12, mm.nm))
-    cm.muscle_step_batch(mt, cm.muscle_batch(MuscleParams.defaults(mm, 1)), cm.muscle_buffers(mt, 1),
+    f, out = np.zeros((1, model.nb, 6)), np.zeros((1, cm.N_OUTPUTS, mm.nm))
+    cm.muscle_step_batch(mt, cm.muscle_batch(MuscleParams.defaults(mm, 1)), cm.muscle_buffers(mt, 1), None,
                          _kin_batch(kin, com[:1], com_vel[:1]), torque, model.dt, f, out,
                          cm.make_muscle_work(mt))
     reads = np.isin(mt.seg_body_a, [1]) | np.isin(mt.seg_body_b, [1]) | (mt.cross_joint == 3)
     stiff = out[0, cm.O_LNORM] != 1.0
     assert np.isnan(out[0, cm.O_FORCE, reads & stiff]).all()        # v_CE or F~ NaN
     assert not np.isnan(out[0, :, ~reads]).any()
-    for k, name in enumerate(cm.OUTPUT_FIELDS):
+    for k, name in enumerate(cm.OUTPUT_FIELDS[:12]):
         ref = getattr(out_np, name)
         assert (np.isnan(ref) | ~np.isnan(out[:, k])).all(), name    # NaN only where NumPy's is
         ok = ~np.isnan(ref)
@@ -307,12 +347,12 @@ def test_single_biped_calls_equal_the_batch_wrapper(walk):
     mt = cm.muscle_tables(model.muscles)
     mb = cm.muscle_batch(MuscleParams.of(model.muscles, _scaled_sets(mset, 3, rng)))
     ms_b, ms_1, W = cm.muscle_buffers(mt, 3), cm.muscle_buffers(mt, 3), cm.make_muscle_work(mt)
-    f_b, out_b = np.zeros((3, model.nb, 6)), np.zeros((3, 12, mt.nm))
-    f_1, out_1 = np.zeros((model.nb, 6)), np.zeros((12, mt.nm))
+    f_b, out_b = np.zeros((3, model.nb, 6)), np.zeros((3, cm.N_OUTPUTS, mt.nm))
+    f_1, out_1 = np.zeros((model.nb, 6)), np.zeros((cm.N_OUTPUTS, mt.nm))
     for kin, com, com_vel, torque in walk[:8]:
-        cm.muscle_step_batch(mt, mb, ms_b, _kin_batch(kin, com, com_vel), torque, model.dt, f_b, out_b, W)
+        cm.muscle_step_batch(mt, mb, ms_b, None, _kin_batch(kin, com, com_vel), torque, model.dt, f_b, out_b, W)
         for b in (2, 0, 1):
-            cm.muscle_step(mt, mb, b, ms_1, kin_from_numpy(kin, com, com_vel, b), torque[b], model.dt,
+            cm.muscle_step(mt, mb, b, ms_1, None, kin_from_numpy(kin, com, com_vel, b), torque[b], model.dt,
                            f_1, out_1, W, False, out_1[0])
             assert np.array_equal(out_1, out_b[b]) and np.array_equal(f_1, f_b[b])
     for a, c in zip(ms_b, ms_1):

@@ -301,16 +301,42 @@ def test_a_tendon_too_short_or_too_stiff_is_one_line_at_build(tmp_path, changes,
     assert words in str(err.value) and "lVAS" in str(err.value) and "\n" not in str(err.value)
 
 
-def test_the_compiled_engine_refuses_elastic_tendons_in_one_line(tmp_path):
+@pytest.mark.parametrize("gait_file, actuation", [
+    ("fWalk", "muscle-56-elastic-damping-2"),
+    ("gaits/bipv2/reflex-wang2012-damping-2.toml", "wang2012-elastic-damping-2")])
+def test_the_compiled_engine_agrees_with_numpy_over_elastic_rollouts(gait_file, actuation):
+    """Whole rollouts, 0.5 s: SimBiCon's torques through the muscle stage, and the reflexes'
+    excitations (which read the elastic fibres back), the fibres logged; within 1e-8 as every
+    gait (tests/test_engines.py)."""
+    import simkit
+    from gaits.library import load_gait
+    from gaits.muscles import load_muscles
+    from test_engines import assert_close
+    gait = load_gait(gait_file)
+    mset = load_muscles(actuation, gait.biped)
+    rec = simkit.Record(groups=("q_qd", "com", "contact", "activations", "muscle_forces", "fibres"),
+                        rate_hz=200)
+    res = {e: simkit.rollout(simkit.build(gait, muscles=mset, engine=e), [gait.controller], 0.5,
+                             record=rec)[0] for e in ("numpy", "compiled")}
+    assert not res["numpy"].failure and res["numpy"].steps == res["compiled"].steps
+    assert np.abs(res["numpy"].trajectory["tendon_strain"]).max() > 0.01
+    assert_close(res, 1e-8, actuation)
+
+
+def test_the_compiled_engine_refuses_an_unknown_tendon_code_in_one_line():
+    import dataclasses
+
     import simkit
     from gaits.errors import MusclegaitError
+    from gaits.library import load_gait
     from gaits.muscles import load_muscles
     from simkit.muscle import kernel as cm
-    path, biped = _set_file(tmp_path, tendon="elastic")
-    model = simkit.build(biped, muscles=load_muscles(path, biped), engine="numpy")
-    with pytest.raises(MusclegaitError, match="the elastic tendon runs on the NumPy engine for "
-                                              "now: --engine numpy"):
-        cm.muscle_tables(model.muscles)
+    gait = load_gait("fWalk")
+    model = simkit.build(gait, muscles=load_muscles("wang2012-elastic", gait.biped), engine="numpy")
+    mm = dataclasses.replace(model.muscles, tendons=np.where(np.arange(model.muscles.nm) == 2, 9,
+                                                             model.muscles.tendons))
+    with pytest.raises(MusclegaitError, match="unknown tendon code 9"):
+        cm.muscle_tables(mm)
 
 
 def test_an_unknown_tendon_code_raises():
@@ -362,13 +388,15 @@ def test_the_stage_integrates_each_elastic_fibre(reflex_on_elastic):
     np.testing.assert_array_equal(rec["tendon_force"], rec["muscle_force"])
 
 
-def test_a_batch_of_elastic_sets_equals_its_single_runs_bit_for_bit(reflex_on_elastic):
+@pytest.mark.parametrize("engine", ["numpy", "compiled"])
+def test_a_batch_of_elastic_sets_equals_its_single_runs_bit_for_bit(reflex_on_elastic, engine):
     """Three bipeds whose muscles have different tendon slack lengths and pennation angles
-    (per-biped sets), stepped together on the NumPy engine, equal each one run alone."""
+    (per-biped sets), stepped together, equal each one run alone, on either engine."""
     import dataclasses
 
     import simkit
-    gait, mset, model = reflex_on_elastic
+    gait, mset, _ = reflex_on_elastic
+    model = simkit.build(gait, muscles=mset, engine=engine)
     sets = [dataclasses.replace(mset, muscles=tuple(
         dataclasses.replace(m, l_slack=m.l_slack * (1 + 0.02 * b),
                             pennation_deg=m.pennation_deg + (b if m.pennation_deg else 0))

@@ -255,8 +255,8 @@ def bench_stages_compiled(B: int, repeat: int) -> dict:
     G0, G1 = np.zeros((B, 3, 3)), np.zeros((B, 3))
     AT, AW, CW = aba.aba_tables(model), aba.make_aba_work(model), simbicon.make_control_work(CT)
     MT = muscles.muscle_tables(model.muscles)
-    MB, MS, MW = muscles.muscle_batch(params.muscle), muscles.muscle_buffers(MT, B), muscles.make_muscle_work(MT)
-    mout = np.zeros((B, 12, MT.nm))
+    MU = muscles.muscle_record(MT, params.muscle, B)
+    mout = np.zeros((B, muscles.N_OUTPUTS, MT.nm))
     strength = np.ascontiguousarray(cstate.strength)
     st, ph, sn = (np.ascontiguousarray(a) for a in (cstate.state, cstate.phase, cstate.stance))
     CTt, PT, TT, IT = (ckc.contact_tables(model), ckp.passive_tables(model),
@@ -267,7 +267,7 @@ def bench_stages_compiled(B: int, repeat: int) -> dict:
         "controller": lambda: simbicon.compute_torques_batch(CT, CB, st, ph, sn, strength, KB, foot, torque,
                                                              np.zeros((B, model.nj, 4)), False, CW),
         "actuation": lambda: cka.torque_forces_batch(TT, KB, torque, tau),
-        "muscles": lambda: muscles.muscle_step_batch(MT, MB, MS, KB, torque, model.dt, f, mout, MW),
+        "muscles": lambda: muscles.muscle_step_batch(MT, MU.P, MU.S, MU.E, KB, torque, model.dt, f, mout, MU.W),
         "contact": lambda: ckc.contact_forces_batch(CTt, KB, False, G0, G1, G1[:, 0], G1[:, 0], f, foot, cop),
         "limits": lambda: ckp.passive_forces_batch(PT, q, qd, KB, tau),
         "aba": lambda: aba.aba_batch(AT, KB, tau, f, AW, qdd),

@@ -141,7 +141,7 @@ class CompiledSim:
             R=np.empty((B, nb, 3, 3)), quat=np.empty((B, nb, 4)), pos=np.empty((B, nb, 3)),
             V=np.empty((B, nb, 6)), vel=np.empty((B, nb, 3)), joint_quat=np.empty((B, nj, 4)),
             com=np.empty((B, 3)), com_vel=np.empty((B, 3)), torque=np.zeros((B, nj, 3)),
-            targets=np.zeros((B, nj, 4)), muscle=np.zeros((B, 12, nm)))
+            targets=np.zeros((B, nj, 4)), muscle=np.zeros((B, k.muscles.N_OUTPUTS, nm)))
         self.t = t
         self.cached = self.C is None or cache.in_project(type(self.C))
         self._run = step.run if self.cached else step.run_uncached
@@ -221,7 +221,8 @@ class CompiledSim:
         muscle_out = None
         if self.MU is not None:
             m = O.muscle.copy()
-            muscle_out = MuscleOutputs(*(m[:, k] for k in range(12)))
+            rows = m.shape[1] if self.MU.E is not None else 12   # the last three: Millard sets'
+            muscle_out = MuscleOutputs(*(m[:, k] for k in range(rows)))
         self.data = Data(t=self.t, q=S.q.copy(), qd=S.qd.copy(), control=control, kin=kin, com=O.com.copy(),
                          com_vel=O.com_vel.copy(), torque=O.torque.copy() if torques else None,
                          targets=O.targets.copy() if (targets and torques) else None,

@@ -15,18 +15,18 @@ biped; the step inlines their Python functions, so a record is copied once per c
     forward(C, b, t, K, q, qd, foot_force, MU, mout, torque, target, want_targets, u) -> bool
         torques (nj, 3) on each joint's child (zeros if it gives none) and, when it drives the
         muscles itself, their excitations u (nm,): returns True then (= family.stage);
-        MU the muscle record (or None), mout (12, nm) the last muscle step's outputs
+        MU the muscle record (or None), mout (N_OUTPUTS, nm) the last muscle step's outputs
     advance(C, b, foot_force, dt) -> bool         the phase after the physics; True: swapped
     phase(C, b) -> (float, int)                   the gait phase and stance (phase pushes)
     turn(C, b, heading)                           a new desired heading (a scheduled turn)
 """
 from __future__ import annotations
 
-from numba.core import types
 from numba.core.errors import TypingError
 from numba.extending import overload
 
 from simkit.actuation_kernel import spring_forces
+from simkit.compiled.optional import is_none as _is_none
 from simkit.muscle.kernel import muscle_step
 
 _CONTROLLERS: dict[type, object] = {}
@@ -38,10 +38,6 @@ def register_controller(record_type: type, kernels) -> None:
     _CONTROLLERS[record_type] = kernels
 
 
-def _is_none(t) -> bool:
-    return t is None or isinstance(t, (types.NoneType, types.Omitted))
-
-
 def _kernels(C):
     cls = getattr(C, "instance_class", None)
     if cls not in _CONTROLLERS:
@@ -50,10 +46,6 @@ def _kernels(C):
 
 
 # The stubs: only their overloads run (inside kernels).
-def present(X):
-    """True when the record X is not None (a compile-time constant)."""
-
-
 def control_start(C, b):
     pass
 
@@ -80,13 +72,6 @@ def muscle_forward(MU, b, K, torque, dt, f_muscle, out, excited, u):
 
 def spring_forward(SP, q, qd, K, out):
     pass
-
-
-@overload(present, inline="always")
-def _present(X):
-    if _is_none(X):
-        return lambda X: False
-    return lambda X: True
 
 
 @overload(control_start, inline="always")
@@ -129,7 +114,7 @@ def _muscle_forward(MU, b, K, torque, dt, f_muscle, out, excited, u):
     if _is_none(MU):
         return lambda MU, b, K, torque, dt, f_muscle, out, excited, u: None
     def impl(MU, b, K, torque, dt, f_muscle, out, excited, u):
-        muscle_step(MU.T, MU.P, b, MU.S, K, torque, dt, f_muscle, out, MU.W, excited, u)
+        muscle_step(MU.T, MU.P, b, MU.S, MU.E, K, torque, dt, f_muscle, out, MU.W, excited, u)
     return impl
 
 

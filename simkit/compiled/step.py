@@ -27,8 +27,9 @@ from numba.experimental import structref
 
 from simkit.actuation_kernel import torque_forces
 from simkit.compiled.cache import kernel
+from simkit.compiled.optional import present
 from simkit.compiled.stages import (control_advance, control_forward, control_phase, control_start,
-                                    control_turn, muscle_forward, present, spring_forward)
+                                    control_turn, muscle_forward, spring_forward)
 from simkit.contact_kernel import contact_forces
 from simkit.dynamics_kernel import aba
 from simkit.forces_kernel import init_push_state, push_forces
@@ -72,7 +73,7 @@ Frame = namedtuple("Frame", [        # what a call leaves for the observation, f
     "com", "com_vel",                # (B, 3)
     "torque",                        # (B, nj, 3) controller torques (0 without a controller)
     "targets",                       # (B, nj, 4) target orientations (when asked)
-    "muscle",                        # (B, 12, nm) simkit.muscle.kernel OUTPUT_FIELDS
+    "muscle",                        # (B, N_OUTPUTS, nm) simkit.muscle.kernel OUTPUT_FIELDS
 ])
 
 Work = namedtuple("Work", [

@@ -1,12 +1,13 @@
 """The muscle stage of one biped (= simkit.muscle.stage.muscle_step), compiled.
 
 Per step, from the controller's feedback torques tau~ (nj, 3; on each joint's child), report §5
-steps 1–8, report §4–5: via-point paths (l_MTU, its rate, the unit-tension wrenches; physics
-notes §3.5), crossing arms r = sigma (p_s - j_c) x e_s (report eq. 7), desired forces (report
+steps 1–8, report §4–5: via-point paths (l_MTU, its rate, the unit-tension wrenches:
+simkit.muscle.paths), crossing arms r = sigma (p_s - j_c) x e_s (report eq. 7), desired forces (report
 §5.1 steps 1–2 with the set's biarticular rule, or the "static" distribution), a~ = clamp(F~ /
 Fmax, 0, 1), the excitation u = a~(t - delay) from a per-biped ring buffer, the activation
-(report eq. 10, or Thelen's asymmetric rates), the fibre from the tendon model (report §4.1.1),
-the Hill force (report eq. 1–6) and the path wrenches summed into the bodies (report §5 step 8).
+(report eq. 10, or Thelen's asymmetric rates), the fibre from the tendon model (report §4.1.1; or
+Millard et al. 2013's elastic and inextensible tendons, `simkit.muscle.elastic_kernel`), the Hill
+force (report eq. 1–6) and the path wrenches summed into the bodies (report §5 step 8).
 
 Records:
 * `MuscleTables` (`muscle_tables(mm)`): the static MuscleModel as flat index arrays.
@@ -17,7 +18,9 @@ Records:
   head per biped is the same since every row steps together.
 * `MuscleWork` (`make_muscle_work(mt)`): scratch of one biped.
 * `MuscleRecord` (`muscle_record(mm, params, B)`): the four, as the compiled step takes them.
-* outputs: (12, nm), the rows in simkit.muscle.MuscleOutputs' field order (`OUTPUT_FIELDS`).
+* `ElasticRecord` (`simkit.muscle.elastic_kernel`): the Millard muscles' per-biped fibre
+  widths and state, or None for a set of only the report's tendons.
+* outputs: (N_OUTPUTS, nm), the rows in simkit.muscle.MuscleOutputs' field order (`OUTPUT_FIELDS`).
 
 The stage's helpers are inlined into `muscle_step` (inline="always"): a call that passes the
 tables would reference-count every array in them. NaNs propagate as in NumPy (max(x, 0.0) with
@@ -25,6 +28,7 @@ x first). The one deviation in formula: e = d (1/L) instead of d / L (<= 1 ulp).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import namedtuple
 
@@ -35,13 +39,17 @@ from simkit.batch import take_rows
 from simkit.compiled.cache import kernel
 from simkit.kinematics_kernel import Kin
 from simkit.muscle import curves
-from simkit.muscle.stage import CLIP, MEAN, POSITIVE, RIGID, STATIC_EPS, STATIC_PASSES, SWITCHING, MuscleState
+from simkit.muscle.elastic_kernel import elastic_record, millard_column, take_elastic, tendon_rows
+from simkit.muscle.model import ELASTIC, INEXTENSIBLE, TENDON
+from simkit.muscle.stage import (CLIP, MEAN, POSITIVE, STATIC_EPS, STATIC_PASSES, SWITCHING, MuscleOutputs,
+                                 MuscleState)
 
-OUTPUT_FIELDS = ("desired", "excitation", "activation", "force", "length", "velocity",
-                 "fibre_length", "fibre_velocity", "force_length", "active_force",
-                 "passive_force", "fibre_length_norm")
+# the rows of `out`: simkit.muscle.MuscleOutputs' fields, in its order
+OUTPUT_FIELDS = tuple(f.name for f in dataclasses.fields(MuscleOutputs))
 (O_DESIRED, O_EXCITATION, O_ACTIVATION, O_FORCE, O_LENGTH, O_VELOCITY, O_FIBRE_LENGTH,
  O_FIBRE_VELOCITY, O_FORCE_LENGTH, O_ACTIVE, O_PASSIVE, O_LNORM) = range(12)
+N_OUTPUTS = len(OUTPUT_FIELDS)            # the last three (pennation, tendon strain and force):
+                                          # written for sets with Millard muscles
 
 # the curves' constants (curves.py), frozen into the kernels
 _GAMMA, _K_PE, _EPS0 = curves.GAMMA, curves.K_PE, curves.EPS0
@@ -73,7 +81,7 @@ MuscleTables = namedtuple("MuscleTables", [
     "static",          # bool: distribution "static"
     "dof_joint",       # (nd,) joint of each muscle-driven DOF
     "dof_slot",        # (nd,) its padded slot
-    "tendon",          # TENDON code (SWITCHING, RIGID)
+    "tendons",         # (nm,) TENDON code of each muscle
     "activation_rate",  # float c_a (1/s)
     "thelen",          # bool: tau_act/tau_deact set (asymmetric activation)
     "tau_act",         # float (s), nan unless thelen
@@ -108,16 +116,20 @@ MuscleWork = namedtuple("MuscleWork", [
 ])
 
 
-MuscleRecord = namedtuple("MuscleRecord", ["T", "P", "S", "W"])   # tables, batch, buffers, work
+# tables, batch, buffers, work, and the Millard muscles' ElasticRecord (None: the set has none)
+MuscleRecord = namedtuple("MuscleRecord", ["T", "P", "S", "W", "E"])
 
 
 def muscle_record(mt: MuscleTables, params, B: int) -> MuscleRecord:
     """The record of B bipeds with these per-biped values (a MuscleParams)."""
-    return MuscleRecord(mt, muscle_batch(params), muscle_buffers(mt, B), make_muscle_work(mt))
+    millard = np.isin(mt.tendons, (ELASTIC, INEXTENSIBLE)).any()
+    E = elastic_record(mt.tendons, params, B) if millard else None
+    return MuscleRecord(mt, muscle_batch(params), muscle_buffers(mt, B), make_muscle_work(mt), E)
 
 
 def take_record(MU: MuscleRecord, rows) -> MuscleRecord:
-    return MU._replace(P=take_rows(MU.P, rows), S=take_rows(MU.S, rows))
+    E = None if MU.E is None else take_elastic(MU.E, rows)
+    return MU._replace(P=take_rows(MU.P, rows), S=take_rows(MU.S, rows), E=E)
 
 
 def _c(a, dtype):
@@ -126,8 +138,9 @@ def _c(a, dtype):
 
 def muscle_tables(mm) -> MuscleTables:
     """The MuscleTables of a simkit.muscle.MuscleModel (built once per model)."""
-    if mm.tendon not in (SWITCHING, RIGID) or np.any(mm.tendons != mm.tendon):
-        raise MusclegaitError("the elastic tendon runs on the NumPy engine for now: --engine numpy")
+    unknown = sorted(set(np.asarray(mm.tendons).tolist()) - set(TENDON.values()))
+    if unknown:
+        raise MusclegaitError(f"unknown tendon code {unknown[0]!r} (known: {dict(TENDON)})")
     nm, nS, nx, nd = mm.nm, len(mm.seg_a), len(mm.cross_seg), len(mm.dof_joint)
     index = {(int(c), int(s)): d for d, (c, s) in enumerate(zip(mm.dof_joint, mm.dof_slot))}
     cross_dof = np.full((nx, 3), -1, np.int64)
@@ -151,7 +164,7 @@ def muscle_tables(mm) -> MuscleTables:
         n_average=_c(mm.n_average, np.float64), one_to_one=bool(mm.one_to_one),
         delay_steps=_c(mm.delay_steps, np.int64), biarticular=int(mm.biarticular),
         static=bool(mm.static), dof_joint=_c(mm.dof_joint, np.int64),
-        dof_slot=_c(mm.dof_slot, np.int64), tendon=int(mm.tendon),
+        dof_slot=_c(mm.dof_slot, np.int64), tendons=_c(mm.tendons, np.int64),
         activation_rate=float(mm.activation_rate), thelen=bool(thelen),
         tau_act=float(mm.tau_act) if thelen else math.nan,
         tau_deact=float(mm.tau_deact) if thelen else math.nan, direct=bool(mm.direct))
@@ -425,9 +438,10 @@ def force_velocity(v):
 
 
 @kernel(inline="always")
-def _contract(mt, mb, b, ms, dt, out, delayed):
+def _contract(mt, mb, b, ms, E, dt, out, delayed):
     """Steps 5-7 of biped b: u (delayed: a~(t - delay) from the buffer; else out's a~ row),
-    activation, fibre state, Hill force -> out."""
+    activation, fibre state, force -> out: Millard muscles from the activation at the step's
+    start (`elastic_kernel.millard_column`), the report's from the updated one."""
     H = mt.H
     hist, act = ms.history, ms.activation
     fmax, l_opt, l_slack = mb.fmax, mb.l_opt, mb.l_slack
@@ -441,18 +455,22 @@ def _contract(mt, mb, b, ms, dt, out, delayed):
             u = hist[b, row, m]
         else:
             u = out[O_DESIRED, m]
-        a = act[b, m]
+        a_now = act[b, m]
         if mt.thelen:                          # Thelen's rates
-            sa = 0.5 + 1.5 * a
-            rate = 1.0 / (mt.tau_act * sa) if u > a else sa / mt.tau_deact
-            a = a + min(rate * dt, 1.0) * (u - a)
+            sa = 0.5 + 1.5 * a_now
+            rate = 1.0 / (mt.tau_act * sa) if u > a_now else sa / mt.tau_deact
+            a = a_now + min(rate * dt, 1.0) * (u - a_now)
         else:
-            a = a + gain * (u - a)             # report eq. 10
+            a = a_now + gain * (u - a_now)     # report eq. 10
         act[b, m] = a
-        length, velocity = out[O_LENGTH, m], out[O_VELOCITY, m]
+        out[O_EXCITATION, m] = u
+        out[O_ACTIVATION, m] = a
         lo, ls, fm = l_opt[b, m], l_slack[b, m], fmax[b, m]
+        if millard_column(E, b, m, a_now, fm, lo, ls, dt, out):
+            continue
+        length, velocity = out[O_LENGTH, m], out[O_VELOCITY, m]
         l_ce, v_ce = length - ls, velocity     # report §4.1.1: stiff tendon
-        if mt.tendon != RIGID and length - lo >= ls:
+        if mt.tendons[m] == SWITCHING and length - lo >= ls:
             l_ce, v_ce = lo, 0.0               # compliant: the fibre stays at l_opt
         ln = l_ce / lo                         # report eq. 1-6 (pennation 0)
         dl = ln - 1.0
@@ -461,8 +479,6 @@ def _contract(mt, mb, b, ms, dt, out, delayed):
         active = fm * a * f_al * force_velocity(v_ce / lo)
         p = (max(dl, 0.0) * _K_PE) / _EPS0
         passive = 0.0 if p == 0.0 else math.expm1(p) / _EXPM1_KPE * fm
-        out[O_EXCITATION, m] = u
-        out[O_ACTIVATION, m] = a
         out[O_FORCE, m] = max(active + passive, 0.0)
         out[O_FIBRE_LENGTH, m] = l_ce
         out[O_FIBRE_VELOCITY, m] = v_ce
@@ -470,16 +486,17 @@ def _contract(mt, mb, b, ms, dt, out, delayed):
         out[O_ACTIVE, m] = active
         out[O_PASSIVE, m] = passive
         out[O_LNORM, m] = ln
+        tendon_rows(E, m, ls, out)
 
 
 @kernel
-def muscle_step(mt, mb, b, ms, K, torque, dt, f_muscle, out, W, excited, u_in):
+def muscle_step(mt, mb, b, ms, E, K, torque, dt, f_muscle, out, W, excited, u_in):
     """One step of biped b's muscles (= simkit.muscle.stage.muscle_step; report §5 steps 1–8).
 
     mt MuscleTables; mb MuscleBatch (B, nm) and the row b; ms MuscleBuffers (B-leading: row b read
-    and updated); K Kin of biped b; torque (nj, 3) the controller's torques (world, on the
+    and updated); E the ElasticRecord of the Millard muscles (or None); K Kin of biped b; torque (nj, 3) the controller's torques (world, on the
     child); dt the step. Writes f_muscle (nb, 6) the spatial forces at the world origin (+T w on a
-    segment's first body, -T w on its second), out (12, nm) the MuscleOutputs quantities in
+    segment's first body, -T w on its second), out (N_OUTPUTS, nm) the MuscleOutputs quantities in
     OUTPUT_FIELDS order; W MuscleWork scratch. direct (report §7.1): F = max(F~, 0), zero outputs
     but force/length/velocity, the state untouched. excited: u_in (nm,) are the controller's own
     excitations, used as given (clipped to [0, 1]) in place of steps 2-4; the first step starts
@@ -496,10 +513,10 @@ def muscle_step(mt, mb, b, ms, K, torque, dt, f_muscle, out, W, excited, u_in):
             for m in range(nm):
                 act[b, m] = out[O_DESIRED, m]
             ms.started[b] = True
-        _contract(mt, mb, b, ms, dt, out, False)
+        _contract(mt, mb, b, ms, E, dt, out, False)
     elif mt.direct:
         for m in range(nm):
-            for k in range(12):
+            for k in range(N_OUTPUTS):
                 if k != O_LENGTH and k != O_VELOCITY:
                     out[k, m] = 0.0
             out[O_FORCE, m] = max(W.f_desired[m], 0.0)
@@ -522,7 +539,7 @@ def muscle_step(mt, mb, b, ms, K, torque, dt, f_muscle, out, W, excited, u_in):
         ms.head[b] = head
         for m in range(nm):
             hist[b, head, m] = out[O_DESIRED, m]
-        _contract(mt, mb, b, ms, dt, out, True)
+        _contract(mt, mb, b, ms, E, dt, out, True)
     for i in range(f_muscle.shape[0]):             # report §5 step 8 (= paths.path_wrenches)
         for k in range(6):
             f_muscle[i, k] = 0.0
@@ -538,10 +555,10 @@ def muscle_step(mt, mb, b, ms, K, torque, dt, f_muscle, out, W, excited, u_in):
 
 
 @kernel
-def muscle_step_batch(mt, mb, ms, KB, torque, dt, f_muscle, out, W):
+def muscle_step_batch(mt, mb, ms, E, KB, torque, dt, f_muscle, out, W):
     """muscle_step for every biped b of a batch: KB a Kin of (B, ...) arrays, torque (B, nj, 3),
-    f_muscle (B, nb, 6), out (B, 12, nm); one W reused biped after biped (for tests)."""
+    f_muscle (B, nb, 6), out (B, N_OUTPUTS, nm); one W reused biped after biped (for tests)."""
     for b in range(torque.shape[0]):
         K = Kin(KB.R[b], KB.quat[b], KB.pos[b], KB.anchor[b], KB.S[b], KB.S_root[b], KB.s[b],
                 KB.V[b], KB.vel[b], KB.qd_pad[b], KB.joint_quat[b], KB.com[b], KB.com_vel[b])
-        muscle_step(mt, mb, b, ms, K, torque[b], dt, f_muscle[b], out[b], W, False, out[b, 0])
+        muscle_step(mt, mb, b, ms, E, K, torque[b], dt, f_muscle[b], out[b], W, False, out[b, 0])
