@@ -3,8 +3,9 @@
 (`optimize.bench.mujoco_peer`).
 
 Rows: `passive` (the biped standing on its contact spheres, joints held by passive springs),
-`fwalk` (torque-actuated SimBiCon fWalk, controller included) and `muscle56` (fWalk with all 28
-DOFs driven by the 56-muscle set). Every row and the MuJoCo peer time the same start: the
+`fwalk` (torque-actuated SimBiCon fWalk, controller included), `muscle56` (fWalk with all 28
+DOFs driven by the 56-muscle set) and `muscle56-elastic` (the same on Millard's elastic tendons,
+muscle-56-elastic; its `of switching` column is its rate over muscle56's). Every row and the MuJoCo peer time the same start: the
 standing second from the reference pose (passive), fWalk's start state (the walking rows), its
 first `steps` steps. The walking rows are also compared with MuJoCo stepping one biped under
 our controller at B = 1. Rates are per second of process CPU time (so other load on the
@@ -20,7 +21,7 @@ from gaits.errors import MusclegaitError
 from optimize.cli_values import at_least, dumps
 
 SPRING_K, SPRING_B = 3000.0, 20.0
-WALKING = ("fwalk", "muscle56")
+WALKING = ("fwalk", "muscle56", "muscle56-elastic")
 MUJOCO_STEPS = 2000                  # the standing second at dt = 0.5 ms
 
 
@@ -31,7 +32,7 @@ def add_arguments(p):
     p.add_argument("--repeat", type=at_least(1), default=3,
                    help="timings per row; the median is reported")
     p.add_argument("--kinds", default="passive,fwalk,muscle56",
-                   help="rows to run: passive, fwalk, muscle56")
+                   help="rows to run: passive, fwalk, muscle56, muscle56-elastic")
     p.add_argument("--engines", default="compiled,numpy",
                    help="engines to time, comma-separated (compiled, numpy)")
     p.add_argument("--stages", action="store_true",
@@ -131,7 +132,9 @@ def bench_walk(B: int, steps: int, repeat: int, engine: str, actuation: str = "t
 
 
 ROWS = {"passive": bench_passive, "fwalk": bench_walk,
-        "muscle56": lambda B, steps, repeat, engine: bench_walk(B, steps, repeat, engine, "muscle-56")}
+        "muscle56": lambda B, steps, repeat, engine: bench_walk(B, steps, repeat, engine, "muscle-56"),
+        "muscle56-elastic": lambda B, steps, repeat, engine: bench_walk(B, steps, repeat, engine,
+                                                                        "muscle-56-elastic")}
 
 
 def bench_mujoco(repeat: int, walking: bool) -> dict | None:
@@ -302,6 +305,8 @@ def _run(args) -> int:
     ready = None
     if "compiled" in engines:             # before any timing: compiling is not a step
         ready = engine_of("compiled").warm()
+        if "muscle56-elastic" in kinds:       # its own stage combination
+            ready = _warm_elastic(ready)
         if not args.json:
             how = "loaded from the cache" if ready["cached"] else "compiled now (cached for next time)"
             print(f"compiled engine: kernels ready in {ready['seconds']:.1f} s, {how}: {ready['cache']}")
@@ -318,8 +323,9 @@ def _run(args) -> int:
     if not args.json:
         _print_mujoco(mj)
         print(f"{'kind':8} {'engine':8} {'batch':>6} {'steps/s':>10} {'contacts':>8} {'vs mujoco':>9} "
-              f"{'vs mujoco+ctrl':>14} {'of passive':>10}")
+              f"{'vs mujoco+ctrl':>14} {'of passive':>10} {'of switching':>12}")
     passive = {}                        # (engine, batch) -> the passive row's rate, when it ran first
+    switching = {}                      # (engine, batch) -> the muscle56 row's rate, when it ran first
     for kind, eng, B in ((k, e, b) for k in kinds for e in engines for b in batches):
         steps = _steps_for(B, args.steps, eng)
         r = ROWS[kind](B, steps, args.repeat, eng)
@@ -335,13 +341,30 @@ def _run(args) -> int:
             row["mujoco_control_steps_per_s"] = ctrl["steps_per_s"] if ctrl else None
             row["ratio_control"] = r["steps_per_s"] / ctrl["steps_per_s"] if ctrl else None
             row["of_passive"] = r["steps_per_s"] / passive[eng, B] if (eng, B) in passive else None
+        if kind == "muscle56":
+            switching[eng, B] = r["steps_per_s"]
+        if kind == "muscle56-elastic":
+            row["of_switching"] = r["steps_per_s"] / switching[eng, B] if (eng, B) in switching else None
         if args.json:
             print(dumps(row), flush=True)
         else:
             print(f"{kind:8} {eng:8} {B:6d} {row['steps_per_s']:10.0f} {row['contacts']:8.1f} "
                   f"{_fmt(row['ratio']):>9} {_fmt(row.get('ratio_control')):>14} "
-                  f"{_fmt(row.get('of_passive')):>10}", flush=True)
+                  f"{_fmt(row.get('of_passive')):>10} {_fmt(row.get('of_switching')):>12}", flush=True)
     return 0
+
+
+def _warm_elastic(ready: dict) -> dict:
+    """`ready` with the elastic-tendon walk's kernels made ready too (seconds added)."""
+    from gaits.library import load_gait
+    from gaits.muscles import load_muscles
+    from simkit.build import build
+    from simkit.engine import engine_of
+    gait = load_gait("fWalk")
+    model = build(gait, muscles=load_muscles("muscle-56-elastic", gait.biped), engine="compiled")
+    more = engine_of("compiled").warm(model, [gait.controller])
+    return {**ready, "seconds": ready["seconds"] + more["seconds"],
+            "cached": ready["cached"] and more["cached"]}
 
 
 def _fmt(x) -> str:

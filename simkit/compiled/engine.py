@@ -155,8 +155,9 @@ class CompiledSim:
 
     def _combination(self) -> str:
         """A name of the batch's stage combination (what the step is specialised on)."""
-        parts = (type(self.C).__name__ if self.C is not None else "no_controller",
-                 "muscles" if self.MU is not None else "no_muscles",
+        muscles = "no_muscles" if self.MU is None else \
+            "muscles" if self.MU.E is None else "elastic_muscles"
+        parts = (type(self.C).__name__ if self.C is not None else "no_controller", muscles,
                  "springs" if self.SP is not None else "no_springs")
         return "-".join(parts)
 

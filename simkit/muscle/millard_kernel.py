@@ -8,7 +8,7 @@ into the kernels when they compile (the cache key covers millard.py)."""
 from __future__ import annotations
 
 from simkit.compiled.cache import kernel
-from simkit.muscle.millard import FL, FPE, FT, FV, U_ITERATIONS, U_TOL
+from simkit.muscle.millard import FL, FPE, FT, FV, TABLE, U_ITERATIONS, U_TOL
 
 __all__ = ["FL", "FPE", "FT", "FV", "curve_value"]
 
@@ -24,14 +24,13 @@ def _horner(c, k, row, u):
 
 
 @kernel(inline="always")
-def _interp(x, xp, fp):
-    """np.interp(x, xp, fp) for x in [xp[0], xp[-1]], xp strictly increasing: the last j with
-    xp[j] <= x, then fp[j] if x is a table point, else slope (x - xp[j]) + fp[j]."""
-    n = xp.shape[0]
-    if x >= xp[n - 1]:
-        return fp[n - 1]
-    lo, hi = 0, n - 1                     # xp[lo] <= x < xp[hi]
-    while hi - lo > 1:
+def _interp(x, xp, fp, lo, hi):
+    """np.interp(x, xp, fp) for x in [xp[lo], xp[hi]], xp strictly increasing: the last j with
+    xp[j] <= x, then fp[j] if x is a table point, else slope (x - xp[j]) + fp[j] (NumPy's
+    formula). The search starts from the bracket [lo, hi], the x's section (the same j)."""
+    if x >= xp[hi]:
+        return fp[hi]
+    while hi - lo > 1:                    # xp[lo] <= x < xp[hi]
         mid = (lo + hi) >> 1
         if xp[mid] <= x:
             lo = mid
@@ -57,7 +56,7 @@ def curve_value(c, x):
             k = i
     if k > n - 1:
         k = n - 1
-    u = min(max(_interp(x, c.table_x, c.table_s) - k, 0.0), 1.0)
+    u = min(max(_interp(x, c.table_x, c.table_s, k * TABLE, (k + 1) * TABLE) - k, 0.0), 1.0)
     dxdu = 1.0
     for _ in range(U_ITERATIONS):         # millard.bezier_parameter, one element
         dxdu = _horner(c.x_poly, k, 1, u)
