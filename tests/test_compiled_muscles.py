@@ -15,6 +15,7 @@ from gaits.muscles import MUSCLE_SETS, load_muscles
 from simkit.compiled import cache as compiled_cache
 from simkit import integrator, kinematics, pipeline
 from simkit.muscle import kernel as cm
+from simkit.muscle import millard_kernel as mk
 from simkit.kinematics_kernel import Kin, kin_from_numpy
 from simkit.muscle import crossing_arms, muscle_paths
 from simkit.muscle.stage import RIGID, MuscleParams, MuscleState, muscle_step, static_forces
@@ -357,3 +358,37 @@ def test_single_biped_calls_equal_the_batch_wrapper(walk):
             assert np.array_equal(out_1, out_b[b]) and np.array_equal(f_1, f_b[b])
     for a, c in zip(ms_b, ms_1):
         assert np.array_equal(a, c)
+
+
+@compiled_cache.kernel
+def _curve_values(which, xs, out):
+    for i in range(xs.shape[0]):
+        if which == 0:
+            y, d = mk.curve_value(mk.FL, xs[i])
+            e, de = mk.exact_value(mk.EXACT_FL, xs[i])
+        elif which == 1:
+            y, d = mk.curve_value(mk.FPE, xs[i])
+            e, de = mk.exact_value(mk.EXACT_FPE, xs[i])
+        elif which == 2:
+            y, d = mk.curve_value(mk.FT, xs[i])
+            e, de = mk.exact_value(mk.EXACT_FT, xs[i])
+        else:
+            y, d = mk.curve_value(mk.FV, xs[i])
+            e, de = mk.exact_value(mk.millard.FV, xs[i])
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = y, d, e, de
+
+
+def test_the_kernels_curves_are_millards():
+    """The step's Hermite tables within 1e-11 of Millard's Bézier curves in value and 2e-8 of the
+    largest slope (at 400 k points in and around each domain, the knots and table points
+    included); the equilibrium's exact evaluation is millard.evaluate bit for bit."""
+    from simkit.muscle import millard
+    rng = np.random.default_rng(3)
+    for which, c in enumerate((millard.FL, millard.FPE, millard.FT, millard.FV)):
+        xs = np.concatenate([rng.uniform(c.x0 - 0.1, c.x1 + 0.1, 400_000), c.knots, c.table_x])
+        out = np.empty((len(xs), 4))
+        _curve_values(which, xs, out)
+        y, d = millard.evaluate(c, xs)
+        assert np.abs(out[:, 0] - y).max() < 1e-11
+        assert np.abs(out[:, 1] - d).max() < 2e-8 * np.abs(d).max()
+        assert np.array_equal(out[:, 2], y) and np.array_equal(out[:, 3], d)

@@ -2,7 +2,10 @@
 one muscle at a time, and its place in the compiled muscle stage.
 
 The functions mirror elastic.py's element by element (the same operations in the same order,
-the iterations stopping per element as there); `millard_kernel.curve_value` evaluates the curves.
+the iterations stopping per element as there). The curves: `millard_kernel.curve_value`'s
+Hermite tables at every step (within 4e-12 of the Bézier curves, 5x faster), and the Bézier
+curves themselves (`exact_value`, NumPy's bit for bit) in the static equilibrium a muscle starts
+from.
 `compliant`, `inextensible` and `equilibrium` are called, not inlined: they take scalars only (no
 reference counts to pay), and inlining their dozen curve evaluations into the step multiplied
 its build time (measured: ~500 s against ~60 s).
@@ -29,7 +32,8 @@ from simkit.compiled.optional import is_none
 from simkit.muscle.elastic import (ITERATIONS, L_TOL, MAX_SIN, SIGNIFICANT, V_TOL, fibre_width,
                                    shortest_fibre)
 from simkit.muscle.millard import DAMPING, MAX_PENNATION, V_MAX, VELOCITY
-from simkit.muscle.millard_kernel import FL, FPE, FT, FV, curve_value
+from simkit.muscle.millard_kernel import (EXACT_FL, EXACT_FPE, EXACT_FT, FL, FPE, FT, FV, curve_value,
+                                          exact_value)
 from simkit.muscle.model import ELASTIC, INEXTENSIBLE
 from simkit.muscle.stage import MuscleOutputs
 
@@ -152,12 +156,12 @@ def inextensible(a, l_mtu, v_mtu, fmax, l_opt, l_slack, width, l_min):
 
 @kernel(inline="always")
 def _static_residual(a, l, l_mtu, l_opt, l_slack, width):
-    """(g, dg/dl) of `equilibrium` (elastic._static_residual)."""
+    """(g, dg/dl) of `equilibrium` (elastic._static_residual), on the exact curves."""
     cos_a = pennation(l, width)[1]
     ln = l / l_opt
-    f_l, df_l = curve_value(FL, ln)
-    f_pe, df_pe = curve_value(FPE, ln)
-    f_t, df_t = curve_value(FT, (l_mtu - l * cos_a) / l_slack)
+    f_l, df_l = exact_value(EXACT_FL, ln)
+    f_pe, df_pe = exact_value(EXACT_FPE, ln)
+    f_t, df_t = exact_value(EXACT_FT, (l_mtu - l * cos_a) / l_slack)
     fibre = a * f_l + f_pe
     along = l * cos_a
     g = fibre * cos_a - f_t
