@@ -9,12 +9,16 @@ muscle-56-elastic; its `of switching` column is its rate over muscle56's). Every
 standing second from the reference pose (passive), fWalk's start state (the walking rows), its
 first `steps` steps. The walking rows are also compared with MuJoCo stepping one biped under
 our controller at B = 1. Rates are per second of process CPU time (so other load on the
-machine slows them less than wall time), one BLAS thread, medians of --repeat timings."""
+machine slows them less than wall time), one BLAS thread. The timings are interleaved: each of
+--repeat rounds times MuJoCo, then every row once, and a row reports its median rate and its
+ratio to MuJoCo of the same round (median and range over the rounds), with MuJoCo's own spread
+over the rounds as the machine's noise."""
 from __future__ import annotations
 
 import math
 import os
 import statistics
+import sys
 import time
 
 from gaits.errors import MusclegaitError
@@ -29,8 +33,9 @@ def add_arguments(p):
     p.add_argument("--batch", default="1,16,64,256,1024", help="batch sizes (comma-separated)")
     p.add_argument("--steps", type=at_least(0), default=0,
                    help="steps per timing (default: ~1 s of CPU, at most the first second)")
-    p.add_argument("--repeat", type=at_least(1), default=3,
-                   help="timings per row; the median is reported")
+    p.add_argument("--repeat", type=at_least(1), default=5,
+                   help="interleaved rounds (MuJoCo, then each row once, per round); medians and "
+                        "the ratios' range over the rounds are reported")
     p.add_argument("--kinds", default="passive,fwalk,muscle56",
                    help="rows to run: passive, fwalk, muscle56, muscle56-elastic")
     p.add_argument("--engines", default="compiled,numpy",
@@ -317,41 +322,81 @@ def _run(args) -> int:
                   "  ".join(f"{k} {v:.1f}" if k not in ("batch", "engine") else f"{k}={v}"
                             for k, v in row.items()) + "  (µs)")
         return 0
-    mj = bench_mujoco(args.repeat, any(k in WALKING for k in kinds))
-    bare = mj["bare"]["steps_per_s"] if mj else None
-    ctrl = mj.get("control") if mj else None
+    cases = [(k, e, b) for k in kinds for e in engines for b in batches]
+    rounds = _interleaved(cases, args.repeat, args.steps, any(k in WALKING for k in kinds), not args.json)
+    mj_rounds = [mj for mj, _ in rounds]
+    mj = _mujoco_summary(mj_rounds)
     if not args.json:
         _print_mujoco(mj)
-        print(f"{'kind':8} {'engine':8} {'batch':>6} {'steps/s':>10} {'contacts':>8} {'vs mujoco':>9} "
-              f"{'vs mujoco+ctrl':>14} {'of passive':>10} {'of switching':>12}")
-    passive = {}                        # (engine, batch) -> the passive row's rate, when it ran first
-    switching = {}                      # (engine, batch) -> the muscle56 row's rate, when it ran first
-    for kind, eng, B in ((k, e, b) for k in kinds for e in engines for b in batches):
-        steps = _steps_for(B, args.steps, eng)
-        r = ROWS[kind](B, steps, args.repeat, eng)
-        row = {"kind": kind, "engine": eng, "batch": B, "steps": steps, "steps_per_s": r["steps_per_s"],
-               "contacts": r["contacts"], "mujoco_steps_per_s": bare,
-               "mujoco_contacts": mj["bare"]["contacts"] if mj else None,
-               "ratio": r["steps_per_s"] / bare if bare else None, "blas_kernel": kernel["kernel"]}
+        print(f"{'kind':8} {'engine':8} {'batch':>6} {'steps/s':>10} {'contacts':>8} "
+              f"{'vs mujoco (range)':>21} {'vs mujoco+ctrl':>14} {'of passive':>10} {'of switching':>12}")
+    for kind, eng, B in cases:
+        per = [results[kind, eng, B] for _, results in rounds]
+        rates = [r["steps_per_s"] for r in per]
+        row = {"kind": kind, "engine": eng, "batch": B, "steps": _steps_for(B, args.steps, eng),
+               "rounds": len(rounds), "steps_per_s": statistics.median(rates),
+               "steps_per_s_range": [min(rates), max(rates)], "contacts": per[0]["contacts"],
+               "mujoco_steps_per_s": mj["bare"]["steps_per_s"] if mj else None,
+               "mujoco_contacts": mj["bare"]["contacts"] if mj else None, "blas_kernel": kernel["kernel"]}
+        row.update(_ratios(rates, [m["bare"]["steps_per_s"] for m in mj_rounds] if mj else None, "ratio"))
         if eng == "compiled":
             row["kernels_ready_s"], row["kernels_cached"] = ready["seconds"], ready["cached"]
-        if kind == "passive":
-            passive[eng, B] = r["steps_per_s"]
         if kind in WALKING:
-            row["mujoco_control_steps_per_s"] = ctrl["steps_per_s"] if ctrl else None
-            row["ratio_control"] = r["steps_per_s"] / ctrl["steps_per_s"] if ctrl else None
-            row["of_passive"] = r["steps_per_s"] / passive[eng, B] if (eng, B) in passive else None
-        if kind == "muscle56":
-            switching[eng, B] = r["steps_per_s"]
+            ctrl = [m["control"]["steps_per_s"] for m in mj_rounds] if mj and "control" in mj else None
+            row["mujoco_control_steps_per_s"] = statistics.median(ctrl) if ctrl else None
+            row["ratio_control"] = _ratios(rates, ctrl, "r")["r"]
+            row["of_passive"] = _ratios(rates, _rates(rounds, "passive", eng, B), "r")["r"]
         if kind == "muscle56-elastic":
-            row["of_switching"] = r["steps_per_s"] / switching[eng, B] if (eng, B) in switching else None
+            row["of_switching"] = _ratios(rates, _rates(rounds, "muscle56", eng, B), "r")["r"]
         if args.json:
             print(dumps(row), flush=True)
         else:
+            lo, hi = row.get("ratio_range") or (None, None)
+            span = f"{_fmt(row['ratio'])} ({_fmt(lo, 2)}-{_fmt(hi, 2)})" if lo is not None else "-"
             print(f"{kind:8} {eng:8} {B:6d} {row['steps_per_s']:10.0f} {row['contacts']:8.1f} "
-                  f"{_fmt(row['ratio']):>9} {_fmt(row.get('ratio_control')):>14} "
+                  f"{span:>21} {_fmt(row.get('ratio_control')):>14} "
                   f"{_fmt(row.get('of_passive')):>10} {_fmt(row.get('of_switching')):>12}", flush=True)
     return 0
+
+
+def _interleaved(cases, rounds: int, steps: int, walking: bool, talk: bool) -> list:
+    """`rounds` rounds of MuJoCo's timing then one timing of every case (ABAB...): a change in
+    the machine's speed during the run reaches the peer and our rows alike, so their ratio per
+    round holds still where either alone drifts. [(mujoco, {case: row result})] per round."""
+    out = []
+    for k in range(rounds):
+        if talk:
+            print(f"round {k + 1}/{rounds}: MuJoCo, then {len(cases)} rows", file=sys.stderr, flush=True)
+        mj = bench_mujoco(1, walking)
+        out.append((mj, {c: ROWS[c[0]](c[2], _steps_for(c[2], steps, c[1]), 1, c[1]) for c in cases}))
+    return out
+
+
+def _rates(rounds, kind: str, eng: str, B: int) -> list | None:
+    """Another row's rate per round, or None when it did not run."""
+    if (kind, eng, B) not in rounds[0][1]:
+        return None
+    return [results[kind, eng, B]["steps_per_s"] for _, results in rounds]
+
+
+def _ratios(ours, peer, name: str) -> dict:
+    """{name: median over the rounds of ours / peer of the same round, name_range: [min, max]}."""
+    if not peer:
+        return {name: None, f"{name}_range": None}
+    r = [a / b for a, b in zip(ours, peer)]
+    return {name: statistics.median(r), f"{name}_range": [min(r), max(r)]}
+
+
+def _mujoco_summary(mj_rounds) -> dict | None:
+    """MuJoCo's medians over the rounds, with the spread of its own rounds (the machine's noise)."""
+    if not mj_rounds or mj_rounds[0] is None:
+        return None
+    out = {}
+    for key in mj_rounds[0]:
+        rates = [m[key]["steps_per_s"] for m in mj_rounds]
+        out[key] = {**mj_rounds[0][key], "steps_per_s": statistics.median(rates),
+                    "range": [min(rates), max(rates)]}
+    return out
 
 
 def _warm_elastic(ready: dict) -> dict:
@@ -367,8 +412,8 @@ def _warm_elastic(ready: dict) -> dict:
             "cached": ready["cached"] and more["cached"]}
 
 
-def _fmt(x) -> str:
-    return "-" if x is None or not math.isfinite(x) else f"{x:.3f}"
+def _fmt(x, digits: int = 3) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
 
 
 def _print_mujoco(mj) -> None:
@@ -376,7 +421,8 @@ def _print_mujoco(mj) -> None:
         print("MuJoCo not installed (pip install -e '.[bench]'): no ratios")
         return
     b = mj["bare"]
-    print(f"MuJoCo mj_step, passive biped, standing second: {b['steps_per_s']:.0f} steps/s, "
+    print(f"MuJoCo mj_step, passive biped, standing second: {b['steps_per_s']:.0f} steps/s "
+          f"(its rounds {b['range'][0]:.0f}-{b['range'][1]:.0f}: the machine's noise), "
           f"{b['contacts']:.1f} contacts")
     if "control" in mj:
         c = mj["control"]
