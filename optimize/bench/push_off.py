@@ -26,6 +26,7 @@ from gaits.library import load_gait
 from gaits.muscles import load_muscles
 from simkit import kinematics
 from simkit.muscle import crossing_arms, generalized_arms, muscle_paths
+from simkit.state import reference_state
 from storage import analysis
 from storage.interop import mot
 
@@ -49,7 +50,6 @@ def ankle_power(model, q, qd, force) -> np.ndarray:
 def flexion_dof(model, joint: str) -> int:
     """The velocity index of a joint's flexion: its DOF whose axis is the lateral one (world x,
     bipV2's) at the reference pose."""
-    from simkit.state import reference_state
     s = reference_state(model, 1)
     kin = kinematics.forward_kinematics(model, s.q, s.qd)
     j = model.joint_names.index(joint)

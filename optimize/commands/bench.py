@@ -401,6 +401,7 @@ def _mujoco_summary(mj_rounds) -> dict | None:
 
 def _warm_elastic(ready: dict) -> dict:
     """`ready` with the elastic-tendon walk's kernels made ready too (seconds added)."""
+    # import cost: NumPy and the simulator (~0.5 s), not for --help
     from gaits.library import load_gait
     from gaits.muscles import load_muscles
     from simkit.build import build
