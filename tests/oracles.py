@@ -1,4 +1,4 @@
-"""Pinocchio built from a simkit Model and coordinate conversions."""
+"""Pinocchio built from a simkit Model and coordinate conversions; OpenSim models opened and posed."""
 from __future__ import annotations
 
 import numpy as np
@@ -73,3 +73,18 @@ def random_state(model, rng):
         q[s:s + 4] = v / np.linalg.norm(v)
     q[model.scalar_q] = rng.uniform(-1.5, 1.5, len(model.scalar_q))
     return q, rng.normal(size=model.nv) * 2.0
+
+
+def open_opensim_model(path):
+    """(model, state) of an .osim file, its system initialised."""
+    import opensim as osim
+    model = osim.Model(str(path))
+    return model, model.initSystem()
+
+
+def set_opensim_pose(model, state, names, values):
+    """Set the named coordinates (OpenSim's units) and realize the positions."""
+    cs = model.getCoordinateSet()
+    for n, v in zip(names, values):
+        cs.get(n).setValue(state, float(v), False)
+    model.realizePosition(state)

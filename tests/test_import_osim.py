@@ -27,6 +27,7 @@ from storage.interop import mot  # noqa: E402
 from storage.interop.osim_import import import_osim  # noqa: E402
 from storage.interop.osim_import.coordinates import lengths_and_arms, q_of  # noqa: E402
 from storage.interop.osim_import.functions import Function, evaluate  # noqa: E402
+from oracles import open_opensim_model, set_opensim_pose  # noqa: E402  (tests/oracles.py)
 
 MODEL = GAIT_DIR.parent / "reference" / "subject01.osim"
 TRIAL = GAIT_DIR.parent / "reference" / "subject01_walk1_ik.mot"
@@ -57,15 +58,8 @@ def trial_poses():
 
 
 def opensim_model():
-    model = osim.Model(str(MODEL))
-    return model, model.initSystem()
+    return open_opensim_model(MODEL)
 
-
-def set_pose(model, state, names, values):
-    cs = model.getCoordinateSet()
-    for n, v in zip(names, values):
-        cs.get(n).setValue(state, float(v), False)
-    model.realizePosition(state)
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +73,7 @@ def opensim_paths(trial_poses):
     nm = muscles.getSize()
     lengths, arms = np.zeros((POSES, nm)), np.zeros((POSES, nm, len(ARM_COORDINATES)))
     for t in range(POSES):
-        set_pose(model, state, names, values[t])
+        set_opensim_pose(model, state, names, values[t])
         for m in range(nm):
             muscle = muscles.get(m)
             lengths[t, m] = muscle.getLength(state)
@@ -126,7 +120,7 @@ def test_names_masses_and_the_whole_body_are_opensims(imported, trial_poses):
     com = (model.body_mass[:, None] * kin.pos).sum(1) / model.total_mass
     index = {n: i for i, n in enumerate(model.body_names)}
     for t in (0, POSES // 2, POSES - 1):
-        set_pose(om, state, names, values[t])
+        set_opensim_pose(om, state, names, values[t])
         ref = om.calcMassCenterPosition(state)
         ref = np.array([-ref.get(2), ref.get(1), ref.get(0)])              # our axes
         # 1 % of the height of the centre of mass above the ground, in each direction

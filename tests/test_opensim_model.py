@@ -25,6 +25,7 @@ from simkit.muscle.stage import MuscleParams, fibre, hill_force  # noqa: E402
 from storage.interop import opensim_coords  # noqa: E402
 from storage.interop.opensim_model import write_osim  # noqa: E402
 from storage.reader import Run  # noqa: E402
+from oracles import open_opensim_model, set_opensim_pose  # noqa: E402  (tests/oracles.py)
 
 
 def via(*points):
@@ -70,17 +71,6 @@ def exported(tmp_path_factory):
     return biped, opensim_coords.layout(biped), simkit.build(biped), muscles, out
 
 
-def open_model(path):
-    model = osim.Model(str(path))
-    return model, model.initSystem()
-
-
-def set_pose(model, state, names, values):
-    cs = model.getCoordinateSet()
-    for n, v in zip(names, values):
-        cs.get(n).setValue(state, float(v), False)
-    model.realizePosition(state)
-
 
 def vec(v) -> np.ndarray:
     return np.array([v.get(i) for i in range(3)])
@@ -106,7 +96,7 @@ def random_coordinates(lay, n, seed=1):
 
 def test_the_model_loads_and_names_our_coordinates(exported):
     biped, lay, sim, muscles, path = exported
-    model, state = open_model(path)
+    model, state = open_opensim_model(path)
     cs = model.getCoordinateSet()
     assert [cs.get(i).getName() for i in range(cs.getSize())] == lay.names
     assert len(lay.names) == 6 + 28                              # the free pelvis + 28 DOF
@@ -122,25 +112,25 @@ def test_the_model_loads_and_names_our_coordinates(exported):
 
 def test_total_mass_and_centre_of_mass_are_ours(exported):
     biped, lay, sim, _, path = exported
-    model, state = open_model(path)
+    model, state = open_opensim_model(path)
     assert model.getTotalMass(state) == pytest.approx(biped.total_mass, rel=1e-15)
     coords = random_coordinates(lay, 5, seed=2)
     kin = forward_kinematics(sim, opensim_coords.q_of(lay, coords), np.zeros((5, sim.nv)))
     com = center_of_mass(sim, kin)[0]
     for t in range(5):
-        set_pose(model, state, lay.names, coords[t])
+        set_opensim_pose(model, state, lay.names, coords[t])
         np.testing.assert_allclose(vec(model.calcMassCenterPosition(state)), com[t], rtol=0, atol=1e-12)
 
 
 def test_every_body_pose_equals_our_forward_kinematics_at_20_random_poses(exported):
     _, lay, sim, _, path = exported
-    model, state = open_model(path)
+    model, state = open_opensim_model(path)
     coords = random_coordinates(lay, 20)
     q = opensim_coords.q_of(lay, coords)
     kin = forward_kinematics(sim, q, np.zeros((20, sim.nv)))
     worst = 0.0
     for t in range(20):
-        set_pose(model, state, lay.names, coords[t])
+        set_opensim_pose(model, state, lay.names, coords[t])
         pos, rot = body_poses(model, state, sim.body_names)
         worst = max(worst, np.abs(pos - kin.pos[t]).max(), np.abs(rot - kin.R[t]).max())
     assert worst <= 1e-9
@@ -163,13 +153,13 @@ def test_muscle_lengths_and_moment_arms_equal_ours(exported):
     """OpenSim's getLength and computeMomentArm against our via-point lengths and -dl/dtheta
     by central differences over each coordinate, at 20 random poses."""
     _, lay, sim, muscles, path = exported
-    model, state = open_model(path)
+    model, state = open_opensim_model(path)
     coords = random_coordinates(lay, 20, seed=3)
     n, h = len(lay.names), 1e-5
     osim_muscles = [model.getMuscles().get(m.name) for m in muscles.muscles]
     cs = model.getCoordinateSet()
     for t in range(20):
-        set_pose(model, state, lay.names, coords[t])
+        set_opensim_pose(model, state, lay.names, coords[t])
         lengths = np.array([m.getLength(state) for m in osim_muscles])
         arms = np.array([[m.computeMomentArm(state, cs.get(c)) for c in lay.names] for m in osim_muscles])
         steps = coords[t] + h * np.concatenate((np.eye(n), -np.eye(n)))
@@ -191,13 +181,13 @@ def test_every_shipped_muscle_set_exports_with_our_lengths_and_moment_arms(name,
     muscles, lay, sim = load_muscles(name, biped), opensim_coords.layout(biped), simkit.build(biped)
     path = tmp_path / f"{name}.osim"
     assert main(["export-osim", "bipV2", "--muscles", name, "-o", str(path)]) == 0
-    model, state = open_model(path)
+    model, state = open_opensim_model(path)
     osim_muscles = [model.getMuscles().get(m.name) for m in muscles.muscles]
     assert model.getMuscles().getSize() == len(muscles.muscles)
     cs = model.getCoordinateSet()
     coords, (n, h) = random_coordinates(lay, 10, seed=7), (len(lay.names), 1e-5)
     for t in range(10):
-        set_pose(model, state, lay.names, coords[t])
+        set_opensim_pose(model, state, lay.names, coords[t])
         lengths = np.array([m.getLength(state) for m in osim_muscles])
         arms = np.array([[m.computeMomentArm(state, cs.get(c)) for c in lay.names] for m in osim_muscles])
         steps = coords[t] + h * np.concatenate((np.eye(n), -np.eye(n)))
@@ -224,12 +214,12 @@ def test_a_simulated_fwalk_as_mot_puts_the_bodies_where_our_log_has_them(exporte
     assert labels == lay.names and table.getTableMetaDataAsString("inDegrees") == "yes"
     storage = osim.Storage(str(mot))
     assert storage.getSize() == table.getNumRows() == 101
-    model, state = open_model(path)
+    model, state = open_opensim_model(path)
     degrees = np.array([not c.translation for c in lay.coordinates])
     log = Run(fwalk_run).rollout(0).trajectory
     for row in range(0, table.getNumRows(), 10):
         values = np.array([table.getRowAtIndex(row)[i] for i in range(len(labels))])
-        set_pose(model, state, labels, np.where(degrees, np.radians(values), values))
+        set_opensim_pose(model, state, labels, np.where(degrees, np.radians(values), values))
         pos, rot = body_poses(model, state, sim.body_names)
         quat = log["body_quat"][row].astype(float)
         logged_R = simkit.spatial.quat_to_mat(quat / np.linalg.norm(quat, axis=-1, keepdims=True))
@@ -259,8 +249,8 @@ def our_force(muscles, a, length, velocity):
 
 def osim_forces(path, pose, speeds, activation=0.6):
     """OpenSim's (MTU length, lengthening speed, tendon force) of every muscle of the model."""
-    model, state = open_model(path)
-    set_pose(model, state, list(pose), list(pose.values()))
+    model, state = open_opensim_model(path)
+    set_opensim_pose(model, state, list(pose), list(pose.values()))
     for name, speed in speeds.items():
         model.getCoordinateSet().get(name).setSpeedValue(state, speed)
     muscles = [osim.RigidTendonMuscle.safeDownCast(model.getMuscles().get(i))
@@ -275,7 +265,7 @@ def osim_forces(path, pose, speeds, activation=0.6):
 
 
 def test_exported_curves_are_simkit_muscle_curves(exported):
-    model, _ = open_model(exported[4])
+    model, _ = open_opensim_model(exported[4])
     m = osim.RigidTendonMuscle.safeDownCast(model.getMuscles().get("vasti_l"))
     x = np.linspace(0.3, 1.7, 57)
     v = np.linspace(-1.3, 1.3, 53)                         # v / v_max
@@ -386,7 +376,7 @@ def test_sto_of_a_muscle_driven_fwalk_names_the_exported_muscles(tmp_path):
     assert main(["export", str(run), "--format", "sto", "--out", str(sto)]) == 0
     assert main(["export-osim", "fWalk", "--muscles", "wang2012", "-o", str(model)]) == 0
     table = osim.TimeSeriesTable(str(sto))
-    osim_model, _ = open_model(model)
+    osim_model, _ = open_opensim_model(model)
     names = [osim_model.getMuscles().get(i).getName() for i in range(osim_model.getMuscles().getSize())]
     assert list(table.getColumnLabels()) == names and len(names) == 16
     logged = Run(run).rollout(0).trajectory["activation"]
