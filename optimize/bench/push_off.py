@@ -1,8 +1,10 @@
 """The ankle's push-off: sagittal ankle power over the gait cycle, a muscle-driven gait against
 subject01's trial.
 
-    python -m optimize.bench.push_off [--gait fWalk] [--actuation muscle-56-elastic-damping-2]
+    python -m optimize.bench.push_off [--gait fWalk --actuation muscle-56-elastic-damping-2 ...]
                                       [--duration 20] [--engine compiled] [--out FIG.png] [--json]
+
+(--gait and --actuation may repeat, pairwise: one curve per gait, the mean of its two sides.)
 
 Ours: the muscles' generalized force about each ankle's flexion DOF, tau = sum_m r_m F_m with
 r_m = -dl_m/dq the moment arm (`simkit.muscle.generalized_arms` at the logged poses), times the
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import numpy as np
 
@@ -103,20 +106,22 @@ def push_off(curve) -> dict:
             "min_w_per_kg": round(float(np.nanmin(c)), 2), "min_phase_pct": int(np.nanargmin(c))}
 
 
-def plot(result: dict, out) -> None:
+def plot(results: list, reference, out) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(7.5, 4))
     p = np.arange(analysis.POINTS)
-    ax.plot(p, result["subject01"], "k", lw=2, label="subject01 (ID x IK, right)")
-    for side, c in result["ours"]["curves"].items():
-        ax.plot(p, c, lw=1.5, label=f"{result['gait']} on {result['actuation']} ({side})")
+    ax.plot(p, reference, "k", lw=2.2, label="subject01 (ID x IK, right stride)")
+    for r in results:
+        curves = list(r["ours"]["curves"].values())
+        ax.plot(p, np.mean(curves, 0), lw=1.5,
+                label=f"{Path(r['gait']).stem} on {r['actuation']} (mean of both sides)")
     ax.axhline(0.0, color="0.6", lw=0.8)
     ax.set_xlabel("% of the gait cycle (0 = heel strike)")
     ax.set_ylabel("ankle power (W/kg), + = generation")
     ax.set_title("sagittal ankle power over the cycle")
-    ax.legend(fontsize=8, loc="upper left")
+    ax.legend(fontsize=7.5, loc="upper left")
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
@@ -124,23 +129,28 @@ def plot(result: dict, out) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--gait", default="fWalk")
-    ap.add_argument("--actuation", default="muscle-56-elastic-damping-2")
+    ap.add_argument("--gait", action="append", help="a gait name or file (default fWalk)")
+    ap.add_argument("--actuation", action="append",
+                    help="its muscle set (default muscle-56-elastic-damping-2)")
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--engine", default="compiled")
     ap.add_argument("--out", help="the figure (PNG)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    result = {"gait": args.gait, "actuation": args.actuation,
-              "ours": ours(args.gait, args.actuation, args.duration, args.engine),
-              "subject01": subject01()}
-    summary = {"gait": args.gait, "actuation": args.actuation,
-               "distance_m": result["ours"]["distance_m"], "failure": result["ours"]["failure"],
-               "subject01": push_off(result["subject01"]),
-               **{side: push_off(c) for side, c in result["ours"]["curves"].items()}}
+    gaits = args.gait or ["fWalk"]
+    sets = args.actuation or ["muscle-56-elastic-damping-2"] * len(gaits)
+    if len(sets) != len(gaits):
+        ap.error("give one --actuation per --gait")
+    reference = subject01()
+    results = [{"gait": g, "actuation": a, "ours": ours(g, a, args.duration, args.engine)}
+               for g, a in zip(gaits, sets)]
+    for r in results:
+        summary = {"gait": r["gait"], "actuation": r["actuation"], "distance_m": r["ours"]["distance_m"],
+                   "failure": r["ours"]["failure"], "subject01": push_off(reference),
+                   **{side: push_off(c) for side, c in r["ours"]["curves"].items()}}
+        print(json.dumps(summary) if args.json else "\n".join(f"{k}: {v}" for k, v in summary.items()))
     if args.out:
-        plot(result, args.out)
-    print(json.dumps(summary) if args.json else "\n".join(f"{k}: {v}" for k, v in summary.items()))
+        plot(results, reference, args.out)
     return 0
 
 
