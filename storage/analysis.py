@@ -95,7 +95,7 @@ MAPPING = (
 # midline curve, "pelvis_tilt_r", names the foot whose heel strikes cut it)
 MIDLINE = ("pelvis_tilt", "pelvis_list", "pelvis_rotation", "lumbar_extension", "lumbar_bending",
            "lumbar_rotation")
-# what compare reports, per side (issue 20: hip flexion, adduction, rotation; knee; ankle;
+# what compare reports, per side (hip flexion, adduction, rotation; knee; ankle;
 # subtalar; pelvis tilt, list; lumbar extension)
 COMPARED = ("hip_flexion", "hip_adduction", "hip_rotation", "knee_angle", "ankle_angle",
             "subtalar_angle", "pelvis_tilt", "pelvis_list", "lumbar_extension")
