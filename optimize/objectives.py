@@ -113,6 +113,58 @@ def _forward_speed(obs):
     return obs.com_vel[:, 0] * np.sin(h) + obs.com_vel[:, 2] * np.cos(h)
 
 
+class JointLimits(Term):
+    """SCONE's DofLimits for walking: the mean over time of the squared excess (deg^2) of each
+    knee beyond straight by more than `knee_hyperextension_deg` and of each ankle beyond
+    +-`ankle_deg`, summed over both legs (gait2392's coordinates and signs: knee_angle > 0 is
+    hyper-extension, ankle_angle > 0 dorsiflexion; storage.interop.opensim_coords, mapped by
+    storage.analysis.MAPPING)."""
+    name = "joint_limits"
+    settings = {"knee_hyperextension_deg": 0.0, "ankle_deg": 30.0}
+
+    @classmethod
+    def check(cls, settings):
+        for key in cls.settings:
+            if not (settings[key] >= 0 and math.isfinite(settings[key])):
+                return key, f"must be >= 0 (got {settings[key]!r})"
+        return None
+
+    def __init__(self, model, knee_hyperextension_deg: float, ankle_deg: float):
+        self.layout = opensim_coords.layout(model.biped)
+        cols = [ours_of(f"{c}_{side}") for c in ("knee_angle", "ankle_angle") for side in "lr"]
+        self.index = np.array([self.layout.names.index(n) for n, _ in cols])
+        self.sign = np.array([sg for _, sg in cols])
+        self.knee, self.ankle = math.radians(knee_hyperextension_deg), math.radians(ankle_deg)
+
+    def value(self, model, obs):
+        angle = opensim_coords.coordinates(self.layout, obs.q)[:, self.index] * self.sign   # rad
+        knee = np.degrees(np.maximum(angle[:, :2] - self.knee, 0.0))
+        ankle = np.degrees(np.maximum(np.abs(angle[:, 2:]) - self.ankle, 0.0))
+        return np.square(knee).sum(1) + np.square(ankle).sum(1)
+
+
+class ContactForce(Term):
+    """SCONE's contact-force limit: the mean over time of the squared excess of each foot's
+    vertical ground force over `limit` body weights (BW^2), summed over both feet: hard heel
+    strikes (walking people: ~1.2 BW) cost, normal loading does not."""
+    name = "contact_force"
+    settings = {"limit": 1.5}
+
+    @classmethod
+    def check(cls, settings):
+        if not (settings["limit"] > 0 and math.isfinite(settings["limit"])):
+            return "limit", f"must be > 0 (got {settings['limit']!r})"
+        return None
+
+    def __init__(self, model, limit: float):
+        self.limit = float(limit)
+        self.weight = float(model.body_mass.sum()) * model.gravity
+
+    def value(self, model, obs):
+        over = np.maximum(np.asarray(obs.foot_force)[:, :, 1] / self.weight - self.limit, 0.0)
+        return np.square(over).sum(1)
+
+
 class _MuscleTerm(Term):
     def __init__(self, model):
         if model.muscles is None:
@@ -410,9 +462,9 @@ class Cadence(_GaitMeasure):
 
 
 OBJECTIVES = {cls.name: cls for cls in (FeedbackTorque, Effort, PoseTracking, TargetSpeed,
-                                        HeadingError, ActivationEffort, MetabolicPower,
-                                        CostOfTransport, Tracking, MuscleTiming, ToeClearance, Slip,
-                                        Cadence)}
+                                        HeadingError, JointLimits, ContactForce, ActivationEffort,
+                                        MetabolicPower, CostOfTransport, Tracking, MuscleTiming,
+                                        ToeClearance, Slip, Cadence)}
 MUSCLE_OBJECTIVES = tuple(n for n, c in OBJECTIVES.items() if issubclass(c, _MuscleTerm))
 
 

@@ -26,14 +26,17 @@ def standing(model, n=3):
     body_pos = np.array([pos[b] for b in names])
     quat = np.tile([1.0, 0, 0, 0], (n, nj, 1))
     com, heading = np.tile([0.0, 1.11, 0.0], (n, 1)), np.zeros(n)
+    weight = float(model.body_mass.sum()) * model.gravity          # on both feet
     return SimpleNamespace(     # on flat ground: com_height is com's y, ground_heading heading
         t=0.0, rows=np.arange(n), alive=np.ones(n, bool), com=com, com_height=com[:, 1],
         com_vel=np.tile([0.0, 0.0, 1.0], (n, 1)), body_pos=np.tile(body_pos, (n, 1, 1)),
         body_quat=np.tile([1.0, 0, 0, 0], (n, nb, 1)), body_vel=np.zeros((n, nb, 3)),
         body_omega=np.zeros((n, nb, 3)), heading=heading, ground_heading=heading,
         desired_heading=np.zeros(n),
-        q=np.zeros((n, 7 + 28)), qd=np.zeros((n, 34)), torque=np.ones((n, nj, 3)),
-        joint_quat=quat, targets=quat.copy(), body_contact=np.zeros((n, nb), bool))
+        q=np.tile(model.q_ref, (n, 1)), qd=np.zeros((n, model.nv)), torque=np.ones((n, nj, 3)),
+        joint_quat=quat, targets=quat.copy(), body_contact=np.zeros((n, nb), bool),
+        foot_force=np.tile([[0.0, weight / 2, 0.0]] * 2, (n, 1, 1)), stance=np.zeros(n, np.int64),
+        phase=np.zeros(n))
 
 
 def test_every_failure_with_its_defaults_passes_a_standing_biped(model):
