@@ -222,7 +222,7 @@ class CompiledSim:
         muscle_out = None
         if self.MU is not None:
             m = O.muscle.copy()
-            rows = m.shape[1] if self.MU.E is not None else 12   # the last three: Millard sets'
+            rows = m.shape[1] if self.MU.E is not None else self._k.muscles.N_REPORT_OUTPUTS
             muscle_out = MuscleOutputs(*(m[:, k] for k in range(rows)))
         self.data = Data(t=self.t, q=S.q.copy(), qd=S.qd.copy(), control=control, kin=kin, com=O.com.copy(),
                          com_vel=O.com_vel.copy(), torque=O.torque.copy() if torques else None,

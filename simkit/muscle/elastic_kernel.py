@@ -26,7 +26,6 @@ from collections import namedtuple
 import numpy as np
 from numba.extending import overload
 
-from simkit.batch import take_rows
 from simkit.compiled.cache import kernel
 from simkit.compiled.optional import is_none
 from simkit.muscle.elastic import (ITERATIONS, L_TOL, MAX_SIN, SIGNIFICANT, V_TOL, fibre_width,
@@ -49,7 +48,6 @@ O_LNORM, O_PENNATION = _ROW["fibre_length_norm"], _ROW["pennation"]
 O_STRAIN, O_TENDON = _ROW["tendon_strain"], _ROW["tendon_force"]
 
 ElasticRecord = namedtuple("ElasticRecord", [
-    "tendons",         # (nm,) int64 TENDON code of each muscle
     "width",           # (B, nm) the fibre's constant thickness w = l_opt sin(alpha_opt) (m)
     "l_min",           # (B, nm) the shortest fibre (m)
     "fibre_length",    # (B, nm) state: l_CE (m) of the elastic-tendon muscles
@@ -57,21 +55,16 @@ ElasticRecord = namedtuple("ElasticRecord", [
 ])
 
 
-def elastic_record(tendons, params, B: int) -> ElasticRecord:
-    """The record of B bipeds of a set whose muscles have these TENDON codes (nm,), with these
-    per-biped values (a MuscleParams): w and l_min as elastic.py computes them."""
+def elastic_record(params, B: int) -> ElasticRecord:
+    """The record of B bipeds with these per-biped values (a MuscleParams): w and l_min as
+    elastic.py computes them, the fibre lengths not started."""
     pen = np.zeros_like(params.l_opt) if params.pennation is None else params.pennation
     width = fibre_width(params.l_opt, pen)
     l_min = shortest_fibre(params.l_opt, width)
-    nm = len(tendons)
-    return ElasticRecord(np.ascontiguousarray(tendons, np.int64),
-                         np.array(np.broadcast_to(width, (B, nm)), np.float64, order="C"),
+    nm = params.l_opt.shape[-1]
+    return ElasticRecord(np.array(np.broadcast_to(width, (B, nm)), np.float64, order="C"),
                          np.array(np.broadcast_to(l_min, (B, nm)), np.float64, order="C"),
                          np.full((B, nm), np.nan), np.zeros((B, nm), np.bool_))
-
-
-def take_elastic(E: ElasticRecord, rows) -> ElasticRecord:
-    return take_rows(E._replace(tendons=None), rows)._replace(tendons=E.tendons)
 
 
 # ------------------------------------------------------------------ the MTU (= elastic.py)
@@ -194,8 +187,8 @@ def equilibrium(a, l_mtu, l_opt, l_slack, width, l_min):
 
 # ------------------------------------------------------------------ the stage's entry points
 
-def millard_column(E, b, m, a, fmax, l_opt, l_slack, dt, out):
-    """Muscle m of biped b, if it is a Millard muscle: its outputs (out[:, m]) from the activation
+def millard_column(E, code, b, m, a, fmax, l_opt, l_slack, dt, out):
+    """Muscle m (TENDON code `code`) of biped b, if it is a Millard muscle: its outputs (out[:, m]) from the activation
     a at the step's start, its fibre advanced; True. False for the report's muscles (and every
     muscle when E is None)."""
 
@@ -206,12 +199,11 @@ def tendon_rows(E, m, l_slack, out):
 
 
 @overload(millard_column, inline="always")
-def _millard_column(E, b, m, a, fmax, l_opt, l_slack, dt, out):
+def _millard_column(E, code, b, m, a, fmax, l_opt, l_slack, dt, out):
     if is_none(E):
-        return lambda E, b, m, a, fmax, l_opt, l_slack, dt, out: False
+        return lambda E, code, b, m, a, fmax, l_opt, l_slack, dt, out: False
 
-    def impl(E, b, m, a, fmax, l_opt, l_slack, dt, out):
-        code = E.tendons[m]
+    def impl(E, code, b, m, a, fmax, l_opt, l_slack, dt, out):
         if code == ELASTIC:
             if not E.started[b, m]:
                 E.fibre_length[b, m] = equilibrium(a, out[O_LENGTH, m], l_opt, l_slack, E.width[b, m],

@@ -39,7 +39,7 @@ from simkit.batch import take_rows
 from simkit.compiled.cache import kernel
 from simkit.kinematics_kernel import Kin
 from simkit.muscle import curves
-from simkit.muscle.elastic_kernel import elastic_record, millard_column, take_elastic, tendon_rows
+from simkit.muscle.elastic_kernel import elastic_record, millard_column, tendon_rows
 from simkit.muscle.model import ELASTIC, INEXTENSIBLE, TENDON
 from simkit.muscle.stage import (CLIP, MEAN, POSITIVE, STATIC_EPS, STATIC_PASSES, SWITCHING, MuscleOutputs,
                                  MuscleState)
@@ -48,8 +48,9 @@ from simkit.muscle.stage import (CLIP, MEAN, POSITIVE, STATIC_EPS, STATIC_PASSES
 OUTPUT_FIELDS = tuple(f.name for f in dataclasses.fields(MuscleOutputs))
 (O_DESIRED, O_EXCITATION, O_ACTIVATION, O_FORCE, O_LENGTH, O_VELOCITY, O_FIBRE_LENGTH,
  O_FIBRE_VELOCITY, O_FORCE_LENGTH, O_ACTIVE, O_PASSIVE, O_LNORM) = range(12)
-N_OUTPUTS = len(OUTPUT_FIELDS)            # the last three (pennation, tendon strain and force):
-                                          # written for sets with Millard muscles
+N_OUTPUTS = len(OUTPUT_FIELDS)
+N_REPORT_OUTPUTS = OUTPUT_FIELDS.index("pennation")   # the rows after (pennation, tendon strain
+                                                      # and force): sets with Millard muscles
 
 # the curves' constants (curves.py), frozen into the kernels
 _GAMMA, _K_PE, _EPS0 = curves.GAMMA, curves.K_PE, curves.EPS0
@@ -123,12 +124,12 @@ MuscleRecord = namedtuple("MuscleRecord", ["T", "P", "S", "W", "E"])
 def muscle_record(mt: MuscleTables, params, B: int) -> MuscleRecord:
     """The record of B bipeds with these per-biped values (a MuscleParams)."""
     millard = np.isin(mt.tendons, (ELASTIC, INEXTENSIBLE)).any()
-    E = elastic_record(mt.tendons, params, B) if millard else None
+    E = elastic_record(params, B) if millard else None
     return MuscleRecord(mt, muscle_batch(params), muscle_buffers(mt, B), make_muscle_work(mt), E)
 
 
 def take_record(MU: MuscleRecord, rows) -> MuscleRecord:
-    E = None if MU.E is None else take_elastic(MU.E, rows)
+    E = None if MU.E is None else take_rows(MU.E, rows)
     return MU._replace(P=take_rows(MU.P, rows), S=take_rows(MU.S, rows), E=E)
 
 
@@ -466,11 +467,12 @@ def _contract(mt, mb, b, ms, E, dt, out, delayed):
         out[O_EXCITATION, m] = u
         out[O_ACTIVATION, m] = a
         lo, ls, fm = l_opt[b, m], l_slack[b, m], fmax[b, m]
-        if millard_column(E, b, m, a_now, fm, lo, ls, dt, out):
+        code = mt.tendons[m]
+        if millard_column(E, code, b, m, a_now, fm, lo, ls, dt, out):
             continue
         length, velocity = out[O_LENGTH, m], out[O_VELOCITY, m]
         l_ce, v_ce = length - ls, velocity     # report §4.1.1: stiff tendon
-        if mt.tendons[m] == SWITCHING and length - lo >= ls:
+        if code == SWITCHING and length - lo >= ls:
             l_ce, v_ce = lo, 0.0               # compliant: the fibre stays at l_opt
         ln = l_ce / lo                         # report eq. 1-6 (pennation 0)
         dl = ln - 1.0
