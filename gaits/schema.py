@@ -132,10 +132,13 @@ def foot_bodies(biped: "Biped") -> tuple[tuple[str, str], tuple[str, str]]:
 
 def resolve_joint(name: str, stance: str) -> str:
     """The joint a trajectory name targets in `stance`: SWING_X -> rX in left stance, lX in right;
-    STANCE_X -> lX in left, rX in right; 'root' and exact joint names stay as they are."""
+    STANCE_X -> lX in left, rX in right; 'root' and exact joint names stay as they are. The case
+    of X tells the naming: SimBiCon's capitalized roles take the side first (SWING_Hip -> rHip),
+    OpenSim's lower-case ones take it last (SWING_hip -> hip_r, an imported model's joints)."""
     for prefix, side in (("SWING_", "rl"), ("STANCE_", "lr")):
         if name.startswith(prefix):
-            return side[STANCES.index(stance)] + name[len(prefix):]
+            role, s = name[len(prefix):], side[STANCES.index(stance)]
+            return f"{role}_{s}" if role[:1].islower() else s + role
     return name
 
 

@@ -408,6 +408,7 @@ class _GaitMeasure(Term):
 
     def __init__(self, model, **settings):
         self.geometry = from_biped(model.biped, body_names=model.body_names)
+        self.feet = model.biped.feet
         self.frames = _Frames(self.rate_hz)
         self.bound = self.unit * settings[self.limit]
 
@@ -422,7 +423,7 @@ class _GaitMeasure(Term):
         for b, rec in enumerate(self.frames.rows(len(mean))):
             if rec is not None and np.isfinite(rec["body_pos"]).all():
                 rec["time"] = rec.pop("t")
-                got = gait_metrics(rec, self.geometry)[self.measure]
+                got = gait_metrics(rec, self.geometry, feet=self.feet)[self.measure]
                 if math.isfinite(got):
                     out[b] = self.score(self.unit * got)
         return out

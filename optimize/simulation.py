@@ -144,7 +144,8 @@ def _metrics(gait, model, result, heading) -> dict:
     # import cost: see the module docstring
     from storage.gait_metrics import gait_metrics
     from storage.geometry import from_biped
-    out = gait_metrics(result.trajectory, from_biped(gait.biped, body_names=model.body_names), heading)
+    out = gait_metrics(result.trajectory, from_biped(gait.biped, body_names=model.body_names), heading,
+                      gait.biped.feet)
     if "metabolic" in result.terms:
         out["cost_of_transport"] = result.terms["metabolic"]
     return out

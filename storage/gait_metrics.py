@@ -16,17 +16,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from gaits.schema import FEET
 from simkit.spatial import quat_to_mat
 
 TOUCH = 0.002               # m: a contact point at most this high touches the ground
 
 
-def gait_metrics(traj: dict, geometry: dict, heading: float = 0.0) -> dict:
-    """The measures above (SI units; NaN where the rollout has too few steps)."""
-    names = list(geometry["body_names"])
+def gait_metrics(traj: dict, geometry: dict, heading: float = 0.0, feet=FEET) -> dict:
+    """The measures above (SI units; NaN where the rollout has too few steps); feet: the
+    biped's [left, right] foot bodies (`Biped.feet`)."""
     t, pos, stance = traj["time"], traj["body_pos"], traj["stance"].astype(int)
-    foot = [names.index("lFoot"), names.index("rFoot")]
-    toes = [names.index("lToes"), names.index("rToes")]
+    foot, toes = _feet_and_toes(geometry, feet)
     toe_r, toe_c = _toe_sphere(geometry, toes[0])
     forward = np.array([np.sin(heading), 0.0, np.cos(heading)])
     com = traj["com"] if "com" in traj else pos.mean(1)
@@ -55,6 +55,16 @@ def gait_metrics(traj: dict, geometry: dict, heading: float = 0.0) -> dict:
             "cadence": 60.0 * steps / duration if duration else float("nan"),
             "slip": float(np.mean(slips)) if slips else float("nan"),
             "toe_clearance": float(np.mean(clearances)) if clearances else float("nan")}
+
+
+def _feet_and_toes(geometry: dict, feet) -> tuple[list[int], list[int]]:
+    """[left, right] foot and toes body indices: each foot's toes the child of its first joint
+    (the foot itself when it has none), as `gaits.schema.foot_bodies`."""
+    names = list(geometry["body_names"])
+    foot = [names.index(f) for f in feet]
+    children = list(zip(geometry["joint_parent"], geometry["joint_child"]))
+    toes = [next((int(c) for p, c in children if p == f), f) for f in foot]
+    return foot, toes
 
 
 def _contact_points(traj, geometry, foot, toes, toe_c, toe_r) -> np.ndarray:

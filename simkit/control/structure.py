@@ -45,7 +45,7 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
     jindex = {n: i for i, n in enumerate(jnames)}
     jparent = np.asarray(model.joint_parent, dtype=np.int64)
     jchild = np.asarray(model.joint_child, dtype=np.int64)
-    root, hips = _root_and_hips(model, jindex, jparent, jchild)
+    root, hips = _root_and_hips(model, jparent, jchild)
     col = fcol = 0
     state_specs, signs = [], []                      # signs per state: (2, its splines) ±1
     for si, st in enumerate(ref.states):
@@ -82,19 +82,30 @@ def compile_spec(model, ref: Controller) -> ControlSpec:
         fb_labels=tuple(fb_labels), row_labels=jnames + ("root",))
 
 
-def _root_and_hips(model, jindex, jparent, jchild):
-    """(the root body, [lHip, rHip] joint indices): SimBiController's requirements."""
+def _root_and_hips(model, jparent, jchild):
+    """(the root body, [left, right] hip joint indices): SimBiController's hips are the joints
+    that join each foot's leg to the root (lHip and rHip on bipV2, hip_l and hip_r on an
+    imported OpenSim model), found by walking from the foot bodies up to the root."""
     nb = len(model.body_names)
     roots = sorted(set(range(nb)) - set(jchild.tolist()))
     if len(roots) != 1:
         raise MusclegaitError(f"the biped must have exactly one root body, found {roots}")
     root = roots[0]
-    for h in ("lHip", "rHip"):
-        if h not in jindex:
-            raise MusclegaitError(f"a SimBiCon biped needs the joints lHip and rHip (no {h!r})")
-        if jparent[jindex[h]] != root:
-            raise MusclegaitError(f"joint {h!r} must have the root body {model.body_names[root]!r} as parent")
-    return root, np.array([jindex["lHip"], jindex["rHip"]])
+    joint_of = {int(c): j for j, c in enumerate(jchild)}          # child body -> its joint
+    hips = []
+    for foot in np.asarray(model.foot_bodies)[:, 0]:
+        body, joint = int(foot), None
+        while body != root:
+            joint = joint_of[body]
+            body = int(jparent[joint])
+        if joint is None:
+            raise MusclegaitError(f"a SimBiCon biped's foot {model.body_names[foot]!r} may not "
+                                  f"be its root")
+        hips.append(joint)
+    if hips[0] == hips[1]:
+        raise MusclegaitError(f"a SimBiCon biped needs a hip for each foot; both feet hang from "
+                              f"joint {model.joint_names[hips[0]]!r}")
+    return root, np.array(hips)
 
 
 def _state_spec(ref, si, st, col, fcol, hips, jindex, nj):

@@ -39,6 +39,8 @@ ANATOMY = {
     "knee": (("knee_angle", LEFT),),
     "ankle": (("subtalar_angle", BACK), ("ankle_angle", RIGHT)),
     "mtp": (("mtp_angle", RIGHT),),
+    "talocrural": (("ankle_angle", RIGHT),),        # gait2392's ankle and subtalar: two hinges
+    "subtalar": (("subtalar_angle", BACK),),
     "shoulder": (("arm_add", BACK), ("arm_flex", -UP), ("arm_rot", LEFT)),
     "elbow": (("elbow_flex", -UP),),
 }
@@ -47,6 +49,14 @@ ROLES = {"pelvis_torso": ("lumbar", ""), "torso_head": ("neck", ""),
          **{f"{s}{j}": (stem, f"_{s}") for s in "lr" for j, stem in (
              ("Hip", "hip"), ("Knee", "knee"), ("Ankle", "ankle"), ("ToeJoint", "mtp"),
              ("Shoulder", "shoulder"), ("Elbow", "elbow"))}}
+# an imported gait2392-family model's joint names -> (anatomy stem, side suffix); their axes are
+# the model's own, some oblique (the ankle 12 deg off the lateral axis, the subtalar 38 deg and
+# the mtp 35 deg off theirs), so a DOF takes the name of the anatomical axis within 45 deg of it
+OSIM_ROLES = {"back": ("lumbar", ""),
+              **{f"{j}_{s}": (stem, f"_{s}") for s in "lr" for j, stem in (
+                  ("hip", "hip"), ("knee", "knee"), ("ankle", "talocrural"),
+                  ("subtalar", "subtalar"), ("mtp", "mtp"))}}
+OBLIQUE = math.cos(math.radians(45.0))
 ROOT_ROTATIONS = (("tilt", RIGHT), ("list", FORWARD), ("rotation", UP))
 ROOT_RANGES = ((-math.pi, math.pi), (-math.pi / 2, math.pi / 2), (-math.pi, math.pi))   # Euler
 ROOT_TRANSLATIONS = (("tx", FORWARD), ("ty", UP), ("tz", RIGHT))
@@ -175,11 +185,13 @@ def _dof_axes_and_ranges(j):
 
 
 def _names_and_signs(j, axes):
-    """Anatomical names when every DOF axis lies along one of the role's axes, else generic."""
-    if j.name in ROLES:
-        stem, side = ROLES[j.name]
+    """Anatomical names when every DOF axis lies along one of the role's axes (within 45 deg for
+    an imported model's joints), else generic."""
+    roles, near = (ROLES, PARALLEL) if j.name in ROLES else (OSIM_ROLES, OBLIQUE)
+    if j.name in roles:
+        stem, side = roles[j.name]
         table = [(n, mirrored(a) if side == "_r" else a) for n, a in ANATOMY[stem]]
-        match = [[(n + side, float(np.sign(axis @ a))) for n, a in table if abs(axis @ a) > PARALLEL]
+        match = [[(n + side, float(np.sign(axis @ a))) for n, a in table if abs(axis @ a) > near]
                  for axis in axes]
         if all(len(m) == 1 for m in match) and len({m[0][0] for m in match}) == len(axes):
             return [m[0][0] for m in match], np.array([m[0][1] for m in match])

@@ -38,6 +38,10 @@ ROOT_RADIUS = 0.1             # m: the root's (pelvis's) sphere
 SPHERE_RADIUS = 0.04          # m: a body with no child joint other than the torso
 TOE_RADIUS = 0.01             # m: the toes' contact sphere
 FOOT_WIDTH = 0.4              # of the heel-to-mtp length: the contact box's width
+# kg m^2 of rotor inertia on every joint DOF (`Biped.armature`): gait2392's toes (0.2 kg,
+# 1e-4 kg m^2) bounce on their contact sphere at the 0.5 ms explicit step without it (the
+# torque fWalk diverges at its first toe strike, 0.17 s); 0.0005 is the least that walks
+ARMATURE = 0.002
 SOLE = (0.005, 0.08)          # m: the plausible heights of a foot's frame above its sole
 DEFAULT_SOLE = 0.02           # m: ... used when the model's default pose gives none
 
@@ -93,7 +97,9 @@ def skeleton(doc: Document) -> Skeleton:
     notes += sole_notes
     ours_bodies = [Body(b.name, b.mass, _principal(b.inertia), shapes.get(b.name, ()))
                    for b in [bodies[root]] + [bodies[j.child] for j in ordered]]
-    biped = Biped(doc.name, root, (0.0, 0.0, 0.0), tuple(ours_bodies), tuple(ordered), feet=feet)
+    biped = Biped(doc.name, root, (0.0, 0.0, 0.0), tuple(ours_bodies), tuple(ordered),
+                  armature=ARMATURE, feet=feet)
+    notes += (f"every joint: {ARMATURE:g} kg m^2 of armature (the light toes at the explicit step)",)
     biped = _standing(biped)
     return Skeleton(biped, (maps[root],) + tuple(maps[j.name] for j in ordered), tuple(notes))
 
