@@ -25,7 +25,8 @@ def simulate(gait_name: str, duration: float = 10.0, heading: float = 0.0, pushe
     _check_options(duration, heading, out, rate_hz, failures)
     gait, actuation, model, mset, calibrated = _prepared(gait_name, actuation, engine, pushes)
     record = _user_record(model, groups, rate_hz) if out else None
-    writer = _open_writer(out, gait, model, record, actuation, mset) if out else None
+    writer = _open_writer(out, gait, _gait_source(gait_name, gait), model, record, actuation, mset) \
+        if out else None
     try:
         result, wall = _run(gait, model, duration, heading, pushes, failures,
                             _with_metric_groups(record) if metrics else record, progress)
@@ -160,7 +161,16 @@ def _kept(trajectory, record):
     return {k: v for k, v in trajectory.items() if k in keep}
 
 
-def _open_writer(out, gait, model, record, actuation, mset):
+def _gait_source(gait_name, gait) -> str:
+    """What the run file records as its gait, for `compare` and `export` to load its biped: a
+    built-in gait's name, else the gait file's absolute path (its name may be no built-in's)."""
+    from gaits.builtin import GAITS  # import cost: see the module docstring
+    if str(gait_name).lower() in (g.lower() for g in GAITS):
+        return gait.name
+    return str(Path(gait_name).resolve())
+
+
+def _open_writer(out, gait, source, model, record, actuation, mset):
     # import cost: see the module docstring
     from storage.geometry import from_biped
     from storage.writer import RunWriter
@@ -169,7 +179,7 @@ def _open_writer(out, gait, model, record, actuation, mset):
                             geometry=from_biped(gait.biped, muscles, body_names=model.body_names),
                             param_names=[], term_names=[], groups=list(record.groups),
                             rate_hz=record.rate_hz,
-                            meta={"command": "simulate", "gait": gait.name, "actuation": actuation})
+                            meta={"command": "simulate", "gait": source, "actuation": actuation})
 
 
 def _write(writer, result, wall):

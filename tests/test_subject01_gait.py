@@ -1,0 +1,116 @@
+"""subject01's own body (gaits/subject01, `musclegait import-osim` of his scaled gait2392 model)
+under SimBiCon's torque fWalk moved onto it by joint roles (docs/import-osim.md): the shipped
+files are what the importer and the role map make today, the controller finds his hips and
+feet under OpenSim's names, it walks with every failure criterion (3 s here, 20 s on both
+engines in the slow tests), and `export-osim` gives OpenSim back his coordinates' names with
+his bodies where his own model puts them."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import simkit
+from gaits.builtin import GAIT_DIR
+from gaits.library import load_biped, load_gait
+from gaits.muscles import load_muscles
+from gaits.schema import resolve_joint
+from optimize.cli import main
+from optimize.simulation import simulate
+from simkit.control.structure import compile_spec
+from storage.analysis import MAPPING
+from storage.interop import mot
+from storage.interop.osim_import import import_osim
+from storage.interop.osim_import.gait import transfer
+
+SUBJECT = GAIT_DIR.parent / "subject01"
+GAIT = SUBJECT / "fwalk.toml"
+MODEL = GAIT_DIR.parent / "reference" / "subject01.osim"
+TRIAL = GAIT_DIR.parent / "reference" / "subject01_walk1_ik.mot"
+FAILURES = ("com_drop", "heading", "leg_crossing", "non_foot_contact", "diverged")
+
+
+def test_the_shipped_body_is_a_fresh_import():
+    im = import_osim(MODEL)
+    biped = load_biped(SUBJECT / "biped.toml")
+    assert biped == im.biped
+    assert load_muscles(SUBJECT / "muscles.toml", biped) == im.muscles
+    shipped = (SUBJECT / "import-report.txt").read_text()
+    assert shipped.startswith("gaits/reference/subject01.osim: ")    # the command's argument
+    assert shipped.split("\n", 1)[1] == im.report().split("\n", 1)[1] + "\n"
+
+
+def test_the_shipped_gait_is_fwalk_moved_by_joint_roles():
+    shipped = load_gait(GAIT)
+    moved = transfer(load_gait("fWalk"), shipped.biped, shipped.name)
+    assert shipped.controller == moved.controller and shipped.biped == moved.biped
+    names = {g.joint for g in shipped.controller.pd}
+    assert names == {"root"} | {j.name for j in shipped.biped.joints}
+    assert shipped.controller.gain("knee_l").kp == load_gait("fWalk").controller.gain("lKnee").kp
+
+
+def test_swing_and_stance_roles_resolve_to_either_naming():
+    assert [resolve_joint("SWING_hip", s) for s in ("left", "right")] == ["hip_r", "hip_l"]
+    assert [resolve_joint("STANCE_knee", s) for s in ("left", "right")] == ["knee_l", "knee_r"]
+    assert [resolve_joint("SWING_Hip", s) for s in ("left", "right")] == ["rHip", "lHip"]
+    assert resolve_joint("back", "left") == "back"
+
+
+def test_simbicon_finds_the_hips_from_the_feet():
+    gait = load_gait(GAIT)
+    model = simkit.build(gait, engine="numpy")
+    spec = compile_spec(model, gait.controller)
+    assert [model.joint_names[h] for h in spec.hips] == ["hip_l", "hip_r"]
+    assert [model.body_names[f] for f in spec.feet] == ["calcn_l", "calcn_r"]
+
+
+def test_it_walks_3_s_with_every_failure_criterion():
+    out = simulate(str(GAIT), duration=3.0, failures=FAILURES, engine="numpy", metrics=True)
+    assert out["survived"], out
+    m = out["metrics"]
+    assert out["steps"] >= 5 and 0.4 <= out["mean_speed"] <= 1.4
+    assert 0 < m["toe_clearance"] < 0.05 and 0 <= m["slip"] < 0.05      # measured on calcn/toes
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+def test_it_walks_20_s_with_every_failure_criterion(engine):
+    out = simulate(str(GAIT), duration=20.0, failures=FAILURES, engine=engine)
+    assert out["survived"], out
+    assert out["steps"] >= 35 and 0.4 <= out["mean_speed"] <= 1.4
+
+
+def test_export_osim_gives_back_his_coordinates_and_body_positions(tmp_path):
+    """The exported model names OpenSim's coordinates; at 20 poses of his trial (our signs:
+    storage.analysis.MAPPING) every body's centre of mass, relative to the pelvis's, lies within
+    5 mm of where his own model puts it (the knee is a fitted hinge: 3.2 mm at worst). The
+    exported model's ground has our axes (x left, z forward): OpenSim's (x, y, z) is our (z, y, -x)."""
+    osim = pytest.importorskip("opensim", reason="the opensim package is not installed")
+    out = tmp_path / "subject01.osim"
+    assert main(["export-osim", str(SUBJECT / "biped.toml"), "--muscles", "torque", "-o", str(out)]) == 0
+    ours, theirs = osim.Model(str(out)), osim.Model(str(MODEL))
+    states = ours.initSystem(), theirs.initSystem()
+
+    def coordinates(m):
+        cs = m.getCoordinateSet()
+        return [cs.get(i).getName() for i in range(cs.getSize())]
+    assert sorted(coordinates(ours)) == sorted(coordinates(theirs))
+    sign = {c: 1.0 for c in coordinates(theirs)}
+    sign.update({f"{stem}_{s}": k for _, stem, k, _ in MAPPING for s in "lr"})
+    trial = mot.read(TRIAL)
+    worst = 0.0
+    for row in np.linspace(0, len(trial.time) - 1, 20).astype(int):
+        where = []
+        for m, state, signed in zip((ours, theirs), states, (True, False)):
+            cs = m.getCoordinateSet()
+            for name, value in zip(trial.columns, trial.data[row]):
+                v = value if name.endswith(("_tx", "_ty", "_tz")) else np.radians(value)
+                cs.get(name).setValue(state, float(v * (sign[name] if signed else 1.0)), False)
+            m.realizePosition(state)
+            bodies = m.getBodySet()
+            where.append({bodies.get(i).getName(): np.array(
+                bodies.get(i).findStationLocationInGround(state, bodies.get(i).getMassCenter()).to_numpy())
+                for i in range(bodies.getSize())})
+        a, b = ({n: p[[2, 1, 0]] * (1.0, 1.0, -1.0) for n, p in where[0].items()}, where[1])
+        for name in b:
+            worst = max(worst, np.linalg.norm((a[name] - a["pelvis"]) - (b[name] - b["pelvis"])))
+    assert worst < 0.005, worst
