@@ -40,7 +40,7 @@ TRAJECTORY = re.compile(r"(?P<which>SWING_|STANCE_)(?P<role>\w+)\Z")
 def joint_name(bipv2_name: str) -> str | None:
     """The imported body's joint for one of bipV2's ("lHip" -> "hip_l", "pelvis_torso" ->
     "back"), None where gait2392 has no such joint (head, arms)."""
-    if bipv2_name in ("root",) or bipv2_name in MIDLINE:
+    if bipv2_name == "root" or bipv2_name in MIDLINE:
         return MIDLINE.get(bipv2_name, bipv2_name)
     m = SIDED.match(bipv2_name)
     if m and m["role"] in ROLE_STEMS:
