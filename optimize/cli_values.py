@@ -64,5 +64,8 @@ def at_least(minimum: int):
 
 def dumps(obj, indent: int | None = None) -> str:
     """Strict JSON of dicts/lists of numbers and strings (numpy scalars too); nan/inf -> null."""
-    from storage.browse import jsonable   # import cost: h5py and NumPy, 0.3 s, which no --help pays
-    return json.dumps(jsonable(obj), indent=indent, allow_nan=False)
+    try:                                  # plain values (simulate's outcome): no storage import
+        return json.dumps(obj, indent=indent, allow_nan=False)
+    except (TypeError, ValueError):       # numpy integers, nan or inf
+        from storage.browse import jsonable   # import cost: h5py, 40 ms, which plain values skip
+        return json.dumps(jsonable(obj), indent=indent, allow_nan=False)

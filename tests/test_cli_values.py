@@ -98,3 +98,20 @@ def test_bench_json_rows_are_strict(capsys):
     # a walking row's rate over the passive row's of the same engine
     for walk, passive in ((rows[2], rows[0]), (rows[3], rows[1])):
         assert walk["of_passive"] == walk["steps_per_s"] / passive["steps_per_s"]
+
+
+def test_dumps_takes_numpy_scalars_and_non_numbers_and_plain_values_need_no_storage():
+    """NumPy scalars become Python numbers and nan/inf null, as before; plain values are written
+    without importing storage (h5py: 40 ms of a `simulate --json`)."""
+    import subprocess
+    import sys
+    import numpy as np
+    from optimize.cli_values import dumps
+    mixed = {"f": np.float64(0.1), "i": np.int64(3), "b": [np.bool_(True), 1.5], "n": math.nan,
+             "inf": np.float32(math.inf), "s": "x"}
+    assert strict_json(dumps(mixed)) == {"f": 0.1, "i": 3, "b": [True, 1.5], "n": None, "inf": None, "s": "x"}
+    assert dumps({"f": np.float64(0.1)}) == dumps({"f": 0.1}) == '{"f": 0.1}'
+    probe = ("import sys; from optimize.cli_values import dumps; print(dumps({'a': 1.5, 'b': [None, 'x']})); "
+             "print(sorted(m for m in sys.modules if m.startswith(('storage', 'h5py', 'numpy'))))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    assert out.splitlines() == ['{"a": 1.5, "b": [null, "x"]}', "[]"]

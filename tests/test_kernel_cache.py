@@ -24,7 +24,8 @@ from simkit.muscle.kernel import force_velocity
 cache.enable()
 v = 0.5
 got = force_velocity(v)
-print(json.dumps({"key": cache.cache_key(), "dir": str(cache.cache_dir()), "compiled": got,
+print(json.dumps({"key": cache.cache_key(), "hashed": cache.compute_key(),
+                  "dir": str(cache.cache_dir()), "compiled": got,
                   "numpy": float(curves.force_velocity(np.array([v]))[0]),
                   "hits": sum(force_velocity.stats.cache_hits.values()),
                   "misses": sum(force_velocity.stats.cache_misses.values())}))
@@ -68,6 +69,8 @@ def test_a_constant_outside_the_kernel_files_changes_the_key_and_the_result(pack
     third = _probe(package_copy, cache_dir)
     assert third["key"] == first["key"] and third["compiled"] == first["compiled"]
     assert third["hits"] == 1 and third["misses"] == 0                       # its own build, loaded
+    # the key a start reuses (remembered beside the cache) is the sources' hash after each change
+    assert [p["key"] for p in (first, second, third)] == [p["hashed"] for p in (first, second, third)]
 
 
 def test_the_key_covers_versions_and_the_cpu(monkeypatch):

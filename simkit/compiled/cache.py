@@ -11,9 +11,12 @@ directory per *key*, the sha256 of
 * the versions of Python, NumPy, Numba and llvmlite, and the CPU Numba compiles for.
 
 A change to any of them is a new directory: the kernels compile afresh, and a kernel compiled
-under one key is never loaded under another. Kernels defined outside the project (a controller
-family of the user's, say) are not in the key, so they are not cached: they compile once per
-process, and so does a step that runs them (`simkit.compiled.step.run_uncached`). The route is Numba's public one: the directory is
+under one key is never loaded under another. (A start reuses the last key computed from the same
+folder while every file it read and every source under simkit keeps its modification time and
+size, as Python reuses bytecode; else it hashes them again.) Kernels defined outside the project
+(a controller family of the user's, say) are not in the key, so they are not cached: they
+compile once per process, and so does a step that runs them
+(`simkit.compiled.step.run_uncached`). The route is Numba's public one: the directory is
 `numba.config.CACHE_DIR` (the `NUMBA_CACHE_DIR` setting) while each kernel's cache is enabled.
 The directories live under `$NUMBA_CACHE_DIR/musclegait` if that is set, else
 `$XDG_CACHE_HOME/musclegait/numba` (default `~/.cache/musclegait/numba`)."""
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import json
 import os
 import platform
 import re
@@ -114,19 +118,74 @@ def _cpu() -> str:
     return f"{platform.machine()} {name} {features}"
 
 
-def compute_key() -> str:
-    """The key of the kernels as they are now on disk and in this interpreter (see above)."""
+def _versions() -> str:
     import llvmlite
     import numba
     import numpy
+    return repr((sys.implementation.name, sys.version, numpy.__version__, numba.__version__,
+                 llvmlite.__version__, _cpu()))
+
+
+def compute_key() -> str:
+    """The key of the kernels as they are now on disk and in this interpreter (see above)."""
+    return _key_of(closure(kernel_modules()), _versions())
+
+
+def _key_of(sources, versions: str) -> str:
     h = hashlib.sha256()
-    for p in closure(kernel_modules()):
+    for p in sources:
         rel = _module_name(p) or str(p)
         h.update(rel.encode() + b"\0" + p.read_bytes() + b"\0")
-    versions = (sys.implementation.name, sys.version, numpy.__version__, numba.__version__,
-                llvmlite.__version__, _cpu())
-    h.update(repr(versions).encode())
+    h.update(versions.encode())
     return h.hexdigest()[:20]
+
+
+def _stats(paths) -> list:
+    """[path, modification time (ns), size] of each file (None for one that is gone)."""
+    out = []
+    for p in paths:
+        try:
+            st = os.stat(p)
+            out.append([str(p), st.st_mtime_ns, st.st_size])
+        except OSError:
+            out.append([str(p), None, None])
+    return out
+
+
+def _watched(sources) -> list[Path]:
+    """What can change the key: the files it read, and every source file under simkit (where
+    a new kernel module would be found)."""
+    return sorted(set(sources) | set((_ROOT / "simkit").rglob("*.py")))
+
+
+def _remembered_key(versions: str) -> str:
+    """The key, hashed again only when a file it depends on changed since it was last computed
+    from this folder: the last computation is kept beside the cache with the modification time
+    and size of each of those files (what Python trusts to reuse its bytecode), which a start
+    compares in ~1 ms instead of reading and hashing ~70 sources (30-60 ms)."""
+    memo = cache_root() / f"key-of-{hashlib.sha256(str(_ROOT).encode()).hexdigest()[:12]}.json"
+    try:
+        got = json.loads(memo.read_text())
+        if got["versions"] == versions and got["files"] == _stats(Path(f) for f, _, _ in got["files"]):
+            return got["key"]
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    sources = closure(kernel_modules())
+    files = _stats(_watched(sources))
+    key = _key_of(sources, versions)
+    if _stats(Path(f) for f, _, _ in files) == files:       # no file changed while hashing
+        _write_atomic(memo, json.dumps({"versions": versions, "key": key, "files": files}))
+    return key
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)                    # a read-only cache: hashed every start
 
 
 @functools.cache
@@ -138,8 +197,8 @@ def cache_root() -> Path:
 
 @functools.cache
 def cache_key() -> str:
-    """The key, computed once per process (the sources are read when the engine first starts)."""
-    return compute_key()
+    """The key, once per process (when the engine first starts), = compute_key()."""
+    return _remembered_key(_versions())
 
 
 def cache_dir() -> Path:
@@ -169,12 +228,14 @@ def record_build(marker: Path, seconds: float) -> None:
 
 def _enable(dispatcher, folder: Path) -> None:
     """Cache `dispatcher` in `folder` (numba reads config.CACHE_DIR when a function's cache is
-    made)."""
+    made), loading without the compiler's set-up (`simkit.compiled.loading`)."""
+    # import cost: Numba (~0.25 s), which importing this module (the NumPy engine) must not pay
     from numba import config
+    from simkit.compiled.loading import LoadingCache
     saved = config.CACHE_DIR
     config.CACHE_DIR = str(folder)
     try:
-        dispatcher.enable_caching()
+        dispatcher._cache = LoadingCache(dispatcher.py_func)     # = enable_caching()'s
     finally:
         config.CACHE_DIR = saved
 
