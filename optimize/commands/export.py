@@ -6,11 +6,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from gaits.errors import MusclegaitError
-from gaits.library import biped_of
+from optimize.cli_values import add_rollout_argument
 
 FORMATS = ("csv", "mot", "sto", "gait")
-
-from optimize.cli_values import add_rollout_argument
 
 
 def add_arguments(parser) -> None:
@@ -29,7 +27,8 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    # import cost: h5py, NumPy and the simulator (~0.8 s), not for --help
+    # import cost: h5py, NumPy and the simulator (~0.8 s); the gait reader (~0.1 s); not for --help
+    from gaits.library import biped_of
     from storage.interop import export
     from storage.browse import resolve_rollout
     from storage.reader import Run

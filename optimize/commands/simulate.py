@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import math
 
-from gaits.builtin import GAITS
+from gaits.builtin import GAITS, MUSCLE_SETS
 from gaits.errors import MusclegaitError
-from gaits.muscles import MUSCLE_SETS
 from optimize.cli_values import add_engine_argument, dumps, finite, positive
 from optimize.progress import wanted
 from optimize.simulation import SIMULATE_FAILURES, simulate
