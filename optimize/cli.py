@@ -7,6 +7,7 @@ the simulator) happen inside its `run`, so `--help` is fast.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import os
 import sys
@@ -74,8 +75,18 @@ def command_named(argv: list[str]) -> str | None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command of `argv` (None: this process's command line, which then ends)."""
+    code = run_command(sys.argv[1:] if argv is None else argv)
+    if argv is None:
+        # frozen, the objects NumPy, Numba and the kernels made are not walked by the
+        # interpreter's last collections (0.2 s of a compiled command's exit, measured); the
+        # memory goes back with the process (and h5py and Ray close what they opened at exit)
+        gc.freeze()
+    return code
+
+
+def run_command(argv: list[str]) -> int:
     one_blas_thread()
-    argv = sys.argv[1:] if argv is None else argv
     try:
         args = build_parser(command_named(argv)).parse_args(argv)
     except SystemExit as exc:                    # --help, or a usage error (printed, one line)

@@ -30,6 +30,23 @@ def test_simulate_out_writes_a_run_file_the_browser_reads(tmp_path, capsys):
     assert main(["browse", str(path), "--json"]) == 0
 
 
+def test_the_command_lines_own_process_writes_a_whole_run_file(tmp_path, capsys):
+    """Run as its own process, main() leaves its objects out of the exit's collections
+    (gc.freeze): the run file is still whole, and the outcome the same as in-process."""
+    import subprocess
+    import sys
+    path = tmp_path / "fwalk.h5"
+    argv = ["simulate", "fWalk", "--duration", "0.3", "--rate", "50", "--json"]
+    out = subprocess.run([sys.executable, "-m", "optimize.cli", *argv, "--out", str(path)],
+                         capture_output=True, text=True, check=True, timeout=900).stdout
+    traj = Run(path).rollout(0).trajectory
+    assert len(traj["time"]) == 16 and traj["body_pos"].shape[1:] == (15, 3)
+    assert main(argv) == 0
+    timing = ("wall_time", "realtime_factor", "out")
+    own, here = json.loads(out), json.loads(capsys.readouterr().out)
+    assert {k: v for k, v in own.items() if k not in timing} == {k: v for k, v in here.items() if k not in timing}
+
+
 def test_simulate_out_logs_the_chosen_groups(tmp_path):
     path = tmp_path / "q.h5"
     assert main(["simulate", "fWalk", "--duration", "0.1", "--out", str(path), "--groups", "q_qd"]) == 0
