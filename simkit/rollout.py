@@ -264,7 +264,7 @@ def _frame(model: Model, obs: Observation, groups, sim) -> tuple:
         values.update(excitation=m.excitation, activation=m.activation, desired_activation=m.desired,
                       muscle_force=m.force, muscle_length=m.length)
         if "fibres" in groups:
-            pennation, strain, tendon = tendon_state(m, sim.params.muscle)
+            pennation, strain, tendon = tendon_state(model.muscles, m, sim.params.muscle)
             values.update(fibre_length=m.fibre_length, fibre_length_norm=m.fibre_length_norm,
                           fibre_velocity=m.fibre_velocity, pennation=pennation,
                           tendon_strain=strain, tendon_force=tendon)

@@ -18,7 +18,8 @@ from simkit.muscle import kernel as cm
 from simkit.muscle import millard_kernel as mk
 from simkit.kinematics_kernel import Kin, kin_from_numpy
 from simkit.muscle import crossing_arms, muscle_paths
-from simkit.muscle.stage import RIGID, MuscleParams, MuscleState, muscle_step, static_forces
+from simkit.muscle.stage import (RIGID, MuscleOutputs, MuscleParams, MuscleState, muscle_step,
+                                static_forces, tendon_state)
 from simkit.params import make_params
 
 compiled_cache.enable()          # these tests call the kernels directly (not through the engine)
@@ -96,7 +97,7 @@ def _scaled_sets(mset, B, rng):
 def _check_outputs(out_c, f_c, out_np, f_np, rtol=RTOL):
     """Compiled out (B, N_OUTPUTS, nm), f (B, nb, 6) against NumPy's MuscleOutputs and f_muscle:
     rtol, atol rtol times the quantity's largest magnitude (F~ = r . tau / |r|^2 may cancel).
-    (A set without Millard muscles has no pennation, tendon strain and force in NumPy's.)"""
+    (A set without Millard muscles has no tendon strain and force in NumPy's.)"""
     for k, name in enumerate(cm.OUTPUT_FIELDS):
         ref = getattr(out_np, name)
         if ref is None:
@@ -145,8 +146,8 @@ def test_every_shipped_set_matches_numpy_over_more_than_the_delay_buffer(name, w
     """Three bipeds with different Fmax/l_opt/l_slack, N_STEPS > H steps (the delay buffer wraps).
     The static distribution (wang2012) agrees to 1e-10: its solve is conditioned by STATIC_EPS.
     The elastic sets (Millard's elastic and inextensible tendons, their fibre lengths a state)
-    agree to 1e-10: their fibre velocity solves stop at a residual of 1e-10 Fmax, so an
-    arcsin a bit apart may take one Newton step more."""
+    agree to 1e-10: their fibre velocity solves stop at a residual of 1e-10 Fmax, so curves a
+    bit apart (the compiled tables, 4e-12 from the Bézier curves) may take one Newton step more."""
     model, mset = _model(name)
     mm = model.muscles
     assert N_STEPS > mm.history
@@ -158,7 +159,8 @@ def test_every_shipped_set_matches_numpy_over_more_than_the_delay_buffer(name, w
     if mm.millard:                                        # the tendons stretch and go slack
         strain = outs[:, :, cm.OUTPUT_FIELDS.index("tendon_strain")][:, :, mm.compliant]
         assert (strain > 0.01).any() and (strain < 0).any()
-        assert (outs[:, :, cm.OUTPUT_FIELDS.index("pennation")] > 0.05).any()
+        last = MuscleOutputs(*(outs[-1][:, k] for k in range(cm.N_OUTPUTS)))
+        assert (tendon_state(mm, last, mparams)[0] > 0.05).any()   # pennated fibres
     else:
         compliant = outs[:, :, cm.O_LNORM] == 1.0
         assert compliant.any() and (~compliant).any()     # both tendon states
@@ -247,7 +249,6 @@ def test_a_set_mixing_millard_and_report_tendons_matches_numpy(walk):
     outs, _ = _compare(model, mparams, walk[:mm.history + 5], 1e-10)
     strain = outs[:, :, cm.OUTPUT_FIELDS.index("tendon_strain")]
     report = np.flatnonzero(mm.switching)
-    np.testing.assert_array_equal(outs[:, :, cm.OUTPUT_FIELDS.index("pennation")][:, :, report], 0.0)
     assert (strain[:, :, report] > 0).any()               # a switching tendon past l_opt
 
 

@@ -45,7 +45,6 @@ class Fibre(NamedTuple):
     force_length: np.ndarray    # f_L(l~)
     active_force: np.ndarray    # Fmax a f_L f_V (N), along the fibre
     passive_force: np.ndarray   # Fmax (f_PE + beta v~) (N), along the fibre: elastic + damping
-    pennation: np.ndarray       # alpha (rad)
     tendon_strain: np.ndarray   # l_T / l_slack - 1
 
 
@@ -59,11 +58,16 @@ def shortest_fibre(l_opt, width):
     return np.maximum(np.maximum(FL.x0 * l_opt, width / MAX_SIN), SIGNIFICANT)
 
 
-def pennation(l_ce, width):
-    """(alpha, cos alpha) of a fibre of length l_CE >= l_min: sin(alpha) = w / l_CE."""
-    s = width / l_ce
-    alpha = np.where(s < MAX_SIN, np.arcsin(np.minimum(s, MAX_SIN)), MAX_PENNATION)
-    return alpha, np.cos(alpha)
+def cos_pennation(l_ce, width):
+    """cos(alpha) of a fibre of length l_CE >= l_min: sin(alpha) = w / l_CE, at most
+    sin(alpha_max), and cos = sqrt(1 - sin^2) (the step needs only the cosine: no arcsin, no cos)."""
+    s = np.minimum(width / l_ce, MAX_SIN)
+    return np.sqrt(1.0 - s * s)
+
+
+def pennation_angle(l_ce, width):
+    """alpha (rad) of a fibre of length l_CE: what the record shows (`cos_pennation`'s angle)."""
+    return np.arcsin(np.minimum(width / l_ce, MAX_SIN))
 
 
 def damped_velocity(a, f_l, f_pe, f_t, cos_a):
@@ -96,7 +100,7 @@ def damped_velocity(a, f_l, f_pe, f_t, cos_a):
 def compliant(a, l_ce, l_mtu, fmax, l_opt, l_slack, width, l_min) -> Fibre:
     """The elastic tendon at fibre length l_CE (the state, >= l_min): forces, and the fibre
     velocity that keeps fibre and tendon in (damped) equilibrium."""
-    alpha, cos_a = pennation(l_ce, width)
+    cos_a = cos_pennation(l_ce, width)
     ln = l_ce / l_opt
     f_l = evaluate(FL, ln)[0]
     f_pe = evaluate(FPE, ln)[0]
@@ -107,7 +111,7 @@ def compliant(a, l_ce, l_mtu, fmax, l_opt, l_slack, width, l_min) -> Fibre:
     v = np.where(clamped, 0.0, v)
     active = np.where(clamped, 0.0, fmax * (a * f_l * fv))
     passive = np.where(clamped, 0.0, fmax * (f_pe + DAMPING * v))
-    return Fibre(fmax * f_t, l_ce, v * (l_opt * V_MAX), f_l, active, passive, alpha, tendon - 1.0)
+    return Fibre(fmax * f_t, l_ce, v * (l_opt * V_MAX), f_l, active, passive, tendon - 1.0)
 
 
 def advance(l_ce, v_ce, dt, l_min):
@@ -124,7 +128,7 @@ def inextensible(a, l_mtu, v_mtu, fmax, l_opt, l_slack, width, l_min) -> Fibre:
     l_ce = np.where(along >= l_min_pen * np.cos(MAX_PENNATION),
                     np.sqrt(width * width + along * along), l_min_pen)
     l_ce = np.maximum(l_ce, l_min)
-    alpha, cos_a = pennation(l_ce, width)
+    cos_a = cos_pennation(l_ce, width)
     tendon = (l_mtu - l_ce * cos_a) / l_slack
     taut = tendon * l_slack >= l_slack - SIGNIFICANT
     v = np.where(taut, v_mtu * cos_a, 0.0) / (l_opt * V_MAX)
@@ -139,7 +143,7 @@ def inextensible(a, l_mtu, v_mtu, fmax, l_opt, l_slack, width, l_min) -> Fibre:
     fibre = np.where(clamped, 0.0, active + (elastic + fmax * (DAMPING * v)))
     passive = np.where(fibre < 0, -active, fibre - active)   # damping saturates: F_M >= 0
     fibre = np.maximum(fibre, 0.0)
-    return Fibre(fibre * cos_a, l_ce, v * (l_opt * V_MAX), f_l, active, passive, alpha, tendon - 1.0)
+    return Fibre(fibre * cos_a, l_ce, v * (l_opt * V_MAX), f_l, active, passive, tendon - 1.0)
 
 
 def equilibrium(a, l_mtu, l_opt, l_slack, width, l_min):
@@ -172,7 +176,7 @@ def equilibrium(a, l_mtu, l_opt, l_slack, width, l_min):
 def _static_residual(a, l, l_mtu, l_opt, l_slack, width):
     """(g, dg/dl) of `equilibrium`: d/dl of l cos(alpha) = sqrt(l^2 - w^2) is 1 / cos(alpha) and
     of cos(alpha) = sqrt(l^2 - w^2) / l is w^2 / (l^2 sqrt(l^2 - w^2))."""
-    _, cos_a = pennation(l, width)
+    cos_a = cos_pennation(l, width)
     ln = l / l_opt
     f_l, df_l = evaluate(FL, ln)
     f_pe, df_pe = evaluate(FPE, ln)
@@ -232,7 +236,7 @@ def euler_stiffness(opt_over_slack: float, alpha_opt: float, dt: float) -> float
     l = np.linspace(float(shortest_fibre(1.0, width)), 1.8, _GRID_L)[:, None, None]
     a = np.linspace(0.0, 1.0, _GRID_A)[None, :, None]
     v = np.linspace(-1.0, 1.0, _GRID_V)[None, None, :]
-    _, cos_a = pennation(l, width)
+    cos_a = cos_pennation(l, width)
     f_l, df_l = evaluate(FL, l)
     f_pe, df_pe = evaluate(FPE, l)
     f_v, df_v = evaluate(FV, v)

@@ -39,7 +39,7 @@ from simkit.batch import take_rows
 from simkit.compiled.cache import kernel
 from simkit.kinematics_kernel import Kin
 from simkit.muscle import curves
-from simkit.muscle.elastic_kernel import elastic_record, millard_column, tendon_rows
+from simkit.muscle.elastic_kernel import elastic_record, is_millard, millard_columns, tendon_rows
 from simkit.muscle.model import ELASTIC, INEXTENSIBLE, TENDON
 from simkit.muscle.stage import (CLIP, MEAN, POSITIVE, STATIC_EPS, STATIC_PASSES, SWITCHING, MuscleOutputs,
                                  MuscleState)
@@ -49,8 +49,8 @@ OUTPUT_FIELDS = tuple(f.name for f in dataclasses.fields(MuscleOutputs))
 (O_DESIRED, O_EXCITATION, O_ACTIVATION, O_FORCE, O_LENGTH, O_VELOCITY, O_FIBRE_LENGTH,
  O_FIBRE_VELOCITY, O_FORCE_LENGTH, O_ACTIVE, O_PASSIVE, O_LNORM) = range(12)
 N_OUTPUTS = len(OUTPUT_FIELDS)
-N_REPORT_OUTPUTS = OUTPUT_FIELDS.index("pennation")   # the rows after (pennation, tendon strain
-                                                      # and force): sets with Millard muscles
+N_REPORT_OUTPUTS = OUTPUT_FIELDS.index("tendon_strain")   # the rows after (tendon strain and
+                                                          # force): sets with Millard muscles
 
 # the curves' constants (curves.py), frozen into the kernels
 _GAMMA, _K_PE, _EPS0 = curves.GAMMA, curves.K_PE, curves.EPS0
@@ -442,15 +442,17 @@ def force_velocity(v):
 def _contract(mt, mb, b, ms, E, dt, out, delayed):
     """Steps 5-7 of biped b: u (delayed: a~(t - delay) from the buffer; else out's a~ row),
     activation, fibre state, force -> out: Millard muscles from the activation at the step's
-    start (`elastic_kernel.millard_column`), the report's from the updated one."""
+    start (`elastic_kernel.millard_columns`, before the update), the report's from the updated one."""
     H = mt.H
     hist, act = ms.history, ms.activation
     fmax, l_opt, l_slack = mb.fmax, mb.l_opt, mb.l_slack
     head = ms.head[b]
     gain = min(mt.activation_rate * dt, 1.0)
+    tendons, delay_steps = mt.tendons, mt.delay_steps
+    millard_columns(E, tendons, b, act, fmax, l_opt, l_slack, dt, out)   # from a at the step's start
     for m in range(mt.nm):
         if delayed:
-            row = head - mt.delay_steps[m]         # report §5.1 step 4: u = a~(t - delay)
+            row = head - delay_steps[m]            # report §5.1 step 4: u = a~(t - delay)
             if row < 0:
                 row += H
             u = hist[b, row, m]
@@ -467,8 +469,8 @@ def _contract(mt, mb, b, ms, E, dt, out, delayed):
         out[O_EXCITATION, m] = u
         out[O_ACTIVATION, m] = a
         lo, ls, fm = l_opt[b, m], l_slack[b, m], fmax[b, m]
-        code = mt.tendons[m]
-        if millard_column(E, code, b, m, a_now, fm, lo, ls, dt, out):
+        code = tendons[m]
+        if is_millard(code):
             continue
         length, velocity = out[O_LENGTH, m], out[O_VELOCITY, m]
         l_ce, v_ce = length - ls, velocity     # report §4.1.1: stiff tendon
@@ -488,7 +490,7 @@ def _contract(mt, mb, b, ms, E, dt, out, delayed):
         out[O_ACTIVE, m] = active
         out[O_PASSIVE, m] = passive
         out[O_LNORM, m] = ln
-        tendon_rows(E, m, ls, out)
+    tendon_rows(E, tendons, b, l_slack, out)
 
 
 @kernel

@@ -105,8 +105,8 @@ class MuscleOutputs:
     active_force: np.ndarray     # Fmax a f_al f_v (N), the contractile element
     passive_force: np.ndarray    # Fmax f_pl (N)
     fibre_length_norm: np.ndarray  # l_CE/l_opt
-    pennation: np.ndarray | None = None      # alpha (rad); None: every muscle the report's (0)
-    tendon_strain: np.ndarray | None = None  # l_T / l_slack - 1, l_T = l_MTU - l_CE cos(alpha)
+    tendon_strain: np.ndarray | None = None  # l_T / l_slack - 1, l_T = l_MTU - l_CE cos(alpha);
+    #                                          None: every muscle the report's
     tendon_force: np.ndarray | None = None   # the tendon's tension (N) (= force)
 
     def take(self, rows) -> MuscleOutputs:
@@ -268,13 +268,12 @@ def _contract(mm, params, state: MuscleState, paths, desired, u, dt: float):
 def _millard(mm, params, state: MuscleState, a_now, out: MuscleOutputs, dt: float):
     """out with the Millard muscles' columns replaced by `elastic`'s: the elastic tendons' from
     their fibre lengths (advanced in state), the inextensible ones' from the path; every column
-    gets its pennation, tendon strain and tendon force. Both read a_now, the activation before
+    gets its tendon strain and tendon force. Both read a_now, the activation before
     this step's update: explicit Euler on (a, l_CE) from the step's start, which measured against
     OpenSim has half the error of reading the updated one (the report's tendons read that)."""
     B = a_now.shape[0]
     pen = np.zeros((B, mm.nm)) if params.pennation is None else params.pennation
     cols = {name: getattr(out, name).copy() for name in _FIBRE_FIELDS}
-    cols["pennation"] = np.zeros((B, mm.nm))
     cols["tendon_strain"] = (out.length - out.fibre_length) / params.l_slack - 1.0
     for idx, compliant_tendon in ((mm.compliant, True), (mm.inextensible, False)):
         if not len(idx):
@@ -302,14 +301,19 @@ _FIBRE_FIELDS = ("force", "fibre_length", "fibre_velocity", "force_length", "act
                  "passive_force", "fibre_length_norm")
 
 
-def tendon_state(out: MuscleOutputs, params: MuscleParams):
+def tendon_state(mm, out: MuscleOutputs, params: MuscleParams):
     """(pennation, tendon strain, tendon force), (B, nm) each, of one step's outputs of either
-    engine: the Millard stage's own, else those of the report's tendons (no pennation, l_T =
-    l_MTU - l_CE)."""
-    if out.pennation is not None:
-        return out.pennation, out.tendon_strain, out.tendon_force
-    strain = (out.length - out.fibre_length) / params.l_slack - 1.0
-    return np.zeros_like(out.force), strain, out.force
+    engine: the Millard stage's own strain and force, else those of the report's tendons (l_T =
+    l_MTU - l_CE); the pennation angle of the Millard muscles from their fibre length (the step
+    itself needs only its cosine), 0 for the report's."""
+    pennation = np.zeros_like(out.force)
+    if out.tendon_strain is None:
+        return pennation, (out.length - out.fibre_length) / params.l_slack - 1.0, out.force
+    millard = np.concatenate((mm.compliant, mm.inextensible))
+    if len(millard) and params.pennation is not None:
+        width = elastic.fibre_width(params.l_opt[:, millard], params.pennation[:, millard])
+        pennation[:, millard] = elastic.pennation_angle(out.fibre_length[:, millard], width)
+    return pennation, out.tendon_strain, out.tendon_force
 
 
 def stage(model, params, data):
