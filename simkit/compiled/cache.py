@@ -242,7 +242,12 @@ def _enable(dispatcher, folder: Path) -> None:
 
 def in_project(obj) -> bool:
     """Whether a function or class is defined in the project's packages (so in the key)."""
-    path = getattr(sys.modules.get(obj.__module__), "__file__", None)
+    return _project_file(getattr(sys.modules.get(obj.__module__), "__file__", None))
+
+
+@functools.cache
+def _project_file(path: str | None) -> bool:
+    """(once per module: resolving its path is ~0.1 ms, and each of ~80 kernels asks)"""
     return path is not None and _module_name(Path(path)) is not None
 
 
