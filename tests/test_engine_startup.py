@@ -33,3 +33,15 @@ def test_a_warm_start_loads_the_step_without_the_compilers_registries_and_runs_t
     assert not second["built"]
     assert second["registries"] == []        # what Numba's compiler set-up imports
     assert (second["q"], second["qd"]) == (first["q"], first["qd"])
+
+
+def test_the_startup_bench_times_each_part_of_a_simulate_start():
+    """optimize.bench.startup: every part of the command's start is timed in a fresh process,
+    and the engine's start, loaded from the cache, is a part of the command's wall time."""
+    from optimize.bench.startup import ROWS, startup
+    start_in_a_fresh_process()               # the step built, if it was not (the bench times loads)
+    result = startup("fWalk", "torque", duration=0.2, repeat=1)
+    seconds = {name: row["median"] for name, row in result["seconds"].items()}
+    assert set(seconds) == {"musclegait --help", *ROWS, "simulate"}
+    assert all(s >= 0 for s in seconds.values()) and seconds["muscle TOML"] < seconds["gait TOML"]
+    assert 0 < seconds["engine start"] < seconds["simulate"] and 0 < seconds["steps"] < seconds["rollout"]
