@@ -504,3 +504,32 @@ def test_the_fibres_group_on_either_engine_for_the_reports_tendons():
                                    rtol=0, atol=1e-5)
     for name in runs["numpy"]:
         np.testing.assert_allclose(runs["compiled"][name], runs["numpy"][name], rtol=1e-6, atol=1e-6)
+
+
+def test_the_recorded_pennation_is_the_constant_thickness_angle_of_the_fibre():
+    """The `pennation` channel of a Millard muscle (derived where it is recorded: the step uses
+    only cos alpha) is alpha_opt at l_CE = l_opt, grows as the fibre shortens with l_CE sin(alpha)
+    held at the thickness l_opt sin(alpha_opt), stops at acos(0.1), and its cosine is the step's
+    (elastic.cos_pennation); the report's muscles have none."""
+    from gaits.library import load_gait
+    from gaits.muscles import load_muscles
+    import simkit
+    from simkit.muscle.stage import MuscleOutputs, MuscleParams, tendon_state
+    gait = load_gait("fWalk")
+    mm = simkit.build(gait, muscles=load_muscles("muscle-56-elastic", gait.biped)).muscles
+    params = MuscleParams.defaults(mm, 3)
+    millard = np.concatenate((mm.compliant, mm.inextensible))
+    assert (params.pennation[0, millard] > 0).any()
+    l_ce = params.l_opt * np.array([[1.0], [0.6], [1e-3]])           # l_opt, shorter, at the cap
+    zero = np.zeros_like(l_ce)
+    out = MuscleOutputs(*(zero,) * 6, l_ce, *(zero,) * 5, tendon_strain=zero, tendon_force=zero)
+    alpha = tendon_state(mm, out, params)[0]
+    np.testing.assert_allclose(alpha[0, millard], params.pennation[0, millard], rtol=1e-12, atol=1e-15)
+    width = params.l_opt[1, millard] * np.sin(params.pennation[1, millard])
+    np.testing.assert_allclose(l_ce[1, millard] * np.sin(alpha[1, millard]), width, rtol=1e-12)
+    pennated = params.pennation[2, millard] > 0
+    np.testing.assert_allclose(alpha[2, millard][pennated], math.acos(0.1), rtol=1e-12)
+    np.testing.assert_allclose(np.cos(alpha[1, millard]),
+                               E.cos_pennation(l_ce[1, millard], width), rtol=1e-12)
+    report = np.setdiff1d(np.arange(mm.nm), millard)
+    assert not alpha[:, report].any()
