@@ -181,6 +181,7 @@ class Diverged:
     name = DIVERGED
     settings = {"max_speed": 50.0, "max_spin": 500.0}
     default_enabled = True
+    checks_divergence = True      # the rollout runs it in place of its own finiteness check
 
     def __init__(self, model, max_speed: float, max_spin: float):
         self.max_speed, self.max_spin = max_speed, max_spin

@@ -219,7 +219,10 @@ def diverged(obs: Observation, max_speed: float = math.inf, max_spin: float = ma
     """(n,) bool: the state is not finite (q, qd, com), or a body moves faster than `max_speed`
     m/s or spins faster than `max_spin` rad/s. A rollout stops non-finite rows by itself; the
     `diverged` failure criterion (optimize.failures) adds the speed limits."""
-    bad = ~(np.isfinite(obs.q).all(1) & np.isfinite(obs.qd).all(1) & np.isfinite(obs.com).all(1))
+    # a row's sum is finite only if each of its values is (a NaN or an infinity carries through;
+    # finite values so large that their sum overflows are a diverged state too): one reduction
+    # per array instead of a mask of every value
+    bad = ~np.isfinite(obs.q.sum(1) + obs.qd.sum(1) + obs.com.sum(1))
     if max_speed < math.inf or max_spin < math.inf:      # |v| > s as v.v > s² (no sqrt, no norm)
         with np.errstate(invalid="ignore", over="ignore"):
             v, w = obs.body_vel, obs.body_omega
@@ -229,12 +232,24 @@ def diverged(obs: Observation, max_speed: float = math.inf, max_spin: float = ma
 
 
 def _check(model, obs: Observation, monitors, results) -> np.ndarray:
-    """Run the monitors; record the first failure of each biped. Returns (n,) failed."""
-    failed = diverged(obs)
-    for k in np.flatnonzero(failed):
-        results[obs.rows[k]].failure, results[obs.rows[k]].failure_time = DIVERGED, obs.t
+    """Run the monitors; record the first failure of each biped. Returns (n,) failed.
+
+    `diverged` first: the rollout's own check, or in its place a monitor that says it checks
+    the same and more (`checks_divergence = True`, optimize.failures' `diverged` criterion):
+    computed once. Rows that did not fail cost no Python loop."""
+    own = next((mon for mon in monitors if getattr(mon, "checks_divergence", False)), None)
+    failed = diverged(obs) if own is None else np.array(own(model, obs), bool)
+    name = DIVERGED if own is None else own.name
+    if failed.any():
+        for k in np.flatnonzero(failed):
+            results[obs.rows[k]].failure, results[obs.rows[k]].failure_time = name, obs.t
     for mon in monitors:
-        hit = np.asarray(mon(model, obs), bool) & ~failed
+        if mon is own:
+            continue
+        hit = np.asarray(mon(model, obs), bool)
+        if not hit.any():
+            continue
+        hit = hit & ~failed
         for k in np.flatnonzero(hit):
             results[obs.rows[k]].failure, results[obs.rows[k]].failure_time = mon.name, obs.t
         failed |= hit

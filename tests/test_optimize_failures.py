@@ -369,3 +369,38 @@ def test_leg_crossing_passes_a_long_step_the_pelvis_frame_called_crossed():
     along = offset[k, 0] * np.sin(travel) + offset[k, 2] * np.cos(travel)
     across = offset[k, 0] * np.cos(travel) - offset[k, 2] * np.sin(travel)
     assert abs(along) > 0.2 and across > 0.02             # a long step, the left foot on the left
+
+
+def test_the_diverged_criterion_stands_in_for_the_rollouts_own_check():
+    """A rollout with the `diverged` criterion runs it once, in place of its own finiteness
+    check and before the other monitors: a NaN row fails as diverged even when a monitor
+    listed first would claim it, a row too fast fails by the speed limit, and a row that failed
+    nothing is left alone; without the criterion the own check still catches the NaN row."""
+    from simkit.rollout import RolloutResult, _check
+    calls = []
+
+    class Counting(FAILURES["diverged"]):
+        def __call__(self, model, obs):
+            calls.append(1)
+            return super().__call__(model, obs)
+
+    class ClaimsAll:
+        name = "claims_all"
+
+        def __call__(self, model, obs):
+            return np.ones(len(obs.rows), bool)
+
+    q, qd = np.zeros((3, 4)), np.zeros((3, 4))
+    q[0, 2] = np.nan
+    vel = np.zeros((3, 2, 3))
+    vel[1, 1, 0] = 60.0                                  # > max_speed 50 m/s
+    obs = SimpleNamespace(t=0.5, rows=np.array([4, 5, 6]), q=q, qd=qd, com=np.zeros((3, 3)),
+                          body_vel=vel, body_omega=np.zeros((3, 2, 3)))
+    results = [RolloutResult() for _ in range(7)]
+    div = Counting(None, **FAILURES["diverged"].settings)
+    failed = _check(None, obs, [ClaimsAll(), div], results)
+    assert failed.all() and len(calls) == 1
+    assert [results[r].failure for r in (4, 5, 6)] == ["diverged", "diverged", "claims_all"]
+    results = [RolloutResult() for _ in range(7)]
+    failed = _check(None, obs, [], results)
+    assert failed.tolist() == [True, False, False] and results[4].failure == "diverged"
