@@ -3,8 +3,13 @@ under SimBiCon's torque fWalk moved onto it by joint roles (docs/import-osim.md)
 files are what the importer and the role map make today, the controller finds his hips and
 feet under OpenSim's names, it walks with every failure criterion (3 s here, 20 s on both
 engines in the slow tests), and `export-osim` gives OpenSim back his coordinates' names with
-his bodies where his own model puts them."""
+his bodies where his own model puts them. The calibrated gait (gaits/subject01/fwalk-calibrated.toml,
+experiments/subject01_fwalk_limits_cma.toml) is fwalk.toml with only the experiment's
+parameters changed, within their bounds, and walks 20 s on both engines closer to his trial
+(`musclegait compare`)."""
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,17 +20,23 @@ from gaits.library import load_biped, load_gait
 from gaits.muscles import load_muscles
 from gaits.schema import resolve_joint
 from optimize.cli import main
+from optimize.experiment import load_experiment
+from optimize.params import ParamSpace
 from optimize.simulation import simulate
 from simkit.control.structure import compile_spec
-from storage.analysis import MAPPING
+from storage.analysis import MAPPING, compare_run
 from storage.interop import mot
 from storage.interop.osim_import import import_osim
 from storage.interop.osim_import.gait import transfer
 
 SUBJECT = GAIT_DIR.parent / "subject01"
 GAIT = SUBJECT / "fwalk.toml"
+CALIBRATED = SUBJECT / "fwalk-calibrated.toml"
+EXPERIMENT = GAIT_DIR.parents[1] / "experiments" / "subject01_fwalk_limits_cma.toml"
 MODEL = GAIT_DIR.parent / "reference" / "subject01.osim"
 TRIAL = GAIT_DIR.parent / "reference" / "subject01_walk1_ik.mot"
+# fwalk.toml's RMS (deg) against his trial over 20 s, the worse side (docs/import-osim.md)
+FWALK_RMS = {"hip_flexion": 13.1, "knee_angle": 12.2, "ankle_angle": 8.4}
 FAILURES = ("com_drop", "heading", "leg_crossing", "non_foot_contact", "diverged")
 
 
@@ -77,6 +88,39 @@ def test_it_walks_20_s_with_every_failure_criterion(engine):
     out = simulate(str(GAIT), duration=20.0, failures=FAILURES, engine=engine)
     assert out["survived"], out
     assert out["steps"] >= 35 and 0.4 <= out["mean_speed"] <= 1.4
+
+
+def test_the_calibrated_gait_is_fwalk_with_the_experiments_parameters():
+    """Everything the experiment does not optimize is fwalk.toml's (biped, start state, the
+    lateral targets, the state count); every optimized value lies within its bounds."""
+    base, calibrated = load_gait(GAIT), load_gait(CALIBRATED)
+    space = ParamSpace.build(base.controller, list(load_experiment(EXPERIMENT).parameters))
+    x = space.vector(calibrated.controller)
+    assert np.all(x >= space.lower) and np.all(x <= space.upper)
+    assert not np.allclose(x, space.x0)
+    rebuilt = space.controller(base.controller, x)
+    assert replace(rebuilt, name=calibrated.controller.name) == calibrated.controller
+    assert calibrated.biped == base.biped
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+def test_the_calibrated_gait_walks_20_s_closer_to_his_trial(engine, tmp_path):
+    """Against his trial (strides after 2 s): stride time within 5 % of his 1.224 s, hip and
+    knee r >= 0.9 (the goals it meets, docs/import-osim.md), the knee never hyper-extended by
+    more than 1 deg (joint_limits), and each joint's RMS below fwalk.toml's measured one."""
+    out = simulate(str(CALIBRATED), duration=20.0, failures=FAILURES, engine=engine,
+                   out=str(tmp_path / "s01.h5"))
+    assert out["survived"], out
+    result = compare_run(tmp_path / "s01.h5")
+    timing = result["timing"]
+    assert abs(timing["ours"]["stride_time"] / timing["reference"]["stride_time"] - 1) < 0.05
+    joints = result["coordinates"]
+    for side in ("l", "r"):
+        assert joints["hip_flexion"][side]["r"] >= 0.9 and joints["knee_angle"][side]["r"] >= 0.9
+        assert joints["knee_angle"][side]["ours"]["max"] < 1.0       # gait2392: > 0 hyper-extends
+        for stem, before in FWALK_RMS.items():
+            assert joints[stem][side]["rms"] < before, (stem, side)
 
 
 def test_export_osim_gives_back_his_coordinates_and_body_positions(tmp_path):
