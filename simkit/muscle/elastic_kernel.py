@@ -228,43 +228,52 @@ def _millard_columns(E, tendons, b, activation, fmax, l_opt, l_slack, dt, out):
         return lambda E, tendons, b, activation, fmax, l_opt, l_slack, dt, out: None
 
     def impl(E, tendons, b, activation, fmax, l_opt, l_slack, dt, out):
-        width, l_min, fibre_length, started, S = E.width, E.l_min, E.fibre_length, E.started, E.solve[b]
-        any_elastic = False
-        for m in range(tendons.shape[0]):
-            code = tendons[m]
-            S[m, S_BUSY] = 0.0
-            if code == ELASTIC:                        # elastic.compliant's first half
-                a, lo, ls = activation[b, m], l_opt[b, m], l_slack[b, m]
-                if not started[b, m]:
-                    fibre_length[b, m] = equilibrium(a, out[O_LENGTH, m], lo, ls, width[b, m], l_min[b, m])
-                    started[b, m] = True
-                cos_a, f_l, f_pe, tendon, f_t = fibre_curves(a, fibre_length[b, m], out[O_LENGTH, m], lo, ls,
-                                                             width[b, m])
-                _start_solve(S, m, a, cos_a, f_l, f_pe, f_t)
-                out[O_STRAIN, m] = tendon - 1.0
-                any_elastic = True
-            elif code == INEXTENSIBLE:
-                lo = l_opt[b, m]
-                fib = inextensible(activation[b, m], out[O_LENGTH, m], out[O_VELOCITY, m], fmax[b, m],
-                                   lo, l_slack[b, m], width[b, m], l_min[b, m])
-                _write_column(out, m, lo, fib[0], fib[1], fib[2], fib[3], fib[4], fib[5], fib[6])
-        if not any_elastic:
-            return
-        damped_velocities(S)
-        for m in range(tendons.shape[0]):             # its second half, and elastic.advance
-            if tendons[m] == ELASTIC:
-                fm, lo, shortest, l_ce = fmax[b, m], l_opt[b, m], l_min[b, m], fibre_length[b, m]
-                v, fv, f_l = S[m, S_V], S[m, S_FV], S[m, S_FL]
-                if l_ce <= shortest and v <= 0:       # clamped
-                    v, active, passive = 0.0, 0.0, 0.0
-                else:
-                    active = fm * (S[m, S_AF] * fv)
-                    passive = fm * (S[m, S_FPE] + DAMPING * v)
-                v_ce = v * (lo * V_MAX)
-                fibre_length[b, m] = max(l_ce + dt * v_ce, shortest)
-                _write_column(out, m, lo, fm * S[m, S_FT], l_ce, v_ce, f_l, active, passive,
-                              out[O_STRAIN, m])
+        _millard_biped(E.width, E.l_min, E.fibre_length, E.started, E.solve[b], tendons, b, activation,
+                       fmax, l_opt, l_slack, dt, out)
     return impl
+
+
+@kernel
+def _millard_biped(width, l_min, fibre_length, started, S, tendons, b, activation, fmax, l_opt, l_slack,
+                   dt, out):
+    """millard_columns of biped b, its arrays handed over once (a function of its own, not
+    inlined: an inlined body with early returns and branch-local values draws Numba's
+    NumbaIRAssumptionWarning, and builds slower)."""
+    any_elastic = False
+    for m in range(tendons.shape[0]):
+        code = tendons[m]
+        S[m, S_BUSY] = 0.0
+        if code == ELASTIC:                        # elastic.compliant's first half
+            a, lo, ls = activation[b, m], l_opt[b, m], l_slack[b, m]
+            if not started[b, m]:
+                fibre_length[b, m] = equilibrium(a, out[O_LENGTH, m], lo, ls, width[b, m], l_min[b, m])
+                started[b, m] = True
+            cos_a, f_l, f_pe, tendon, f_t = fibre_curves(a, fibre_length[b, m], out[O_LENGTH, m], lo, ls,
+                                                         width[b, m])
+            _start_solve(S, m, a, cos_a, f_l, f_pe, f_t)
+            out[O_STRAIN, m] = tendon - 1.0
+            any_elastic = True
+        elif code == INEXTENSIBLE:
+            lo = l_opt[b, m]
+            fib = inextensible(activation[b, m], out[O_LENGTH, m], out[O_VELOCITY, m], fmax[b, m],
+                               lo, l_slack[b, m], width[b, m], l_min[b, m])
+            _write_column(out, m, lo, fib[0], fib[1], fib[2], fib[3], fib[4], fib[5], fib[6])
+    if not any_elastic:
+        return
+    damped_velocities(S)
+    for m in range(tendons.shape[0]):             # its second half, and elastic.advance
+        if tendons[m] == ELASTIC:
+            fm, lo, shortest, l_ce = fmax[b, m], l_opt[b, m], l_min[b, m], fibre_length[b, m]
+            v, fv, f_l = S[m, S_V], S[m, S_FV], S[m, S_FL]
+            if l_ce <= shortest and v <= 0:       # clamped
+                v, active, passive = 0.0, 0.0, 0.0
+            else:
+                active = fm * (S[m, S_AF] * fv)
+                passive = fm * (S[m, S_FPE] + DAMPING * v)
+            v_ce = v * (lo * V_MAX)
+            fibre_length[b, m] = max(l_ce + dt * v_ce, shortest)
+            _write_column(out, m, lo, fm * S[m, S_FT], l_ce, v_ce, f_l, active, passive,
+                          out[O_STRAIN, m])
 
 
 @kernel(inline="always")
@@ -287,7 +296,8 @@ def _tendon_rows(E, tendons, b, l_slack, out):
 
     def impl(E, tendons, b, l_slack, out):
         for m in range(tendons.shape[0]):
-            if not is_millard(tendons[m]):
+            code = tendons[m]
+            if code != ELASTIC and code != INEXTENSIBLE:     # the report's
                 out[O_STRAIN, m] = (out[O_LENGTH, m] - out[O_FIBRE_LENGTH, m]) / l_slack[b, m] - 1.0
                 out[O_TENDON, m] = out[O_FORCE, m]
     return impl
