@@ -55,12 +55,12 @@ ElasticRecord = namedtuple("ElasticRecord", [
     "l_min",           # (B, nm) the shortest fibre (m)
     "fibre_length",    # (B, nm) state: l_CE (m) of the elastic-tendon muscles
     "started",         # (B, nm) bool state: fibre_length holds a value
-    "solve",           # (B, nm, N_SOLVE) scratch of the fibre-velocity solve (`_SOLVE` columns)
+    "solve",           # (B, nm, N_SOLVE) scratch of the fibre-velocity solve (the S_ columns)
 ])
 
 # the columns of ElasticRecord.solve: one muscle's fibre-velocity solve (`damped_velocities`)
 (S_V, S_LO, S_HI, S_AF, S_FPE, S_COS, S_FT, S_FV, S_FL, S_BUSY) = range(10)
-N_SOLVE = 10
+N_SOLVE = S_BUSY + 1
 
 
 def elastic_record(params, B: int) -> ElasticRecord:
@@ -295,12 +295,18 @@ def _tendon_rows(E, tendons, b, l_slack, out):
         return lambda E, tendons, b, l_slack, out: None
 
     def impl(E, tendons, b, l_slack, out):
-        for m in range(tendons.shape[0]):
-            code = tendons[m]
-            if code != ELASTIC and code != INEXTENSIBLE:     # the report's
-                out[O_STRAIN, m] = (out[O_LENGTH, m] - out[O_FIBRE_LENGTH, m]) / l_slack[b, m] - 1.0
-                out[O_TENDON, m] = out[O_FORCE, m]
+        _report_tendon_rows(tendons, b, l_slack, out)
     return impl
+
+
+@kernel
+def _report_tendon_rows(tendons, b, l_slack, out):
+    """tendon_rows' body (called, not inlined: inlined into the overload it drew Numba's
+    NumbaIRAssumptionWarning)."""
+    for m in range(tendons.shape[0]):
+        if not is_millard(tendons[m]):
+            out[O_STRAIN, m] = (out[O_LENGTH, m] - out[O_FIBRE_LENGTH, m]) / l_slack[b, m] - 1.0
+            out[O_TENDON, m] = out[O_FORCE, m]
 
 
 @kernel(inline="always")

@@ -110,9 +110,14 @@ class MuscleModel:
         return np.flatnonzero(self.tendons == INEXTENSIBLE)
 
     @cached_property
+    def millard_muscles(self) -> np.ndarray:
+        """Indices of Millard et al. 2013's muscles (elastic or inextensible tendon)."""
+        return np.flatnonzero(np.isin(self.tendons, (ELASTIC, INEXTENSIBLE)))
+
+    @cached_property
     def millard(self) -> bool:
         """Any muscle is Millard et al. 2013's (elastic or inextensible tendon)."""
-        return bool(np.isin(self.tendons, (ELASTIC, INEXTENSIBLE)).any())
+        return len(self.millard_muscles) > 0
 
     @property
     def history(self) -> int:
@@ -242,7 +247,7 @@ def _check_tendons(model, mm: MuscleModel, set_name: str) -> None:
                 f'tendon = "inextensible" (a tendon this short hardly stretches) or a smaller dt')
     kin = forward_kinematics(model, model.q_ref[None], np.zeros((1, model.nv)))
     length = muscle_paths(mm, kin).length[0]
-    millard = np.flatnonzero(np.isin(mm.tendons, (ELASTIC, INEXTENSIBLE)))
+    millard = mm.millard_muscles
     force = elastic.passive_tension(length[millard], mm.l_opt[millard], mm.l_slack[millard],
                                     mm.pennation[millard], mm.tendons[millard] == ELASTIC)
     for k in np.flatnonzero(force >= 1.0):

@@ -309,7 +309,7 @@ def tendon_state(mm, out: MuscleOutputs, params: MuscleParams):
     pennation = np.zeros_like(out.force)
     if out.tendon_strain is None:
         return pennation, (out.length - out.fibre_length) / params.l_slack - 1.0, out.force
-    millard = np.concatenate((mm.compliant, mm.inextensible))
+    millard = mm.millard_muscles
     if len(millard) and params.pennation is not None:
         width = elastic.fibre_width(params.l_opt[:, millard], params.pennation[:, millard])
         pennation[:, millard] = elastic.pennation_angle(out.fibre_length[:, millard], width)
