@@ -50,14 +50,17 @@ swing:
           place_f.offset + place_f.cd d_f + place_f.cv v_f: beta the swing thigh's angle from the
           vertical out to its side (abduction in the world), d_f the COM's offset from the stance
           foot toward the swing leg's side, v_f its speed that way, all delayed by place_f.delay
-    BFSH = S0
+    BFSH = S0 + flexion.gain [phi - flexion.offset]+ (only while phi' < 0: the knee flexing; M7,
+          flex the knee, delayed by knee.delay; off by default, flexion.gain 0)
 Song's LocoCtrl gives HAB and HAD their own gains, equal at his initial values (HAB_3 = HAD_3:
 2 / rad, 0.3 s / rad; HAB_6 = HAD_6: 2 / rad): one gain each here, as the sagittal trunk PD's is
 shared by GLU, HAM and HFL. His target is c0_f = 90 deg (the leg vertical in the world's frontal
 plane: place_f.offset 0) plus cv_f = 5 deg per m/s of sideways speed, with no d term (cd 0: the
 paper's alpha_tgt = alpha_0 + C_d d + C_v v has one) and no rate term (place_f.rate 0); his
 blend of the swing laws into the trailing leg's double support (weighted by the other leg's
-load) is left out, as the sagittal laws here leave it out. The hips' ab/adduction is then
+load) is left out, as the sagittal laws here leave it out. His M7 flexes the swing knee until it
+reaches a target (a swing sub-phase from take-off); here the law acts while the knee flexes, as
+VAS's inhibition acts while it straightens, so the controller keeps no sub-phase state. The hips' ab/adduction is then
 muscle-driven: SimBiCon's torques keep the hips' rotation, the back, the arms and the ankles'
 inversion.
 
@@ -139,6 +142,10 @@ CONSTANTS = {
     "place_f.cv": (math.radians(5.0), "rad s/m", "target angle per m/s of COM speed toward the swing side"),
     "place_f.delay": (0.005, "s", "hip delay"),
     "BFSH.gain": (2.0, "1/rad", "stance BFSH from knee overextension past knee.offset"),
+    # BFSH's swing knee flexion (Song & Geyer 2015's M7, without its swing sub-phase: while the
+    # knee flexes); off (gain 0) in Geyer & Herr 2010, whose swing knee flexes only passively
+    "flexion.gain": (0.0, "1/rad", "swing BFSH from the knee's extension past flexion.offset, while it flexes"),
+    "flexion.offset": (math.radians(120.0), "rad", "swing knee target: inner angle (120 deg: flexed 60 deg)"),
 }
 # The laws' terms, as logged (channel reflex_terms) and computed by simkit.reflex.law_terms: each
 # per side in the phase where it acts (0 in the other); "trunk" is the stance PD x load (> 0
@@ -146,7 +153,7 @@ CONSTANTS = {
 # "trunk_f" the frontal PD_f x load (> 0 drives HAD, < 0 HAB), "place_f" the sideways placement
 # P_f (> 0 drives HAB, < 0 HAD); every other term is the magnitude that enters its muscle's law.
 TERMS = ("SOL.F", "TA.L", "SOL_TA", "GAS.F", "VAS.F", "knee", "trunk", "swing_init",
-         "HFL.L", "HAM_HFL", "lean", "GLU.F", "HAM.F", "place", "trunk_f", "place_f", "BFSH.knee")
+         "HFL.L", "HAM_HFL", "lean", "GLU.F", "HAM.F", "place", "trunk_f", "place_f", "BFSH.knee", "BFSH.swing")
 # How each muscle's law uses the terms (for plots): (term, how) with how +1 / -1 (added /
 # subtracted), "+" ([term]+ added) or "-" ([-term]+ added); its pre-stimulation completes it.
 MUSCLE_TERMS = {
@@ -159,7 +166,7 @@ MUSCLE_TERMS = {
     "TA": (("TA.L", 1), ("SOL_TA", -1)),
     "HAB": (("trunk_f", "-"), ("place_f", "+")),
     "HAD": (("trunk_f", "+"), ("place_f", "-")),
-    "BFSH": (("BFSH.knee", 1),),
+    "BFSH": (("BFSH.knee", 1), ("BFSH.swing", 1)),
 }
 MAX_DELAY = 0.1          # s: longer than any neural loop of a walking person; bounds the buffers
 

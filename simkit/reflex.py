@@ -266,7 +266,8 @@ def law_terms(spec: ReflexSpec, values: ReflexValues, state: ReflexState) -> np.
         trailing = both & (state.since[:, s] < state.since[:, 1 - s])
         load = read(hist, head, steps[:, C["trunk.delay"]], o + _LOAD)
         phi = sig(o + _KNEE, "knee")
-        straightening = sig(o + _KNEE_RATE, "knee") > 0
+        knee_rate = sig(o + _KNEE_RATE, "knee")
+        straightening, flexing = knee_rate > 0, knee_rate < 0
         target = (k("place.offset") + k("place.cd") * sig(o + _AHEAD, "place")
                   + k("place.cv") * sig(SPEED, "place"))
         place = k("place.gain") * (target - sig(o + _THIGH, "place")) - k("place.rate") * sig(o + _THIGH_RATE, "place")
@@ -295,6 +296,7 @@ def law_terms(spec: ReflexSpec, values: ReflexValues, state: ReflexState) -> np.
             "HAM.F": k("HAM.gain") * F("HAM", "HAM"),
             "place": place,
             "place_f": place_f,
+            "BFSH.swing": k("flexion.gain") * pos(phi - k("flexion.offset")) * flexing,
         }
         out[:, s, TERM["TA.L"]] = k("TA.gain") * pos(L("TA", "TA") - k("TA.offset"))
         for name, v in in_stance.items():

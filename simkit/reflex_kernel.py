@@ -63,7 +63,7 @@ GLU_G, GLU_D, HAM_G, HAM_D = C["GLU.gain"], C["GLU.delay"], C["HAM.gain"], C["HA
 PL_G, PL_R, PL_O, PL_CD, PL_CV, PL_D = (C[f"place.{n}"] for n in ("gain", "rate", "offset", "cd", "cv", "delay"))
 TF_G, TF_R, TF_D = C["trunk_f.gain"], C["trunk_f.rate"], C["trunk_f.delay"]
 PF_G, PF_R, PF_O, PF_CD, PF_CV, PF_D = (C[f"place_f.{n}"] for n in ("gain", "rate", "offset", "cd", "cv", "delay"))
-BFSH_G = C["BFSH.gain"]
+BFSH_G, FLEX_G, FLEX_O = C["BFSH.gain"], C["flexion.gain"], C["flexion.offset"]
 # muscles in LAW_MUSCLES order
 GLU, HFL, HAM, VAS, GAS, SOL, TA, HAB, HAD, BFSH = range(10)
 
@@ -238,7 +238,9 @@ def reflex_step(RT, RB, RS, b, K, q, qd, foot_force, mout, fmax, t, u):
             if mu[HAD] >= 0:
                 u[mu[HAD]] = s0 + _pos(-place_f)
             if mu[BFSH] >= 0:
-                u[mu[BFSH]] = s0
+                phi = _read(RS, b, H, head, st[KN_D], o + _KNEE, False)
+                flexing = 1.0 if _read(RS, b, H, head, st[KN_D], o + _KNEE_RATE, False) < 0 else 0.0
+                u[mu[BFSH]] = s0 + g[FLEX_G] * _pos(phi - g[FLEX_O]) * flexing
     for m in range(u.shape[0]):
         u[m] = min(max(u[m], 0.0), 1.0)
 

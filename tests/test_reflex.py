@@ -109,7 +109,9 @@ def by_hand(values, state, b, side, muscle):
              "HAM": s0 + g["HAM.gain"] * F("HAM", "HAM"),
              "TA": ta,
              "HAB": s0 + pos(place_f),
-             "HAD": s0 + pos(-place_f)}.get(muscle, s0)
+             "HAD": s0 + pos(-place_f),
+             # Song & Geyer 2015's M7: flex the swing knee toward its target, while it flexes
+             "BFSH": s0 + (g["flexion.gain"] * pos(phi - g["flexion.offset"]) if rate < 0 else 0.0)}.get(muscle, s0)
     return min(max(u, 0.0), 1.0)
 
 
@@ -126,7 +128,8 @@ def test_every_law_equals_its_formula(mset, request):
                                                            "trunk_f.rate": 0.5, "trunk_f.delay": 0.011,
                                                            "place_f.rate": 0.2, "place_f.offset": 0.05,
                                                            "place_f.cd": 0.6, "place_f.cv": 0.3,
-                                                           "place_f.delay": 0.007, "BFSH.gain": 3.0})]
+                                                           "place_f.delay": 0.007, "BFSH.gain": 3.0,
+                                                           "flexion.gain": 2.5, "flexion.offset": 2.95})]
     family = simkit.controllers.REFLEX
     spec, values = family.compile(model, cons * 2)
     # biped 0/1: left stance, right swing; 2: double support, left trailing; 3: both in swing
@@ -254,7 +257,7 @@ def test_the_parameter_group_reads_and_writes_constants(wang):
     from optimize.params import ParamSpace, ParamSpec
     gait, model = wang
     con = ReflexController(gait.controller)
-    space = ParamSpace.build(con, [ParamSpec("reflex.[!p]*.gain", (0.5, 2.0), "factor"),   # not place.gain = 0
+    space = ParamSpace.build(con, [ParamSpec("reflex.[!pf]*.gain", (0.5, 2.0), "factor"),   # not place, flexion = 0
                                    ParamSpec("pd.lKnee.kp", (0.5, 2.0), "factor")])
     assert "reflex.SOL.gain" in space.names and "pd.lKnee.kp" in space.names
     x = space.x0 * 1.1
@@ -292,7 +295,8 @@ def test_both_engines_run_it_and_agree(mset, request):
                                                            "place.rate": 0.2, "place.cd": 0.4,
                                                            "place.cv": 0.2, "trunk_f.gain": 4.0,
                                                            "trunk_f.delay": 0.01, "place_f.rate": 0.3,
-                                                           "place_f.cd": 0.5, "BFSH.gain": 3.0})]
+                                                           "place_f.cd": 0.5, "BFSH.gain": 3.0,
+                                                           "flexion.gain": 4.0, "flexion.offset": 3.0})]
     rec = simkit.Record(("body_poses", "excitations", "controller"), 200.0)
     seconds = 0.6 if mset == "wang" else 0.45
     ours = simkit.rollout(model, cons, seconds, record=rec)
@@ -343,7 +347,7 @@ def compose(terms, stance, g):
         u = {"HFL": s0 + T["HFL.L"] - T["HAM_HFL"] + T["lean"] + pos(T["place"]),
              "GLU": s0 + T["GLU.F"] + pos(-T["place"]), "HAM": s0 + T["HAM.F"], "TA": s0 + T["TA.L"],
              "SOL": s0, "GAS": s0, "VAS": s0, "HAB": s0 + pos(T["place_f"]), "HAD": s0 + pos(-T["place_f"]),
-             "BFSH": s0}
+             "BFSH": s0 + T["BFSH.swing"]}
     return {m: min(max(v, 0.0), 1.0) for m, v in u.items()}
 
 
@@ -353,10 +357,10 @@ def test_logged_terms_compose_the_logged_excitations(engine, mset):
     """The reflex_terms channel (the laws' terms, computed from the engine's sensor buffer)
     rebuilds every named muscle's logged excitation, on the compiled engine whose kernel computes
     the excitations on its own (the elastic set on NumPy: the compiled engine has no elastic
-    tendon yet); the placement terms are non-zero in swing."""
+    tendon yet); the placement terms (and on h1922 BFSH's knee flexion) are non-zero in swing."""
     from pathlib import Path
     gait = load_gait(Path(__file__).parents[1] / "experiments" / "reflex" / "start.toml")  # places
-    con = gait.controller
+    con = gait.controller.with_values({"flexion.gain": 2.0})          # the swing knee flexion on
     model = simkit.build(gait, muscles=load_muscles(mset, gait.biped), engine=engine)
     rec = simkit.Record(("excitations", "reflex_terms", "contact"), 2000.0)        # every step
     r, = simkit.rollout(model, [con], 1.0, record=rec)
@@ -371,7 +375,7 @@ def test_logged_terms_compose_the_logged_excitations(engine, mset):
                 if "lr"[s] + m in names:
                     assert u[i, names.index("lr"[s] + m)] == pytest.approx(v, abs=2e-6), (i, s, m)
     assert in_stance.any(axis=0).all() and (~in_stance).any(axis=0).all()   # both phases, both legs
-    for term in ("place", "place_f"):
+    for term in ("place", "place_f") + (("BFSH.swing",) if "lBFSH" in names else ()):
         place = terms[:, :, R.TERMS.index(term)]
         assert np.abs(place[~in_stance]).max() > 0.05 and not place[in_stance].any(), term
 
