@@ -14,7 +14,8 @@ MUSCLE_DIR = GAIT_DIR / "muscles"
 MUSCLE_SETS = ("muscle-56", "muscle-56-but-hips", "muscle-56-but-back", "muscle-56-damping-2",
                "wang2012", "wang2012-damping-2", "elbow-pair", "elbow-6",
                "muscle-56-elastic", "muscle-56-elastic-damping-2", "wang2012-elastic",
-               "wang2012-elastic-damping-2", "h1922", "h1922-elastic")
+               "wang2012-elastic-damping-2", "h1922", "h1922-elastic", "h1922-2392",
+               "h1922-2392-elastic")
 
 
 def biped_path(name_or_path) -> Path:

@@ -171,7 +171,8 @@ def test_shipped_h1922_sets_equal_a_fresh_design(tmp_path, monkeypatch):
     shipped = design.OUT
     monkeypatch.setattr(design, "OUT", tmp_path)
     h1922_design.main()
-    assert sorted(f.name for f in tmp_path.glob("*.toml")) == ["h1922-elastic.toml", "h1922.toml"]
+    assert sorted(f.name for f in tmp_path.glob("*.toml")) == [
+        "h1922-2392-elastic.toml", "h1922-2392.toml", "h1922-elastic.toml", "h1922.toml"]
     for f in tmp_path.glob("*.toml"):
         assert f.read_text() == (shipped / f.name).read_text(), f.name
     h1922 = load_muscles("h1922", GAIT.biped)
@@ -181,6 +182,56 @@ def test_shipped_h1922_sets_equal_a_fresh_design(tmp_path, monkeypatch):
         assert h1922.muscle(f"l{name}").fmax == h1922.muscle(f"r{name}").fmax == fmax
     for m in wang.muscles:
         assert h1922.muscle(m.name) == m
+
+
+def _knee_sweep(name, degrees):
+    """(model, set, l_MTU (T, nm), knee DOF) with the left knee at `degrees` of flexion, the rest
+    at the reference pose (hip and ankle at 0, as gait2392's arms were measured)."""
+    mset = load_muscles(name, GAIT.biped)
+    model = simkit.build(GAIT, muscles=mset, engine="numpy")
+    v = model.dof_index[list(model.joint_names).index("lKnee"), 0]
+    steps = np.zeros((len(degrees), model.nv))
+    steps[:, v] = np.radians(degrees)
+    q, _ = integrator.integrate(model, np.tile(model.q_ref, (len(degrees), 1)), steps,
+                                np.zeros_like(steps), 1.0)
+    return model, mset, _lengths_and_arms(model, q)[0], v
+
+
+@pytest.mark.parametrize("name", ["h1922-2392", "h1922-2392-elastic"])
+def test_h1922_2392_knee_arms_follow_gait2392(name):
+    """The knee muscles' flexion moment arm, -dl_MTU/dtheta by central differences of simkit's
+    path length, is within 30 % of gait2392's (OpenSim, Delp et al. 1990) at 0-90 deg; h1922's
+    flexors were 3-7 x it from 40 deg."""
+    from simkit.knee_routes import ANGLES_DEG, GAIT2392_KNEE_ARMS
+    h = 1e-5
+    for k, deg in enumerate(ANGLES_DEG):
+        model, _, length, _ = _knee_sweep(name, np.degrees(np.radians(deg) + np.array([-h, h])))
+        for muscle, (_, arms_cm) in GAIT2392_KNEE_ARMS.items():
+            i = model.muscles.names.index(f"l{muscle}")
+            arm = -(length[1, i] - length[0, i]) / (2 * h)
+            assert arm * 100 / arms_cm[k] == pytest.approx(1.0, abs=0.3), (muscle, deg)
+    model, _, length, _ = _knee_sweep("h1922", np.degrees(np.radians(40) + np.array([-h, h])))
+    ham = -np.diff(length[:, model.muscles.names.index("lHAM")])[0] / (2 * h)
+    assert ham * 100 > 3 * GAIT2392_KNEE_ARMS["HAM"][1][2]          # the routes this replaces
+
+
+def test_h1922_2392_elastic_fibres_work_where_gait_needs_them():
+    """The relaxed fibre (tendon at slack; l_f sin(alpha) = l_opt sin(alpha_opt)) of VAS is near
+    l_opt with the knee flexed 0.1-0.3 rad (stance), and HAM's, GAS's stay on the working part
+    of the force-length curve (>= 0.5 l_opt) to 70 deg; h1922-elastic's VAS sat at 0.51-0.67."""
+    degrees = np.degrees([0.1, 0.2, 0.3])
+    for name, lo, hi in (("h1922-2392-elastic", 0.85, 1.15), ("h1922-elastic", 0.5, 0.75)):
+        model, mset, length, _ = _knee_sweep(name, degrees)
+        m = mset.muscle("lVAS")
+        width = m.l_opt * np.sin(np.radians(m.pennation_deg))
+        fibre = np.hypot(width, length[:, model.muscles.names.index("lVAS")] - m.l_slack) / m.l_opt
+        assert np.all((lo < fibre) & (fibre < hi)), (name, fibre)
+    model, mset, length, _ = _knee_sweep("h1922-2392-elastic", np.linspace(0, 70, 15))
+    for muscle in ("HAM", "GAS"):
+        m = mset.muscle(f"l{muscle}")
+        width = m.l_opt * np.sin(np.radians(m.pennation_deg))
+        along = length[:, model.muscles.names.index(f"l{muscle}")] - m.l_slack
+        assert np.hypot(width, along).min() / m.l_opt > 0.5, muscle
 
 
 @pytest.mark.skipif(__import__("platform").machine() not in ("x86_64", "AMD64"),
@@ -201,7 +252,7 @@ def test_the_design_does_not_depend_on_the_cpus_blas_kernel(tmp_path, coretype):
                    capture_output=True, cwd=design.Path(design.__file__).parents[2])
     shipped = design.Path(design.__file__).parents[2] / "gaits" / "bipv2" / "muscles"
     written = sorted(tmp_path.glob("*.toml"))
-    assert len(written) == len(MUSCLE_SETS) - 2          # h1922 and h1922-elastic: simkit.h1922_design
+    assert len(written) == len(MUSCLE_SETS) - 4          # the h1922 sets: simkit.h1922_design
     for f in written:
         assert f.read_text() == (shipped / f.name).read_text(), f"{coretype}: {f.name}"
 
