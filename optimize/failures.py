@@ -5,9 +5,14 @@ Monitor protocol (what `simkit.rollout(..., monitors=[...])` calls):
     monitor = FAILURES[name](model, **settings)      # fresh for every rollout batch (may keep state)
     monitor.name                                     # the failure reason recorded
     monitor(model, obs) -> (n,) bool                 # True where a row fails at this observation
+    monitor.windowed = True                          # optional: it takes a window of instants
 
 `obs` holds the n rows still running (`obs.rows` (n,): their indices in the batch; the first
-observation holds every row). The simulator records (name, obs.t) and drops a failed row.
+observation holds every row). The simulator records (name, obs.t) and drops a failed row. A
+`windowed` monitor gets K instants at once (`obs.window_shape` = (K, n): K x n entries, instant
+by instant, `obs.t` and `obs.rows` per entry) and answers (K x n,); a row's answers after its
+first failure are ignored. The others get one instant at a time, and make the whole rollout
+observe one instant a call (slower: docs/CONTRACTS.md).
 
 FAILURES holds each criterion with its `settings` (defaults, the experiment's keys) and whether it
 is on by default; `diverged` is always on.
@@ -27,6 +32,7 @@ class ComDrop:
     name = "com_drop"
     settings = {"ratio": 0.9}
     default_enabled = True
+    windowed = True
 
     def __init__(self, model, ratio: float):
         self.ratio, self.start_height = ratio, None
@@ -45,6 +51,7 @@ class Heading:
     name = "heading"
     settings = {"max_deviation_deg": 45.0}
     default_enabled = True
+    windowed = True
 
     def __init__(self, model, max_deviation_deg: float):
         self.limit = np.radians(max_deviation_deg)
@@ -67,6 +74,7 @@ class LegCrossing:
     name = "leg_crossing"
     settings = {"margin": 0.0, "duration": 0.05, "window": 1.0, "least_travel": 0.1, "depth": 0.02}
     default_enabled = True
+    windowed = True
     SAMPLE = 0.01           # s between the kept COM samples of the travel window
 
     def __init__(self, model, margin: float, duration: float, window: float,
@@ -78,35 +86,57 @@ class LegCrossing:
         self.since = None                                        # (B,) crossed since (s) or nan
 
     def travel_heading(self, obs) -> np.ndarray:
-        """(n,) the heading of the COM's travel over the last `window` s (0 = +z)."""
+        """(entries,) the heading of the COM's travel over the last `window` s before each
+        entry's instant (0 = +z)."""
+        K, n = _instants(obs)
+        rows, times = obs.rows[:n], np.reshape(obs.t, -1)[::n]
         if self.since is None:
-            self.since = np.full(len(obs.rows), np.nan)
-        if not self.history or obs.t >= self.history[-1][0] + self.SAMPLE - 1e-9:
-            com = np.full((len(self.since), 3), np.nan)
-            com[obs.rows] = obs.com
-            self.history.append((obs.t, com))
-            while self.history[0][0] < obs.t - self.window - 1e-9:
-                self.history.pop(0)
-        step = obs.com - self.history[0][1][obs.rows]
+            self.since = np.full(n, np.nan)                      # the first observation: every row
+        starts = []                                              # each instant's oldest sample
+        for k, t in enumerate(times):
+            if not self.history or t >= self.history[-1][0] + self.SAMPLE - 1e-9:
+                com = np.full((len(self.since), 3), np.nan)
+                com[rows] = obs.com[k * n:(k + 1) * n]
+                self.history.append((t, com))
+                while self.history[0][0] < t - self.window - 1e-9:
+                    self.history.pop(0)
+            starts.append(self.history[0][1])
+        step = obs.com - np.stack(starts)[:, rows].reshape(K * n, 3)
         moved = np.hypot(step[:, 0], step[:, 2])
         return np.where(moved > self.least, np.arctan2(step[:, 0], step[:, 2]), obs.desired_heading)
 
     def lateral(self, obs) -> np.ndarray:
-        """(n,) the left foot's offset from the right foot along the travel frame's left axis."""
+        """(entries,) the left foot's offset from the right foot along the travel frame's left axis."""
         heading = self.travel_heading(obs)
-        offset = obs.body_pos[:, self.left] - obs.body_pos[:, self.right]      # (n, 3)
+        offset = obs.body_pos[:, self.left] - obs.body_pos[:, self.right]      # (entries, 3)
         # the frame's left axis: +x turned by the heading about +y
         return offset[:, 0] * np.cos(heading) - offset[:, 2] * np.sin(heading)
 
     def __call__(self, model, obs):
-        crossed = self.lateral(obs) < -self.margin
-        since = self.since[obs.rows]
-        since = np.where(crossed, np.where(np.isnan(since), obs.t, since), np.nan)
-        self.since[obs.rows] = since
-        lasted = crossed & (obs.t - since >= self.duration - 1e-9)
+        K, n = _instants(obs)
+        crossed = (self.lateral(obs) < -self.margin).reshape(K, n)
+        rows, times = obs.rows[:n], np.reshape(obs.t, -1)[::n]
+        # since: when the crossing that lasts through each instant began (nan: not crossed)
+        began = np.maximum.accumulate(np.where(crossed, -1, np.arange(K)[:, None]), axis=0) + 1
+        carried = self.since[rows]
+        since = np.where(began == 0, np.where(np.isnan(carried), times[0], carried)[None],
+                         times[np.minimum(began, K - 1)])
+        since = np.where(crossed, since, np.nan)
+        self.since[rows] = since[-1]
+        lasted = (crossed & (times[:, None] - since >= self.duration - 1e-9)).ravel()
         if not crossed.any():
             return lasted
-        return lasted | (crossed & self.collision(model, obs))
+        if obs.window_shape is None:
+            return lasted | (crossed.ravel() & self.collision(model, obs))
+        at = np.flatnonzero(crossed.ravel())             # the capsules only where crossed
+        lasted[at] |= self.collision(model, obs.take(at))
+        return lasted
+
+
+def _instants(obs) -> tuple[int, int]:
+    """(K, n): the observation's instants and rows (one instant: (1, its rows))."""
+    shape = getattr(obs, "window_shape", None)
+    return shape if shape is not None else (1, len(obs.rows))
 
 
 class NonFootContact:
@@ -114,6 +144,7 @@ class NonFootContact:
     name = "non_foot_contact"
     settings = {}
     default_enabled = False
+    windowed = True
 
     def __init__(self, model):
         self.others = np.setdiff1d(np.arange(len(model.body_names)), model.foot_bodies.ravel())
@@ -144,6 +175,7 @@ class SelfCollision:
     name = "self_collision"
     settings = {"depth": 0.02}
     default_enabled = False
+    windowed = True
 
     def __init__(self, model, depth: float):
         biped = model.biped
@@ -181,6 +213,7 @@ class Diverged:
     name = DIVERGED
     settings = {"max_speed": 50.0, "max_spin": 500.0}
     default_enabled = True
+    windowed = True
     checks_divergence = True      # the rollout runs it in place of its own finiteness check
 
     def __init__(self, model, max_speed: float, max_spin: float):

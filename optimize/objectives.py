@@ -6,6 +6,9 @@ Accumulator protocol (what `simkit.rollout(..., accumulators=[acc])` calls):
     acc.update(model, obs) -> None            at every observation, with the Observation the
                                               monitors see: the n rows still running, obs.rows
                                               (n,) their batch indices, arrays leading with n
+    acc.windowed = True                       optional: update takes a window's entries at once
+                                              (each row's instants up to its failure, instant by
+                                              instant; obs.t and obs.rows per entry, rows repeat)
     acc.result() -> dict[str, (B,) float64]   once at the end: each term's value per row
 
 The simulator stores row b's `{name: float(values[b])}` as `RolloutResult.terms`.
@@ -41,7 +44,10 @@ from storage.interop import opensim_coords
 
 class Term:
     """One objective term: `value(model, obs) -> (n,)` per observation, averaged per row, then
-    `finish(mean (B,)) -> (B,)`. `settings` are its experiment keys with their defaults."""
+    `finish(mean (B,)) -> (B,)`. `settings` are its experiment keys with their defaults.
+    `value` gets one entry a row and instant: one instant, or a window's instants at once (see
+    the Accumulator protocol), so it computes per entry and keeps no state across calls but
+    what `_Frames` gathers."""
     name = ""
     settings: dict = {}
 
@@ -224,34 +230,50 @@ def _reference_curves(reference: str, reference_grf: str, columns: tuple) -> dic
 
 
 class _Frames:
-    """What a whole-record term gathers: per observation (every 1 / rate_hz s of simulated
-    time), the rows' arrays, kept per row for `rows(B)`."""
+    """What a whole-record term gathers: every 1 / rate_hz s of simulated time, the arrays of
+    the rows observed at that instant, kept per row for `rows(B)`."""
 
     def __init__(self, rate_hz: float):
-        self.rate_hz, self.next_t, self.frames = rate_hz, -math.inf, []
+        self.rate_hz, self.next_t, self.chunks = rate_hz, -math.inf, []
 
-    def due(self, model, obs) -> bool:
-        # (a stand-in observation without the simulator's full state gathers nothing)
-        full = getattr(obs, "foot_force", None) is not None and np.shape(obs.q)[-1] == model.nq
-        return full and obs.t >= self.next_t - 1e-6
-
-    def add(self, obs, **arrays) -> None:
-        self.next_t = float(obs.t) + 1.0 / self.rate_hz
-        self.frames.append((np.array(obs.rows), float(obs.t), {k: np.array(v) for k, v in arrays.items()}))
+    def add(self, model, obs, arrays) -> None:
+        """Keep arrays(obs) -> {name: (entries, ...)} at the observation's instants that are due.
+        (A stand-in observation without the simulator's full state gathers nothing.)"""
+        if getattr(obs, "foot_force", None) is None or np.shape(obs.q)[-1] != model.nq:
+            return
+        t = np.reshape(obs.t, -1)
+        if len(t) == 1 and len(obs.rows) > 1:               # one instant: t a float
+            t = np.full(len(obs.rows), t[0])
+        new = np.r_[True, t[1:] != t[:-1]]                   # an instant's first entry
+        due = []
+        for j, i in enumerate(np.flatnonzero(new)):
+            if t[i] >= self.next_t - 1e-6:
+                self.next_t = float(t[i]) + 1.0 / self.rate_hz
+                due.append(j)
+        if not due:
+            return
+        keep = np.flatnonzero(np.isin(np.cumsum(new) - 1, due))
+        got = arrays(obs)
+        self.chunks.append((np.array(obs.rows)[keep], t[keep],
+                            {k: np.array(v)[keep] for k, v in got.items()}))
 
     def rows(self, batch: int) -> list:
         """Per row b: None (fewer than two frames) or {"t": (T,), name: (T, ...)}."""
-        per = [[] for _ in range(batch)]
-        for rows, t, arrays in self.frames:
-            for k, r in enumerate(rows):
-                per[r].append((t, {n: a[k] for n, a in arrays.items()}))
+        if not self.chunks:
+            return [None] * batch
+        rows = np.concatenate([c[0] for c in self.chunks])
+        t = np.concatenate([c[1] for c in self.chunks])
+        arrays = {n: np.concatenate([c[2][n] for c in self.chunks]) for n in self.chunks[0][2]}
+        order = np.argsort(rows, kind="stable")          # by row, in time order within a row
+        ends = np.searchsorted(rows[order], np.arange(batch + 1))
         out = []
-        for frames in per:
-            if len(frames) < 2:
+        for b in range(batch):
+            mine = order[ends[b]:ends[b + 1]]
+            if len(mine) < 2:
                 out.append(None)
                 continue
-            rec = {"t": np.array([t for t, _ in frames])}
-            rec.update({n: np.array([a[n] for _, a in frames]) for n in frames[0][1]})
+            rec = {"t": t[mine]}
+            rec.update({n: a[mine] for n, a in arrays.items()})
             out.append(rec)
         return out
 
@@ -304,9 +326,9 @@ class Tracking(Term):
 
     def value(self, model, obs):
         """Gathers the observation (every 1 / rate_hz s); the term's value comes from `finish`."""
-        if self.frames.due(model, obs):
-            self.frames.add(obs, q=opensim_coords.coordinates(self.layout, obs.q)[:, self.index],
-                            fy=np.array(obs.foot_force[:, :, 1], float))
+        self.frames.add(model, obs, lambda o: {
+            "q": opensim_coords.coordinates(self.layout, o.q)[:, self.index],
+            "fy": np.array(o.foot_force[:, :, 1], float)})
         return np.zeros(len(obs.rows))
 
     def finish(self, mean):
@@ -374,9 +396,8 @@ class MuscleTiming(_MuscleTerm):
 
     def value(self, model, obs):
         """Gathers the observation (every 1 / rate_hz s); the term's value comes from `finish`."""
-        if self.frames.due(model, obs):
-            self.frames.add(obs, u=getattr(obs.muscle, self.signal)[:, self.index],
-                            fy=np.array(obs.foot_force[:, :, 1], float))
+        self.frames.add(model, obs, lambda o: {"u": getattr(o.muscle, self.signal)[:, self.index],
+                                              "fy": np.array(o.foot_force[:, :, 1], float)})
         return np.zeros(len(obs.rows))
 
     def finish(self, mean):
@@ -413,9 +434,9 @@ class _GaitMeasure(Term):
         self.bound = self.unit * settings[self.limit]
 
     def value(self, model, obs):
-        if self.frames.due(model, obs):
-            self.frames.add(obs, body_pos=obs.body_pos, body_quat=obs.body_quat, stance=obs.stance,
-                            foot_force=obs.foot_force, com=obs.com)
+        self.frames.add(model, obs, lambda o: {"body_pos": o.body_pos, "body_quat": o.body_quat,
+                                              "stance": o.stance, "foot_force": o.foot_force,
+                                              "com": o.com})
         return np.zeros(len(obs.rows))
 
     def finish(self, mean):
@@ -485,13 +506,16 @@ class Accumulator:
         self.extras = {name: np.zeros(batch) for name, t in self.terms.items() if hasattr(t, "extra")}
         self.count = np.zeros(batch)
 
+    windowed = True
+
     def update(self, model, obs) -> None:
-        self.count[obs.rows] += 1
+        # a row's entries add in time order (np.add.at), as one instant a call would
+        np.add.at(self.count, obs.rows, 1)
         for name, term in self.terms.items():
             with np.errstate(invalid="ignore", over="ignore"):
-                self.sums[name][obs.rows] += term.value(model, obs)
+                np.add.at(self.sums[name], obs.rows, term.value(model, obs))
                 if name in self.extras:
-                    self.extras[name][obs.rows] += term.extra(model, obs)
+                    np.add.at(self.extras[name], obs.rows, term.extra(model, obs))
 
     def result(self) -> dict[str, np.ndarray]:
         with np.errstate(invalid="ignore", divide="ignore"):

@@ -88,11 +88,13 @@ class SimulatedTime:
     """A `simkit.rollout` accumulator that hands the simulated time to a ProgressLine at every
     observation (a time comparison there unless a redraw is due); it adds no objective term."""
 
+    windowed = True
+
     def __init__(self, line: ProgressLine):
         self.line = line
 
     def update(self, model, obs) -> None:
-        self.line.update(obs.t)
+        self.line.update(obs.t if isinstance(obs.t, float) else float(obs.t.max()))   # (a window: its last)
 
     def result(self) -> dict:
         return {}
@@ -119,10 +121,15 @@ class Sender:
         self.sock.setblocking(False)
         self.t, self.alive, self.simulated, self.next_send = 0.0, rows, 0.0, 0.0
 
+    windowed = True
+
     def update(self, model, obs) -> None:
-        self.alive = len(obs.rows)                   # the rows simulated since the last one
-        self.simulated += (obs.t - self.t) * self.alive
-        self.t = obs.t
+        # each instant's rows were simulated since the instant before (a window: several)
+        import numpy as np               # (loaded already: the observation's arrays are NumPy's)
+        times, alive = np.unique(obs.t, return_counts=True) if np.ndim(obs.t) else ([obs.t], [len(obs.rows)])
+        for t, n in zip(times, alive):
+            self.simulated += (t - self.t) * n
+            self.t, self.alive = float(t), int(n)
         if (now := time.monotonic()) >= self.next_send:
             self.next_send = now + self.every_s
             self._send(self.alive)

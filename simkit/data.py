@@ -32,7 +32,7 @@ are the next step's and the rest still describe the step just taken (the control
 step's foot forces, as SimBiCon does)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -74,3 +74,48 @@ class Data:
     def take(self, rows) -> "Data":
         """The bipeds `rows` (an index array, mask or slice) as a new Data."""
         return batch.take(self, rows)
+
+
+@dataclass(slots=True, eq=False)
+class Window:
+    """K consecutive observed instants of a batch of B bipeds (`simkit.engine.Sim.run_window`):
+    Data's observed fields with a leading (K, B), for a rollout to hand its monitors and
+    objective terms at once. t (K,); kin's R, quat, pos, V, omega, vel, joint_quat; stance,
+    phase (K, B) of the controller; desired_heading (K, B) after the turns made by each instant;
+    swaps (K, B) the stance swaps (walking steps) made since the instant before; torque,
+    targets and muscle_out (simkit.muscle.MuscleOutputs) None where the batch has none."""
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    kin: Kinematics
+    com: np.ndarray
+    com_vel: np.ndarray
+    foot_force: np.ndarray
+    foot_cop: np.ndarray
+    stance: np.ndarray
+    phase: np.ndarray
+    desired_heading: np.ndarray
+    swaps: np.ndarray
+    torque: np.ndarray | None = None
+    targets: np.ndarray | None = None
+    muscle_out: object | None = None
+
+    @property
+    def K(self) -> int:
+        return len(self.t)
+
+
+def stack_window(instants: list[Data], desired_heading: np.ndarray, swaps: np.ndarray) -> Window:
+    """The Window of K consecutive instants (Data after a forward, with the controller's
+    `stance` and `phase`), with their desired headings and stance swaps (K, B)."""
+    stack = lambda name, of=lambda d: d: (None if getattr(of(instants[0]), name) is None
+                                           else np.stack([getattr(of(d), name) for d in instants]))
+    kin = Kinematics(**{f.name: stack(f.name, lambda d: d.kin) for f in fields(Kinematics)})
+    m = instants[0].muscle_out
+    muscle_out = None if m is None else type(m)(**{f.name: stack(f.name, lambda d: d.muscle_out)
+                                                   for f in fields(m)})
+    return Window(t=np.array([d.t for d in instants]), q=stack("q"), qd=stack("qd"), kin=kin,
+                  com=stack("com"), com_vel=stack("com_vel"), foot_force=stack("foot_force"),
+                  foot_cop=stack("foot_cop"), stance=stack("stance", lambda d: d.control),
+                  phase=stack("phase", lambda d: d.control), desired_heading=desired_heading,
+                  swaps=swaps, torque=stack("torque"), targets=stack("targets"), muscle_out=muscle_out)

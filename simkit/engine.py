@@ -6,6 +6,7 @@ q, qd, t)` for the engine the model was built with (`simkit.build(..., engine=..
     sim = start(model, params, q, qd, t)    # the start state, forwarded at t (turns due applied)
     sim.data, sim.desired_heading           # what the current instant looks like
     swaps = sim.run(k, targets=True)        # k steps: advance, turns due, forward (k times)
+    window = sim.run_window(seg, targets=True)   # len(seg) runs of seg[w] steps: their instants
     sim.keep(mask)                          # drop failed bipeds
 
 Engines (`ENGINES`, name -> `Engine`; `DEFAULT_ENGINE` everywhere a name is not given):
@@ -22,13 +23,14 @@ Both give a biped the same result whatever its batch (bit for bit within an engi
 engines agree to rounding, not bit for bit (their sums run in different orders)."""
 from __future__ import annotations
 
+import copy
 from typing import Protocol
 
 import numpy as np
 
 from simkit import pipeline
 from simkit.compiled import engine as compiled   # (no Numba until its kernels are asked for)
-from simkit.data import Data
+from simkit.data import Data, Window, stack_window
 from simkit.memory import keep_freed_memory
 from simkit.params import Params, turned
 from simkit.types import DEFAULT_ENGINE, check_engine  # (names: simkit.types.ENGINE_NAMES)
@@ -44,6 +46,10 @@ class Sim(Protocol):
     def run(self, k: int, targets: bool = False) -> np.ndarray:
         """k steps; returns (B,) the stance swaps (walking steps) each biped made. targets:
         compute the controller's target orientations at the instant reached (for records)."""
+
+    def run_window(self, seg, targets: bool = False) -> Window:
+        """K = len(seg) runs of seg[w] steps each (the same steps as run(sum(seg))); the
+        Window of the K instants they reach, data the last."""
 
     def keep(self, mask: np.ndarray) -> None:
         """Keep the bipeds where mask (B,) is True, in order."""
@@ -79,6 +85,14 @@ class NumpySim:
             data = pipeline.forward(model, self.params, data, targets=targets and i == k - 1)
         self.data = data
         return swaps
+
+    def run_window(self, seg, targets: bool = False) -> Window:
+        instants, headings, swaps = [], [], []
+        for k in seg:
+            swaps.append(self.run(int(k), targets))
+            instants.append(copy.copy(self.data))        # (stages replace Data's fields)
+            headings.append(self.desired_heading.copy())
+        return stack_window(instants, np.array(headings), np.array(swaps))
 
     def keep(self, mask: np.ndarray) -> None:
         self.data, self.params = self.data.take(mask), self.params.take(mask)

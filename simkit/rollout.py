@@ -1,11 +1,20 @@
 """Rollouts: B controlled bipeds simulated as one batch, with failure monitors, objective
-accumulators and trajectory recording. A failed biped is dropped from the batch at once, so
-the rest run faster; rows never interact, so a biped's result does not depend on its batch."""
+accumulators and trajectory recording. A failed biped is dropped from the batch at the end of
+its window, so the rest run faster; rows never interact, so a biped's result does not depend on
+its batch.
+
+The engine runs a window of K observations in one call (`Sim.run_window`) and the monitors and
+objective terms get the K instants at once (`Observation.window_shape`), so Python runs once a
+window, not once an observation. A biped that fails inside a window is simulated to the
+window's end, and what comes after its failure is dropped: the results are the same bits as
+one observation at a time (`window=1`), which a rollout falls back to for a monitor, an
+accumulator or a recorded channel group that takes one instant at a time (see docs/CONTRACTS.md)."""
 from __future__ import annotations
 
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -13,7 +22,7 @@ from gaits.errors import MusclegaitError
 from simkit import channels, contact, engine
 from simkit.conditions import realize
 from simkit.controllers import family_of
-from simkit.data import Data
+from simkit.data import Data, stack_window
 from simkit.forces import Push
 from simkit.metabolics import muscle_power
 from simkit.muscle.stage import tendon_state
@@ -27,6 +36,11 @@ from simkit.types import Model, State
 # per biped than four of 256). Rows are independent, so the results are the same.
 BATCH_LIMIT = 256
 
+# A window's observations, rows x instants: its arrays are ~10 kB a biped-instant (a 56-muscle
+# biped), so 512 keep a window in cache; at most 1 s of 5 ms observations at B = 1.
+WINDOW_ENTRIES = 512
+WINDOW_INSTANTS = 200
+
 
 @dataclass(frozen=True)
 class Record:
@@ -38,8 +52,13 @@ class Record:
 @dataclass
 class Observation:
     """What monitors, accumulators and recorders see, for the n alive bipeds (leading axis n);
-    `rows` (n,) are their indices in the batch. See docs/CONTRACTS.md."""
-    t: float
+    `rows` (n,) are their indices in the batch. See docs/CONTRACTS.md.
+
+    Several instants at once (`window_shape` (K, n): monitors get a window of K instants of
+    its n rows; accumulators get the entries up to each row's failure): the leading axis holds
+    the entries instant by instant (all of one instant's rows, then the next's), `t` and
+    `rows` give each entry's time and row. One instant: `t` a float, window_shape None."""
+    t: float | np.ndarray
     rows: np.ndarray
     com: np.ndarray
     com_vel: np.ndarray
@@ -63,6 +82,20 @@ class Observation:
     desired_heading: np.ndarray
     muscle: object = None            # simkit.muscle.MuscleOutputs of this step, or None
     touch: object = None             # () -> (n, nb) bool: which bodies touch the ground
+    window_shape: tuple | None = None
+
+    def take(self, index: np.ndarray) -> "Observation":
+        """The entries `index` (indices into the leading axis, in order) of a window's
+        observation, as an observation of those entries (window_shape None)."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        for name, v in out.items():
+            if isinstance(v, np.ndarray) and v.ndim:
+                out[name] = v[index]
+        if self.muscle is not None:
+            out["muscle"] = self.muscle.take(index)
+        out["touch"] = lambda: self.body_contact[index]
+        out["window_shape"] = None
+        return Observation(**out)
 
     @property
     def body_contact(self) -> np.ndarray:
@@ -113,18 +146,20 @@ def rollout(model: Model, controllers: list, duration: float, *, monitors=(),
             accumulators=(), record: Record | None = None, pushes: tuple[Push, ...] = (),
             initial: State | None = None, observe_every: int = 10,
             desired_heading: np.ndarray | float = 0.0, muscles=None,
-            conditions=None) -> list[RolloutResult]:
+            conditions=None, window: int | None = None) -> list[RolloutResult]:
     """Simulate len(controllers) bipeds for `duration` seconds from their start states.
     controllers: one per biped, of one family (`simkit.controllers`: SimBiCon's
     gaits.schema.Controller, or a registered family's).
 
     monitors: callables monitor(model, obs) -> (n,) bool (True = failed), with a `.name`;
     accumulators: objects with update(model, obs) (rows say which bipeds) and
-    result() -> dict[str, (B,) array]; both run every `observe_every` steps (5 ms by default).
+    result() -> dict[str, (B,) array]; both run every `observe_every` steps (5 ms by default),
+    on windows of instants when they say they take them (`windowed = True`).
     A biped whose state turns NaN fails as "diverged". muscles: per biped a MuscleSet holding the
     model's muscles (its Fmax, l_opt, l_slack are the biped's), or None for the model's own.
     conditions: per biped a `simkit.conditions.Conditions` (pushes, heading and turn, ground,
-    start-state noise), in place of `pushes` and `desired_heading`."""
+    start-state noise), in place of `pushes` and `desired_heading`. window: the observations a
+    call of the engine runs to (None: as many as WINDOW_ENTRIES allows; 1: one at a time)."""
     B = len(controllers)
     if conditions is not None and (pushes or np.any(desired_heading)):
         raise MusclegaitError("rollout: give conditions, or pushes and desired_heading, not both")
@@ -138,78 +173,132 @@ def rollout(model: Model, controllers: list, duration: float, *, monitors=(),
         params = dataclasses.replace(params, **fields)
     sim = engine.start(model, params, start.q, start.qd, start.t, targets=True)
     results = [RolloutResult() for _ in range(B)]
-    rows = np.arange(B)
     n_steps = int(round(duration / model.dt))
     every_rec = max(1, int(round(1.0 / (record.rate_hz * model.dt)))) if record else 0
-    frames: list = []
-    stats = _Stats(B, _com_height(params.ground, sim.data), params.control.desired_heading, sim.data.com)
-    steps_taken = np.zeros(B, int)
+    steps, observed, recorded = _schedule(n_steps, observe_every, every_rec)
+    one_at_a_time = window == 1 or not all(getattr(x, "windowed", False) for x in (*monitors, *accumulators)) \
+        or (record is not None and any(g in channels.FAMILY_GROUPS for g in record.groups))
+    run = _Run(model, sim, B, monitors, accumulators, record, results)
 
-    i = 0
-    while True:
-        due_obs = i % observe_every == 0 or i == n_steps
-        due_rec = every_rec and i % every_rec == 0
-        if due_obs or due_rec:
-            obs = _observe(model, sim, rows)
-            if due_rec:
-                frames.append(_frame(model, obs, record.groups, sim))
-            if due_obs:
-                stats.update(obs)
-                for acc in accumulators:
-                    acc.update(model, obs)
-                failed = _check(model, obs, monitors, results)
-                if failed.any() or i == n_steps:
-                    for k in np.flatnonzero(failed):
-                        results[rows[k]].duration = sim.data.t
-                    keep = ~failed
-                    if i == n_steps or not keep.any():
-                        for k in np.flatnonzero(keep):
-                            results[rows[k]].duration = sim.data.t
-                        break
-                    rows = rows[keep]
-                    sim.keep(keep)
-        k = _next_due(i, n_steps, observe_every, every_rec) - i
-        steps_taken[rows] += sim.run(k, targets=True)
-        i += k
-
-    acc_terms = [acc.result() for acc in accumulators]
-    traj = _assemble(frames, B) if record else None
-    for b, res in enumerate(results):
-        res.steps = int(steps_taken[b])
-        res.stats = stats.result(b, res.duration)
-        res.terms = {k: float(v[b]) for terms in acc_terms for k, v in terms.items()}
-        if traj is not None:
-            res.trajectory = traj[b]
-    return results
+    # the start instant, then windows of the instants due after it
+    run.window(stack_window([sim.data], sim.desired_heading[None].copy(), np.zeros((1, B), int)),
+               observed[:1], recorded[:1])
+    pos = 1
+    while pos < len(steps) and len(run.rows):
+        K = 1 if one_at_a_time else max(1, min(window or WINDOW_INSTANTS, WINDOW_ENTRIES // len(run.rows)))
+        seg = np.diff(steps[pos - 1:pos + K])
+        run.window(sim.run_window(seg, targets=True), observed[pos:pos + K], recorded[pos:pos + K])
+        pos += len(seg)
+    for b in run.rows:
+        results[b].duration = sim.data.t
+    return run.results()
 
 
-def _next_due(i: int, n_steps: int, observe_every: int, every_rec: int) -> int:
-    """The first step index after i that is observed (every observe_every-th, the last) or
-    recorded (every every_rec-th)."""
-    due = min(n_steps, (i // observe_every + 1) * observe_every)
-    if every_rec:
-        due = min(due, (i // every_rec + 1) * every_rec)
-    return due
+def _schedule(n_steps: int, observe_every: int, every_rec: int):
+    """(steps, observed, recorded) of the instants a rollout stops at: their step indices from
+    0 (every observe_every-th, every every_rec-th, and the last) and which it observes and
+    records."""
+    observed = set(range(0, n_steps, observe_every)) | {n_steps}
+    recorded = set(range(0, n_steps + 1, every_rec)) if every_rec else set()
+    steps = np.array(sorted(observed | recorded), np.int64)
+    return steps, np.isin(steps, list(observed)), np.isin(steps, list(recorded))
 
 
-def _com_height(ground, data: Data) -> np.ndarray:
+class _Run:
+    """A rollout's bookkeeping over its windows: the rows still running, their failures, the
+    statistics, accumulators and recorded frames."""
+
+    def __init__(self, model, sim, B, monitors, accumulators, record, results):
+        self.model, self.sim, self.monitors, self.accumulators = model, sim, monitors, accumulators
+        self.record, self.out = record, results
+        self.rows = np.arange(B)
+        self.stats = _Stats(B, _com_height(sim.ground, sim.data), sim.desired_heading, sim.data.com)
+        self.steps_taken = np.zeros(B, int)
+        self.frames: list = []
+
+    def window(self, win: Data, observed: np.ndarray, recorded: np.ndarray) -> None:
+        """Monitor, accumulate and record the window's instants; drop the rows that failed."""
+        model, rows, n = self.model, self.rows, len(self.rows)
+        K = len(win.t)
+        at = np.flatnonzero(observed)                     # the window's observed instants
+        last = np.full(n, K - 1)                          # each row's last instant kept
+        failed = np.zeros(n, bool)
+        if len(at):
+            obs = _observe(model, win, rows, self.sim.ground, at)
+            first, names = _first_failures(model, obs, self.monitors, len(at))
+            failed = first < len(at)
+            last[failed] = at[first[failed]]
+        for k in np.flatnonzero(failed):
+            res = self.out[rows[k]]
+            res.failure, res.failure_time = names[k], float(win.t[last[k]])
+            res.duration = float(win.t[last[k]])
+        kept = np.arange(K)[:, None] <= last[None]        # (K, n)
+        if len(at):
+            entries = kept[at].ravel()
+            mine = obs if entries.all() else obs.take(np.flatnonzero(entries))
+            self.stats.update(mine)
+            for acc in self.accumulators:
+                acc.update(model, mine)
+        for k in np.flatnonzero(recorded):
+            alive = np.flatnonzero(kept[k])
+            if len(alive):
+                self.frames.append(_frame(model, _observe(model, win, rows, self.sim.ground, [k], alive),
+                                          self.record.groups, self.sim, alive))
+        self.steps_taken[rows] += np.where(kept, win.swaps, 0).sum(0)
+        if failed.any():
+            self.rows = rows[~failed]
+            if len(self.rows):
+                self.sim.keep(~failed)
+
+    def results(self) -> list[RolloutResult]:
+        acc_terms = [acc.result() for acc in self.accumulators]
+        traj = _assemble(self.frames, len(self.out)) if self.record else None
+        for b, res in enumerate(self.out):
+            res.steps = int(self.steps_taken[b])
+            res.stats = self.stats.result(b, res.duration)
+            res.terms = {k: float(v[b]) for terms in acc_terms for k, v in terms.items()}
+            if traj is not None:
+                res.trajectory = traj[b]
+        return self.out
+
+
+def _com_height(ground, data) -> np.ndarray:
     """(B,) COM height above the ground plane (ground None: y = 0)."""
     return data.com[:, 1] if ground is None else ground.height(data.com[:, None])[:, 0]
 
 
-def _observe(model: Model, sim, rows) -> Observation:
-    data, ground = sim.data, sim.ground
-    kin, cs, n = data.kin, data.control, len(rows)
-    heading = heading_angle(kin.quat[:, 0])
+def _observe(model: Model, win, rows, ground, at, alive=None) -> Observation:
+    """The Observation of the window's instants `at` (one: a single instant), of the rows
+    `alive` (indices into rows; None: all)."""
+    n = len(rows)
+    if len(at) == 1:
+        k, pick = at[0], slice(None) if alive is None else alive
+        flat = lambda a: None if a is None else a[k][pick]
+        rows = rows[pick]
+        g = ground if ground is None or alive is None else ground.take(alive)
+        t, shape = float(win.t[k]), None
+    else:                                             # instant-major entries, K x n
+        index = np.asarray(at)
+        flat = lambda a: None if a is None else a[index].reshape((len(index) * n,) + a.shape[2:])
+        t, shape = np.repeat(win.t[index], n), (len(index), n)
+        rows = np.tile(rows, len(index))
+        g = None if ground is None else ground.take(np.tile(np.arange(n), len(index)))
+    kin, m = win.kin, win.muscle_out
+    quat, pos, R, com = flat(kin.quat), flat(kin.pos), flat(kin.R), flat(win.com)
+    heading = heading_angle(quat[:, 0])
+    touch_kin = SimpleNamespace(R=R, pos=pos)
+    muscle = None if m is None else type(m)(**{f.name: flat(getattr(m, f.name))
+                                               for f in dataclasses.fields(m)})
     return Observation(
-        t=data.t, rows=rows, com=data.com, com_vel=data.com_vel, body_pos=kin.pos, body_quat=kin.quat,
-        body_vel=kin.vel, body_omega=kin.omega, heading=heading, com_height=_com_height(ground, data),
-        ground_heading=heading if ground is None else ground.heading(kin.quat[:, 0]),
-        q=data.q, qd=data.qd, torque=data.torque, targets=data.targets, joint_quat=kin.joint_quat,
-        foot_force=data.foot_force, foot_cop=data.foot_cop,
-        touch=lambda: contact.ground_touch(model, kin, ground),
-        stance=cs.stance, phase=cs.phase, alive=np.ones(n, bool),
-        desired_heading=sim.desired_heading, muscle=data.muscle_out)
+        t=t, rows=rows, com=com, com_vel=flat(win.com_vel), body_pos=pos, body_quat=quat,
+        body_vel=flat(kin.vel), body_omega=flat(kin.omega), heading=heading,
+        com_height=com[:, 1] if g is None else g.height(com[:, None])[:, 0],
+        ground_heading=heading if g is None else g.heading(quat[:, 0]),
+        q=flat(win.q), qd=flat(win.qd), torque=flat(win.torque), targets=flat(win.targets),
+        joint_quat=flat(kin.joint_quat), foot_force=flat(win.foot_force), foot_cop=flat(win.foot_cop),
+        touch=lambda: contact.ground_touch(model, touch_kin, g),
+        stance=flat(win.stance), phase=flat(win.phase), alive=np.ones(len(rows), bool),
+        desired_heading=flat(win.desired_heading), muscle=muscle, window_shape=shape)
 
 
 DIVERGED = "diverged"
@@ -231,28 +320,44 @@ def diverged(obs: Observation, max_speed: float = math.inf, max_spin: float = ma
     return bad
 
 
-def _check(model, obs: Observation, monitors, results) -> np.ndarray:
-    """Run the monitors; record the first failure of each biped. Returns (n,) failed.
+def _first_failures(model, obs: Observation, monitors, K: int):
+    """(first (n,), names (n,)): each row's first failing instant of the observation's K (K:
+    none) and the criterion it failed by. At one instant the monitors run in order, the first
+    to hit a row names its failure.
 
     `diverged` first: the rollout's own check, or in its place a monitor that says it checks
     the same and more (`checks_divergence = True`, optimize.failures' `diverged` criterion):
     computed once. Rows that did not fail cost no Python loop."""
+    n = len(obs.rows) // K
     own = next((mon for mon in monitors if getattr(mon, "checks_divergence", False)), None)
-    failed = diverged(obs) if own is None else np.array(own(model, obs), bool)
-    name = DIVERGED if own is None else own.name
-    if failed.any():
-        for k in np.flatnonzero(failed):
-            results[obs.rows[k]].failure, results[obs.rows[k]].failure_time = name, obs.t
-    for mon in monitors:
-        if mon is own:
-            continue
-        hit = np.asarray(mon(model, obs), bool)
-        if not hit.any():
-            continue
-        hit = hit & ~failed
-        for k in np.flatnonzero(hit):
-            results[obs.rows[k]].failure, results[obs.rows[k]].failure_time = mon.name, obs.t
-        failed |= hit
+    first = np.full(n, K)
+    names = np.empty(n, object)
+    with np.errstate(invalid="ignore", over="ignore"):     # rows past their failure in a window
+        for mon in (own if own is not None else _OwnCheck(),) + tuple(m for m in monitors if m is not own):
+            hit = np.asarray(mon(model, obs), bool).reshape(K, n)
+            if not hit.any():
+                continue
+            at = np.where(hit.any(0), hit.argmax(0), K)
+            sooner = at < first
+            first[sooner], names[sooner] = at[sooner], mon.name
+    return first, names
+
+
+class _OwnCheck:
+    """The rollout's own divergence check (non-finite state), when no monitor stands in."""
+    name = DIVERGED
+    windowed = True
+
+    def __call__(self, model, obs):
+        return diverged(obs)
+
+
+def _check(model, obs: Observation, monitors, results) -> np.ndarray:
+    """One instant's monitors; records the first failure of each biped. Returns (n,) failed."""
+    first, names = _first_failures(model, obs, monitors, 1)
+    failed = first < 1
+    for k in np.flatnonzero(failed):
+        results[obs.rows[k]].failure, results[obs.rows[k]].failure_time = names[k], obs.t
     return failed
 
 
@@ -268,8 +373,9 @@ def _check_groups(model: Model, family: str, groups) -> None:
             raise MusclegaitError(f"cannot record channel group {g!r} (recordable: {', '.join(recordable)})")
 
 
-def _frame(model: Model, obs: Observation, groups, sim) -> tuple:
-    """(rows, {channel: (n, ...)}) of one recorded step: TIME and the channels of `groups`."""
+def _frame(model: Model, obs: Observation, groups, sim, alive) -> tuple:
+    """(rows, {channel: (n, ...)}) of one recorded step: TIME and the channels of `groups`
+    (alive: the rows' indices among the sim's)."""
     values = {"time": np.full(len(obs.rows), obs.t), "body_pos": obs.body_pos, "body_quat": obs.body_quat,
               "q": obs.q, "qd": obs.qd, "com": obs.com, "com_vel": obs.com_vel, "torque": obs.torque,
               "phase": obs.phase, "stance": obs.stance.astype(np.int8), "joint_quat": obs.joint_quat,
@@ -279,7 +385,9 @@ def _frame(model: Model, obs: Observation, groups, sim) -> tuple:
         values.update(excitation=m.excitation, activation=m.activation, desired_activation=m.desired,
                       muscle_force=m.force, muscle_length=m.length)
         if "fibres" in groups:
-            pennation, strain, tendon = tendon_state(model.muscles, m, sim.params.muscle)
+            mp = sim.params.muscle
+            pennation, strain, tendon = tendon_state(model.muscles, m, mp if len(alive) == len(mp.fmax)
+                                                     else mp.take(alive))
             values.update(fibre_length=m.fibre_length, fibre_length_norm=m.fibre_length_norm,
                           fibre_velocity=m.fibre_velocity, pennation=pennation,
                           tendon_strain=strain, tendon_force=tendon)
@@ -322,11 +430,15 @@ class _Stats:
         self.desired = np.broadcast_to(desired, (B,)).copy()
 
     def update(self, obs: Observation):
+        """The observation's entries (one instant, or a window's in time order)."""
         r = obs.rows
-        self.min_height[r] = np.minimum(self.min_height[r], obs.com_height)
-        self.last_com[r] = obs.com
+        np.minimum.at(self.min_height, r, obs.com_height)
+        last = np.full(len(self.last_com), -1)
+        np.maximum.at(last, r, np.arange(len(r)))
+        seen = np.flatnonzero(last >= 0)
+        self.last_com[seen] = obs.com[last[seen]]
         dev = np.abs(wrap_angle(obs.ground_heading - obs.desired_heading))
-        self.max_dev[r] = np.maximum(self.max_dev[r], dev)
+        np.maximum.at(self.max_dev, r, dev)
 
     def result(self, b, duration) -> dict:
         d = self.desired[b]

@@ -20,6 +20,7 @@ import os
 import statistics
 import sys
 import time
+from pathlib import Path
 
 from gaits.errors import MusclegaitError
 from optimize.cli_values import at_least, dumps
@@ -106,23 +107,38 @@ def bench_passive(B: int, steps: int, repeat: int, engine: str) -> dict:
             "contacts": _timed_steps(model, Params(), one.q, one.qd, steps, count=True)[1]}
 
 
+# the experiment whose failure criteria and objective terms a walking row's rollouts run
+EXPERIMENTS_DIR = Path(__file__).resolve().parents[2] / "experiments"
+EXPERIMENTS = {"torque": "fwalk_pd_cma.toml", "muscle-56": "fwalk_muscle56_cma.toml",
+               "muscle-56-elastic": "fwalk_muscle56_cma.toml"}
+
+
 def bench_walk(B: int, steps: int, repeat: int, engine: str, actuation: str = "torque") -> dict:
-    """A `simkit.rollout` of B fWalk bipeds (what an optimizer's worker runs), less the time of
-    a rollout of no step (compiling B controllers, the start state: not per step)."""
+    """A `simkit.rollout` of B fWalk bipeds as an optimizer's worker runs it (observations every
+    5 ms, the failure monitors and objective terms of the row's experiment in `experiments/`),
+    less the time of a rollout of no step (compiling B controllers, the start state: not per
+    step)."""
     # import cost: NumPy and the simulator (~0.5 s), not for --help
     from gaits.library import load_gait
     from optimize.actuation import build_model, muscle_set
+    from optimize.experiment import load_experiment
+    from optimize.failures import make_monitors
+    from optimize.objectives import Accumulator
     from simkit import make_params, rollout
     from simkit.rollout import BATCH_LIMIT
     from simkit.state import from_gait_state
     gait = load_gait("fWalk")
     model = build_model(gait, muscle_set(gait, actuation), engine=engine)
+    experiment = load_experiment(EXPERIMENTS_DIR / EXPERIMENTS[actuation])
     rollout(model, [gait.controller], 2 * model.dt)            # warm
 
     def cpu(n):                                    # in the worker's batches (BATCH_LIMIT)
         t0 = time.process_time()
         for s in range(0, B, BATCH_LIMIT):
-            rollout(model, [gait.controller] * min(BATCH_LIMIT, B - s), n * model.dt)
+            b = min(BATCH_LIMIT, B - s)
+            rollout(model, [gait.controller] * b, n * model.dt,
+                    monitors=make_monitors(experiment.failures, model),
+                    accumulators=[Accumulator(experiment.objective, model, b)])
         return time.process_time() - t0
     rates = []
     for _ in range(repeat):

@@ -3,8 +3,9 @@
 It turns a Model and Params into the step's records (`simkit.compiled.step`): the model's tables
 once per model (`tables_of`), and per batch the controller family's record (the `COMPILED`
 of its `kernel_module`: `record`, `take`, `state`, `desired_heading`), the muscles' record, the
-pushes and the ground; the batch's state lives in B-leading arrays (`step.SimState`), and `step.run` takes k
-steps at a time. What an observation reads comes back as a fresh `simkit.data.Data` each call."""
+pushes and the ground; the batch's state lives in B-leading arrays (`step.SimState`), and `step.run` takes
+K segments of steps at a time. What the instants reached look like comes back as a fresh
+`simkit.data.Window` (and the last one as `data`) each call."""
 from __future__ import annotations
 
 import functools
@@ -12,6 +13,7 @@ import importlib
 import sys
 import time
 import weakref
+from dataclasses import fields
 from types import SimpleNamespace
 
 import numpy as np
@@ -22,7 +24,7 @@ from gaits.muscles import load_muscles
 from simkit.build import build
 from simkit.batch import take_rows
 from simkit.compiled import cache
-from simkit.data import Data
+from simkit.data import Data, Window
 from simkit.kinematics import Kinematics
 from simkit.muscle import MuscleOutputs, MuscleParams
 from simkit.params import Params, make_params
@@ -132,21 +134,17 @@ class CompiledSim:
             turn_heading=np.zeros(B) if turns is None else np.array(turns.heading, float),
             push_start=np.full((B, len(self.PU.body)), np.inf), cycle=np.zeros((B, 2)),
             qfrc_control=np.zeros((B, nv)), qfrc_spring=np.zeros((B, nv)),
-            f_muscle=np.zeros((B, nb, 6)), swaps=np.zeros(B, np.int64))
+            f_muscle=np.zeros((B, nb, 6)))
         self.W = step.Work(K=k.kin.make_kin(model), aba=k.aba.make_aba_work(model),
                            f_contact=np.zeros((nb, 6)), f_applied=np.zeros((nb, 6)),
                            f_ext=np.zeros((nb, 6)), qfrc_passive=np.zeros(nv), tau=np.zeros(nv),
                            qdd=np.zeros(nv), excitation=np.zeros(nm))
-        self.O = step.Frame(
-            R=np.empty((B, nb, 3, 3)), quat=np.empty((B, nb, 4)), pos=np.empty((B, nb, 3)),
-            V=np.empty((B, nb, 6)), vel=np.empty((B, nb, 3)), joint_quat=np.empty((B, nj, 4)),
-            com=np.empty((B, 3)), com_vel=np.empty((B, 3)), torque=np.zeros((B, nj, 3)),
-            targets=np.zeros((B, nj, 4)), muscle=np.zeros((B, k.muscles.N_OUTPUTS, nm)))
+        self.O = step.Frame(torque=np.zeros((B, nj, 3)), targets=np.zeros((B, nj, 4)),
+                            muscle=np.zeros((B, k.muscles.N_OUTPUTS, nm)))
         self.t = t
         self.cached = self.C is None or cache.in_project(type(self.C))
         self._run = step.run if self.cached else step.run_uncached
-        self.built = self._first_call(lambda: self._run(self.bt, float(t), 0, bool(targets), True))
-        self._set(targets)
+        self.built = self._first_call(lambda: self._window([0], targets, first=True))
 
     def _batch(self):
         """The kernels' one-object view of the records (made again when rows are dropped)."""
@@ -210,24 +208,58 @@ class CompiledSim:
         f = lambda a: np.array(a, float, order="C")
         return Ground(True, f(ground.rotation), f(ground.origin), f(ground.mu_static), f(ground.mu_dynamic))
 
-    def _set(self, targets: bool):
-        """self.data of the instant the last call reached (copies: the kernels reuse O, S)."""
-        S, O = self.S, self.O
-        V = O.V.copy()
-        kin = Kinematics(R=O.R.copy(), quat=O.quat.copy(), pos=O.pos.copy(), anchor=None, S=None,
-                         S_root=None, s=None, V=V, omega=V[..., :3], vel=O.vel.copy(), qd_pad=None,
-                         joint_quat=O.joint_quat.copy(), skew=None)
-        control = None if self.C is None else self.family.state(self.C, self.t)
+    def _window(self, seg, targets: bool, first: bool = False) -> Window:
+        """Run the K = len(seg) segments; the Window of the instants they reach (fresh arrays),
+        and self.data, self.t of the last."""
+        model, B = self.model, self.S.q.shape[0]
+        seg = np.asarray(seg, np.int64)
+        K, dt = len(seg), model.dt
+        ts = np.empty(K + 1)                    # the same sums as the kernel's (and NumPy's) clock
+        t = ts[0] = self.t
+        for w in range(K):
+            for _ in range(seg[w]):
+                t = t + dt
+            ts[w + 1] = t
+        before = self._heading_schedule()
+        nb, nj, nm = model.nb, model.nj, self.O.muscle.shape[2]
+        e = lambda *shape: np.empty((K, B) + shape)
+        WB = self._k.step.Window(
+            q=e(model.nq), qd=e(model.nv), R=e(nb, 3, 3), quat=e(nb, 4), pos=e(nb, 3), V=e(nb, 6),
+            vel=e(nb, 3), joint_quat=e(nj, 4), com=e(3), com_vel=e(3), torque=e(nj, 3),
+            targets=e(nj, 4), muscle=e(self.O.muscle.shape[1], nm), foot_force=e(2, 3),
+            foot_cop=e(2, 3), phase=e(), stance=np.empty((K, B), np.int64),
+            swaps=np.empty((K, B), np.int64))
+        self._run(self.bt, ts[:-1], seg, bool(targets), bool(first), WB)
+        self.t = float(ts[-1])
+        kin = Kinematics(R=WB.R, quat=WB.quat, pos=WB.pos, anchor=None, S=None, S_root=None, s=None,
+                         V=WB.V, omega=WB.V[..., :3], vel=WB.vel, qd_pad=None,
+                         joint_quat=WB.joint_quat, skew=None)
         torques = self.C is not None and self.family.gives_torque
         muscle_out = None
         if self.MU is not None:
-            m = O.muscle.copy()
-            rows = m.shape[1] if self.MU.E is not None else self._k.muscles.N_REPORT_OUTPUTS
-            muscle_out = MuscleOutputs(*(m[:, k] for k in range(rows)))
-        self.data = Data(t=self.t, q=S.q.copy(), qd=S.qd.copy(), control=control, kin=kin, com=O.com.copy(),
-                         com_vel=O.com_vel.copy(), torque=O.torque.copy() if torques else None,
-                         targets=O.targets.copy() if (targets and torques) else None,
-                         foot_force=S.foot_force.copy(), foot_cop=S.foot_cop.copy(), muscle_out=muscle_out)
+            rows = WB.muscle.shape[2] if self.MU.E is not None else self._k.muscles.N_REPORT_OUTPUTS
+            muscle_out = MuscleOutputs(*(WB.muscle[:, :, k] for k in range(rows)))
+        window = Window(t=ts[1:], q=WB.q, qd=WB.qd, kin=kin, com=WB.com, com_vel=WB.com_vel,
+                        foot_force=WB.foot_force, foot_cop=WB.foot_cop, stance=WB.stance,
+                        phase=WB.phase, desired_heading=self._headings(before, ts[1:]),
+                        swaps=WB.swaps, torque=WB.torque if torques else None,
+                        targets=WB.targets if (targets and torques) else None, muscle_out=muscle_out)
+        control = None if self.C is None else self.family.state(self.C, self.t)
+        self.data = _last(window, control)
+        return window
+
+    def _heading_schedule(self):
+        """(desired heading (B,), turn time (B,), turn heading (B,)) before a call (turns are
+        the controller's: none without one)."""
+        turn_time = self.S.turn_time.copy() if self.C is not None else np.full(self.S.q.shape[0], np.inf)
+        return self.desired_heading, turn_time, self.S.turn_heading.copy()
+
+    @staticmethod
+    def _headings(before, ts):
+        """(K, B) the desired heading at each instant ts (K,): a turn is made at the first step
+        that reaches its time (= the kernel's S.turn_time <= t)."""
+        heading, turn_time, turn_heading = before
+        return np.where(turn_time[None] <= ts[:, None], turn_heading[None], heading[None])
 
     @property
     def desired_heading(self) -> np.ndarray:
@@ -242,13 +274,10 @@ class CompiledSim:
     # --- the Sim protocol ----------------------------------------------------------------
 
     def run(self, k: int, targets: bool = False) -> np.ndarray:
-        self._run(self.bt, float(self.t), int(k), bool(targets), False)
-        t = self.t
-        for _ in range(k):                    # the same sums as the kernel's (and NumPy's) clock
-            t = t + self.model.dt
-        self.t = t
-        self._set(targets)
-        return self.S.swaps.copy()
+        return self._window([k], targets).swaps[0].copy()
+
+    def run_window(self, seg, targets: bool = False) -> Window:
+        return self._window(seg, targets)
 
     def keep(self, mask: np.ndarray) -> None:
         rows = np.asarray(mask)
@@ -261,3 +290,18 @@ class CompiledSim:
             self.MU = self._k.muscles.take_record(self.MU, rows)
         self._batch()
         self.data = self.data.take(rows)
+
+
+def _last(window: Window, control) -> Data:
+    """Data of a window's last instant (copies: the Window's arrays stay the caller's)."""
+    kin, c = window.kin, lambda a: None if a is None else a[-1].copy()
+    V = kin.V[-1].copy()
+    last = Kinematics(R=c(kin.R), quat=c(kin.quat), pos=c(kin.pos), anchor=None, S=None, S_root=None,
+                      s=None, V=V, omega=V[..., :3], vel=c(kin.vel), qd_pad=None,
+                      joint_quat=c(kin.joint_quat), skew=None)
+    m = window.muscle_out
+    muscle_out = None if m is None else MuscleOutputs(*(c(getattr(m, f.name)) for f in fields(m)))
+    return Data(t=float(window.t[-1]), q=c(window.q), qd=c(window.qd), control=control, kin=last,
+                com=c(window.com), com_vel=c(window.com_vel), torque=c(window.torque),
+                targets=c(window.targets), foot_force=c(window.foot_force),
+                foot_cop=c(window.foot_cop), muscle_out=muscle_out)

@@ -16,7 +16,11 @@ The optional stages (controller, muscles, springs) come as records or None and a
 by type (`simkit.compiled.stages`), so a step compiles per combination of the stages a model
 uses. The forward stage's outputs that the next advance reads (qfrc_control, qfrc_spring,
 f_muscle) are state (`SimState`), so a call may end after any forward and the next one go on;
-the kinematics are recomputed at the start of a call from q, qd (the same bits)."""
+the kinematics are recomputed at the start of a call from q, qd (the same bits).
+
+A call runs K segments of steps (`seg`) and leaves the instant each one reaches in slot k of a
+`Window` (arrays leading (K, B)): a rollout hands its monitors and objective terms K
+observations at once (`simkit.rollout`), and Python runs once per window, not per observation."""
 from __future__ import annotations
 
 from collections import namedtuple
@@ -65,15 +69,22 @@ SimState = namedtuple("SimState", [
     "cycle",                         # (B, 2) [last gait-cycle phase, 1 if set]
     "qfrc_control", "qfrc_spring",   # (B, nv) of the last forward stage
     "f_muscle",                      # (B, nb, 6)
-    "swaps",                         # (B,) int64 stance swaps made by the last call
 ])
 
-Frame = namedtuple("Frame", [        # what a call leaves for the observation, fresh each call
-    "R", "quat", "pos", "V", "vel", "joint_quat",   # as Kin, leading B
-    "com", "com_vel",                # (B, 3)
+Frame = namedtuple("Frame", [        # the forward stage's outputs of each biped's last step
     "torque",                        # (B, nj, 3) controller torques (0 without a controller)
     "targets",                       # (B, nj, 4) target orientations (when asked)
     "muscle",                        # (B, N_OUTPUTS, nm) simkit.muscle.kernel OUTPUT_FIELDS
+])
+
+Window = namedtuple("Window", [      # the instant each of a call's K segments reaches
+    "q", "qd",                       # (K, B, nq), (K, B, nv)
+    "R", "quat", "pos", "V", "vel", "joint_quat",   # as Kin, leading (K, B)
+    "com", "com_vel",                # (K, B, 3)
+    "torque", "targets", "muscle",   # Frame's, leading K
+    "foot_force", "foot_cop",        # (K, B, 2, 3)
+    "phase", "stance",               # (K, B) the controller's gait phase and stance
+    "swaps",                         # (K, B) int64 stance swaps made in the segment
 ])
 
 Work = namedtuple("Work", [
@@ -86,7 +97,8 @@ Work = namedtuple("Work", [
 
 @kernel(inline="always")
 def _biped(M, C, MU, SP, PU, G, S, O, W, b, t, k, targets, first):
-    """Biped b: k steps from time t (first: its start instead, k = 0). One body, not helpers
+    """Biped b: k steps from time t (first: its start instead, k = 0); returns its stance
+    swaps. W.K holds the kinematics of the instant reached. One body, not helpers
     per stage: an inlined helper that takes the records copies them, taking and releasing the
     reference count of each of their ~200 arrays at every step (measured: 10.4 against 8.5 µs
     a step of fWalk)."""
@@ -144,21 +156,29 @@ def _biped(M, C, MU, SP, PU, G, S, O, W, b, t, k, targets, first):
             torque_forces(M.torque, K, torque, qc)
         spring_forward(SP, q, qd, K, qs)
         muscle_forward(MU, b, K, torque, dt, fm, mout, excited, W.excitation)
-    S.swaps[b] = swaps
-    _frame(W, O, b)
+    return swaps
 
 
 @kernel(inline="always")
-def _frame(W, O, b):
-    K = W.K
-    O.R[b] = K.R
-    O.quat[b] = K.quat
-    O.pos[b] = K.pos
-    O.V[b] = K.V
-    O.vel[b] = K.vel
-    O.joint_quat[b] = K.joint_quat
-    O.com[b] = K.com
-    O.com_vel[b] = K.com_vel
+def _capture(C, S, O, K, WB, w, b, swaps):
+    """Slot w of the window: biped b at the instant its segment w reached."""
+    WB.q[w, b] = S.q[b]
+    WB.qd[w, b] = S.qd[b]
+    WB.R[w, b] = K.R
+    WB.quat[w, b] = K.quat
+    WB.pos[w, b] = K.pos
+    WB.V[w, b] = K.V
+    WB.vel[w, b] = K.vel
+    WB.joint_quat[w, b] = K.joint_quat
+    WB.com[w, b] = K.com
+    WB.com_vel[w, b] = K.com_vel
+    WB.torque[w, b] = O.torque[b]
+    WB.targets[w, b] = O.targets[b]
+    WB.muscle[w, b] = O.muscle[b]
+    WB.foot_force[w, b] = S.foot_force[b]
+    WB.foot_cop[w, b] = S.foot_cop[b]
+    WB.phase[w, b], WB.stance[w, b] = control_phase(C, b)
+    WB.swaps[w, b] = swaps
 
 
 @structref.register
@@ -183,11 +203,13 @@ def make_batch(M, C, MU, SP, PU, G, S, O, W):
 
 
 @kernel
-def run(bt, t, k, targets, first=False):
-    """k steps of every biped from time t (each forwarded at t); S.swaps (B,) counts the
-    stance swaps; targets: the controller's targets at the last instant. first: instead, every
-    biped's start (= pipeline.init, then the turns due at t and pipeline.forward: the
-    controller's start state, the start state's ground forces, the push triggers)."""
+def run(bt, ts, seg, targets, first, WB):
+    """Every biped from time ts[0] (forwarded there) through K = len(seg) segments: segment w
+    is seg[w] steps from time ts[w] (the time segment w - 1 reached), and leaves its instant in
+    WB's slot w; targets: the controller's targets at each instant. first: instead, every
+    biped's start (K = 1, seg = [0]: pipeline.init, then the turns due at t and
+    pipeline.forward: the controller's start state, the start state's ground forces, the push
+    triggers)."""
     # one field a statement: a tuple unpacking whose values include None loses the writes
     # into the other records' arrays (seen with Numba 0.61-0.68)
     M = bt.M
@@ -200,7 +222,9 @@ def run(bt, t, k, targets, first=False):
     O = bt.O
     W = bt.W
     for b in range(S.q.shape[0]):
-        _biped(M, C, MU, SP, PU, G, S, O, W, b, t, k, targets, first)
+        for w in range(seg.shape[0]):
+            swaps = _biped(M, C, MU, SP, PU, G, S, O, W, b, ts[w], seg[w], targets, first)
+            _capture(C, S, O, W.K, WB, w, b, swaps)
 
 
 # the same, not cached: for batches whose records come from outside the project (see
