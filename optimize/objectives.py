@@ -45,11 +45,12 @@ from storage.interop import opensim_coords
 class Term:
     """One objective term: `value(model, obs) -> (n,)` per observation, averaged per row, then
     `finish(mean (B,)) -> (B,)`. `settings` are its experiment keys with their defaults.
-    `value` gets one entry a row and instant: one instant, or a window's instants at once (see
-    the Accumulator protocol), so it computes per entry and keeps no state across calls but
-    what `_Frames` gathers."""
+    `windowed = True`: `value` takes a window's entries at once (see the Accumulator protocol),
+    so it computes per entry and keeps no state across calls but what `_Frames` gathers; a
+    term without it gets one instant a call (and makes the rollout observe so)."""
     name = ""
     settings: dict = {}
+    windowed = False
 
     @classmethod
     def check(cls, settings: dict) -> tuple[str, str] | None:
@@ -66,6 +67,7 @@ class Term:
 class FeedbackTorque(Term):
     """The report's objective: sum over joints of |tau~_j| (PD feedback torques), N m."""
     name = "feedback_torque"
+    windowed = True
 
     def value(self, model, obs):
         return np.linalg.norm(obs.torque, axis=-1).sum(-1)          # (n, nj, 3) -> (n,)
@@ -74,6 +76,7 @@ class FeedbackTorque(Term):
 class Effort(Term):
     """Sum over joints of |tau_j|^2, (N m)^2."""
     name = "effort"
+    windowed = True
 
     def value(self, model, obs):
         return np.square(obs.torque).sum((-2, -1))
@@ -83,6 +86,7 @@ class PoseTracking(Term):
     """Sum over joints of the angle between the actual and target joint orientations
     (obs.joint_quat, obs.targets (n, nj, 4), relative to the parent), rad."""
     name = "pose_tracking"
+    windowed = True
 
     def value(self, model, obs):
         cos_half = np.abs((obs.joint_quat * obs.targets).sum(-1))
@@ -93,6 +97,7 @@ class TargetSpeed(Term):
     """(mean COM speed along the desired heading - `speed`)^2, (m/s)^2; `speed` may be one
     per row (B,) (a scenario's target speed)."""
     name = "target_speed"
+    windowed = True
     settings = {"speed": 1.0}
 
     def __init__(self, model, speed: float):
@@ -109,6 +114,7 @@ class TargetSpeed(Term):
 class HeadingError(Term):
     """Mean squared deviation of the pelvis heading from the desired heading, rad^2."""
     name = "heading"
+    windowed = True
 
     def value(self, model, obs):
         return np.square(wrap_angle(obs.heading - obs.desired_heading))
@@ -126,6 +132,7 @@ class JointLimits(Term):
     hyper-extension, ankle_angle > 0 dorsiflexion; storage.interop.opensim_coords, mapped by
     storage.analysis.MAPPING)."""
     name = "joint_limits"
+    windowed = True
     settings = {"knee_hyperextension_deg": 0.0, "ankle_deg": 30.0}
 
     @classmethod
@@ -154,6 +161,7 @@ class ContactForce(Term):
     vertical ground force over `limit` body weights (BW^2), summed over both feet: hard heel
     strikes (walking people: ~1.2 BW) cost, normal loading does not."""
     name = "contact_force"
+    windowed = True
     settings = {"limit": 1.5}
 
     @classmethod
@@ -172,6 +180,8 @@ class ContactForce(Term):
 
 
 class _MuscleTerm(Term):
+    windowed = True
+
     def __init__(self, model):
         if model.muscles is None:
             raise MusclegaitError(f"objective {self.name}: needs muscle actuation (this model has none)")
@@ -293,6 +303,7 @@ class Tracking(Term):
     needs after `settle` (e.g. it fell or ran too short) gets TRACKING_MISS (90 deg), a large
     finite value, so it stays a scored rollout rather than a "diverged" one."""
     name = "tracking"
+    windowed = True
     settings = {"reference": "", "reference_grf": "", "coordinates": list(("hip_flexion", "knee_angle",
                                                                           "ankle_angle")),
                 "settle": 2.0}
@@ -423,6 +434,7 @@ class _GaitMeasure(Term):
     measure (lengths in cm) against the term's `limit` setting (the same unit); MEASURE_MISS
     when the rollout has no measurable step (it fell or ran too short)."""
     rate_hz = 100.0
+    windowed = True
     measure = ""           # the gait_metrics key
     limit = ""             # the setting it is scored against
     unit = 100.0           # cm per m
@@ -506,7 +518,10 @@ class Accumulator:
         self.extras = {name: np.zeros(batch) for name, t in self.terms.items() if hasattr(t, "extra")}
         self.count = np.zeros(batch)
 
-    windowed = True
+    @property
+    def windowed(self) -> bool:
+        """Every term takes windows (else the rollout hands this one instant at a time)."""
+        return all(t.windowed for t in self.terms.values())
 
     def update(self, model, obs) -> None:
         # a row's entries add in time order (np.add.at), as one instant a call would

@@ -239,11 +239,14 @@ class _Run:
             self.stats.update(mine)
             for acc in self.accumulators:
                 acc.update(model, mine)
-        for k in np.flatnonzero(recorded):
-            alive = np.flatnonzero(kept[k])
-            if len(alive):
-                self.frames.append(_frame(model, _observe(model, win, rows, self.sim.ground, [k], alive),
-                                          self.record.groups, self.sim, alive))
+        rec = np.flatnonzero(recorded)
+        if len(rec):                                      # the recorded instants' kept entries
+            obs = _observe(model, win, rows, self.sim.ground, rec)
+            entries = kept[rec].ravel()
+            if not entries.all():
+                obs = obs.take(np.flatnonzero(entries))
+            local = np.tile(np.arange(n), len(rec))[entries]
+            self.frames.append(_frame(model, obs, self.record.groups, self.sim, local))
         self.steps_taken[rows] += np.where(kept, win.swaps, 0).sum(0)
         if failed.any():
             self.rows = rows[~failed]
@@ -267,16 +270,13 @@ def _com_height(ground, data) -> np.ndarray:
     return data.com[:, 1] if ground is None else ground.height(data.com[:, None])[:, 0]
 
 
-def _observe(model: Model, win, rows, ground, at, alive=None) -> Observation:
-    """The Observation of the window's instants `at` (one: a single instant), of the rows
-    `alive` (indices into rows; None: all)."""
+def _observe(model: Model, win, rows, ground, at) -> Observation:
+    """The Observation of the window's instants `at` (one: a single instant) of its rows."""
     n = len(rows)
     if len(at) == 1:
-        k, pick = at[0], slice(None) if alive is None else alive
-        flat = lambda a: None if a is None else a[k][pick]
-        rows = rows[pick]
-        g = ground if ground is None or alive is None else ground.take(alive)
-        t, shape = float(win.t[k]), None
+        k = at[0]
+        flat = lambda a: None if a is None else a[k]
+        t, shape, g = float(win.t[k]), None, ground
     else:                                             # instant-major entries, K x n
         index = np.asarray(at)
         flat = lambda a: None if a is None else a[index].reshape((len(index) * n,) + a.shape[2:])
@@ -373,10 +373,11 @@ def _check_groups(model: Model, family: str, groups) -> None:
             raise MusclegaitError(f"cannot record channel group {g!r} (recordable: {', '.join(recordable)})")
 
 
-def _frame(model: Model, obs: Observation, groups, sim, alive) -> tuple:
-    """(rows, {channel: (n, ...)}) of one recorded step: TIME and the channels of `groups`
-    (alive: the rows' indices among the sim's)."""
-    values = {"time": np.full(len(obs.rows), obs.t), "body_pos": obs.body_pos, "body_quat": obs.body_quat,
+def _frame(model: Model, obs: Observation, groups, sim, local) -> tuple:
+    """(rows, {channel: (entries, ...)}) of recorded entries (one instant's rows, or a window's
+    entries): TIME and the channels of `groups`; local: each entry's row among the sim's."""
+    values = {"time": np.broadcast_to(np.asarray(obs.t, float), (len(obs.rows),)),
+              "body_pos": obs.body_pos, "body_quat": obs.body_quat,
               "q": obs.q, "qd": obs.qd, "com": obs.com, "com_vel": obs.com_vel, "torque": obs.torque,
               "phase": obs.phase, "stance": obs.stance.astype(np.int8), "joint_quat": obs.joint_quat,
               "target_quat": obs.targets, "foot_force": obs.foot_force, "foot_cop": obs.foot_cop}
@@ -385,35 +386,28 @@ def _frame(model: Model, obs: Observation, groups, sim, alive) -> tuple:
         values.update(excitation=m.excitation, activation=m.activation, desired_activation=m.desired,
                       muscle_force=m.force, muscle_length=m.length)
         if "fibres" in groups:
-            mp = sim.params.muscle
-            pennation, strain, tendon = tendon_state(model.muscles, m, mp if len(alive) == len(mp.fmax)
-                                                     else mp.take(alive))
+            pennation, strain, tendon = tendon_state(model.muscles, m, sim.params.muscle.take(local))
             values.update(fibre_length=m.fibre_length, fibre_length_norm=m.fibre_length_norm,
                           fibre_velocity=m.fibre_velocity, pennation=pennation,
                           tendon_strain=strain, tendon_force=tendon)
         if "metabolics" in groups:
             values["metabolic_power"] = muscle_power(model.muscles, m).total
     for g in groups:
-        if g in channels.FAMILY_GROUPS:                  # a controller family's own channels
+        if g in channels.FAMILY_GROUPS:      # a controller family's own channels (one instant)
             values.update(channels.FAMILY_GROUPS[g].read(sim.params, sim.data))
     names = (channels.TIME,) + tuple(c.name for g in groups for c in channels.GROUPS[g])
-    return obs.rows, {k: np.array(values[k]) for k in names}
+    return np.array(obs.rows), {k: np.array(values[k]) for k in names}
 
 
 def _assemble(frames, B) -> list[dict]:
-    """Per-biped trajectories {channel: (T, ...)} from per-step frames of the alive rows."""
-    out = [dict() for _ in range(B)]
+    """Per-biped trajectories {channel: (T, ...)} from the recorded entries, in time order."""
     if not frames:
-        return out
-    names = frames[0][1].keys()
-    per_row: list[dict[str, list]] = [{k: [] for k in names} for _ in range(B)]
-    for rows, values in frames:
-        for k, r in enumerate(rows):
-            for name in names:
-                per_row[r][name].append(values[name][k])
-    for b in range(B):
-        out[b] = {name: np.array(v) for name, v in per_row[b].items()}
-    return out
+        return [dict() for _ in range(B)]
+    rows = np.concatenate([r for r, _ in frames])
+    values = {name: np.concatenate([v[name] for _, v in frames]) for name in frames[0][1]}
+    order = np.argsort(rows, kind="stable")              # by row, in time order within a row
+    ends = np.searchsorted(rows[order], np.arange(B + 1))
+    return [{name: v[order[ends[b]:ends[b + 1]]] for name, v in values.items()} for b in range(B)]
 
 
 class _Stats:

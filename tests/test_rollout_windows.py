@@ -126,3 +126,39 @@ def test_run_window_reaches_the_instants_of_consecutive_runs(engine):
         assert np.array_equal(win.stance[k], d.control.stance)
         assert np.array_equal(win.phase[k], d.control.phase)
         assert np.array_equal(win.desired_heading[k], sim.desired_heading)
+
+
+def test_a_term_without_windows_gets_every_instant_alone(monkeypatch):
+    """A user's term without `windowed` sees one instant a call, and its rollout's other terms
+    and failures are those of the windowed rollout."""
+    import optimize.objectives as objectives
+
+    class Bounce(objectives.Term):
+        name = "bounce"
+        times = []
+
+        def value(self, model, obs):
+            assert isinstance(obs.t, float) and obs.window_shape is None
+            Bounce.times.append(obs.t)
+            return np.square(obs.com_vel[:, 1])
+
+    monkeypatch.setitem(objectives.OBJECTIVES, "bounce", Bounce)
+    gait = load_gait("fWalk")
+    model = build_model(gait, None, engine="compiled")
+    cons = conditions()
+
+    def go(names):
+        acc = Accumulator({n: {"weight": 1.0} for n in names}, model, len(cons))
+        res = simkit.rollout(model, [gait.controller] * len(cons), 1.0, conditions=cons,
+                             monitors=make_monitors({n: FAILURES[n].settings for n in CRITERIA}, model),
+                             accumulators=[acc])
+        return acc, res
+    slow_acc, slow = go(["feedback_torque", "bounce"])
+    fast_acc, fast = go(["feedback_torque"])
+    assert not slow_acc.windowed and fast_acc.windowed
+    assert len(Bounce.times) == 201 and np.all(np.diff(Bounce.times) > 0)      # 0 to 1 s, 5 ms apart
+    for x, y in zip(slow, fast):
+        assert (x.failure, x.duration, x.steps) == (y.failure, y.duration, y.steps)
+        assert np.array_equal(x.failure_time, y.failure_time, equal_nan=True)
+        assert x.terms["feedback_torque"] == y.terms["feedback_torque"]
+        assert x.terms["bounce"] >= 0.0
