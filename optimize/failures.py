@@ -126,7 +126,7 @@ class LegCrossing:
         lasted = (crossed & (times[:, None] - since >= self.duration - 1e-9)).ravel()
         if not crossed.any():
             return lasted
-        if obs.window_shape is None:
+        if getattr(obs, "window_shape", None) is None:
             return lasted | (crossed.ravel() & self.collision(model, obs))
         at = np.flatnonzero(crossed.ravel())             # the capsules only where crossed
         lasted[at] |= self.collision(model, obs.take(at))

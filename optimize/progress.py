@@ -128,7 +128,7 @@ class Sender:
         import numpy as np               # (loaded already: the observation's arrays are NumPy's)
         times, alive = np.unique(obs.t, return_counts=True) if np.ndim(obs.t) else ([obs.t], [len(obs.rows)])
         for t, n in zip(times, alive):
-            self.simulated += (t - self.t) * n
+            self.simulated += (float(t) - self.t) * int(n)
             self.t, self.alive = float(t), int(n)
         if (now := time.monotonic()) >= self.next_send:
             self.next_send = now + self.every_s

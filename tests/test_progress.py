@@ -78,7 +78,7 @@ def test_not_wanted_with_json_or_off_a_terminal():
 # ------------------------------------------------------------------ the commands, end to end
 
 # 60 s of walking: longer than 2 s of wall time at 20x real time (a quiet machine) too
-SIMULATE = [sys.executable, "-m", "optimize.cli", "simulate", "fWalk", "--duration", "60"]
+SIMULATE = [sys.executable, "-m", "optimize.cli", "simulate", "fWalk", "--duration", "300"]   # ~5 s
 
 
 def on_a_terminal(argv: list[str]) -> tuple[str, int]:
@@ -117,10 +117,10 @@ def test_simulate_shows_a_progress_line_on_a_terminal_and_clears_it():
     assert drawn, text                    # longer than 2 s: the line was drawn
     for part in drawn:
         done, _, total = part.split(",")[0].removeprefix("simulated ").removesuffix(" s").partition(" of ")
-        assert 0 <= float(done) <= float(total) == 60.0
+        assert 0 <= float(done) <= float(total) == 300.0
         assert "x real time, ETA " in part
     summary = text[text.index("fWalk (torque)"):]
-    assert summary.startswith("fWalk (torque): survived over 60.00 s")   # on a cleared line
+    assert summary.startswith("fWalk (torque): survived over 300.00 s")   # on a cleared line
     assert "simulated " not in summary
 
 
@@ -131,7 +131,7 @@ def test_simulate_piped_or_json_shows_no_progress():
     assert piped.stdout.startswith("fWalk (torque): survived")
     text, code = on_a_terminal(SIMULATE + ["--json"])
     assert code == 0 and "simulated " not in text
-    assert json.loads(text.splitlines()[0])["simulated"] == pytest.approx(60.0)
+    assert json.loads(text.splitlines()[0])["simulated"] == pytest.approx(300.0)
 
 
 # ------------------------------------------------------------------ optimize's generation line
