@@ -202,7 +202,9 @@ def test_h1922_2392_knee_arms_follow_gait2392(name):
     """The knee muscles' flexion moment arm, -dl_MTU/dtheta by central differences of simkit's
     path length, is within 30 % of gait2392's (OpenSim, Delp et al. 1990) at 0-90 deg; h1922's
     flexors were 3-7 x it from 40 deg."""
-    from simkit.knee_routes import ANGLES_DEG, GAIT2392_KNEE_ARMS
+    from simkit.knee_routes import ANGLES_DEG, GAIT2392_KNEE_ARMS, KNEE_IN_SHANK, KNEE_IN_THIGH
+    knee = GAIT.biped.joint("lKnee")                      # the 2D fit's knee is bipV2's
+    assert (knee.parent_pos[1], knee.child_pos[1]) == (KNEE_IN_THIGH, KNEE_IN_SHANK)
     h = 1e-5
     for k, deg in enumerate(ANGLES_DEG):
         model, _, length, _ = _knee_sweep(name, np.degrees(np.radians(deg) + np.array([-h, h])))
