@@ -3,10 +3,11 @@ under SimBiCon's torque fWalk moved onto it by joint roles (docs/import-osim.md)
 files are what the importer and the role map make today, the controller finds his hips and
 feet under OpenSim's names, it walks with every failure criterion (3 s here, 20 s on both
 engines in the slow tests), and `export-osim` gives OpenSim back his coordinates' names with
-his bodies where his own model puts them. The calibrated gait (gaits/subject01/fwalk-calibrated.toml,
-experiments/subject01_fwalk_limits_cma.toml) is fwalk.toml with only the experiment's
-parameters changed, within their bounds, and walks 20 s on both engines closer to his trial
-(`musclegait compare`)."""
+his bodies where his own model puts them. The calibrated gait (gaits/subject01/fwalk-calibrated.toml)
+comes of two calibrations: experiments/subject01_fwalk_limits_cma.toml from fwalk.toml, then the
+push-off stage experiments/subject01_fwalk_pushoff_cma.toml from its start file (the first's best
+with even gains); each changes only its experiment's parameters, within their bounds, and the
+result walks 20 s on both engines closer to his trial (`musclegait compare`)."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -32,7 +33,10 @@ from storage.interop.osim_import.gait import transfer
 SUBJECT = GAIT_DIR.parent / "subject01"
 GAIT = SUBJECT / "fwalk.toml"
 CALIBRATED = SUBJECT / "fwalk-calibrated.toml"
-EXPERIMENT = GAIT_DIR.parents[1] / "experiments" / "subject01_fwalk_limits_cma.toml"
+EXPERIMENTS = GAIT_DIR.parents[1] / "experiments"
+LIMITS = EXPERIMENTS / "subject01_fwalk_limits_cma.toml"
+PUSHOFF = EXPERIMENTS / "subject01_fwalk_pushoff_cma.toml"
+PUSHOFF_START = EXPERIMENTS / "subject01" / "fwalk-pushoff-start.toml"
 MODEL = GAIT_DIR.parent / "reference" / "subject01.osim"
 TRIAL = GAIT_DIR.parent / "reference" / "subject01_walk1_ik.mot"
 # fwalk.toml's RMS (deg) against his trial over 20 s, the worse side (docs/import-osim.md)
@@ -90,37 +94,57 @@ def test_it_walks_20_s_with_every_failure_criterion(engine):
     assert out["steps"] >= 35 and 0.4 <= out["mean_speed"] <= 1.4
 
 
-def test_the_calibrated_gait_is_fwalk_with_the_experiments_parameters():
-    """Everything the experiment does not optimize is fwalk.toml's (biped, start state, the
-    lateral targets, the state count); every optimized value lies within its bounds."""
-    base, calibrated = load_gait(GAIT), load_gait(CALIBRATED)
-    space = ParamSpace.build(base.controller, list(load_experiment(EXPERIMENT).parameters))
-    x = space.vector(calibrated.controller)
+def _changed_only_by(experiment, base, gait):
+    """`gait` is `base` with only `experiment`'s parameters changed, each within its bounds."""
+    space = ParamSpace.build(base.controller, list(load_experiment(experiment).parameters))
+    x = space.vector(gait.controller)
     assert np.all(x >= space.lower) and np.all(x <= space.upper)
     assert not np.allclose(x, space.x0)
     rebuilt = space.controller(base.controller, x)
-    assert replace(rebuilt, name=calibrated.controller.name) == calibrated.controller
-    assert calibrated.biped == base.biped
+    assert replace(rebuilt, name=gait.controller.name) == gait.controller
+    assert gait.biped == base.biped
+
+
+def _even_gains(gait):
+    """Each joint's left and right PD gains are the same."""
+    gains = {g.joint: (g.kp, g.kd) for g in gait.controller.pd}
+    for joint, kpd in gains.items():
+        if joint.endswith("_l"):
+            assert gains[joint[:-1] + "r"] == kpd, joint
+
+
+def test_the_calibrated_gait_is_fwalk_with_the_experiments_parameters():
+    """Everything the two experiments do not optimize is fwalk.toml's (biped, start state, the
+    lateral targets, the state count); every optimized value lies within its bounds; the
+    push-off stage optimizes no gains, so its start's even ones stay even."""
+    base, start, calibrated = load_gait(GAIT), load_gait(PUSHOFF_START), load_gait(CALIBRATED)
+    assert load_experiment(PUSHOFF).gait == str(PUSHOFF_START.relative_to(EXPERIMENTS.parent))
+    _changed_only_by(LIMITS, base, start)
+    _changed_only_by(PUSHOFF, start, calibrated)
+    _even_gains(start)
+    assert calibrated.controller.pd == start.controller.pd
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("engine", ["compiled", "numpy"])
 def test_the_calibrated_gait_walks_20_s_closer_to_his_trial(engine, tmp_path):
-    """Against his trial (strides after 2 s): stride time within 5 % of his 1.224 s, hip and
-    knee r >= 0.9 (the goals it meets, docs/import-osim.md), the knee never hyper-extended by
-    more than 1 deg (joint_limits), and each joint's RMS below fwalk.toml's measured one."""
+    """Against his trial (strides after 2 s) it meets the goals (docs/import-osim.md): stride
+    time within 5 % of his 1.224 s, r >= 0.9 and RMS <= 5 deg at hip, knee and ankle, each below
+    fwalk.toml's measured RMS; the knee never hyper-extended by more than 1 deg (joint_limits),
+    and the two sides' stance within 2 % of the stride of each other (the gains are even)."""
     out = simulate(str(CALIBRATED), duration=20.0, failures=FAILURES, engine=engine,
                    out=str(tmp_path / "s01.h5"))
     assert out["survived"], out
     result = compare_run(tmp_path / "s01.h5")
-    timing = result["timing"]
-    assert abs(timing["ours"]["stride_time"] / timing["reference"]["stride_time"] - 1) < 0.05
+    ours = result["timing"]["ours"]
+    assert abs(ours["stride_time"] / result["timing"]["reference"]["stride_time"] - 1) < 0.05
+    assert abs(ours["l"]["stance_percent"] - ours["r"]["stance_percent"]) < 2.0
     joints = result["coordinates"]
     for side in ("l", "r"):
-        assert joints["hip_flexion"][side]["r"] >= 0.9 and joints["knee_angle"][side]["r"] >= 0.9
         assert joints["knee_angle"][side]["ours"]["max"] < 1.0       # gait2392: > 0 hyper-extends
         for stem, before in FWALK_RMS.items():
-            assert joints[stem][side]["rms"] < before, (stem, side)
+            got = joints[stem][side]
+            assert got["r"] >= 0.9 and got["rms"] <= 5.0 and got["rms"] < before, (stem, side, got)
 
 
 def test_export_osim_gives_back_his_coordinates_and_body_positions(tmp_path):
