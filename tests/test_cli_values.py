@@ -89,7 +89,7 @@ def test_run_summaries_and_browser_json_are_strict(run_file, capsys):
 
 
 def test_bench_json_rows_are_strict(capsys):
-    assert main(["bench", "--kinds", "passive,fwalk", "--batch", "1", "--steps", "200", "--repeat", "1",
+    assert main(["bench", "--kinds", "passive,fwalk", "--batch", "1", "--steps", "2000", "--repeat", "1",
                  "--json"]) == 0
     rows = [strict_json(line) for line in capsys.readouterr().out.splitlines()]
     assert [(r["kind"], r["engine"], r["batch"]) for r in rows] == [
