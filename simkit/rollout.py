@@ -36,10 +36,11 @@ from simkit.types import Model, State
 # per biped than four of 256). Rows are independent, so the results are the same.
 BATCH_LIMIT = 256
 
-# A window's observations, rows x instants: its arrays are ~10 kB a biped-instant (a 56-muscle
-# biped), so 512 keep a window in cache; at most 1 s of 5 ms observations at B = 1.
-WINDOW_ENTRIES = 512
-WINDOW_INSTANTS = 200
+# A window's observations, rows x instants (128 at B = 1, 16 at B = 8, 1 from B = 128): a row that
+# fails inside a window runs on to its end, so short windows waste few steps where many rows fail
+# (an optimization of fWalk's gains: 69-74 k steps per core per second with 128, 48-50 k with
+# 512), while Python is still a few per cent of a window's time.
+WINDOW_ENTRIES = 128
 
 
 @dataclass(frozen=True)
@@ -159,7 +160,7 @@ def rollout(model: Model, controllers: list, duration: float, *, monitors=(),
     model's muscles (its Fmax, l_opt, l_slack are the biped's), or None for the model's own.
     conditions: per biped a `simkit.conditions.Conditions` (pushes, heading and turn, ground,
     start-state noise), in place of `pushes` and `desired_heading`. window: the observations a
-    call of the engine runs to (None: as many as WINDOW_ENTRIES allows; 1: one at a time)."""
+    call of the engine runs to (None: WINDOW_ENTRIES over the rows running; 1: one at a time)."""
     B = len(controllers)
     if conditions is not None and (pushes or np.any(desired_heading)):
         raise MusclegaitError("rollout: give conditions, or pushes and desired_heading, not both")
@@ -185,7 +186,7 @@ def rollout(model: Model, controllers: list, duration: float, *, monitors=(),
                observed[:1], recorded[:1])
     pos = 1
     while pos < len(steps) and len(run.rows):
-        K = 1 if one_at_a_time else max(1, min(window or WINDOW_INSTANTS, WINDOW_ENTRIES // len(run.rows)))
+        K = 1 if one_at_a_time else window or max(1, WINDOW_ENTRIES // len(run.rows))
         seg = np.diff(steps[pos - 1:pos + K])
         run.window(sim.run_window(seg, targets=True), observed[pos:pos + K], recorded[pos:pos + K])
         pos += len(seg)
