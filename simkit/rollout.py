@@ -22,7 +22,7 @@ from gaits.errors import MusclegaitError
 from simkit import channels, contact, engine
 from simkit.conditions import realize
 from simkit.controllers import family_of
-from simkit.data import Data, stack_window
+from simkit.data import Window, stack_window
 from simkit.forces import Push
 from simkit.metabolics import muscle_power
 from simkit.muscle.stage import tendon_state
@@ -217,7 +217,7 @@ class _Run:
         self.steps_taken = np.zeros(B, int)
         self.frames: list = []
 
-    def window(self, win: Data, observed: np.ndarray, recorded: np.ndarray) -> None:
+    def window(self, win: Window, observed: np.ndarray, recorded: np.ndarray) -> None:
         """Monitor, accumulate and record the window's instants; drop the rows that failed."""
         model, rows, n = self.model, self.rows, len(self.rows)
         K = len(win.t)
