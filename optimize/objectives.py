@@ -265,7 +265,7 @@ class _Frames:
         keep = np.flatnonzero(np.isin(np.cumsum(new) - 1, due))
         got = arrays(obs)
         self.chunks.append((np.array(obs.rows)[keep], t[keep],
-                            {k: np.array(v)[keep] for k, v in got.items()}))
+                            {k: np.asarray(v)[keep] for k, v in got.items()}))   # (a copy)
 
     def rows(self, batch: int) -> list:
         """Per row b: None (fewer than two frames) or {"t": (T,), name: (T, ...)}."""

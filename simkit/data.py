@@ -100,10 +100,6 @@ class Window:
     targets: np.ndarray | None = None
     muscle_out: object | None = None
 
-    @property
-    def K(self) -> int:
-        return len(self.t)
-
 
 def stack_window(instants: list[Data], desired_heading: np.ndarray, swaps: np.ndarray) -> Window:
     """The Window of K consecutive instants (Data after a forward, with the controller's
